@@ -1,0 +1,784 @@
+"""``analyze()``: from a reference and many short renders to every number of the method.
+
+The pipeline streams: each render is read, turned into an error image, reduced
+to its MSE and radial power average, and folded into mergeable float64
+accumulators (:class:`ese_toolkit.stats.Moments`); no more than a chunk of
+renders is in memory at once. With an external reference it is one pass;
+without one, a first pass computes the renders' mean image, which then serves
+as the reference ("reference-less" mode).
+
+Estimators (named again in ``summary.json``):
+
+- ``MSE_n = mean over pixels (and channels in RGB mode) of e_n^2``;
+- ``E[MSE] = mean_n MSE_n`` (the poster's estimate "C"), with a confidence
+  interval from :func:`ese_toolkit.stats.expected_mse_interval`;
+- ``RMSE = sqrt(E[MSE])``, ``s = std_n(sqrt(MSE_n))`` (N-1);
+- mean and standard-deviation (N-1) images of the renders, per channel;
+- ``SDpp = sqrt(mean_n e_n^2)`` per pixel;
+- power spectra, radial averages and the ensemble bands
+  (:mod:`ese_toolkit.spectra`, :mod:`ese_toolkit.ensemble`).
+
+Time normalisation multiplies every ``e_n`` by ``sqrt(mean render time)``;
+as all of the above are quadratic (or root-quadratic) in ``e``, it is applied
+exactly after the pass.
+
+References
+----------
+.. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error of
+   Light Transport Algorithms. CGF 38(4), EGSR 2019.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import warnings
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from ._validate import check_borders, check_choice, check_image, check_probability
+from .color import COLOR_MODES, RELATIVE_FORMS, error_image, to_scalar
+from .errors import EseError, InputError, ReadError
+from .stats import INTERVAL_METHODS, Interval, Moments, expected_mse_interval
+
+__all__ = ["Analysis", "analyze", "load", "SkipWarning"]
+
+
+class SkipWarning(UserWarning):
+    """A render was left out; the message names it and says why."""
+
+
+# --------------------------------------------------------------------------- items
+
+
+@dataclass(frozen=True)
+class _Item:
+    index: int
+    name: str
+    path: Path | None = None
+    array: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class _Chunk:
+    items: tuple[_Item, ...]
+
+
+class _Skip(Exception):
+    pass
+
+
+def _load(item: _Item, *, layer: str | None, channels: Sequence[str] | None) -> tuple[np.ndarray, float | None, int | None]:
+    """Pixels (float64 H x W x C) and metadata of one item, or ``_Skip(reason)``."""
+    from .io import read_image, render_metadata
+
+    if item.array is not None:
+        try:
+            px = check_image(item.name, item.array)
+        except EseError as exc:
+            raise _Skip(str(exc)) from None
+        return px, None, None
+    try:
+        img = read_image(item.path, layer=layer, channels=channels)
+    except ReadError as exc:
+        raise _Skip(str(exc).replace(f"{item.path}: ", "")) from None
+    except Exception as exc:  # a decoder failing in an unforeseen way is still a bad file
+        raise _Skip(f"unreadable ({type(exc).__name__}: {exc})") from None
+    meta = render_metadata(item.path, img.attributes)
+    return img.pixels.astype(np.float64), meta.time_s, meta.spp
+
+
+def _validate_pixels(px: np.ndarray, shape: tuple[int, int], n_channels: int | None) -> None:
+    if px.shape[:2] != shape:
+        raise _Skip(f"wrong size: {px.shape[1]}x{px.shape[0]}, expected {shape[1]}x{shape[0]} (width x height)")
+    if n_channels is not None and px.shape[2] != n_channels:
+        raise _Skip(f"wrong channel count: {px.shape[2]}, expected {n_channels}")
+    bad = ~np.isfinite(px)
+    if bad.any():
+        nan = int(np.isnan(px).sum())
+        raise _Skip(f"non-finite values: {nan} NaN and {int(bad.sum()) - nan} Inf samples")
+
+
+@dataclass
+class _ChunkResult:
+    index: list[int] = field(default_factory=list)
+    name: list[str] = field(default_factory=list)
+    mse: list[float] = field(default_factory=list)
+    radial: list[np.ndarray] = field(default_factory=list)
+    time_s: list[float] = field(default_factory=list)
+    spp: list[float] = field(default_factory=list)
+    skipped: list[tuple[int, str, str]] = field(default_factory=list)
+    pixels: Moments = field(default_factory=Moments)
+    err2: Moments = field(default_factory=Moments)
+    power: Moments = field(default_factory=Moments)
+
+
+def _mean_chunk(chunk: _Chunk, *, layer, channels, shape, n_channels) -> _ChunkResult:
+    """Pass 1 (reference-less): accumulate the renders' pixel moments."""
+    res = _ChunkResult()
+    for it in chunk.items:
+        try:
+            px, _, _ = _load(it, layer=layer, channels=channels)
+            _validate_pixels(px, shape, n_channels)
+        except _Skip as s:
+            res.skipped.append((it.index, it.name, str(s)))
+            continue
+        res.index.append(it.index)
+        res.pixels.add(px)
+    return res
+
+
+def _error_chunk(
+    chunk: _Chunk,
+    *,
+    layer,
+    channels,
+    shape,
+    n_channels,
+    ref_scalar: np.ndarray,
+    color: str,
+    relative: str | None,
+    convention: str,
+    accumulate_pixels: bool,
+) -> _ChunkResult:
+    """Pass 2: per-render MSE and radial average; error and power accumulators."""
+    from .spectra import power_spectrum, radial_average
+
+    res = _ChunkResult()
+    for it in chunk.items:
+        try:
+            px, t, spp = _load(it, layer=layer, channels=channels)
+            _validate_pixels(px, shape, n_channels)
+        except _Skip as s:
+            res.skipped.append((it.index, it.name, str(s)))
+            continue
+        e = error_image(px, ref_scalar, color=color, relative=relative)
+        p = power_spectrum(e, convention=convention)
+        res.index.append(it.index)
+        res.name.append(it.name)
+        res.mse.append(float(np.mean(e * e)))
+        res.radial.append(radial_average(p, convention=convention))
+        res.time_s.append(np.nan if t is None else float(t))
+        res.spp.append(np.nan if spp is None else float(spp))
+        if accumulate_pixels:
+            res.pixels.add(px)
+        res.err2.add(e * e)
+        res.power.add(p)
+    return res
+
+
+# ------------------------------------------------------------------------ result
+
+
+@dataclass
+class Analysis:
+    """The result of :func:`analyze`: every number of the method for one render set.
+
+    Attributes are those of the toolkit's public interface: ``n``, ``width``,
+    ``height``, ``files`` (used renders, input order), ``skipped`` (``[(name,
+    reason)]``), ``mse`` (per render), ``expected_mse`` (an
+    :class:`~ese_toolkit.stats.Interval`), ``rmse``, ``rmse_sd``,
+    ``frequencies``, ``radial`` (``N x K``), ``ese`` (a DataFrame with
+    ``band, lo, hi, n, frequency, power``), ``mean_image``, ``std_image``,
+    ``sdpp_image``; plus ``power_image`` (mean 2D spectrum, DC at
+    ``[0, 0]`` for ``normalized``, centred for ``paper``), ``time_s`` and
+    ``spp`` per render (NaN where unknown), ``examples`` (error images of the
+    lowest-, median- and highest-MSE renders) and ``options`` (provenance).
+    """
+
+    n: int
+    width: int
+    height: int
+    files: list[str]
+    skipped: list[tuple[str, str]]
+    mse: np.ndarray
+    expected_mse: Interval
+    rmse: float
+    rmse_sd: float
+    frequencies: np.ndarray
+    radial: np.ndarray
+    ese: Any
+    mean_image: np.ndarray
+    std_image: np.ndarray
+    sdpp_image: np.ndarray
+    power_image: np.ndarray
+    time_s: np.ndarray
+    spp: np.ndarray
+    options: dict[str, Any]
+    examples: dict[str, np.ndarray] = field(default_factory=dict)
+
+    # Convenience -------------------------------------------------------------
+    @property
+    def name(self) -> str:
+        """A label for plots and tables (``options['name']``, else the input folder's name)."""
+        return str(self.options.get("name") or Path(str(self.options.get("input", "renders"))).name or "renders")
+
+    @property
+    def mean_time_s(self) -> float | None:
+        t = self.time_s[np.isfinite(self.time_s)] if self.time_s.size else self.time_s
+        return float(t.mean()) if t.size == self.n and self.n else None
+
+    @property
+    def mean_spp(self) -> float | None:
+        s = self.spp[np.isfinite(self.spp)] if self.spp.size else self.spp
+        return float(s.mean()) if s.size == self.n and self.n else None
+
+    @property
+    def caption(self) -> str:
+        """The paper's caption form: ``NAME (RMSE: x, s: y, t: SPPxSECs)``."""
+        t = ""
+        if self.mean_spp is not None or self.mean_time_s is not None:
+            spp = f"{self.mean_spp:g}" if self.mean_spp is not None else "?"
+            sec = f"{self.mean_time_s:.3g}s" if self.mean_time_s is not None else "?"
+            t = f", t: {spp}x{sec}"
+        return f"{self.name} (RMSE: {self.rmse:.3g}, s: {self.rmse_sd:.3g}{t})"
+
+    def band(self, label: str) -> np.ndarray:
+        """Power of one ensemble band (``"90-100"``, ``"mean"``), one value per frequency."""
+        rows = self.ese[self.ese["band"] == label]
+        if rows.empty:
+            raise InputError(f"no band {label!r}; the bands are {', '.join(dict.fromkeys(self.ese['band']))}")
+        return rows["power"].to_numpy()
+
+    def proxy_prediction(self, k: float | np.ndarray) -> Interval | list[Interval]:
+        """Expected MSE of the proxy with ``k`` times the budget: ``E / k`` (unbiased algorithms)."""
+        ks = np.atleast_1d(np.asarray(k, dtype=float))
+        out = [self.expected_mse.scaled(1.0 / kk) for kk in ks]
+        return out[0] if np.ndim(k) == 0 else out
+
+    def summary(self) -> dict[str, Any]:
+        """The content of ``summary.json``."""
+        o = self.options
+        d: dict[str, Any] = {
+            "n_renders": self.n,
+            "n_skipped": len(self.skipped),
+            "skipped": [{"file": f, "reason": r} for f, r in self.skipped],
+            "width": self.width,
+            "height": self.height,
+            "reference": o.get("reference"),
+            "convention": o.get("convention"),
+            "color": o.get("color"),
+            "relative": o.get("relative"),
+            "time_normalized": o.get("time_normalized"),
+            "expected_mse": self.expected_mse.to_dict(),
+            "rmse": self.rmse,
+            "rmse_sd": self.rmse_sd,
+        }
+        if self.mean_time_s is not None:
+            d["time_s"] = self.mean_time_s
+        if self.mean_spp is not None:
+            d["spp"] = self.mean_spp
+        d["caption"] = self.caption
+        d["estimators"] = {
+            "mse": "MSE_n = mean over pixels" + (" and RGB channels" if o.get("color") == "rgb" else "") + " of e_n^2",
+            "error": o.get("error_form"),
+            "expected_mse": "E[MSE] = mean_n MSE_n (Celarek et al. 2019, estimate C); interval: " + self.expected_mse.method,
+            "rmse": "sqrt(E[MSE])",
+            "rmse_sd": "s = std_n(sqrt(MSE_n)), N-1 denominator",
+            "sdpp": "SDpp = sqrt(mean_n e_n^2) per pixel, against the reference",
+            "std_image": "per-pixel sample standard deviation of the renders (N-1)",
+            "spectrum": o.get("convention_description"),
+            "ese": "renders sorted by MSE (stable); band a-b holds sorted indices floor(aN/100)..floor(bN/100)-1; curve = mean radial average",
+        }
+        d["borders"] = list(o.get("borders", ()))
+        d["provenance"] = {k: o.get(k) for k in ("input", "toolkit_version", "date", "layer", "channels", "interval_method", "time_scale", "name")}
+        return d
+
+    # Persistence -------------------------------------------------------------
+    def save(self, out_dir: str | PathLike, *, plots: bool = True, report: bool = True) -> Path:
+        """Write what ``ese analyze`` writes into ``out_dir``; returns the folder.
+
+        Files: ``summary.json``, ``renders.csv`` (file, mse, rmse, time_s,
+        spp), ``ese.csv`` (band, lo, hi, n, frequency, power), ``radial.npz``
+        (``frequency`` K, ``radial`` N x K, ``files`` N, ``mse`` N: the
+        per-render radial averages in input order), ``mean.exr``, ``std.exr``,
+        ``sdpp.exr``, ``spectrum.exr`` (mean 2D power, DC centred), the error
+        images ``error_lowest|median|highest.exr``, plots and ``report.html``.
+        """
+        import pandas as pd
+
+        from .io import write_exr
+
+        out = Path(out_dir)
+        _refuse_input_folder(out, self.options)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").write_text(json.dumps(_jsonable(self.summary()), indent=2) + "\n")
+        table = pd.DataFrame({"file": self.files, "mse": self.mse, "rmse": np.sqrt(self.mse)})
+        if np.isfinite(self.time_s).any():
+            table["time_s"] = self.time_s
+        if np.isfinite(self.spp).any():
+            table["spp"] = self.spp
+        table.to_csv(out / "renders.csv", index=False)
+        self.ese.to_csv(out / "ese.csv", index=False)
+        np.savez_compressed(
+            out / "radial.npz",
+            frequency=self.frequencies,
+            radial=self.radial,
+            files=np.array(self.files, dtype=str),
+            mse=self.mse,
+            convention=np.array(self.options.get("convention", "")),
+        )
+        write_exr(out / "mean.exr", self.mean_image)
+        write_exr(out / "std.exr", self.std_image)
+        write_exr(out / "sdpp.exr", self.sdpp_image)
+        spec = self.power_image if self.options.get("convention") == "paper" else np.fft.fftshift(self.power_image)
+        write_exr(out / "spectrum.exr", spec)
+        for k, img in self.examples.items():
+            write_exr(out / f"error_{k}.exr", img)
+        (out / "options.json").write_text(json.dumps(_jsonable(self.options), indent=2) + "\n")
+        if plots:
+            from .plots import save_analysis_plots
+
+            save_analysis_plots(self, out)
+        if report:
+            from .report import write_report
+
+            write_report([self], out / "report.html", assets=out)
+        return out
+
+
+def _refuse_input_folder(out: Path, options: dict[str, Any]) -> None:
+    o = out.resolve()
+    for key in ("input_dir", "renders_dir"):
+        d = options.get(key)
+        if d and (o == Path(d).resolve() or Path(d).resolve() in o.parents):
+            raise InputError(f"the output folder {out} is inside the input folder {d}; choose another --out (inputs are never written to)")
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+# ---------------------------------------------------------------------- analyze
+
+
+def _items_and_reference(renders: Any, reference: Any) -> tuple[list[_Item], Any, dict[str, Any]]:
+    from .io import discover_renders
+    from .io.discovery import is_pathlike
+
+    info: dict[str, Any] = {}
+    if isinstance(renders, np.ndarray):
+        arr = renders if renders.ndim >= 3 else renders[None]
+        if renders.ndim < 3:
+            raise InputError(f"an array of renders must be N x H x W (x C); got shape {renders.shape}")
+        items = [_Item(i, f"array_{i:04d}", array=a) for i, a in enumerate(arr)]
+        info["input"] = f"array of {len(items)} renders"
+        return items, reference, info
+    if not is_pathlike(renders) and isinstance(renders, Iterable):
+        seq = renders if isinstance(renders, Sequence) else list(renders)
+        if len(seq) and not is_pathlike(seq[0]):
+            items = [_Item(i, f"array_{i:04d}", array=np.asarray(a)) for i, a in enumerate(seq)]
+            info["input"] = f"{len(items)} arrays"
+            return items, reference, info
+        renders = seq
+    found = discover_renders(renders)
+    items = [_Item(i, p.name, path=p) for i, p in enumerate(found.paths)]
+    info["input"] = found.source
+    if is_pathlike(renders) and Path(str(renders)).is_dir():
+        info["input_dir"] = str(Path(str(renders)).resolve())
+    dirs = {str(p.parent.resolve()) for p in found.paths}
+    if len(dirs) == 1:
+        info["renders_dir"] = dirs.pop()
+    if reference is None and found.reference is not None:
+        reference = found.reference
+    return items, reference, info
+
+
+def _read_reference(reference: Any, *, layer, channels) -> tuple[np.ndarray, str]:
+    from .io import read_image
+    from .io.discovery import is_pathlike
+
+    if is_pathlike(reference):
+        p = Path(str(reference))
+        try:
+            img = read_image(p, layer=layer, channels=channels)
+        except ReadError as exc:
+            raise InputError(f"unusable reference {p}: {str(exc).replace(f'{p}: ', '')}") from None
+        except Exception as exc:
+            raise InputError(f"unusable reference {p}: {type(exc).__name__}: {exc}") from None
+        px, label = img.pixels.astype(np.float64), str(p)
+    else:
+        try:
+            px = check_image("reference", reference)
+        except EseError as exc:
+            raise InputError(f"unusable reference: {exc}") from None
+        label = "array"
+    if not np.all(np.isfinite(px)):
+        raise InputError(f"unusable reference {label}: it holds NaN or Inf values")
+    return px, label
+
+
+def _probe_shape(items: Sequence[_Item], *, layer, channels) -> tuple[tuple[int, int], int]:
+    """Size and channel count of the first readable render (reference-less mode)."""
+    for it in items:
+        try:
+            px, _, _ = _load(it, layer=layer, channels=channels)
+        except _Skip:
+            continue
+        if np.all(np.isfinite(px)):
+            return px.shape[:2], px.shape[2]
+    raise InputError(f"none of the {len(items)} renders could be read")
+
+
+def _progress_callback(progress: Any, total: int, description: str):
+    """A ``(advance, close)`` pair for a rich progress bar, or no-ops."""
+    if callable(progress):
+        return progress, lambda: None
+    if not progress:
+        return None, lambda: None
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    bar = Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        transient=True,
+    )
+    bar.start()
+    task = bar.add_task(description, total=total)
+    return (lambda k: bar.advance(task, k)), bar.stop
+
+
+def analyze(
+    renders: Any,
+    reference: Any = None,
+    *,
+    convention: str = "normalized",
+    color: str = "luminance",
+    relative: bool | str = False,
+    time_normalize: bool | None = None,
+    borders: Sequence[float] = (10, 20, 50, 80, 90),
+    confidence: float = 0.95,
+    interval: str = "bootstrap-t",
+    workers: int | None = None,
+    dask: Any = None,
+    layer: str | None = None,
+    channels: Sequence[str] | None = None,
+    name: str | None = None,
+    examples: bool = True,
+    progress: Any = False,
+    warn: bool = True,
+) -> Analysis:
+    """Analyse a set of short independent renders against a reference.
+
+    Parameters
+    ----------
+    renders
+        A folder (its image files, sorted by name; a folder holding
+        ``reference.exr`` and ``renders/`` is read as ``ese render`` wrote
+        it), a glob pattern, a list of paths, or an iterable of ``H x W`` /
+        ``H x W x C`` arrays.
+    reference
+        A path or an array; ``None``: the reference found beside the
+        renders, else the mean of the renders (two passes).
+    convention
+        ``"normalized"`` or ``"paper"`` (see :mod:`ese_toolkit.spectra`).
+    color
+        ``"luminance"`` (``Y = 0.212671 R + 0.715160 G + 0.072169 B``) or ``"rgb"``.
+    relative
+        ``False``; ``True`` for the paper's ``e / (Y_ref + 1e-3)``; or a key of
+        :data:`ese_toolkit.color.RELATIVE_FORMS`.
+    time_normalize
+        Multiply errors by ``sqrt(mean render time)``; ``None``: when every
+        render's time is known.
+    borders
+        Percentile borders of the ensemble bands.
+    confidence
+        Coverage of the ``E[MSE]`` interval.
+    interval
+        Interval method, a key of :data:`ese_toolkit.stats.INTERVAL_METHODS`.
+    workers
+        Local processes; ``None``: all cores.
+    dask
+        ``None``, ``"local"``, ``"tcp://host:port"`` or a ``distributed.Client``.
+    layer, channels
+        What to read from each file (see :func:`ese_toolkit.io.read_image`).
+    name
+        Label for plots and tables; default: the input folder's name.
+    examples
+        Keep the error images of the lowest-, median- and highest-MSE renders.
+    progress
+        Show a progress bar (``True``), or a callable receiving advances.
+    warn
+        Emit one :class:`SkipWarning` per skipped render.
+
+    Returns
+    -------
+    Analysis
+
+    Raises
+    ------
+    InputError
+        Missing or empty input, an unusable reference, or fewer than 2 usable renders.
+
+    References
+    ----------
+    .. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error
+       of Light Transport Algorithms. CGF 38(4), EGSR 2019.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> r = analyze([rng.normal(1, 0.5, (16, 16)) for _ in range(50)], np.ones((16, 16)))
+    >>> r.n, round(r.expected_mse.value, 2)
+    (50, 0.25)
+    """
+    from .spectra import CONVENTIONS, radial_frequencies
+
+    check_choice("convention", convention, CONVENTIONS)
+    check_choice("color", color, COLOR_MODES)
+    check_choice("interval", interval, INTERVAL_METHODS)
+    confidence = check_probability("confidence", confidence)
+    borders = check_borders(borders)
+    if relative is True:
+        rel: str | None = "paper"
+    elif relative is False or relative is None:
+        rel = None
+    else:
+        rel = check_choice("relative", relative, RELATIVE_FORMS)
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1):
+        raise InputError(f"workers must be a positive integer or None; got {workers!r}")
+    channels = tuple(channels) if channels is not None else None
+
+    items, reference, info = _items_and_reference(renders, reference)
+    if len(items) < 2:
+        raise InputError(f"need at least 2 renders; got {len(items)}")
+    from .parallel import chunked, map_chunks
+
+    chunks = [_Chunk(tuple(items[i] for i in r)) for r in chunked(len(items))]
+    sizes = [len(c.items) for c in chunks]
+    common = {"layer": layer, "channels": channels}
+    skipped: dict[int, tuple[str, str]] = {}
+    pixels = Moments()
+
+    if reference is not None:
+        ref_px, ref_label = _read_reference(reference, **common)
+        shape, n_ch = ref_px.shape[:2], None
+        if color == "rgb":
+            n_ch = ref_px.shape[2]
+    else:
+        shape, n_ch = _probe_shape(items, **common)
+        ref_label = "mean of the renders"
+        advance, close = _progress_callback(progress, len(items), "pass 1/2: mean")
+        try:
+            for res in map_chunks(_mean_chunk, chunks, state={**common, "shape": shape, "n_channels": n_ch}, workers=workers, dask=dask, progress=advance, sizes=sizes):
+                pixels.merge(res.pixels)
+                for i, nm, why in res.skipped:
+                    skipped[i] = (nm, why)
+        finally:
+            close()
+        if pixels.n < 2:
+            raise InputError(f"need at least 2 usable renders; got {pixels.n} of {len(items)}" + _first_reasons(skipped))
+        ref_px = pixels.mean
+    ref_scalar = to_scalar(ref_px, color)
+
+    state = {
+        **common,
+        "shape": shape,
+        "n_channels": n_ch,
+        "ref_scalar": ref_scalar,
+        "color": color,
+        "relative": rel,
+        "convention": convention,
+        "accumulate_pixels": reference is not None,
+    }
+    idx: list[int] = []
+    names: list[str] = []
+    mse: list[float] = []
+    radial: list[np.ndarray] = []
+    times: list[float] = []
+    spps: list[float] = []
+    err2, power = Moments(), Moments()
+    advance, close = _progress_callback(progress, len(items), "analysing" if reference is not None else "pass 2/2: errors")
+    try:
+        for res in map_chunks(_error_chunk, chunks, state=state, workers=workers, dask=dask, progress=advance, sizes=sizes):
+            idx += res.index
+            names += res.name
+            mse += res.mse
+            radial += res.radial
+            times += res.time_s
+            spps += res.spp
+            if reference is not None:
+                pixels.merge(res.pixels)
+            err2.merge(res.err2)
+            power.merge(res.power)
+            for i, nm, why in res.skipped:
+                skipped.setdefault(i, (nm, why))
+    finally:
+        close()
+    skipped_list = [skipped[i] for i in sorted(skipped)]
+    if len(mse) < 2:
+        raise InputError(f"need at least 2 usable renders; got {len(mse)} of {len(items)}" + _first_reasons(skipped))
+    if warn:
+        for nm, why in skipped_list:
+            warnings.warn(f"skipped {nm}: {why}", SkipWarning, stacklevel=2)
+
+    mse_a = np.asarray(mse)
+    times_a, spp_a = np.asarray(times), np.asarray(spps)
+    times_known = bool(np.all(np.isfinite(times_a)) and np.all(times_a > 0))
+    if time_normalize is None:
+        time_normalize = times_known
+    if time_normalize and not times_known:
+        raise InputError("time normalisation needs every render's time (EXR header, sidecar or file name); some are unknown")
+    scale = float(times_a.mean()) if time_normalize else 1.0
+    mse_a = mse_a * scale
+    radial_a = np.vstack(radial) * scale
+    freqs = radial_frequencies(shape[0], shape[1], convention=convention)
+    from .ensemble import ensemble_bands
+
+    interval_res = expected_mse_interval(mse_a, confidence=confidence, method=interval)
+    error_desc = "e_n = " + ("Y" if color == "luminance" else "RGB") + "(render_n) - " + ("Y" if color == "luminance" else "RGB") + "(reference)"
+    if rel:
+        error_desc += f", relative: {RELATIVE_FORMS[rel][0]} with d the difference and r the reference"
+    if time_normalize:
+        error_desc += f", times sqrt(mean render time) = sqrt({scale:.6g} s)"
+    options = {
+        **{k: v for k, v in info.items()},
+        "name": name,
+        "reference": ref_label,
+        "convention": convention,
+        "convention_description": CONVENTIONS[convention].description,
+        "color": color,
+        "relative": rel or False,
+        "time_normalized": bool(time_normalize),
+        "time_scale": scale,
+        "error_form": error_desc,
+        "borders": list(borders),
+        "confidence": confidence,
+        "interval_method": interval,
+        "layer": layer,
+        "channels": list(channels) if channels else None,
+        "toolkit_version": __version__,
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "n_inputs": len(items),
+    }
+    result = Analysis(
+        n=len(mse_a),
+        width=int(shape[1]),
+        height=int(shape[0]),
+        files=names,
+        skipped=skipped_list,
+        mse=mse_a,
+        expected_mse=interval_res,
+        rmse=math.sqrt(interval_res.value),
+        rmse_sd=float(np.std(np.sqrt(mse_a), ddof=1)),
+        frequencies=freqs,
+        radial=radial_a,
+        ese=ensemble_bands(mse_a, radial_a, freqs, borders=borders),
+        mean_image=pixels.mean,
+        std_image=pixels.std,
+        sdpp_image=np.sqrt(err2.mean * scale),
+        power_image=power.mean * scale,
+        time_s=times_a,
+        spp=spp_a,
+        options=options,
+    )
+    if examples:
+        result.examples.update(_examples(result, items, idx, state, math.sqrt(scale)))
+    return result
+
+
+def _first_reasons(skipped: dict[int, tuple[str, str]]) -> str:
+    if not skipped:
+        return ""
+    nm, why = skipped[min(skipped)]
+    more = f" (and {len(skipped) - 1} more)" if len(skipped) > 1 else ""
+    return f"; e.g. {nm}: {why}{more}"
+
+
+def _examples(result: Analysis, items: Sequence[_Item], idx: list[int], state: dict[str, Any], scale: float) -> dict[str, np.ndarray]:
+    """Error images of the lowest-, median- and highest-MSE renders (read again)."""
+    order = np.argsort(result.mse, kind="stable")
+    picks = {"lowest": order[0], "median": order[len(order) // 2], "highest": order[-1]}
+    out = {}
+    for key, k in picks.items():
+        it = items[idx[k]]
+        try:
+            px, _, _ = _load(it, layer=state["layer"], channels=state["channels"])
+        except _Skip:
+            continue
+        out[key] = error_image(px, state["ref_scalar"], color=state["color"], relative=state["relative"], scale=scale)
+    return out
+
+
+# -------------------------------------------------------------------------- load
+
+
+def load(path: str | PathLike) -> Analysis:
+    """Read an analysis saved by :meth:`Analysis.save` (or ``ese analyze``).
+
+    Raises
+    ------
+    InputError
+        When ``path`` is not a saved analysis folder.
+    """
+    import pandas as pd
+
+    from .io import read_image
+
+    d = Path(path)
+    if not (d / "summary.json").is_file() or not (d / "radial.npz").is_file():
+        raise InputError(f"{d} is not a saved analysis (no summary.json and radial.npz)")
+    try:
+        s = json.loads((d / "summary.json").read_text())
+        options = json.loads((d / "options.json").read_text()) if (d / "options.json").is_file() else {}
+        table = pd.read_csv(d / "renders.csv")
+        npz = np.load(d / "radial.npz")
+        ese_df = pd.read_csv(d / "ese.csv")
+        imgs = {k: read_image(d / f"{k}.exr").pixels.astype(np.float64) for k in ("mean", "std", "sdpp", "spectrum")}
+    except (OSError, ValueError, KeyError, EseError) as exc:
+        raise InputError(f"{d} holds a damaged analysis: {exc}") from None
+    em = s["expected_mse"]
+    spec = imgs["spectrum"][:, :, 0]
+    if s.get("convention") != "paper":
+        spec = np.fft.ifftshift(spec)
+    ex = {}
+    for k in ("lowest", "median", "highest"):
+        f = d / f"error_{k}.exr"
+        if f.is_file():
+            ex[k] = read_image(f).pixels.astype(np.float64)
+    n = int(s["n_renders"])
+    nan = np.full(n, np.nan)
+    return Analysis(
+        n=n,
+        width=int(s["width"]),
+        height=int(s["height"]),
+        files=[str(x) for x in table["file"]],
+        skipped=[(x["file"], x["reason"]) for x in s.get("skipped", [])],
+        mse=table["mse"].to_numpy(dtype=float),
+        expected_mse=Interval(**{k: (v if v is not None else float("nan")) for k, v in em.items()}),
+        rmse=float(s["rmse"]),
+        rmse_sd=float(s["rmse_sd"]),
+        frequencies=npz["frequency"],
+        radial=npz["radial"],
+        ese=ese_df,
+        mean_image=imgs["mean"],
+        std_image=imgs["std"],
+        sdpp_image=imgs["sdpp"],
+        power_image=spec,
+        time_s=table["time_s"].to_numpy(dtype=float) if "time_s" in table else nan,
+        spp=table["spp"].to_numpy(dtype=float) if "spp" in table else nan.copy(),
+        options={**options, "loaded_from": str(d)},
+        examples=ex,
+    )

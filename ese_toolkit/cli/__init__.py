@@ -1,0 +1,24 @@
+"""The ``ese`` command line: a thin typer app over the library.
+
+Each command lives in its own module and forwards to a library function that
+returns data; only this layer turns exceptions into messages and exit codes.
+"""
+
+from __future__ import annotations
+
+__all__ = ["main", "app"]
+
+
+def __getattr__(name: str):
+    if name == "app":
+        from .app import app
+
+        return app
+    raise AttributeError(name)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    from .app import app
+
+    app()

@@ -1,0 +1,62 @@
+"""What every command shares: turning user errors into one line and exit code 2."""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import typer
+
+__all__ = ["guarded", "fail", "echo_err"]
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def echo_err(message: str) -> None:
+    typer.echo(message, err=True)
+
+
+def fail(message: str, code: int = 2) -> None:
+    """Print ``ese: error: message`` to stderr and exit with ``code``."""
+    echo_err(f"ese: error: {message}")
+    raise typer.Exit(code)
+
+
+def guarded(func: F) -> F:
+    """Run a command body; user errors become one line on stderr and exit code 2."""
+
+    @functools.wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        from ..errors import EseError
+
+        try:
+            return func(*args, **kwargs)
+        except (typer.Exit, typer.Abort, SystemExit):
+            raise
+        except KeyboardInterrupt:
+            echo_err("ese: interrupted")
+            raise typer.Exit(130) from None
+        except EseError as exc:
+            fail(str(exc))
+        except (ValueError, TypeError) as exc:
+            # Argument errors raised by the library's shared checks.
+            fail(str(exc))
+        except OSError as exc:
+            fail(f"{exc.strerror or exc}: {exc.filename}" if getattr(exc, "filename", None) else str(exc))
+
+    return wrapper  # type: ignore[return-value]
+
+
+def parse_channels(text: str | None) -> tuple[str, ...] | None:
+    """``"R,G,B"`` -> ``("R", "G", "B")``."""
+    if text is None:
+        return None
+    parts = tuple(p.strip() for p in text.split(",") if p.strip())
+    if not parts:
+        from ..errors import InputError
+
+        raise InputError(f"--channels must list channel names like R,G,B; got {text!r}")
+    return parts
+
+

@@ -1,0 +1,99 @@
+"""``ese analyze``: every number of the method for one render folder."""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ._common import echo_err, guarded, parse_channels
+from .app import app
+
+__all__ = ["analyze_cli", "parse_borders", "print_summary"]
+
+
+def parse_borders(text: str) -> tuple[float, ...]:
+    from ..errors import InputError
+
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise InputError(f"--borders must be comma-separated percentiles like 10,20,50,80,90; got {text!r}") from None
+
+
+def print_summary(result, out: Path | None = None) -> None:
+    """One readable block: E[MSE] with its interval, RMSE, s, skipped files."""
+    e = result.expected_mse
+    typer.echo(f"{result.name}: {result.n} renders, {result.width}x{result.height}, {result.options.get('convention')} spectra, {result.options.get('color')}")
+    typer.echo(f"  E[MSE] = {e.value:.6g}   {e.confidence:.0%} interval [{e.low:.6g}, {e.high:.6g}]  ({e.method})")
+    if not e.reliable:
+        typer.echo(f"  warning: {e.note}")
+    typer.echo(f"  RMSE = {result.rmse:.6g}   s = {result.rmse_sd:.6g}   caption: {result.caption}")
+    if result.options.get("time_normalized"):
+        typer.echo(f"  errors time-normalised by sqrt({result.options['time_scale']:.4g} s): MSE values are MSE x t")
+    if result.skipped:
+        typer.echo(f"  skipped {len(result.skipped)} file(s); reasons in summary.json")
+    if out is not None:
+        typer.echo(f"  wrote {out}/ (summary.json, renders.csv, ese.csv, radial.npz, mean/std/sdpp.exr, report.html)")
+
+
+@app.command("analyze")
+@guarded
+def analyze_cli(
+    renders: str = typer.Argument(..., help="A folder of renders (image files, sorted by name), a quoted glob such as 'runs/*.exr', or a folder written by `ese render` (reference.exr + renders/)."),
+    reference: Optional[Path] = typer.Option(None, "--reference", "-r", help="The converged reference image. Default: reference.exr beside renders/, else the mean of the renders (reference-less, two passes)."),
+    out: Path = typer.Option(Path("ese-analysis"), "--out", "-o", help="Output folder (created). Never inside the input folder."),
+    convention: str = typer.Option("normalized", help="Spectrum convention: 'normalized' (|FFT|^2/(HW), flat at sigma^2 for white noise, any aspect) or 'paper' (Celarek et al. 2019: square crop, unnormalised, polar resampling)."),
+    color: str = typer.Option("luminance", help="'luminance' (Y = 0.212671 R + 0.715160 G + 0.072169 B, the paper's) or 'rgb' (squared error averaged over R, G, B)."),
+    relative: Optional[str] = typer.Option(None, help="Relative error: 'paper' (e/(Y_ref+1e-3)), 'simpleimageio' (d^2/(r^2+0.01)) or 'pbrt' (d^2/(r+0.01)^2). Default: absolute error."),
+    time_normalize: Optional[bool] = typer.Option(None, "--time-normalize/--no-time-normalize", help="Multiply errors by sqrt(mean render time) so MSE is MSE x t (equal-time comparable). Default: on when every render's time is known."),
+    borders: str = typer.Option("10,20,50,80,90", help="Percentile borders of the ensemble bands."),
+    confidence: float = typer.Option(0.95, help="Coverage of the E[MSE] interval."),
+    interval: str = typer.Option("bootstrap-t", help="E[MSE] interval: 'bootstrap-t' (studentized; holds up on heavy-tailed MSE), 'bca', 'percentile' or 'normal'."),
+    workers: Optional[int] = typer.Option(None, help="Local worker processes. Default: all cores."),
+    dask: Optional[str] = typer.Option(None, help="Run on Dask: 'local' (a LocalCluster) or a scheduler address tcp://host:port. Needs the dask extra."),
+    layer: Optional[str] = typer.Option(None, help="EXR layer or part to read, e.g. 'ViewLayer.Combined'. Default: unprefixed R,G,B (or Y), else the only RGB layer."),
+    channels: Optional[str] = typer.Option(None, help="Channels within the layer, e.g. 'R,G,B' or 'Y'."),
+    name: Optional[str] = typer.Option(None, help="Label in plots and tables. Default: the input folder's name."),
+    plots: bool = typer.Option(True, "--plots/--no-plots", help="Write PNG figures and embed them in report.html."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar and no summary."),
+) -> None:
+    """Analyse many short independent renders of one algorithm against a reference.
+
+    Computes per-render MSE, E[MSE] with a named confidence interval, RMSE and s
+    (the paper's caption numbers), mean/std/SDpp images, error power spectra with
+    radial averages, and the Error Spectrum Ensemble bands. Broken files are
+    skipped and named with their reason.
+
+    Example: ese analyze toy-renders --out toy-analysis
+    """
+    from ..analysis import SkipWarning, analyze
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SkipWarning)
+        result = analyze(
+            renders,
+            reference,
+            convention=convention,
+            color=color,
+            relative=relative if relative is not None else False,
+            time_normalize=time_normalize,
+            borders=parse_borders(borders),
+            confidence=confidence,
+            interval=interval,
+            workers=workers,
+            dask=dask,
+            layer=layer,
+            channels=parse_channels(channels),
+            name=name,
+            progress=not quiet and sys.stderr.isatty(),
+        )
+    for w in caught:
+        if issubclass(w.category, SkipWarning):
+            echo_err(f"ese: warning: {w.message}")
+    result.save(out, plots=plots)
+    if not quiet:
+        print_summary(result, out)

@@ -1,0 +1,167 @@
+"""EXR through OpenEXR 3.x: single- and multi-part, layered channel names, half and float."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from os import PathLike
+from typing import Any
+
+import numpy as np
+
+from ..errors import ReadError
+from .image import Image, select_group
+
+__all__ = ["read_exr", "read_exr_header", "write_exr"]
+
+
+def _split(name: str) -> tuple[str, str]:
+    layer, _, base = name.rpartition(".")
+    return layer, base
+
+
+def _plain(value: Any) -> Any:
+    """Header values as JSON-friendly Python values."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (str, int, float, bool)) or value is None:
+        return value
+    if isinstance(value, tuple):
+        return [_plain(v) for v in value]
+    return str(value)
+
+
+def _groups(file: Any) -> tuple[dict[str, list[str]], dict[str, tuple[int, str]]]:
+    """Layer key -> base names, and layer key -> (part index, prefix)."""
+    groups: dict[str, list[str]] = {}
+    where: dict[str, tuple[int, str]] = {}
+    multi = len(file.parts) > 1
+    for i, part in enumerate(file.parts):
+        pname = part.name() or f"part{i}"
+        for full in part.channels:
+            layer, base = _split(full)
+            key = (f"{pname}/{layer}" if layer else pname) if multi else layer
+            groups.setdefault(key, []).append(base)
+            where[key] = (i, layer)
+    return groups, where
+
+
+def read_exr_header(path: str | PathLike) -> dict[str, Any]:
+    """The first part's header attributes, without reading pixels."""
+    import OpenEXR
+
+    try:
+        with OpenEXR.File(str(path), header_only=True) as f:
+            return {k: _plain(v) for k, v in f.header().items() if k != "channels"}
+    except Exception as exc:  # OpenEXR raises RuntimeError/ValueError/... for bad files
+        raise ReadError(f"not a readable EXR file ({_reason(exc)})") from None
+
+
+def _reason(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[-1] if text else type(exc).__name__
+
+
+def read_exr(
+    path: str | PathLike,
+    *,
+    layer: str | None = None,
+    channels: Sequence[str] | None = None,
+    threads: int = 1,
+) -> Image:
+    """Read the chosen layer and channels of an EXR file.
+
+    Parameters
+    ----------
+    path
+        The file.
+    layer
+        A layer prefix (``ViewLayer.Combined``) or a part name; ``None`` picks
+        the default (see :func:`ese_toolkit.io.image.select_group`).
+    channels
+        Base channel names within the layer, e.g. ``("R", "G", "B")``.
+    threads
+        OpenEXR decoding threads.
+    """
+    import OpenEXR
+
+    what = str(path)
+    try:
+        f = OpenEXR.File(str(path), separate_channels=True, num_threads=threads)
+    except Exception as exc:
+        raise ReadError(f"not a readable EXR file ({_reason(exc)})") from None
+    with f:
+        groups, where = _groups(f)
+        key, names = select_group(groups, layer=layer, channels=channels, what=what)
+        part_index, prefix = where[key]
+        part = f.parts[part_index]
+        chans = part.channels
+        planes = []
+        for base in names:
+            full = f"{prefix}.{base}" if prefix else base
+            ch = chans[full]
+            if ch.xSampling != 1 or ch.ySampling != 1:
+                raise ReadError(f"{what}: channel {full} is subsampled, which is not supported")
+            px = ch.pixels
+            if px is None:
+                raise ReadError(f"{what}: channel {full} has no pixel data")
+            planes.append(np.asarray(px, dtype=np.float32) if px.dtype != np.float64 else px)
+        pixels = np.stack(planes, axis=-1)
+        header = part.header
+        dw = header.get("dataWindow")
+        origin = (int(dw[0][0]), int(dw[0][1])) if dw is not None else (0, 0)
+        attrs = {k: _plain(v) for k, v in header.items() if k != "channels"}
+    return Image(pixels=pixels, channels=tuple(names), layer=key, origin=origin, attributes=attrs)
+
+
+def _channel_names(c: int) -> tuple[str, ...]:
+    return {1: ("Y",), 3: ("R", "G", "B"), 4: ("R", "G", "B", "A")}.get(c, tuple(f"C{i}" for i in range(c)))
+
+
+def write_exr(
+    path: str | PathLike,
+    pixels: np.ndarray,
+    *,
+    channels: Sequence[str] | None = None,
+    attributes: Mapping[str, Any] | None = None,
+    half: bool = False,
+) -> None:
+    """Write an ``H x W`` or ``H x W x C`` array as a single-part, ZIP-compressed EXR.
+
+    Parameters
+    ----------
+    path
+        Output file.
+    pixels
+        The image; one channel is written as ``Y``, three as ``R,G,B``, four as ``R,G,B,A``.
+    channels
+        Channel names to use instead (full names, so ``ViewLayer.Combined.R`` works).
+    attributes
+        Extra header attributes (numbers and strings).
+    half
+        Write 16-bit half floats instead of 32-bit floats.
+
+    Examples
+    --------
+    >>> import tempfile, os, numpy as np
+    >>> p = os.path.join(tempfile.mkdtemp(), "x.exr")
+    >>> write_exr(p, np.ones((2, 3)), attributes={"spp": 4})
+    >>> read_exr(p).pixels.shape
+    (2, 3, 1)
+    """
+    import OpenEXR
+
+    a = np.asarray(pixels)
+    if a.ndim == 2:
+        a = a[:, :, None]
+    if a.ndim != 3:
+        raise ValueError(f"pixels must be H x W or H x W x C; got shape {np.shape(pixels)}")
+    names = tuple(channels) if channels is not None else _channel_names(a.shape[2])
+    if len(names) != a.shape[2]:
+        raise ValueError(f"{a.shape[2]} channels but {len(names)} names: {names}")
+    dtype = np.float16 if half else np.float32
+    chans = {n: np.ascontiguousarray(a[:, :, i], dtype=dtype) for i, n in enumerate(names)}
+    header: dict[str, Any] = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    for k, v in (attributes or {}).items():
+        header[k] = float(v) if isinstance(v, (float, np.floating)) else (int(v) if isinstance(v, (int, np.integer)) else str(v))
+    with OpenEXR.File(header, chans) as f:
+        f.write(str(path))

@@ -1,0 +1,111 @@
+"""The in-memory image every reader returns, and channel selection."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import ReadError
+
+__all__ = ["Image", "select_group"]
+
+
+@dataclass(frozen=True)
+class Image:
+    """Pixels of one image, as read.
+
+    Attributes
+    ----------
+    pixels
+        ``H x W x C`` array (float32 or float64) of the data window.
+    channels
+        Channel names without layer prefix, e.g. ``("R", "G", "B")`` or ``("Y",)``.
+    layer
+        The layer (or part) the channels came from; ``""`` for none.
+    origin
+        ``(x, y)`` of the data window's top-left pixel.
+    attributes
+        Header attributes (EXR) or extra attributes (OpenImageIO).
+    """
+
+    pixels: np.ndarray
+    channels: tuple[str, ...]
+    layer: str = ""
+    origin: tuple[int, int] = (0, 0)
+    attributes: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def height(self) -> int:
+        return int(self.pixels.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.pixels.shape[1])
+
+
+def _describe(groups: dict[str, list[str]]) -> str:
+    parts = []
+    for layer, names in groups.items():
+        parts.append(f"{layer or '(no layer)'}: {','.join(names)}")
+    return "; ".join(parts)
+
+
+def _defaults(names: Sequence[str]) -> tuple[str, ...] | None:
+    s = set(names)
+    if {"R", "G", "B"} <= s:
+        return ("R", "G", "B")
+    if "Y" in s and not ({"X", "Z"} & s):
+        return ("Y",)
+    return None
+
+
+def select_group(
+    groups: dict[str, list[str]],
+    *,
+    layer: str | None,
+    channels: Sequence[str] | None,
+    what: str,
+) -> tuple[str, tuple[str, ...]]:
+    """Choose a layer and its channels among ``groups`` (layer -> base channel names).
+
+    The default is the unprefixed layer's ``R,G,B`` (or ``Y``); else the only
+    layer that has them; else a layer whose name ends in ``Combined`` (Blender).
+    Errors list what the file has.
+    """
+    if layer is not None:
+        matches = [g for g in groups if g == layer or g.endswith("." + layer) or g.split("/")[0] == layer]
+        if not matches:
+            raise ReadError(f"{what}: no layer {layer!r}; the file has {_describe(groups)}")
+        candidates = matches
+    else:
+        candidates = list(groups)
+    if channels is not None:
+        want = tuple(channels)
+        ok = [g for g in candidates if set(want) <= set(groups[g])]
+        if not ok:
+            raise ReadError(f"{what}: no layer with channels {','.join(want)}; the file has {_describe(groups)}")
+        pick = "" if "" in ok else ok[0]
+        return pick, want
+    usable = [(g, _defaults(groups[g])) for g in candidates]
+    usable = [(g, d) for g, d in usable if d is not None]
+    if not usable and len(candidates) == 1 and len(groups[candidates[0]]) == 1:
+        return candidates[0], tuple(groups[candidates[0]])
+    if not usable:
+        raise ReadError(
+            f"{what}: no R,G,B or Y channels to read by default; choose with --layer/--channels. "
+            f"The file has {_describe(groups)}"
+        )
+    for g, d in usable:
+        if g == "":
+            return g, d
+    if len(usable) == 1:
+        return usable[0]
+    combined = [(g, d) for g, d in usable if g.split(".")[-1].lower() == "combined"]
+    if len(combined) == 1:
+        return combined[0]
+    raise ReadError(
+        f"{what}: several layers could be read ({', '.join(g for g, _ in usable)}); choose one with --layer"
+    )

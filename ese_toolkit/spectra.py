@@ -1,0 +1,230 @@
+"""Fourier power spectra of error images and their radial averages.
+
+Two conventions, chosen by name from :data:`CONVENTIONS`; every output says
+which it used.
+
+``"normalized"`` (the default)
+    ``P = |fft2(e)|^2 / (H W)`` over the whole image, no crop. By Parseval
+    its mean over all frequencies equals the MSE, so white noise of variance
+    sigma^2 lies flat at sigma^2 at any resolution or aspect ratio. The radial
+    average bins every DFT bin by ``rho = sqrt(fx^2 + fy^2)`` (cycles per
+    pixel, ``fx, fy`` as from ``fftfreq``) into annuli of width
+    ``1 / min(H, W)`` centred at ``k / min(H, W)``, from 0 up to the corner
+    (``sqrt(0.5)``); empty annuli are dropped.
+
+``"paper"``
+    Reproduces the paper's numbers [1]_: crop to the central ``s x s`` square
+    (``s = min(H, W)``), ``P = |fftshift(fft2(e))|^2`` with no window, mean
+    removal or normalisation, then a polar resampling centred on the DC bin
+    (index ``s // 2``): radii ``r = 0 .. floor((s - 1) / 2)``, ``4 s`` angles
+    over ``[0, 2 pi)``, bilinear interpolation clamped at the border, averaged
+    over the angles. Frequencies are reported as ``r / s`` cycles per pixel.
+
+For ``H x W x c`` error images (RGB mode) the power is averaged over channels.
+
+References
+----------
+.. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error of
+   Light Transport Algorithms. CGF 38(4), EGSR 2019.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from ._validate import check_choice
+
+__all__ = [
+    "CONVENTIONS",
+    "Convention",
+    "power_spectrum",
+    "radial_average",
+    "radial_frequencies",
+    "radial_spectrum",
+]
+
+
+def _as_stack(e: np.ndarray) -> np.ndarray:
+    a = np.asarray(e, dtype=np.float64)
+    if a.ndim == 2:
+        return a[:, :, None]
+    if a.ndim != 3:
+        raise ValueError(f"error image must be H x W or H x W x c; got shape {a.shape}")
+    return a
+
+
+def _fft_power(e: np.ndarray) -> np.ndarray:
+    from scipy import fft
+
+    f = fft.rfft2(e, axes=(0, 1), workers=1)
+    return _full_from_rfft(np.mean(f.real**2 + f.imag**2, axis=2), e.shape[1])
+
+
+def _full_from_rfft(half: np.ndarray, w: int) -> np.ndarray:
+    """Rebuild the full ``H x W`` power from the ``H x (W//2+1)`` half (Hermitian symmetry)."""
+    h = half.shape[0]
+    full = np.empty((h, w))
+    k = half.shape[1]
+    full[:, :k] = half
+    if w > k:
+        # P[y, x] = P[-y, -x] for x in k..w-1
+        cols = np.arange(k, w)
+        rows = (-np.arange(h)) % h
+        full[:, cols] = half[rows][:, (w - cols) % w]
+    return full
+
+
+def _power_normalized(e: np.ndarray) -> np.ndarray:
+    h, w = e.shape[:2]
+    return _fft_power(e) / (h * w)
+
+
+def _crop_square(e: np.ndarray) -> np.ndarray:
+    h, w = e.shape[:2]
+    s = min(h, w)
+    y0, x0 = (h - s) // 2, (w - s) // 2
+    return e[y0 : y0 + s, x0 : x0 + s]
+
+
+def _power_paper(e: np.ndarray) -> np.ndarray:
+    sq = _crop_square(e)
+    return np.fft.fftshift(_fft_power(sq))
+
+
+@lru_cache(maxsize=16)
+def _annuli(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    fy = np.fft.fftfreq(h)[:, None]
+    fx = np.fft.fftfreq(w)[None, :]
+    rho = np.sqrt(fx * fx + fy * fy)
+    step = 1.0 / min(h, w)
+    k = np.rint(rho / step).astype(np.int64).ravel()
+    counts = np.bincount(k)
+    used = np.flatnonzero(counts)
+    remap = np.full(counts.size, -1)
+    remap[used] = np.arange(used.size)
+    labels = remap[k]
+    freqs = used * step
+    return labels, counts[used].astype(np.float64), freqs
+
+
+def _radial_normalized(p: np.ndarray) -> np.ndarray:
+    labels, counts, _ = _annuli(*p.shape)
+    return np.bincount(labels, weights=p.ravel(), minlength=counts.size) / counts
+
+
+@lru_cache(maxsize=16)
+def _polar_weights(s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    c = s // 2
+    radii = np.arange((s - 1) // 2 + 1, dtype=np.float64)
+    theta = np.arange(4 * s) * (2 * np.pi / (4 * s))
+    x = np.clip(c + radii[:, None] * np.cos(theta)[None, :], 0, s - 1)
+    y = np.clip(c + radii[:, None] * np.sin(theta)[None, :], 0, s - 1)
+    x0 = np.clip(np.floor(x).astype(np.int64), 0, s - 2 if s > 1 else 0)
+    y0 = np.clip(np.floor(y).astype(np.int64), 0, s - 2 if s > 1 else 0)
+    x1 = np.minimum(x0 + 1, s - 1)
+    y1 = np.minimum(y0 + 1, s - 1)
+    return x - x0, y - y0, x0, x1, y0, y1, radii.size
+
+
+def _radial_paper(p: np.ndarray) -> np.ndarray:
+    s = p.shape[0]
+    if p.shape[1] != s:
+        raise ValueError(f"the paper convention needs a square spectrum; got {p.shape}")
+    tx, ty, x0, x1, y0, y1, _ = _polar_weights(s)
+    v = (
+        p[y0, x0] * (1 - tx) * (1 - ty)
+        + p[y0, x1] * tx * (1 - ty)
+        + p[y1, x0] * (1 - tx) * ty
+        + p[y1, x1] * tx * ty
+    )
+    return v.mean(axis=1)
+
+
+def _freqs_normalized(h: int, w: int) -> np.ndarray:
+    return _annuli(h, w)[2].copy()
+
+
+def _freqs_paper(h: int, w: int) -> np.ndarray:
+    s = min(h, w)
+    return np.arange((s - 1) // 2 + 1) / s
+
+
+@dataclass(frozen=True)
+class Convention:
+    """One spectrum convention: how to get ``P`` and its radial average."""
+
+    name: str
+    description: str
+    power: Callable[[np.ndarray], np.ndarray]
+    radial: Callable[[np.ndarray], np.ndarray]
+    frequencies: Callable[[int, int], np.ndarray]
+
+
+#: Convention name -> :class:`Convention`.
+CONVENTIONS: dict[str, Convention] = {
+    "normalized": Convention(
+        "normalized",
+        "P = |fft2(e)|^2 / (H W), whole image; radial average by annular binning (width 1/min(H,W)) in cycles/pixel; mean(P) = MSE (Parseval)",
+        _power_normalized,
+        _radial_normalized,
+        _freqs_normalized,
+    ),
+    "paper": Convention(
+        "paper",
+        "Celarek et al. 2019: central square crop, P = |fftshift(fft2(e))|^2 unnormalised; polar resampling (4s angles, bilinear, clamped) at radii 0..floor((s-1)/2), frequency r/s cycles/pixel",
+        _power_paper,
+        _radial_paper,
+        _freqs_paper,
+    ),
+}
+
+
+def power_spectrum(e: np.ndarray, *, convention: str = "normalized") -> np.ndarray:
+    """The 2D power spectrum of an error image.
+
+    Parameters
+    ----------
+    e
+        ``H x W`` or ``H x W x c`` error image; channels are averaged.
+    convention
+        ``"normalized"`` (DC at ``[0, 0]``, not shifted) or ``"paper"``
+        (central square, fftshifted: DC at ``[s // 2, s // 2]``).
+
+    Examples
+    --------
+    Parseval: the mean of the normalized spectrum is the MSE.
+
+    >>> e = np.random.default_rng(0).normal(size=(6, 9))
+    >>> bool(np.isclose(power_spectrum(e).mean(), np.mean(e**2)))
+    True
+    """
+    check_choice("convention", convention, CONVENTIONS)
+    return CONVENTIONS[convention].power(_as_stack(e))
+
+
+def radial_average(p: np.ndarray, *, convention: str = "normalized") -> np.ndarray:
+    """Radial average of a spectrum from :func:`power_spectrum` (same convention)."""
+    check_choice("convention", convention, CONVENTIONS)
+    return CONVENTIONS[convention].radial(np.asarray(p, dtype=np.float64))
+
+
+def radial_frequencies(height: int, width: int, *, convention: str = "normalized") -> np.ndarray:
+    """Cycles per pixel of each radial bin for an ``height x width`` error image.
+
+    Examples
+    --------
+    >>> radial_frequencies(8, 8, convention="paper")
+    array([0.   , 0.125, 0.25 , 0.375])
+    """
+    check_choice("convention", convention, CONVENTIONS)
+    return CONVENTIONS[convention].frequencies(int(height), int(width))
+
+
+def radial_spectrum(e: np.ndarray, *, convention: str = "normalized") -> tuple[np.ndarray, np.ndarray]:
+    """``(P, radial average of P)`` of one error image."""
+    p = power_spectrum(e, convention=convention)
+    return p, radial_average(p, convention=convention)

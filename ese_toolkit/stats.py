@@ -1,0 +1,319 @@
+"""Streaming accumulators and the expected-MSE confidence intervals.
+
+:class:`Moments` is a mergeable mean/variance accumulator (Welford's update
+[2]_ and Chan et al.'s pairwise merge [3]_) in float64, so chunks computed by
+separate processes or Dask workers combine exactly as one pass would (up to
+floating-point rounding, made deterministic by merging in a fixed order).
+
+:func:`expected_mse_interval` estimates ``E[MSE]`` (the poster's estimate "C")
+as the mean of the per-render MSE values, with a confidence interval chosen
+from :data:`INTERVAL_METHODS` by name.
+
+References
+----------
+.. [1] A. Celarek et al. Quantifying the Error of Light Transport Algorithms.
+   CGF 38(4), EGSR 2019.
+.. [2] B. P. Welford. Note on a method for calculating corrected sums of
+   squares and products. Technometrics 4(3), 1962.
+.. [3] T. F. Chan, G. H. Golub, R. J. LeVeque. Updating formulae and a
+   pairwise algorithm for computing sample variances. COMPSTAT 1982.
+.. [4] B. Efron. Better bootstrap confidence intervals. JASA 82(397), 1987 (BCa).
+.. [5] B. Efron, R. Tibshirani. An Introduction to the Bootstrap, ch. 12
+   (bootstrap-t). Chapman & Hall, 1993.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._validate import check_choice, check_probability
+from .errors import InputError
+
+__all__ = [
+    "Moments",
+    "Interval",
+    "INTERVAL_METHODS",
+    "MIN_RENDERS",
+    "expected_mse_interval",
+    "mean_interval",
+]
+
+
+class Moments:
+    """Mergeable running mean and variance of equally shaped arrays, in float64.
+
+    Examples
+    --------
+    >>> a, b = Moments(), Moments()
+    >>> for x in (1.0, 2.0): a.add(np.array(x))
+    >>> for x in (3.0, 4.0, 5.0): b.add(np.array(x))
+    >>> a.merge(b)
+    >>> a.n, float(a.mean), float(a.variance)
+    (5, 3.0, 2.5)
+    """
+
+    __slots__ = ("n", "mean", "m2")
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.mean: np.ndarray | None = None
+        self.m2: np.ndarray | None = None
+
+    def add(self, x: np.ndarray) -> None:
+        """Welford update with one sample."""
+        x = np.asarray(x, dtype=np.float64)
+        if self.mean is None:
+            self.n = 1
+            self.mean = x.copy()
+            self.m2 = np.zeros_like(self.mean)
+            return
+        if x.shape != self.mean.shape:
+            raise ValueError(f"expected shape {self.mean.shape}; got {x.shape}")
+        self.n += 1
+        delta = x - self.mean
+        self.mean += delta / self.n
+        self.m2 += delta * (x - self.mean)
+
+    def merge(self, other: Moments) -> None:
+        """Chan et al.'s pairwise combination; ``other`` is left unchanged."""
+        if other.n == 0:
+            return
+        if self.n == 0:
+            self.n, self.mean, self.m2 = other.n, other.mean.copy(), other.m2.copy()
+            return
+        if other.mean.shape != self.mean.shape:
+            raise ValueError(f"cannot merge shape {other.mean.shape} into {self.mean.shape}")
+        n = self.n + other.n
+        delta = other.mean - self.mean
+        self.mean = self.mean + delta * (other.n / n)
+        self.m2 = self.m2 + other.m2 + delta * delta * (self.n * other.n / n)
+        self.n = n
+
+    @property
+    def variance(self) -> np.ndarray:
+        """Sample variance (N-1 denominator); NaN for fewer than 2 samples."""
+        if self.n < 2:
+            return np.full_like(self.mean, np.nan) if self.mean is not None else np.array(np.nan)
+        return self.m2 / (self.n - 1)
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.sqrt(self.variance)
+
+    def to_dict(self) -> dict[str, np.ndarray]:
+        return {"n": np.array(self.n), "mean": self.mean, "m2": self.m2}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, np.ndarray]) -> Moments:
+        m = cls()
+        m.n = int(d["n"])
+        m.mean = None if m.n == 0 else np.asarray(d["mean"], dtype=np.float64)
+        m.m2 = None if m.n == 0 else np.asarray(d["m2"], dtype=np.float64)
+        return m
+
+
+@dataclass(frozen=True)
+class Interval:
+    """An estimate with a confidence interval, and how it was made.
+
+    ``reliable`` is False, with the reason in ``note``, when the method's
+    assumptions are not met (too few renders, or one render dominating).
+    """
+
+    value: float
+    low: float
+    high: float
+    confidence: float
+    method: str
+    n: int
+    reliable: bool = True
+    note: str = ""
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "value": self.value,
+            "low": self.low,
+            "high": self.high,
+            "confidence": self.confidence,
+            "method": self.method,
+            "n": self.n,
+            "reliable": self.reliable,
+            "note": self.note,
+        }
+
+    def scaled(self, factor: float) -> Interval:
+        """The same interval for ``factor * E`` (e.g. the proxy prediction ``E / k``)."""
+        return Interval(self.value * factor, self.low * factor, self.high * factor, self.confidence, self.method, self.n, self.reliable, self.note)
+
+
+#: Fewest renders each method is meant for; below it the interval is marked unreliable.
+MIN_RENDERS = {"normal": 30, "percentile": 20, "bca": 20, "bootstrap-t": 10}
+_BOOT = 4000
+
+
+def _normal(x: np.ndarray, confidence: float, rng: np.random.Generator) -> tuple[float, float]:
+    from scipy import stats
+
+    m, se = x.mean(), x.std(ddof=1) / math.sqrt(len(x))
+    t = stats.t.ppf(0.5 + confidence / 2, len(x) - 1)
+    return m - t * se, m + t * se
+
+
+def _resample_means(x: np.ndarray, rng: np.random.Generator, *, with_sd: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+    n = len(x)
+    means = np.empty(_BOOT)
+    sds = np.empty(_BOOT) if with_sd else None
+    step = max(1, 2_000_000 // n)
+    for start in range(0, _BOOT, step):
+        stop = min(_BOOT, start + step)
+        idx = rng.integers(0, n, size=(stop - start, n))
+        s = x[idx]
+        means[start:stop] = s.mean(axis=1)
+        if with_sd:
+            sds[start:stop] = s.std(axis=1, ddof=1)
+    return means, sds
+
+
+def _percentile(x: np.ndarray, confidence: float, rng: np.random.Generator) -> tuple[float, float]:
+    means, _ = _resample_means(x, rng)
+    a = (1 - confidence) / 2
+    lo, hi = np.quantile(means, [a, 1 - a])
+    return float(lo), float(hi)
+
+
+def _bca(x: np.ndarray, confidence: float, rng: np.random.Generator) -> tuple[float, float]:
+    from scipy import stats
+
+    n = len(x)
+    means, _ = _resample_means(x, rng)
+    m = x.mean()
+    prop = (np.count_nonzero(means < m) + 0.5 * np.count_nonzero(means == m)) / len(means)
+    prop = min(max(prop, 1.0 / len(means)), 1 - 1.0 / len(means))
+    z0 = stats.norm.ppf(prop)
+    jack = (x.sum() - x) / (n - 1)
+    d = jack.mean() - jack
+    denom = 6.0 * (np.sum(d * d) ** 1.5)
+    acc = float(np.sum(d**3) / denom) if denom > 0 else 0.0
+    a = (1 - confidence) / 2
+    out = []
+    for z in (stats.norm.ppf(a), stats.norm.ppf(1 - a)):
+        adj = stats.norm.cdf(z0 + (z0 + z) / (1 - acc * (z0 + z)))
+        out.append(float(np.quantile(means, adj)))
+    return out[0], out[1]
+
+
+def _bootstrap_t(x: np.ndarray, confidence: float, rng: np.random.Generator) -> tuple[float, float]:
+    n = len(x)
+    m, se = x.mean(), x.std(ddof=1) / math.sqrt(n)
+    means, sds = _resample_means(x, rng, with_sd=True)
+    ses = sds / math.sqrt(n)
+    ok = ses > 0
+    t = (means[ok] - m) / ses[ok]
+    a = (1 - confidence) / 2
+    tlo, thi = np.quantile(t, [a, 1 - a])
+    return float(m - thi * se), float(m - tlo * se)
+
+
+#: Interval method -> ``f(values, confidence, rng) -> (low, high)`` for the mean.
+INTERVAL_METHODS: dict[str, Callable[[np.ndarray, float, np.random.Generator], tuple[float, float]]] = {
+    "bootstrap-t": _bootstrap_t,
+    "bca": _bca,
+    "percentile": _percentile,
+    "normal": _normal,
+}
+_NAMES = {
+    "bootstrap-t": "studentized bootstrap (bootstrap-t), B=4000",
+    "bca": "bias-corrected accelerated bootstrap (BCa), B=4000",
+    "percentile": "percentile bootstrap, B=4000",
+    "normal": "normal approximation (Student t)",
+}
+
+
+def mean_interval(
+    values: np.ndarray,
+    *,
+    confidence: float = 0.95,
+    method: str = "bootstrap-t",
+    seed: int = 0,
+) -> Interval:
+    """The mean of ``values`` with a confidence interval by ``method``.
+
+    Parameters
+    ----------
+    values
+        One number per render (at least 2, all finite).
+    confidence
+        Coverage of the interval, in (0, 1).
+    method
+        A key of :data:`INTERVAL_METHODS`. The default, the studentized
+        bootstrap, keeps its coverage best on the skewed, heavy-tailed MSE
+        values of firefly-prone algorithms.
+    seed
+        Seed of the bootstrap resampling (results are reproducible).
+
+    Returns
+    -------
+    Interval
+        ``method`` holds the method's full name; ``reliable``/``note`` flag
+        too few values for the method or a sum dominated by one value.
+
+    References
+    ----------
+    .. [1] B. Efron, R. Tibshirani. An Introduction to the Bootstrap, 1993.
+
+    Examples
+    --------
+    >>> iv = mean_interval(np.arange(100.0), method="normal")
+    >>> round(iv.value, 1), round(iv.low, 2), round(iv.high, 2)
+    (49.5, 43.75, 55.25)
+    """
+    check_choice("method", method, INTERVAL_METHODS)
+    confidence = check_probability("confidence", confidence)
+    x = np.asarray(values, dtype=np.float64).ravel()
+    if x.size < 2:
+        raise InputError(f"an interval needs at least 2 values; got {x.size}")
+    if not np.all(np.isfinite(x)):
+        raise InputError("values must be finite")
+    m = float(x.mean())
+    notes = []
+    if x.size < MIN_RENDERS[method]:
+        notes.append(f"N={x.size} is below the {MIN_RENDERS[method]} renders the {method} interval needs; do not trust it")
+    total = float(np.abs(x).sum())
+    if total > 0 and x.size >= 2:
+        share = float(np.abs(x).max()) / total
+        if share > 0.25 and x.size >= 8:
+            notes.append(f"one render holds {share:.0%} of the total: the values are heavy-tailed and the interval is unstable; add renders")
+    if np.ptp(x) == 0:
+        lo = hi = m
+    else:
+        lo, hi = INTERVAL_METHODS[method](x, confidence, np.random.default_rng(seed))
+        if method != "normal":
+            lo = max(lo, float(x.min())) if x.min() >= 0 else lo
+    return Interval(m, float(lo), float(hi), confidence, _NAMES[method], int(x.size), not notes, "; ".join(notes))
+
+
+def expected_mse_interval(
+    mse: np.ndarray,
+    *,
+    confidence: float = 0.95,
+    method: str = "bootstrap-t",
+    seed: int = 0,
+) -> Interval:
+    """``E[MSE]``, the mean of the per-render MSE values, with its interval.
+
+    This is the poster's estimate "C" of the MSE expectation [1]_; see
+    :func:`mean_interval` for the methods.
+
+    References
+    ----------
+    .. [1] A. Celarek et al. Quantifying the Error of Light Transport
+       Algorithms. CGF 38(4), EGSR 2019.
+    """
+    x = np.asarray(mse, dtype=np.float64)
+    if np.any(x < 0):
+        raise InputError("MSE values must be non-negative")
+    return mean_interval(x, confidence=confidence, method=method, seed=seed)
