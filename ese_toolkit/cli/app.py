@@ -4,12 +4,48 @@ from __future__ import annotations
 
 import importlib
 
+import sys
+
 import typer
+from typer.core import TyperGroup
+
+try:  # recent typer vendors click
+    from typer._click import exceptions as _cx
+    from typer._click import echo as _echo
+except ImportError:  # older typer on top of click
+    from click import echo as _echo
+    from click import exceptions as _cx
 
 __all__ = ["app", "render_app", "COMMAND_MODULES"]
 
+
+class _OneLineErrors(TyperGroup):
+    """Usage errors (a bad option value, a missing argument) as one line, exit code 2."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        try:
+            rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except _cx.NoArgsIsHelpError as exc:
+            # rich-formatted help is already printed when the error is made.
+            if exc.format_message().strip():
+                _echo(exc.format_message())
+            sys.exit(0)
+        except _cx.UsageError as exc:
+            cmd = exc.ctx.command_path if exc.ctx is not None else "ese"
+            _echo(f"ese: error: {exc.format_message()} (see: {cmd} --help)", err=True)
+            sys.exit(2)
+        except typer.Abort:
+            _echo("ese: interrupted", err=True)
+            sys.exit(130)
+        except typer.Exit as exc:
+            sys.exit(exc.exit_code)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
 app = typer.Typer(
     name="ese",
+    cls=_OneLineErrors,
     help=(
         "Error Spectrum Ensembles for Monte Carlo light transport.\n\n"
         "Point it at a folder of many short, independent renders of one algorithm "
@@ -23,6 +59,7 @@ app = typer.Typer(
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 render_app = typer.Typer(
+    cls=_OneLineErrors,
     help="Write a render folder (reference.exr, renders/*.exr, per-render time and spp) that `ese analyze` reads as it is.",
     no_args_is_help=True,
 )
