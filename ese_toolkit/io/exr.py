@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import contextlib
+import os
+import sys
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
 from os import PathLike
 from typing import Any
 
@@ -45,6 +49,39 @@ def _groups(file: Any) -> tuple[dict[str, list[str]], dict[str, tuple[int, str]]
     return groups, where
 
 
+@contextlib.contextmanager
+def _captured_output() -> Iterator[list[str]]:
+    """Capture what the OpenEXR C++ library prints on fds 1 and 2 (warnings on corrupt files).
+
+    The captured lines are appended to the yielded list, so they can become the
+    one-line reason instead of noise on the console.
+    """
+    lines: list[str] = []
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = []
+    try:
+        tmp = tempfile.TemporaryFile(mode="w+b")
+        for fd in (1, 2):
+            saved.append((fd, os.dup(fd)))
+            os.dup2(tmp.fileno(), fd)
+    except OSError:  # no real fds (embedded interpreters): do not capture
+        for fd, old in saved:
+            os.dup2(old, fd)
+            os.close(old)
+        yield lines
+        return
+    try:
+        yield lines
+    finally:
+        for fd, old in saved:
+            os.dup2(old, fd)
+            os.close(old)
+        tmp.seek(0)
+        lines.extend(ln.strip() for ln in tmp.read().decode(errors="replace").splitlines() if ln.strip())
+        tmp.close()
+
+
 def read_exr_header(path: str | PathLike) -> dict[str, Any]:
     """The first part's header attributes, without reading pixels."""
     import OpenEXR
@@ -85,12 +122,19 @@ def read_exr(
     import OpenEXR
 
     what = str(path)
-    try:
-        f = OpenEXR.File(str(path), separate_channels=True, num_threads=threads)
-    except Exception as exc:
-        raise ReadError(f"not a readable EXR file ({_reason(exc)})") from None
+    with _captured_output() as noise:
+        try:
+            f = OpenEXR.File(str(path), separate_channels=True, num_threads=threads)
+            error = None
+        except Exception as exc:
+            error = _reason(exc)
+    if error is not None:
+        raise ReadError(f"not a readable EXR file ({error})")
     with f:
         groups, where = _groups(f)
+        if not groups or any(part.channels is None or len(part.channels) == 0 for part in f.parts):
+            detail = next((ln for ln in noise if "EXR_ERR" in ln or "corrupt" in ln.lower()), noise[-1] if noise else "no channel data")
+            raise ReadError(f"truncated or corrupt pixel data ({detail.replace(what + ': ', '')})")
         key, names = select_group(groups, layer=layer, channels=channels, what=what)
         part_index, prefix = where[key]
         part = f.parts[part_index]

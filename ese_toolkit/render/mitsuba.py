@@ -1,0 +1,593 @@
+"""Independent short renders and a reference from Mitsuba 3, as a folder `ese analyze` reads.
+
+:func:`render_mitsuba` renders ``runs`` independent images of one scene with one
+integrator at ``spp`` samples per pixel, each with its own seed, in parallel
+worker processes (one render thread each), and a high-spp reference averaged
+from chunks with distinct seeds. It writes::
+
+    out/reference.exr
+    out/renders/<integrator>_0000.exr, <integrator>_0000.json, ...
+    out/mitsuba.json            (the settings, for reproducibility)
+
+Every render is a float32 RGB EXR with header attributes ``ese_time_s`` and
+``ese_spp``, and a sidecar ``<stem>.json`` with ``time_s`` and ``spp``.
+
+Notes
+-----
+*Reconstruction filter.* The box filter is the default: each sample lands in
+exactly one pixel, so the pixels of one render are independent and a path
+tracer's error spectrum is flat. Mitsuba's default Gaussian filter splats each
+sample over neighbouring pixels, which correlates them and tilts the error
+power spectrum towards low frequencies -- an artefact of the film, not of the
+light-transport algorithm. ``rfilter="scene"`` keeps the scene's filter.
+
+*Seeds.* In the scalar variants Mitsuba seeds pixel ``i`` of block ``b`` with
+``seed * W * H + b * 32**2 + i``, so when the film is not a multiple of the
+block size (e.g. 48 x 48 or 16 x 16) consecutive seeds reuse sampler seeds at
+other pixels. (We measured no correlation from this in the Cornell box, but
+independence should not rest on that.) Run ``k`` therefore gets the Mitsuba
+seed ``(seed + k) * m`` with ``m`` large enough that no sampler seed is used
+twice; the reference's chunks count down from the top of the 32-bit range.
+
+References
+----------
+.. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error of
+   Light Transport Algorithms. Computer Graphics Forum 38(4), EGSR 2019.
+.. [2] W. Jakob et al. Mitsuba 3 renderer, https://mitsuba-renderer.org, 2022.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._validate import check_choice, check_positive_int
+from ..errors import InputError, MissingDependencyError
+
+__all__ = [
+    "INTEGRATORS",
+    "RFILTERS",
+    "DEFAULT_SIZE",
+    "render_mitsuba",
+    "mitsuba_available",
+    "default_variant",
+]
+
+_log = logging.getLogger(__name__)
+
+#: Integrators offered; all are unbiased for the same ``max_depth`` (``direct`` is one bounce).
+INTEGRATORS = ("path", "ptracer", "volpath", "direct")
+#: ``box``: one pixel per sample (independent pixels); ``scene``: keep the scene's filter.
+RFILTERS = ("box", "scene")
+#: Film size of the built-in Cornell box when no width/height is given.
+DEFAULT_SIZE = 64
+
+_INSTALL = "Mitsuba 3 is not installed; install it with: pip install 'ese-toolkit[mitsuba]'"
+_BLOCK = 32  # Mitsuba's scalar block size (MI_BLOCK_SIZE)
+_PROBE = (
+    "import mitsuba as mi, drjit as dr\n"
+    "mi.set_variant('llvm_ad_rgb')\n"
+    "d = mi.cornell_box()\n"
+    "d['sensor']['film']['width'] = d['sensor']['film']['height'] = 4\n"
+    "img = mi.render(mi.load_dict(d), spp=1)\n"
+    "dr.eval(img); print(float(dr.mean(img.array)[0]) >= 0)\n"
+)
+
+
+def _import_mitsuba() -> Any:
+    try:
+        import mitsuba
+    except ImportError:
+        raise MissingDependencyError(_INSTALL) from None
+    return mitsuba
+
+
+def mitsuba_available() -> bool:
+    """Whether the ``mitsuba`` package can be imported."""
+    try:
+        _import_mitsuba()
+    except MissingDependencyError:
+        return False
+    return True
+
+
+@functools.lru_cache(maxsize=1)
+def _llvm_works() -> bool:
+    # LLVM failures abort the process ("LLVM ERROR: Cannot select ..." with an
+    # old libLLVM), so the probe renders a 4 x 4 image in a subprocess.
+    try:
+        r = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=120)
+    except (OSError, subprocess.SubprocessError) as exc:
+        _log.debug("llvm_ad_rgb probe could not run (%s); using scalar_rgb", exc)
+        return False
+    ok = r.returncode == 0 and r.stdout.strip().endswith("True")
+    if not ok:
+        tail = (r.stderr.strip().splitlines() or ["no output"])[0]
+        _log.debug("llvm_ad_rgb is unusable here (%s); using scalar_rgb", tail[:200])
+    return ok
+
+
+def default_variant() -> str:
+    """``llvm_ad_rgb`` when it is compiled in and renders here, else ``scalar_rgb``."""
+    mi = _import_mitsuba()
+    if "llvm_ad_rgb" in mi.variants() and _llvm_works():
+        return "llvm_ad_rgb"
+    return "scalar_rgb"
+
+
+# --------------------------------------------------------------------------- scene building
+
+
+def _integrator_dict(integrator: str, max_depth: int) -> dict[str, Any]:
+    d: dict[str, Any] = {"type": integrator}
+    if integrator != "direct":
+        d["max_depth"] = int(max_depth)
+    return d
+
+
+def _cbox_dict(mi: Any, *, integrator: str, max_depth: int, width: int, height: int, rfilter: str) -> dict[str, Any]:
+    d = mi.cornell_box()
+    film = d["sensor"]["film"]
+    film["width"], film["height"] = int(width), int(height)
+    if rfilter == "box":
+        film["rfilter"] = {"type": "box"}
+    d["integrator"] = _integrator_dict(integrator, max_depth)
+    return d
+
+
+def _edit_xml(path: Path, *, integrator: str, max_depth: int, width: int | None, height: int | None, rfilter: str) -> str:
+    """The scene XML with our integrator, film size and filter."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise InputError(f"cannot read the scene {path}: {exc}") from None
+    if root.tag != "scene":
+        raise InputError(f"{path} is not a Mitsuba scene (root element <{root.tag}>, expected <scene>)")
+    for old in root.findall("integrator"):
+        root.remove(old)
+    integ = ET.Element("integrator", {"type": integrator})
+    if integrator != "direct":
+        ET.SubElement(integ, "integer", {"name": "max_depth", "value": str(int(max_depth))})
+    root.insert(0, integ)
+    sensor = root.find("sensor")
+    if sensor is None:
+        raise InputError(f"{path} has no <sensor>; add a camera to the scene")
+    film = sensor.find("film")
+    if film is None:
+        film = ET.SubElement(sensor, "film", {"type": "hdrfilm"})
+    for name, value in (("width", width), ("height", height)):
+        if value is None:
+            continue
+        for el in [e for e in film if e.get("name") == name]:
+            film.remove(el)
+        ET.SubElement(film, "integer", {"name": name, "value": str(int(value))})
+    if rfilter == "box":
+        for el in film.findall("rfilter"):
+            film.remove(el)
+        ET.SubElement(film, "rfilter", {"type": "box"})
+    return ET.tostring(root, encoding="unicode")
+
+
+def _load_scene(mi: Any, spec: dict[str, Any]) -> Any:
+    if spec["scene"] == "cbox":
+        return mi.load_dict(
+            _cbox_dict(
+                mi,
+                integrator=spec["integrator"],
+                max_depth=spec["max_depth"],
+                width=spec["width"],
+                height=spec["height"],
+                rfilter=spec["rfilter"],
+            )
+        )
+    path = Path(spec["scene"])
+    text = _edit_xml(
+        path,
+        integrator=spec["integrator"],
+        max_depth=spec["max_depth"],
+        width=spec["width"],
+        height=spec["height"],
+        rfilter=spec["rfilter"],
+    )
+    resolver = mi.file_resolver() if hasattr(mi, "file_resolver") else mi.Thread.thread().file_resolver()
+    resolver.prepend(str(path.resolve().parent))
+    return mi.load_string(text)
+
+
+# --------------------------------------------------------------------------- worker processes
+
+_WORKER: dict[str, Any] = {}
+
+
+def _quiet_logger(mi: Any) -> None:
+    """Keep Mitsuba's warnings on stderr but drop its own progress bars (ours are shown instead)."""
+
+    class _Appender(mi.Appender):
+        def append(self, level: Any, text: str) -> None:
+            if level >= mi.LogLevel.Warn:
+                print(text, file=sys.stderr)
+
+        def log_progress(self, *args: Any) -> None:
+            pass
+
+    logger = mi.logger() if hasattr(mi, "logger") else mi.Thread.thread().logger()
+    logger.clear_appenders()
+    logger.add_appender(_Appender())
+    logger.set_log_level(mi.LogLevel.Warn)
+
+
+def _worker_init(variant: str, spec: dict[str, Any]) -> None:
+    import drjit as dr
+    import mitsuba as mi
+
+    mi.set_variant(variant)
+    dr.set_thread_count(1)
+    _quiet_logger(mi)
+    _WORKER["scene"] = _load_scene(mi, spec)
+    _WORKER["mi"] = mi
+    if variant.startswith(("llvm", "cuda")):  # compile the kernels outside the timed renders
+        _render(0, 1)
+
+
+def _render(mi_seed: int, spp: int) -> tuple[np.ndarray, float]:
+    mi = _WORKER["mi"]
+    t0 = time.perf_counter()
+    img = mi.render(_WORKER["scene"], seed=int(mi_seed), spp=int(spp))
+    a = np.array(img, dtype=np.float32)
+    dt = time.perf_counter() - t0
+    if a.ndim == 2:
+        a = a[:, :, None]
+    if a.shape[2] == 1:
+        a = np.repeat(a, 3, axis=2)
+    return np.ascontiguousarray(a[:, :, :3]), dt
+
+
+def _pool(workers: int, variant: str, spec: dict[str, Any]) -> Any:
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(
+        max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init, initargs=(variant, spec)
+    )
+
+
+def _bounded_map(pool: Any, fn: Callable[..., Any], jobs: list[tuple[Any, ...]], limit: int) -> Iterator[tuple[int, Any]]:
+    """Yield ``(index, result)`` as jobs finish, with at most ``limit`` in flight."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    pending: dict[Any, int] = {}
+    it = iter(enumerate(jobs))
+    try:
+        for i, args in it:
+            pending[pool.submit(fn, *args)] = i
+            if len(pending) >= limit:
+                break
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                i = pending.pop(f)
+                yield i, f.result()
+                nxt = next(it, None)
+                if nxt is not None:
+                    pending[pool.submit(fn, *nxt[1])] = nxt[0]
+    finally:
+        for f in pending:
+            f.cancel()
+
+
+# --------------------------------------------------------------------------- seeds
+
+
+def _seed_stride(width: int, height: int) -> int:
+    """Mitsuba-seed multiplier so that runs' random streams never overlap (see Notes)."""
+    p = width * height
+    used = 0
+    for b in (_BLOCK, 1 << max(0, math.ceil(math.log2(max(width, height))))):
+        used = max(used, math.ceil(width / b) * math.ceil(height / b) * b * b)
+    return max(1, math.ceil(used / p))
+
+
+def _seed_top(width: int, height: int, stride: int) -> int:
+    """The largest seed index whose streams stay inside 32 bits."""
+    return (2**32 - 1) // (stride * max(width * height, 4)) - 1
+
+
+# --------------------------------------------------------------------------- progress
+
+
+def _progress(enabled: bool) -> Any:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    console = Console(stderr=True)
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        disable=not (enabled and console.is_terminal),
+        transient=False,
+    )
+
+
+# --------------------------------------------------------------------------- output folder
+
+
+def _prepare_out(out: Path, *, overwrite: bool) -> Path:
+    renders = out / "renders"
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out must be a folder; {out} is a file")
+    existing = [p for p in renders.iterdir()] if renders.is_dir() else []
+    if (existing or (out / "reference.exr").exists()) and not overwrite:
+        raise InputError(
+            f"{out} already holds renders ({len(existing)} files in {renders}); "
+            "choose another --out or pass --overwrite to replace them"
+        )
+    renders.mkdir(parents=True, exist_ok=True)
+    for p in existing:
+        if p.is_file() and p.suffix.lower() in (".exr", ".json"):
+            p.unlink()
+    return renders
+
+
+def _write(path: Path, pixels: np.ndarray, attributes: dict[str, Any]) -> None:
+    from ..io import write_exr
+
+    tmp = path.with_name(path.name + ".part")
+    write_exr(tmp, pixels, attributes=attributes)
+    os.replace(tmp, path)
+
+
+# --------------------------------------------------------------------------- the entry point
+
+
+def render_mitsuba(
+    out: str | PathLike,
+    *,
+    scene: str | PathLike = "cbox",
+    integrator: str = "path",
+    max_depth: int = 8,
+    runs: int = 32,
+    spp: int = 1,
+    width: int | None = None,
+    height: int | None = None,
+    seed: int = 0,
+    reference_spp: int | None = None,
+    reference: str | PathLike | None = None,
+    variant: str | None = None,
+    rfilter: str = "box",
+    workers: int | None = None,
+    progress: bool = True,
+    overwrite: bool = False,
+) -> Path:
+    """Render independent short runs and a reference with Mitsuba 3 into ``out``.
+
+    Parameters
+    ----------
+    out
+        Output folder; gets ``reference.exr``, ``renders/`` and ``mitsuba.json``.
+    scene
+        ``"cbox"`` for Mitsuba's built-in Cornell box (``mi.cornell_box()``),
+        or the path of a Mitsuba 3 XML scene (its integrator is replaced).
+    integrator
+        One of :data:`INTEGRATORS`: ``path`` (unidirectional path tracing with
+        next-event estimation), ``ptracer`` (particle tracing from the lights),
+        ``volpath`` (volumetric path tracer), ``direct`` (direct light only).
+    max_depth
+        Longest path, in Mitsuba's convention (``-1``: unlimited). Ignored by ``direct``.
+    runs
+        Number of independent renders.
+    spp
+        Samples per pixel of each render (for ``ptracer``: light paths per pixel of the film).
+    width, height
+        Film size; ``None`` keeps the scene's (``cbox``: 64 x 64).
+    seed
+        Run ``k`` uses seed index ``seed + k``; the same seed gives the same images.
+    reference_spp
+        Samples per pixel of the reference, rendered in chunks with distinct
+        seeds and averaged; ``None``: ``max(4096, 256 * spp)``. The reference's
+        own noise raises every MSE by about ``spp / reference_spp`` relative.
+    reference
+        An existing reference image to copy instead of rendering one.
+    variant
+        Mitsuba variant; ``None``: ``llvm_ad_rgb`` when its LLVM library works
+        here, else ``scalar_rgb``.
+    rfilter
+        ``"box"`` (default: independent pixels, see Notes) or ``"scene"``.
+    workers
+        Worker processes, one render thread each; ``None``: all cores.
+    progress
+        Show progress bars (only on a terminal).
+    overwrite
+        Replace the renders of an existing output folder.
+
+    Returns
+    -------
+    Path
+        ``out``.
+
+    Raises
+    ------
+    MissingDependencyError
+        Mitsuba 3 is not installed.
+    InputError
+        Bad options, an occupied output folder, or a reference of another size.
+
+    Notes
+    -----
+    See the module docstring on the box filter and on seeding.
+
+    References
+    ----------
+    .. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error
+       of Light Transport Algorithms. CGF 38(4), EGSR 2019.
+    """
+    check_choice("integrator", integrator, INTEGRATORS)
+    check_choice("rfilter", rfilter, RFILTERS)
+    runs = check_positive_int("runs", runs)
+    spp = check_positive_int("spp", spp)
+    if isinstance(max_depth, bool) or not isinstance(max_depth, (int, np.integer)) or (max_depth < 1 and max_depth != -1):
+        raise InputError(f"max_depth must be an integer >= 1, or -1 for unlimited; got {max_depth!r}")
+    seed = check_positive_int("seed", seed, minimum=0)
+    if width is not None:
+        width = check_positive_int("width", width)
+    if height is not None:
+        height = check_positive_int("height", height)
+    if reference_spp is None:
+        reference_spp = max(4096, 256 * spp)
+    reference_spp = check_positive_int("reference_spp", reference_spp)
+    if workers is not None:
+        workers = check_positive_int("workers", workers)
+    scene_text = str(scene)
+    if scene_text != "cbox":
+        sp = Path(scene_text)
+        if not sp.is_file():
+            raise InputError(f"scene must be 'cbox' or a Mitsuba XML file; {scene_text!r} does not exist")
+        scene_text = str(sp.resolve())
+    ref_path = None
+    if reference is not None:
+        ref_path = Path(reference)
+        if not ref_path.is_file():
+            raise InputError(f"no such reference file: {ref_path}")
+
+    mi = _import_mitsuba()
+    if variant is None:
+        variant = default_variant()
+    elif variant not in mi.variants():
+        raise InputError(f"variant must be one of {', '.join(mi.variants())}; got {variant!r}")
+    if scene_text == "cbox":
+        width = width or (height or DEFAULT_SIZE)
+        height = height or width
+
+    ref_pixels = None
+    if ref_path is not None:
+        from ..io import read_image
+
+        ref_pixels = read_image(ref_path).pixels
+        if width is not None and height is not None and ref_pixels.shape[:2] != (height, width):
+            raise InputError(
+                f"the reference {ref_path} is {ref_pixels.shape[1]} x {ref_pixels.shape[0]}; "
+                f"the renders will be {width} x {height}"
+            )
+
+    out = Path(out)
+    renders_dir = _prepare_out(out, overwrite=overwrite)
+    spec = {
+        "scene": scene_text,
+        "integrator": integrator,
+        "max_depth": int(max_depth),
+        "width": width,
+        "height": height,
+        "rfilter": rfilter,
+    }
+    n_chunks, chunk_spp = (0, 0) if ref_path is not None else _chunks(reference_spp, width, height, workers)
+    n_workers = workers or os.cpu_count() or 1
+    n_workers = max(1, min(n_workers, runs + n_chunks))
+    _log.debug("rendering with variant %s on %d workers", variant, n_workers)
+
+    meta: dict[str, Any] = {
+        "renderer": "mitsuba",
+        "mitsuba_version": getattr(mi, "__version__", "?"),
+        "variant": variant,
+        **spec,
+        "runs": runs,
+        "spp": spp,
+        "seed": seed,
+        "reference": str(ref_path) if ref_path is not None else None,
+        "reference_spp": None if ref_path is not None else reference_spp,
+    }
+    with _pool(n_workers, variant, spec) as pool, _progress(progress) as bar:
+        size = (height, width) if width and height else None
+        task = bar.add_task(f"{integrator} x{runs} @ {spp} spp", total=runs)
+        stride = top = None
+        times = [0.0] * runs
+        for k, (img, dt) in _bounded_map(pool, _render_job, _run_jobs(seed, runs, spp, size), 4 * n_workers):
+            if size is None:  # an XML scene of unknown size: learn it from the first render
+                size = img.shape[:2]
+            if img.shape[:2] != size:
+                raise InputError(f"render {k} is {img.shape[1]} x {img.shape[0]}, expected {size[1]} x {size[0]}")
+            if ref_pixels is not None and ref_pixels.shape[:2] != img.shape[:2]:
+                raise InputError(
+                    f"the reference {ref_path} is {ref_pixels.shape[1]} x {ref_pixels.shape[0]}; "
+                    f"the renders are {img.shape[1]} x {img.shape[0]}"
+                )
+            path = renders_dir / f"{integrator}_{k:04d}.exr"
+            _write(path, img, {"ese_time_s": float(dt), "ese_spp": spp, "ese_seed": seed + k,
+                               "ese_integrator": integrator, "ese_variant": variant})
+            from ..io import write_sidecar
+
+            write_sidecar(path, time_s=dt, spp=spp)
+            times[k] = dt
+            bar.advance(task)
+        h, w = size
+        stride = _seed_stride(w, h)
+        top = _seed_top(w, h, stride)
+        if seed + runs - 1 >= top - max(n_chunks, 1):
+            raise InputError(f"seed + runs must stay below {top - max(n_chunks, 1)} for a {w} x {h} film; got {seed + runs}")
+        meta["width"], meta["height"] = int(w), int(h)
+        meta["mitsuba_seeds"] = [(seed + k) * stride for k in range(runs)]
+        meta["mean_time_s"] = float(np.mean(times))
+
+        if ref_path is not None:
+            if ref_path.suffix.lower() == ".exr":
+                dest = out / "reference.exr"
+                if not (dest.exists() and dest.samefile(ref_path)):
+                    shutil.copyfile(ref_path, dest)
+            else:
+                _write(out / "reference.exr", ref_pixels, {"ese_source": str(ref_path)})
+        else:
+            rtask = bar.add_task(f"reference @ {reference_spp} spp", total=n_chunks)
+            jobs = [((top - c) * stride, min(chunk_spp, reference_spp - c * chunk_spp)) for c in range(n_chunks)]
+            mean = np.zeros((h, w, 3), dtype=np.float64)
+            done_spp = 0
+            t_ref = 0.0
+            for c, (img, dt) in _bounded_map(pool, _render, jobs, 2 * n_workers):
+                s_c = jobs[c][1]
+                done_spp += s_c
+                mean += (img.astype(np.float64) - mean) * (s_c / done_spp)
+                t_ref += dt
+                bar.advance(rtask)
+            _write(out / "reference.exr", mean.astype(np.float32),
+                   {"ese_spp": reference_spp, "ese_time_s": t_ref, "ese_integrator": integrator, "ese_variant": variant})
+            meta["reference_time_s"] = t_ref
+            meta["reference_mitsuba_seeds"] = [j[0] for j in jobs]
+    (out / "mitsuba.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return out
+
+
+def _run_jobs(seed: int, runs: int, spp: int, size: tuple[int, int] | None) -> list[tuple[int, int, int, int]]:
+    h, w = size if size is not None else (0, 0)
+    return [(seed + k, spp, w, h) for k in range(runs)]
+
+
+def _render_job(index: int, spp: int, width: int, height: int) -> tuple[np.ndarray, float]:
+    """Render seed index ``index``; the stride is computed from the film size the worker sees."""
+    if not (width and height):
+        film = _WORKER["scene"].sensors()[0].film()
+        width, height = (int(v) for v in film.crop_size())
+    return _render(index * _seed_stride(width, height), spp)
+
+
+def _chunks(reference_spp: int, width: int | None, height: int | None, workers: int | None) -> tuple[int, int]:
+    """Number and spp of the reference's chunks: about 2**20 samples each, at least 4 per worker."""
+    p = (width or 256) * (height or 256)
+    n_workers = workers or os.cpu_count() or 1
+    per = max(1, min(2**20 // p, math.ceil(reference_spp / (4 * n_workers))))
+    per = min(per, reference_spp)
+    return math.ceil(reference_spp / per), per
