@@ -155,3 +155,22 @@ def test_too_few_and_bad_reference(rng, tmp_path):
     (tmp_path / "r.exr").write_text("junk")
     with pytest.raises(InputError, match="unusable reference"):
         ese.analyze(_noise(rng, 3, (4, 4), 1.0), tmp_path / "r.exr")
+
+
+def test_firefly_renders_lift_the_top_band_flat(rng):
+    # 10% of the renders hold one isolated very bright pixel (a firefly): an
+    # impulse has a flat spectrum, so the 90-100 band rises flat over frequency.
+    shape, n = (32, 32), 100
+    renders = _noise(rng, n, shape, 0.05)
+    hot = rng.choice(n, 10, replace=False)
+    for i in hot:
+        y, x = rng.integers(0, 32, 2)
+        renders[i][y, x] += 30.0
+    res = ese.analyze(renders, np.zeros(shape), workers=1, examples=False)
+    top, below = res.band("90-100"), res.band("80-90")
+    assert set(np.argsort(res.mse)[90:]) == set(hot)
+    assert np.all(top > 100 * below)
+    inside = res.frequencies <= 0.5
+    assert np.ptp(top[inside]) / top[inside].mean() < 0.1
+    # Flat at the firefly's energy: 30^2 / (H W) per render, plus the noise floor.
+    assert top[inside].mean() == pytest.approx(900 / 1024 + 0.0025, rel=0.05)
