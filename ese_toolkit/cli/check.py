@@ -1,0 +1,100 @@
+"""``ese check``: the bias gate (exit 1 when the renders are biased against the reference)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ._common import guarded, parse_channels
+from .app import app
+
+__all__ = ["check_cli"]
+
+_HELP = """Test whether a set of renders is unbiased against a reference (the CI bias gate).
+
+Per pixel, the renders' mean is compared with the reference: a one-sample
+t-test (the reference taken as exact), or Welch's t-test when the reference's
+own noise is known (--reference-std with --reference-n, or --reference-runs).
+The p-values are corrected for the number of pixels tested (--correction).
+A second test on the whole-image mean catches a small bias spread over all
+pixels. The set is BIASED when any pixel fails after correction or the
+whole-image test fails (each level at alpha/2): an unbiased set fails at a
+rate of at most --alpha.
+
+\b
+Exit codes: 0 unbiased, 1 biased, 2 bad input.
+Writes to --out: p_map.exr (raw per-pixel p-values), p_adjusted.exr,
+p_hist.png (histogram: flat when unbiased, and a -log10 p map) and
+verdict.json (statistic, p-value, correction, failing share, alpha, messages).
+
+Example: ese check toy-renders/renders --reference toy-renders/reference.exr
+"""
+
+
+@app.command("check", help=_HELP)
+@guarded
+def check_cli(
+    renders: str = typer.Argument(..., help="A folder of renders, a quoted glob such as 'runs/*.exr', or a folder written by `ese render` (reference.exr + renders/)."),
+    reference: Optional[Path] = typer.Option(None, "--reference", "-r", help="The reference image. Default: reference.exr beside renders/ (not needed with --reference-runs)."),
+    reference_std: Optional[Path] = typer.Option(None, "--reference-std", help="Per-pixel standard deviation of the reference's samples (e.g. std.exr of `ese analyze`); enables Welch's t-test. Needs --reference-n."),
+    reference_n: Optional[int] = typer.Option(None, "--reference-n", help="How many samples (runs) the reference averages; with --reference-std."),
+    reference_runs: Optional[str] = typer.Option(None, "--reference-runs", help="A folder of independent reference runs: their mean is the reference and their variance enters Welch's t-test exactly."),
+    alpha: float = typer.Option(0.01, "--alpha", help="Chance that an unbiased set fails (the false-alarm rate of the gate)."),
+    correction: str = typer.Option("sidak", "--correction", help="Multiple-testing correction: 'sidak' (familywise, default), 'bh' (Benjamini-Hochberg, false discovery rate) or 'bonferroni'."),
+    test: str = typer.Option("auto", "--test", help="'auto' (Welch when the reference's variance is given, else t), 't' or 'welch'."),
+    tile: Optional[int] = typer.Option(None, "--tile", help="Average each KxK tile of every render first, then test tiles: more power against smooth, low-contrast bias."),
+    image_test: bool = typer.Option(True, "--image-test/--no-image-test", help="Also test the whole-image mean (catches a small bias spread over every pixel)."),
+    color: str = typer.Option("luminance", "--color", help="'luminance' (one test per pixel) or 'rgb' (one per pixel and channel)."),
+    layer: Optional[str] = typer.Option(None, "--layer", help="EXR layer or part to read."),
+    channels: Optional[str] = typer.Option(None, "--channels", help="Channels within the layer, e.g. 'R,G,B'."),
+    out: Path = typer.Option(Path("ese-check"), "--out", "-o", help="Output folder for the p-value map, the plot and verdict.json (created; never inside the input)."),
+    json_path: Optional[Path] = typer.Option(None, "--json", help="Also write the JSON verdict to this file."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the verdict line."),
+) -> None:
+    from ..analysis import _refuse_input_folder
+    from ..gates import check
+
+    result = check(
+        renders,
+        reference,
+        alpha=alpha,
+        correction=correction,
+        test=test,
+        reference_std=reference_std,
+        reference_n=reference_n,
+        reference_runs=reference_runs,
+        tile=tile,
+        image_test=image_test,
+        layer=layer,
+        channels=parse_channels(channels),
+        color=color,
+        progress=not quiet and sys.stderr.isatty(),
+    )
+    _refuse_input_folder(out, _input_dirs(renders, reference_runs))
+    paths = result.save(out)
+    if json_path is not None:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps(result.to_dict(), indent=2, ensure_ascii=False) + "\n")
+    typer.echo(f"{result.verdict.upper()}: {result.messages[0]}")
+    if not quiet:
+        typer.echo(
+            f"  test: {result.test}, {result.n} renders, {result.n_tests} tests, max |t| = {result.statistic:.3g}, "
+            f"global p = {result.p_value:.3g} (alpha {result.alpha:g}), failing share {result.failing_share:.3%}"
+        )
+        for m in result.messages[1:]:
+            typer.echo(f"  {m}")
+        typer.echo(f"  wrote {paths['verdict'].parent}/ ({', '.join(p.name for p in paths.values())})")
+    if not result.passed:
+        raise typer.Exit(1)
+
+
+def _input_dirs(*inputs) -> dict:
+    d = {}
+    for i, x in enumerate(inputs):
+        if x is not None and Path(str(x)).is_dir():
+            d["input_dir" if i == 0 else "renders_dir"] = str(Path(str(x)).resolve())
+    return d

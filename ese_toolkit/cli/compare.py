@@ -1,0 +1,84 @@
+"""``ese compare``: the regression gate (exit 1 when the candidate is worse or biased)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ._common import guarded, parse_channels
+from .app import app
+
+__all__ = ["compare_cli"]
+
+_HELP = """Compare a candidate renderer's runs against a baseline's (the CI regression gate).
+
+BASELINE and CANDIDATE are each a folder of renders (analysed here) or a
+folder written by `ese analyze --out` (so a baseline is analysed once and
+reused). The ratio of expected MSEs, candidate/baseline, gets a bootstrap
+confidence interval, and a one-sided permutation test asks whether the
+candidate is worse. In equal-time mode (automatic when both sets know their
+render times) the metric is E[MSE] x mean time, the inverse efficiency. The
+Error Spectrum Ensemble bands are compared band by band in low, mid and high
+frequencies to say where the change is. With a reference the candidate is
+also checked for bias.
+
+\b
+Verdicts: pass, regression, improvement.
+Exit codes: 0 pass or improvement, 1 regression or biased candidate, 2 bad input.
+
+Example: ese compare baseline-analysis candidate-renders --reference ref.exr --json verdict.json
+"""
+
+
+@app.command("compare", help=_HELP)
+@guarded
+def compare_cli(
+    baseline: str = typer.Argument(..., help="Baseline: a render folder or a saved analysis folder (summary.json + radial.npz)."),
+    candidate: str = typer.Argument(..., help="Candidate: a render folder or a saved analysis folder."),
+    reference: Optional[Path] = typer.Option(None, "--reference", "-r", help="Reference image: analyses render folders against it and checks the candidate for bias. Default: reference.exr beside renders/, else none (MSE then is variance around each set's mean)."),
+    alpha: float = typer.Option(0.01, "--alpha", help="Level of the one-sided test (and of the bias check): the false-alarm rate for an unchanged renderer."),
+    equal_time: Optional[bool] = typer.Option(None, "--equal-time/--equal-samples", help="Compare E[MSE] x mean render time (equal time) or E[MSE] (equal samples). Default: equal time when both sets know every render's time."),
+    confidence: float = typer.Option(0.95, "--confidence", help="Coverage of the ratio's and the bands' intervals."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap and permutation resampling (results are reproducible)."),
+    color: str = typer.Option("luminance", "--color", help="'luminance' or 'rgb' (for render folders)."),
+    layer: Optional[str] = typer.Option(None, "--layer", help="EXR layer or part to read."),
+    channels: Optional[str] = typer.Option(None, "--channels", help="Channels within the layer, e.g. 'R,G,B'."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes for analysing render folders. Default: all cores."),
+    json_path: Optional[Path] = typer.Option(None, "--json", help="Write the verdict as JSON to this file."),
+    save_dir: Optional[Path] = typer.Option(None, "--save-dir", help="When the gate fails, write the verdict, the band table and a plot here (for CI artifacts)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the verdict line."),
+) -> None:
+    from ..gates import compare
+
+    result = compare(
+        baseline,
+        candidate,
+        reference=reference,
+        alpha=alpha,
+        equal_time=equal_time,
+        confidence=confidence,
+        seed=seed,
+        color=color,
+        layer=layer,
+        channels=parse_channels(channels),
+        workers=workers,
+        save_dir=save_dir,
+    )
+    if json_path is not None:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps(result.to_dict(), indent=2, ensure_ascii=False) + "\n")
+    biased = result.bias is not None and not result.bias.passed
+    typer.echo(f"{result.verdict.upper()}{' + BIASED CANDIDATE' if biased else ''}: {result.messages[0]}")
+    if not quiet:
+        typer.echo(f"  {result.metric}: baseline {result.baseline:.6g} ({result.n_baseline} renders), candidate {result.candidate:.6g} ({result.n_candidate} renders)")
+        for m in result.messages[1:]:
+            typer.echo(f"  {m}")
+        mean = result.bands[result.bands["band"] == "mean"]
+        typer.echo("  mean power ratio by frequency: " + ", ".join(f"{r.range} {r.ratio:.3g} [{r.low:.3g}, {r.high:.3g}]" for r in mean.itertuples()))
+        if json_path is not None:
+            typer.echo(f"  wrote {json_path}")
+    if result.failed:
+        raise typer.Exit(1)
