@@ -1,52 +1,363 @@
-"""A self-contained HTML report: summary table, figures embedded, skipped files, provenance."""
+"""A self-contained HTML report of one or more analyses.
+
+One file, no network references: the figures are embedded (base64 PNG, or
+SVG as a data URI), the style sheet is inline. It holds
+
+- a summary table: N, ``E[MSE]`` with its interval and the interval's method,
+  RMSE, s and t (the paper's caption numbers), and, for several analyses,
+  each one's ``E[MSE]`` relative to the first;
+- the figures of :mod:`ese_toolkit.plots`, each with a caption saying how to
+  read it; several analyses share one ESE axis, one convergence axis and one
+  SDpp colour scale;
+- the files that were skipped, and why;
+- provenance: the options of each analysis, the toolkit version, the input
+  folder, the file counts and the dates.
+
+References
+----------
+.. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error of
+   Light Transport Algorithms. Computer Graphics Forum 38(4), EGSR 2019.
+"""
 
 from __future__ import annotations
 
 import base64
+import datetime as _dt
 import html
+import io
+import math
 from collections.abc import Sequence
+from os import PathLike
 from pathlib import Path
 from typing import Any
 
-__all__ = ["write_report"]
+from ._validate import check_choice
+from .errors import InputError
+
+__all__ = ["write_report", "render_report", "REPORT_FIGURES", "FIGURE_EMBEDS"]
+
+#: Figures of the report, in order: ``kind -> (heading, how to read it)``.
+REPORT_FIGURES: dict[str, tuple[str, str]] = {
+    "ese": (
+        "Error Spectrum Ensemble",
+        "Radially averaged error power against frequency. Renders are sorted by MSE and split into percentile "
+        "bands; the filled areas span the band pairs 0-10/90-100, 10-20/80-90 and 20-50/50-80 %, the thick "
+        "line is the mean over all renders. A flat curve is independent per-pixel noise (Monte Carlo); more "
+        "power at low frequencies is error correlated across pixels (MCMC); upper bands lifted flat across all "
+        "frequencies are isolated outliers (fireflies).",
+    ),
+    "convergence": (
+        "Predicted convergence",
+        "The proxy's prediction of the expected MSE at k times the budget of one short render: E[MSE] / k, "
+        "with its confidence band. Read it as an equal-budget comparison without equal-time renders: at a "
+        "given budget the lower line wins. It assumes the 1/k rate of an unbiased algorithm; biased or merely "
+        "consistent methods converge more slowly than drawn.",
+    ),
+    "mse": (
+        "Per-render MSE",
+        "The MSE of every short render, sorted; the dashed line is E[MSE], the shaded span its confidence "
+        "interval, dotted lines the ensemble band borders. A steep right tail means a few renders dominate "
+        "E[MSE] (heavy tails), and the interval is then less trustworthy.",
+    ),
+    "sdpp": (
+        "Standard deviation per pixel (SDpp)",
+        "sqrt(mean over renders of e_n^2) per pixel, against the reference: where in the image the error is. "
+        "Several analyses share one colour scale.",
+    ),
+    "errors": (
+        "Example error images",
+        "The error e_n of the lowest-, median- and highest-MSE render on one symmetric scale (blue below the "
+        "reference, red above). Speckles are fireflies; blotches are correlated error.",
+    ),
+    "spectrum": (
+        "Mean 2D error power spectrum",
+        "The mean over renders of the error's 2D power spectrum, log scale, DC (frequency 0) at the centre. "
+        "Isotropic noise is a uniform field; structure along the axes points to pixel-grid or sampler patterns.",
+    ),
+}
+
+#: How figures are embedded: ``format -> MIME type``.
+FIGURE_EMBEDS = {"png": "image/png", "svg": "image/svg+xml"}
+
+_CSS = """
+:root { --fg: #1b1f24; --muted: #57606a; --line: #d0d7de; --bg2: #f6f8fa; --warn: #9a6700; --warnbg: #fff8c5; }
+* { box-sizing: border-box; }
+body { font: 15px/1.5 system-ui, -apple-system, "Segoe UI", Roboto, "DejaVu Sans", sans-serif; color: var(--fg);
+       max-width: 1120px; margin: 0 auto; padding: 24px 28px 48px; }
+h1 { font-size: 1.7em; margin: 0 0 4px; }
+h2 { font-size: 1.25em; margin: 2em 0 .6em; padding-bottom: .25em; border-bottom: 1px solid var(--line); }
+h3 { font-size: 1.02em; margin: 1.2em 0 .4em; }
+.sub { color: var(--muted); margin: 0 0 1.2em; }
+.scroll { overflow-x: auto; }
+table { border-collapse: collapse; width: 100%; font-size: .92em; margin: .4em 0 1em; }
+th, td { padding: 6px 7px; border-bottom: 1px solid var(--line); text-align: left; vertical-align: top; }
+th { background: var(--bg2); font-weight: 600; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
+code, .mono { font-family: ui-monospace, "DejaVu Sans Mono", Menlo, Consolas, monospace; font-size: .9em; }
+.caption { background: var(--bg2); padding: 8px 12px; border-radius: 6px; margin: .3em 0; }
+.note { background: var(--warnbg); color: var(--warn); padding: 8px 12px; border-radius: 6px; margin: .5em 0; }
+.figs { display: grid; grid-template-columns: repeat(auto-fit, minmax(480px, 1fr)); gap: 18px 28px; }
+figure { margin: 0; }
+figure.wide { grid-column: 1 / -1; }
+figure img { display: block; max-width: 100%; height: auto; margin: 0 auto; }
+figcaption { color: var(--muted); font-size: .88em; margin-top: 6px; }
+figcaption b { color: var(--fg); }
+dl { display: grid; grid-template-columns: max-content 1fr; gap: 3px 16px; font-size: .9em; margin: .3em 0 1em; }
+dt { color: var(--muted); }
+dd { margin: 0; overflow-wrap: anywhere; }
+footer { margin-top: 3em; color: var(--muted); font-size: .85em; }
+"""
+
+_WIDE = ("errors", "spectrum")
 
 
-def _img(path: Path) -> str:
-    if not path.is_file():
-        return ""
-    data = base64.b64encode(path.read_bytes()).decode()
-    return f'<img alt="{html.escape(path.name)}" src="data:image/png;base64,{data}">'
+def _esc(x: Any) -> str:
+    return html.escape("" if x is None else str(x))
 
 
-def write_report(analyses: Sequence[Any], path: str | Path, *, assets: str | Path | None = None) -> Path:
-    """Write ``report.html`` for one or more analyses; figures come from ``assets``."""
-    from . import __version__
+def _num(x: Any, fmt: str = ".4g") -> str:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return "&ndash;"
+    return format(v, fmt) if math.isfinite(v) else "&ndash;"
 
-    p = Path(path)
+
+def _data_uri(data: bytes, fmt: str) -> str:
+    return f"data:{FIGURE_EMBEDS[fmt]};base64,{base64.b64encode(data).decode('ascii')}"
+
+
+def _figure_bytes(fig: Any, fmt: str, dpi: float) -> bytes:
+    import matplotlib
+
+    buf = io.BytesIO()
+    meta = {"png": {"Software": "ese-toolkit"}, "svg": {"Date": None}}[fmt]
+    with matplotlib.rc_context({"svg.hashsalt": "ese-toolkit"}):
+        fig.savefig(buf, format=fmt, dpi=dpi, metadata=meta)
+    return buf.getvalue()
+
+
+def _figures(analyses: Sequence[Any], *, assets: Path | None, fmt: str, dpi: float) -> list[tuple[str, str]]:
+    """``(kind, data URI)`` per report figure; for one analysis, files in ``assets`` are reused."""
+    from .plots import make_figure
+
+    out = []
+    for kind in REPORT_FIGURES:
+        if kind == "errors" and not all(all(k in a.examples for k in ("lowest", "median", "highest")) for a in analyses):
+            continue
+        if assets is not None and len(analyses) == 1 and (assets / f"{kind}.{fmt}").is_file():
+            out.append((kind, _data_uri((assets / f"{kind}.{fmt}").read_bytes(), fmt)))
+            continue
+        try:
+            fig = make_figure(kind, analyses)
+        except InputError as exc:  # e.g. analyses that cannot share one axis
+            out.append((kind, "error:" + str(exc)))
+            continue
+        out.append((kind, _data_uri(_figure_bytes(fig, fmt, dpi), fmt)))
+    return out
+
+
+def _t(a: Any) -> str:
+    spp, sec = a.mean_spp, a.mean_time_s
+    if spp is None and sec is None:
+        return "&ndash;"
+    return f"{_num(spp, 'g') if spp is not None else '?'} &times; {_num(sec, '.3g') + ' s' if sec is not None else '?'}"
+
+
+def _summary_table(analyses: Sequence[Any]) -> str:
+    many = len(analyses) > 1
+    e0 = analyses[0].expected_mse.value
+    conf = {a.expected_mse.confidence for a in analyses}
+    ci = f"{conf.pop():.0%} interval" if len(conf) == 1 else "interval"
+    head = ["algorithm", "N", "size", "E[MSE]", ci, "interval method", "RMSE", "s", "t (spp &times; s)"]
+    if many:
+        head.append(f"E[MSE] / {_esc(analyses[0].name)}")
+    head.append("skipped")
     rows = []
     for a in analyses:
         e = a.expected_mse
-        rows.append(
-            f"<tr><td>{html.escape(a.name)}</td><td>{a.n}</td><td>{e.value:.6g}</td>"
-            f"<td>[{e.low:.6g}, {e.high:.6g}]</td><td>{html.escape(e.method)}</td>"
-            f"<td>{a.rmse:.6g}</td><td>{a.rmse_sd:.6g}</td><td>{len(a.skipped)}</td></tr>"
-        )
-    skipped = "".join(f"<li><code>{html.escape(f)}</code>: {html.escape(r)}</li>" for a in analyses for f, r in a.skipped)
-    figs = ""
-    if assets is not None:
-        figs = "".join(_img(Path(assets) / n) for n in ("ese.png", "sdpp.png"))
-    prov = "".join(
-        f"<li>{html.escape(a.name)}: input {html.escape(str(a.options.get('input')))}, reference {html.escape(str(a.options.get('reference')))}, "
-        f"convention {a.options.get('convention')}, color {a.options.get('color')}, date {a.options.get('date')}</li>"
-        for a in analyses
+        n_in = a.options.get("n_inputs")
+        cells = [
+            f"<td><b>{_esc(a.name)}</b></td>",
+            f"<td class='num'>{a.n}" + (f" <span class='sub'>of {n_in}</span>" if n_in and n_in != a.n else "") + "</td>",
+            f"<td class='num'>{a.width}&times;{a.height}</td>",
+            f"<td class='num'>{_num(e.value)}</td>",
+            f"<td class='num'>[{_num(e.low)}, {_num(e.high)}]" + ("" if e.reliable else " &#9888;") + "</td>",
+            f"<td title='{_esc(e.method)}'>{_esc(a.options.get('interval_method') or e.method)}</td>",
+            f"<td class='num'>{_num(a.rmse)}</td>",
+            f"<td class='num'>{_num(a.rmse_sd)}</td>",
+            f"<td class='num'>{_t(a)}</td>",
+        ]
+        if many:
+            cells.append(f"<td class='num'>{_num(e.value / e0 if e0 else float('nan'), '.3g')}</td>")
+        cells.append(f"<td class='num'>{len(a.skipped)}</td>")
+        rows.append("<tr>" + "".join(cells) + "</tr>")
+    table = "<div class='scroll'><table id='summary'><thead><tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr></thead><tbody>" + "".join(rows) + "</tbody></table></div>"
+    methods = dict.fromkeys((a.options.get("interval_method") or a.expected_mse.method, a.expected_mse.method) for a in analyses)
+    table += "<p class='sub'>Interval method" + ("s" if len(methods) > 1 else "") + ": " + "; ".join(
+        f"<code>{_esc(k)}</code>: {_esc(v)}" for k, v in methods) + ".</p>"
+    caps = "".join(f"<div class='caption mono'>{_esc(a.caption)}, N={a.n}</div>" for a in analyses)
+    notes = []
+    for a in analyses:
+        if not a.expected_mse.reliable:
+            notes.append(f"<div class='note'>&#9888; {_esc(a.name)}: the E[MSE] interval may not hold: {_esc(a.expected_mse.note)}</div>")
+    units = []
+    if any(a.options.get("time_normalized") for a in analyses):
+        units.append("Errors are time-normalised (multiplied by sqrt(mean render time)): MSE values are MSE &times; seconds, "
+                     "comparable at equal render time; RMSE and s are in the same units.")
+    if any(a.options.get("relative") for a in analyses):
+        units.append("Errors are relative to the reference (see the error form under provenance).")
+    unit_html = "".join(f"<p class='sub'>{u}</p>" for u in units)
+    return table + "<h3>Captions (paper form)</h3>" + caps + "".join(notes) + unit_html
+
+
+def _figures_html(figs: Sequence[tuple[str, str]], n: int) -> str:
+    parts = []
+    for kind, uri in figs:
+        heading, how = REPORT_FIGURES[kind]
+        cls = " class='wide'" if kind == "errors" or (kind in _WIDE and n > 1) else ""
+        if uri.startswith("error:"):
+            body = f"<div class='note'>not drawn: {_esc(uri[6:])}</div>"
+        else:
+            body = f"<img id='fig-{kind}' alt='{_esc(heading)}' src='{uri}'>"
+        parts.append(f"<figure{cls}>{body}<figcaption><b>{_esc(heading)}.</b> {_esc(how)}</figcaption></figure>")
+    return "<div class='figs'>" + "".join(parts) + "</div>"
+
+
+def _skipped_html(analyses: Sequence[Any]) -> str:
+    rows = [f"<tr><td>{_esc(a.name)}</td><td><code>{_esc(f)}</code></td><td>{_esc(r)}</td></tr>" for a in analyses for f, r in a.skipped]
+    if not rows:
+        return "<p id='skipped'>None: every input file was used.</p>"
+    return ("<table id='skipped'><thead><tr><th>analysis</th><th>file</th><th>reason</th></tr></thead><tbody>"
+            + "".join(rows) + "</tbody></table>")
+
+
+_PROVENANCE = (
+    ("input", "input"),
+    ("input_dir", "input folder"),
+    ("renders_dir", "renders folder"),
+    ("loaded_from", "loaded from"),
+    ("reference", "reference"),
+    ("n_inputs", "files found"),
+    ("convention", "spectrum convention"),
+    ("convention_description", "spectrum definition"),
+    ("color", "colour to scalar"),
+    ("relative", "relative error"),
+    ("error_form", "error form"),
+    ("time_normalized", "time normalised"),
+    ("time_scale", "time scale (s)"),
+    ("borders", "band borders (%)"),
+    ("confidence", "confidence"),
+    ("interval_method", "interval method"),
+    ("layer", "layer"),
+    ("channels", "channels"),
+    ("toolkit_version", "toolkit version"),
+    ("date", "analysed"),
+)
+
+
+def _provenance_html(analyses: Sequence[Any]) -> str:
+    out = []
+    for a in analyses:
+        o = a.options
+        items = [("renders used", f"{a.n}"), ("renders skipped", f"{len(a.skipped)}"), ("image size", f"{a.width} x {a.height}")]
+        for key, label in _PROVENANCE:
+            v = o.get(key)
+            if v is None or v == "" or v == []:
+                continue
+            if isinstance(v, (list, tuple)):
+                v = ", ".join(str(x) for x in v)
+            items.append((label, v))
+        dl = "".join(f"<dt>{_esc(k)}</dt><dd>{_esc(v)}</dd>" for k, v in items)
+        out.append(f"<h3>{_esc(a.name)}</h3><dl class='provenance'>{dl}</dl>")
+    return "".join(out)
+
+
+def render_report(
+    analyses: Any,
+    *,
+    assets: str | PathLike | None = None,
+    title: str | None = None,
+    figure_format: str = "png",
+    dpi: float = 150,
+) -> str:
+    """The report as one HTML string (see :func:`write_report`)."""
+    from . import __version__
+    from .plots import _as_list
+
+    items = _as_list(analyses)
+    check_choice("figure_format", figure_format, FIGURE_EMBEDS)
+    names = ", ".join(a.name for a in items)
+    head = title or (f"Error Spectrum Ensemble: {names}")
+    now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    figs = _figures(items, assets=Path(assets) if assets is not None else None, fmt=figure_format, dpi=dpi)
+    n_skipped = sum(len(a.skipped) for a in items)
+    body = (
+        f"<h1>{_esc(head)}</h1>"
+        f"<p class='sub'>{len(items)} analys{'is' if len(items) == 1 else 'es'} &middot; report written {_esc(now)} by ese-toolkit {_esc(__version__)} "
+        "&middot; method: Celarek, Jakob, Wimmer, Lehtinen, <i>Quantifying the Error of Light Transport Algorithms</i>, CGF 38(4), EGSR 2019</p>"
+        "<h2>Summary</h2>" + _summary_table(items)
+        + "<h2>Figures</h2>" + _figures_html(figs, len(items))
+        + f"<h2>Skipped files ({n_skipped})</h2>" + _skipped_html(items)
+        + "<h2>Provenance</h2>" + _provenance_html(items)
+        + f"<footer>ese-toolkit {_esc(__version__)}. Self-contained: figures are embedded; this file makes no network requests.</footer>"
     )
-    p.write_text(
-        "<!doctype html><html><head><meta charset='utf-8'><title>ESE report</title>"
-        "<style>body{font-family:sans-serif;max-width:1000px;margin:2em auto}td,th{padding:4px 8px;border-bottom:1px solid #ddd}img{max-width:48%}</style>"
-        "</head><body><h1>Error Spectrum Ensemble report</h1>"
-        "<table><tr><th>name</th><th>N</th><th>E[MSE]</th><th>interval</th><th>method</th><th>RMSE</th><th>s</th><th>skipped</th></tr>"
-        + "".join(rows)
-        + f"</table>{figs}<h2>Skipped files</h2><ul>{skipped or '<li>none</li>'}</ul>"
-        f"<h2>Provenance</h2><ul>{prov}<li>ese-toolkit {__version__}</li></ul></body></html>\n"
+    return (
+        "<!doctype html>\n<html lang='en'><head><meta charset='utf-8'>"
+        "<meta name='viewport' content='width=device-width, initial-scale=1'>"
+        f"<meta name='generator' content='ese-toolkit {_esc(__version__)}'>"
+        f"<title>{_esc(head)}</title><style>{_CSS}</style></head><body>{body}</body></html>\n"
     )
+
+
+def write_report(
+    analyses: Any,
+    path: str | PathLike,
+    *,
+    assets: str | PathLike | None = None,
+    title: str | None = None,
+    figure_format: str = "png",
+    dpi: float = 150,
+) -> Path:
+    """Write a self-contained ``report.html`` for one or more analyses.
+
+    Parameters
+    ----------
+    analyses
+        One analysis or several (shown side by side: one ESE axis, one
+        convergence axis, SDpp on a shared scale, one table).
+    path
+        The HTML file to write (its folder is created).
+    assets
+        A folder holding the figures :func:`ese_toolkit.plots.save_analysis_plots`
+        wrote for a single analysis (``ese.png``, ...); they are embedded as
+        they are instead of being drawn again. Figures not found there, and
+        every figure of a multi-analysis report, are drawn in memory.
+    title
+        Page heading; default: the analyses' names.
+    figure_format
+        ``"png"`` (base64) or ``"svg"`` (vector, as a data URI).
+    dpi
+        Resolution of drawn PNG figures.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, os
+    >>> from ese_toolkit import analyze
+    >>> rng = np.random.default_rng(0)
+    >>> a = analyze([rng.normal(1, 0.1, (16, 16)) for _ in range(10)], np.ones((16, 16)), name="noise", workers=1)
+    >>> p = write_report([a], os.path.join(tempfile.mkdtemp(), "report.html"))
+    >>> text = p.read_text()
+    >>> text.count("<img "), "http://" in text, "E[MSE]" in text
+    (6, False, True)
+    """
+    text = render_report(analyses, assets=assets, title=title, figure_format=figure_format, dpi=dpi)
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(text, encoding="utf-8")
     return p

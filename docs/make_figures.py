@@ -1,0 +1,97 @@
+"""Regenerate the README figures with the toolkit itself.
+
+Run from the repository root::
+
+    python docs/make_figures.py              # all three, about a minute on 2 cores
+    python docs/make_figures.py --only toy   # one of: toy, expectation, cbox
+
+Writes (PNG, 4.6 in wide at 160 dpi, well under 150 KB each):
+
+- ``docs/figures/toy_ese.png``: the Error Spectrum Ensembles of the toy
+  integrator's ``pt`` (Monte Carlo) and ``mcmc`` (PSSMLT), 128 x 128, 128 runs
+  at 4 spp each, time-normalised: flat against rising at low frequencies;
+- ``docs/figures/error_expectation.png``: the poster's toy integration, N up to
+  1e7 (closed form, one run's MSE, the proxy's estimate);
+- ``docs/figures/cbox_path_vs_ptracer.png``: Mitsuba 3's path tracer against
+  its particle tracer on the Cornell box, from the committed fixtures
+  ``fixtures/cbox_path`` and ``fixtures/cbox_ptracer``: the ensembles and the
+  SDpp images on a shared scale.
+
+Render times enter the captions (``t: SPPxSECs``), so the figures differ
+slightly from machine to machine; everything else is seeded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+WIDTH_IN = 4.6
+DPI = 160
+
+
+def toy(out: Path) -> Path:
+    from ese_toolkit.analysis import analyze
+    from ese_toolkit.plots import plot_ese, save_figure
+    from ese_toolkit.render.toy import render_folder
+
+    with tempfile.TemporaryDirectory(prefix="ese-toy-") as tmp:
+        res = []
+        for algo in ("pt", "mcmc"):
+            d = render_folder(Path(tmp) / algo, algorithm=algo, runs=128, spp=4, width=128, height=128, seed=0, progress=False)
+            res.append(analyze(d, name=algo))
+    fig = plot_ese(res, width=WIDTH_IN, title="toy integrator, 128x128: pt (MC) vs mcmc (PSSMLT)")
+    return save_figure(fig, out / "toy_ese.png", dpi=DPI)
+
+
+def expectation(out: Path) -> Path:
+    from ese_toolkit.experiments import error_expectation
+    from ese_toolkit.plots import plot_error_expectation, save_figure
+
+    table = error_expectation(n_max=10**7, per_decade=20, pixels=5, seed=0)
+    fig = plot_error_expectation(table, width=WIDTH_IN, title="error expectation: f(x) = 1/(x + 1e-4), 5 pixels")
+    return save_figure(fig, out / "error_expectation.png", dpi=DPI)
+
+
+def cbox(out: Path) -> Path:
+    import matplotlib
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    from ese_toolkit.analysis import analyze
+    from ese_toolkit.plots import _STYLE, plot_ese, plot_sdpp, save_figure
+
+    res = [analyze(ROOT / "fixtures" / f"cbox_{k}", name=k) for k in ("path", "ptracer")]
+    vmax = max(float(np.quantile(a.sdpp_image, 0.995)) for a in res)  # one SDpp scale
+    with matplotlib.rc_context(_STYLE):
+        fig = Figure(figsize=(WIDTH_IN * 1.5, WIDTH_IN * 0.62), layout="constrained")
+        left, right = fig.subfigures(1, 2, width_ratios=[1.9, 1])
+        plot_ese(res, ax=left.add_subplot(), title="Mitsuba 3 Cornell box, 48x48, 32 runs at 1 spp")
+        axes = right.subplots(2, 1)
+        for ax, a in zip(axes, res):
+            plot_sdpp(a, ax=ax, vmax=vmax)
+    return save_figure(fig, out / "cbox_path_vs_ptracer.png", dpi=DPI)
+
+
+FIGURES = {"toy": toy, "expectation": expectation, "cbox": cbox}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "figures", help="output folder (default: docs/figures)")
+    ap.add_argument("--only", choices=sorted(FIGURES), action="append", help="make only this figure (repeatable)")
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    for name in args.only or FIGURES:
+        p = FIGURES[name](args.out)
+        print(f"wrote {p.relative_to(ROOT) if p.is_relative_to(ROOT) else p} ({p.stat().st_size / 1024:.0f} KB)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

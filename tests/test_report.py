@@ -1,0 +1,176 @@
+"""The HTML report: self-contained, holds the table, skipped files and provenance, and renders in a browser."""
+
+from __future__ import annotations
+
+import base64
+import html
+import re
+import shutil
+import subprocess
+import tempfile
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ese_toolkit import __version__
+from ese_toolkit.analysis import SkipWarning, analyze
+from ese_toolkit.plots import save_analysis_plots
+from ese_toolkit.render.toy import render_folder
+from ese_toolkit.report import REPORT_FIGURES, render_report, write_report
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory):
+    """pt (with one broken file, skipped) and mcmc on the toy scene, 16 renders of 32 x 24."""
+    root = tmp_path_factory.mktemp("toy")
+    out = {}
+    for algo in ("pt", "mcmc"):
+        d = render_folder(root / algo, algorithm=algo, runs=16, spp=2, width=32, height=24, seed=5, workers=1, progress=False)
+        if algo == "pt":
+            (d / "renders" / "pt_9999.exr").write_text("not an image")
+            with pytest.warns(SkipWarning, match="pt_9999"):
+                out[algo] = analyze(d, name=algo, workers=1)
+        else:
+            out[algo] = analyze(d, name=algo, workers=1)
+    return out
+
+
+class _Tags(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.tags: list[tuple[str, dict]] = []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append((tag, dict(attrs)))
+
+
+def _tags(text):
+    p = _Tags()
+    p.feed(text)
+    return p.tags
+
+
+def _assert_self_contained(text):
+    tags = _tags(text)
+    for tag, attrs in tags:
+        assert tag not in ("script", "link", "iframe"), tag
+        for key in ("src", "href"):
+            v = attrs.get(key)
+            assert v is None or v.startswith("data:"), (tag, key, v[:40])
+    assert not re.search(r"url\(\s*['\"]?https?:", text)
+    return [a["src"] for t, a in tags if t == "img"]
+
+
+def test_side_by_side_report(toy, tmp_path):
+    pt, mcmc = toy["pt"], toy["mcmc"]
+    p = write_report([pt, mcmc], tmp_path / "sub" / "report.html")
+    text = p.read_text()
+    srcs = _assert_self_contained(text)
+    assert len(srcs) == len(REPORT_FIGURES)
+    for s in srcs:
+        assert s.startswith("data:image/png;base64,")
+        assert base64.b64decode(s.split(",", 1)[1]).startswith(b"\x89PNG")
+    table = text[text.index("<table id='summary'>"): text.index("</table>")]
+    for a in (pt, mcmc):
+        e = a.expected_mse
+        for number in (e.value, e.low, e.high, a.rmse, a.rmse_sd):
+            assert f"{number:.4g}" in table
+        assert f"<b>{a.name}</b>" in table and e.method in table
+        assert a.caption in text
+    assert f"{mcmc.expected_mse.value / pt.expected_mse.value:.3g}" in table  # ratio to the first
+    assert "pt_9999.exr" in text and html.escape(pt.skipped[0][1]) in text  # skipped file and its reason
+    assert f"of {pt.n + 1}" in table
+    for item in (__version__, pt.options["input_dir"], pt.options["date"], "bootstrap", "files found"):
+        assert item in text
+
+
+def test_single_report_reuses_saved_figures_and_svg(toy, tmp_path):
+    pt = toy["pt"]
+    save_analysis_plots(pt, tmp_path, kinds=("ese", "mse"), dpi=50)
+    text = write_report([pt], tmp_path / "report.html", assets=tmp_path).read_text()
+    srcs = _assert_self_contained(text)
+    assert srcs[0] == "data:image/png;base64," + base64.b64encode((tmp_path / "ese.png").read_bytes()).decode()
+    assert "convergence" in text and len(srcs) == len(REPORT_FIGURES)
+    svg = render_report(pt, figure_format="svg")
+    srcs = _assert_self_contained(svg)
+    assert all(s.startswith("data:image/svg+xml;base64,") for s in srcs)
+    assert b"<svg" in base64.b64decode(srcs[0].split(",", 1)[1])
+    with pytest.raises(ValueError, match="figure_format"):
+        render_report(pt, figure_format="gif")
+
+
+def test_incomparable_analyses_say_why_instead_of_failing(toy):
+    rng = np.random.default_rng(1)
+    other = analyze([rng.normal(1, 0.1, (24, 32)) for _ in range(8)], np.ones((24, 32)), convention="paper", name="paper", workers=1)
+    text = render_report([toy["mcmc"], other])
+    assert "not drawn" in text and "convention" in text
+    _assert_self_contained(text)
+
+
+# --------------------------------------------------------------------- browser
+
+
+def _chromium():
+    for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+_CHECK = """<script>
+window.addEventListener('load', function () {
+  var imgs = Array.prototype.slice.call(document.images);
+  var bad = imgs.filter(function (i) { return !(i.complete && i.naturalWidth > 0 && i.naturalHeight > 0); });
+  var d = document.createElement('div'); d.id = 'ese-check';
+  d.textContent = (bad.length ? 'FAIL ' + bad.map(function (i) { return i.id; }).join(',') : 'OK') + ' ' + imgs.length;
+  document.body.appendChild(d);
+});
+</script>"""
+
+
+def _browser(html_path: Path, *args: str) -> subprocess.CompletedProcess:
+    exe = _chromium()
+    with tempfile.TemporaryDirectory() as profile:
+        cmd = [
+            exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            f"--user-data-dir={profile}", "--enable-logging=stderr", "--v=0", *args, html_path.resolve().as_uri(),
+        ]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+
+
+def _images_loaded(report: Path, tmp_path: Path) -> tuple[str, str]:
+    """Load a copy with a checking script; returns the marker text and the browser log."""
+    probe = tmp_path / f"probe_{report.stem}.html"
+    probe.write_text(report.read_text().replace("</body>", _CHECK + "</body>"))
+    r = _browser(probe, "--virtual-time-budget=10000", "--dump-dom")
+    m = re.search(r'<div id="ese-check">([^<]*)</div>', r.stdout)
+    assert m, r.stderr[-2000:]
+    return m.group(1), r.stderr
+
+
+@pytest.mark.browser
+@pytest.mark.skipif(_chromium() is None, reason="headless chromium not installed (apt-get install chromium)")
+def test_report_renders_every_figure_in_headless_chromium(toy, tmp_path):
+    report = write_report([toy["pt"], toy["mcmc"]], tmp_path / "report.html")
+    marker, log = _images_loaded(report, tmp_path)
+    assert marker == f"OK {len(REPORT_FIGURES)}", marker
+    assert "CONSOLE" not in log, [ln for ln in log.splitlines() if "CONSOLE" in ln]
+
+    # the check itself catches a broken image
+    broken = tmp_path / "broken.html"
+    broken.write_text("<!doctype html><html><body><img id='x' src='data:image/png;base64,AAAA'></body></html>")
+    assert _images_loaded(broken, tmp_path)[0] == "FAIL x 1"
+
+    shot = tmp_path / "shot.png"
+    r = _browser(report, f"--screenshot={shot}", "--window-size=1280,2400", "--hide-scrollbars")
+    assert shot.is_file(), r.stderr[-2000:]
+    import matplotlib.image as mpimg
+
+    px = mpimg.imread(shot)[:, :, :3]
+    assert px.shape[:2] == (2400, 1280)
+    colourful = (px.max(axis=2) - px.min(axis=2)) > 0.25  # the plot lines and colour maps, not grey text
+    assert colourful.mean() > 0.02
