@@ -204,6 +204,16 @@ class PixelMoments:
     spp: np.ndarray
     found_reference: Path | None = None
     source: dict[str, Any] = field(default_factory=dict)
+    skewness: np.ndarray | None = None
+    by_tile: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
+
+    def at_tile(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """``(mean, variance, skewness)`` at tile size ``k`` (one of those accumulated)."""
+        if k == self.tile:
+            return self.mean, self.variance, self.skewness
+        if k not in self.by_tile:
+            raise ValueError(f"tile size {k} was not accumulated; have {sorted({self.tile, *self.by_tile})}")
+        return self.by_tile[k]
 
 
 def pixel_moments(
@@ -212,6 +222,8 @@ def pixel_moments(
     shape: tuple[int, int] | None = None,
     color: str = "luminance",
     tile: int | None = None,
+    also_tiles: Sequence[int] = (),
+    skewness: bool = False,
     layer: str | None = None,
     channels: Sequence[str] | None = None,
     progress: Any = False,
@@ -231,6 +243,10 @@ def pixel_moments(
         ``"luminance"`` or ``"rgb"``.
     tile
         Average each ``tile x tile`` block of each render first (``None``: 1).
+    also_tiles
+        More tile sizes to accumulate in the same pass (see :meth:`PixelMoments.at_tile`).
+    skewness
+        Also accumulate the third central moment (for the sample skewness).
     layer, channels
         What to read from each file.
     progress
@@ -253,7 +269,9 @@ def pixel_moments(
     k = 1 if tile is None else check_positive_int("tile", tile)
     channels = tuple(channels) if channels is not None else None
     items, found_ref, info = _items_and_reference(renders, None)
-    pix, img = Moments(), Moments()
+    sizes = [k] + [check_positive_int("tile", t) for t in also_tiles if t != k]
+    accs = {kk: Moments(third=skewness) for kk in dict.fromkeys(sizes)}
+    pix, img = accs[k], Moments()
     names: list[str] = []
     times: list[float] = []
     spps: list[float] = []
@@ -278,7 +296,8 @@ def pixel_moments(
             except ValueError as exc:  # luminance of a 2-channel image
                 skipped[it.index] = (it.name, str(exc))
             else:
-                pix.add(tile_means(y, k))
+                for kk, acc in accs.items():
+                    acc.add(tile_means(y, kk))
                 m = y.mean(axis=(0, 1))
                 img.add(m)
                 means.append(m)
@@ -305,7 +324,47 @@ def pixel_moments(
         spp=np.asarray(spps),
         found_reference=found_ref,
         source=info,
+        skewness=pix.skewness if skewness else None,
+        by_tile={kk: (a.mean, a.variance, a.skewness if skewness else None) for kk, a in accs.items() if kk != k},
     )
+
+
+#: Tile sizes ``tile="auto"`` chooses from, smallest first.
+AUTO_TILES = (1, 2, 4, 8, 16)
+#: Largest share of untestable elements ``tile="auto"`` accepts.
+AUTO_UNTESTABLE_SHARE = 0.01
+#: Cochran's rule is applied to ``|G1| - SKEW_MARGIN * SE(G1)``.
+SKEW_MARGIN = 2.0
+
+
+def _skew_se(n: int) -> float:
+    """Standard error of the sample skewness G1 of ``n`` normal samples."""
+    return math.sqrt(6.0 * n * (n - 1) / ((n - 2) * (n + 1) * (n + 3)))
+
+
+def t_testable(n: int, variance: np.ndarray, skewness: np.ndarray | None) -> np.ndarray:
+    """Where a t-test on ``n`` samples can be trusted: variance > 0 and Cochran's rule.
+
+    Monte Carlo pixel estimates are skewed (rare bright paths), and the t-test
+    of a skewed mean is optimistic until ``n`` is large against the skewness
+    ``G1``: the rule of thumb ``n >= 25 G1^2`` (Cochran 1977; Boos and
+    Hughes-Oliver 2000) is where the one-sided error stays near nominal. The
+    sample skewness is itself noisy at small ``n`` (standard error about
+    ``sqrt(6 / n)`` for normal data), so the rule is applied to
+    ``|G1| - SE(G1)`` (:data:`SKEW_MARGIN`): a pixel is only set aside when it is clearly
+    skewed, not when Gaussian noise happens to look skewed.
+
+    Examples
+    --------
+    >>> t_testable(30, np.array([1.0, 1.0, 1.0, 0.0]), np.array([0.5, 1.5, 3.0, np.nan])).tolist()
+    [True, True, False, False]
+    """
+    ok = np.asarray(variance) > 0
+    if skewness is not None and n > 3:
+        g = np.abs(np.nan_to_num(np.asarray(skewness), nan=0.0))
+        lower = np.maximum(g - SKEW_MARGIN * _skew_se(n), 0.0)
+        ok &= n >= 25.0 * lower * lower
+    return ok
 
 
 # ------------------------------------------------------------------------ check
@@ -427,7 +486,12 @@ _RULE = (
 
 
 def _t_test(mean, var, n, ref, ref_var=None, ref_n=None):
-    """t, df and two-sided p per element; zero-variance elements are decided exactly."""
+    """t, df and two-sided p per element; zero-variance elements are decided exactly.
+
+    (Johnson's 1978 skewness-corrected t was tried for skewed pixels: it
+    added the noise of the sample skewness to t and broke the calibration on
+    Gaussian data at N = 20, so skewed pixels are screened out instead.)
+    """
     from scipy import stats
 
     v1 = var / n
@@ -443,8 +507,9 @@ def _t_test(mean, var, n, ref, ref_var=None, ref_n=None):
     diff = mean - ref
     zero = ~(se2 > 0)
     equal = zero & (np.abs(diff) <= 1e-6 * np.maximum(np.abs(mean), np.abs(ref)))
+    num = diff
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = diff / np.sqrt(se2)
+        t = num / np.sqrt(se2)
     t = np.where(zero, np.where(equal, 0.0, np.copysign(np.inf, diff)), t)
     p = np.where(zero, np.where(equal, 1.0, 0.0), 2.0 * stats.t.sf(np.abs(t), np.maximum(df, 1.0)))
     return t, p, zero, equal
@@ -497,7 +562,8 @@ def check(
     reference_std: Any = None,
     reference_n: int | None = None,
     reference_runs: Any = None,
-    tile: int | None = None,
+    tile: int | str | None = "auto",
+    screen: bool = True,
     image_test: bool = True,
     layer: str | None = None,
     channels: Sequence[str] | None = None,
@@ -516,10 +582,19 @@ def check(
       with the reference's std ``q_i`` over ``M`` samples and
       Welch-Satterthwaite degrees of freedom [2]_;
 
-    two-sided p-values, corrected by ``correction``. A pixel whose renders
-    all agree (zero variance, e.g. a black background) gets ``p = 1`` when
-    its mean equals the reference (to 1e-6 relative, float32 storage), else
-    ``p = 0`` and it is named in the messages.
+    two-sided p-values, corrected by ``correction`` over the testable
+    pixels. A pixel whose renders all agree (zero variance, e.g. a black
+    background) gets ``p = 1`` when its mean equals the reference (to 1e-6
+    relative, float32 storage). Otherwise a t-test cannot judge it: all N
+    renders equal and unlike the reference happens to an unbiased renderer
+    whenever a pixel's contribution is rarer than 1/N (a light seen through a
+    gap, a caustic at 1 spp). Such pixels, and pixels too skewed for the
+    t-test's normal approximation (Cochran's rule, :func:`t_testable`), are
+    *untestable*: NaN in ``p_map``, named in the messages, and left to the
+    whole-image test. ``tile="auto"`` (default) picks the smallest tile size
+    in :data:`AUTO_TILES` at which at most 1% of the tiles are untestable:
+    averaging ``k x k`` pixels divides the skewness of independent pixels by
+    ``k``, which is what makes low-spp path-traced renders testable at all.
 
     The pass rule (the default is calibrated and powerful): the set is
     *biased* when the smallest corrected per-pixel p-value is below ``alpha``
@@ -567,7 +642,12 @@ def check(
         their mean is the reference and their variance enters Welch exactly.
     tile
         Average each ``K x K`` tile of each render (and reference) first,
-        then test tiles: fewer tests, more power against spatially smooth bias.
+        then test tiles: fewer tests, more power against spatially smooth
+        bias. ``"auto"`` (default): the smallest size in :data:`AUTO_TILES`
+        with at most 1% untestable tiles; ``None``: per pixel.
+    screen
+        Leave pixels that fail Cochran's rule ``N >= 25 G1^2`` out of the
+        per-pixel test (default); ``False`` tests every pixel with variance.
     image_test
         Also test the whole-image mean (see above).
     layer, channels
@@ -596,6 +676,14 @@ def check(
        Renderers using Welch's t-test. JCGT 9(2), 2020.
     .. [2] Z. Šidák. Rectangular confidence regions for the means of
        multivariate normal distributions. JASA 62(318), 1967.
+    .. [3] Y. Benjamini, Y. Hochberg. Controlling the false discovery rate.
+       JRSS B 57(1), 1995.
+    .. [4] R. J. Simes. An improved Bonferroni procedure for multiple tests
+       of significance. Biometrika 73(3), 1986.
+    .. [5] Mitsuba 3 render tests (``src/render/tests/test_render.py``): a
+       z-test with Šidák correction, passing at >= 99.75% of pixels.
+    .. [6] D. D. Boos, J. M. Hughes-Oliver. How large does n have to be for
+       Z and t intervals? The American Statistician 54(2), 2000.
 
     Examples
     --------
@@ -612,7 +700,10 @@ def check(
     check_choice("correction", correction, CORRECTIONS)
     check_choice("test", test, TESTS)
     check_choice("color", color, COLOR_MODES)
-    k = None if tile is None else check_positive_int("tile", tile)
+    auto = isinstance(tile, str)
+    if auto and tile != "auto":
+        raise InputError(f"tile must be a positive integer, 'auto' or None; got {tile!r}")
+    k = None if (tile is None or auto) else check_positive_int("tile", tile)
     if reference_n is not None:
         reference_n = check_positive_int("reference_n", reference_n, minimum=2)
     if reference_std is not None and reference_runs is not None:
@@ -629,18 +720,21 @@ def check(
     chosen = ("welch" if has_var else "t") if test == "auto" else test
     channels = tuple(channels) if channels is not None else None
     messages: list[str] = []
-    kk = k or 1
     ref_px = None
+    k0 = k or 1
+    also = AUTO_TILES if auto else ()
 
     # The renders -------------------------------------------------------------
     if isinstance(renders, Analysis):
         if k is not None and k > 1:
             raise InputError("tiles need the renders themselves; a saved analysis only holds per-pixel mean and std")
+        auto, also = False, ()
         mean = to_scalar(renders.mean_image, color)
         std = _scalar_std(renders.std_image, color)
         n = renders.n
         pm = None
         var = std * std
+        skew = None
         image_means = None
         shape = (renders.height, renders.width)
         skipped = tuple(renders.skipped)
@@ -648,6 +742,8 @@ def check(
             messages.append("from a saved analysis: luminance std bounded above by sum_c w_c std_c (conservative)")
         if image_test:
             messages.append("from a saved analysis: the whole-image test needs the renders and was not run")
+        if screen:
+            messages.append("from a saved analysis: no skewness, so pixels are not screened by Cochran's rule")
         found_ref = None
         label = renders.name
     else:
@@ -655,8 +751,12 @@ def check(
         if reference is not None:
             ref_px, _ = _read_reference(reference, layer=layer, channels=channels)
             shape0 = ref_px.shape[:2]
-        pm = pixel_moments(renders, shape=shape0, color=color, tile=kk, layer=layer, channels=channels, progress=progress)
+        pm = pixel_moments(
+            renders, shape=shape0, color=color, tile=k0, also_tiles=also, skewness=screen,
+            layer=layer, channels=channels, progress=progress,
+        )
         mean, var, n, image_means, shape = pm.mean, pm.variance, pm.n, pm.image_means, pm.shape
+        skew = pm.skewness
         skipped = pm.skipped
         found_ref = pm.found_reference
         label = _label(renders)
@@ -664,13 +764,12 @@ def check(
             messages.append(f"skipped {nm}: {why}")
 
     # The reference ------------------------------------------------------------
-    ref_var = ref_n = None
+    ref_n = None
     ref_img_mean = ref_img_var = None
+    rm = ref_s = q = None
     if reference_runs is not None:
-        rm = pixel_moments(reference_runs, shape=shape, color=color, tile=kk, layer=layer, channels=channels)
-        ref_t = rm.mean
+        rm = pixel_moments(reference_runs, shape=shape, color=color, tile=k0, also_tiles=also, layer=layer, channels=channels)
         ref_n = rm.n
-        ref_var = rm.variance if chosen == "welch" else None
         ref_img_mean = rm.image_means.mean(axis=0)
         ref_img_var = rm.image_means.var(axis=0, ddof=1) if chosen == "welch" else None
         for nm, why in rm.skipped:
@@ -690,7 +789,6 @@ def check(
             raise InputError(f"unusable reference: {exc}") from None
         if ref_s.shape[2] != mean.shape[2]:
             raise InputError(f"the reference has {ref_px.shape[2]} channels, the renders {mean.shape[2]} in {color} mode")
-        ref_t = tile_means(ref_s, kk)
         ref_img_mean = ref_s.mean(axis=(0, 1))
         if reference_std is not None:
             q = _scalar_std(_read_std(reference_std, layer=layer, channels=channels), color)
@@ -698,30 +796,73 @@ def check(
                 raise InputError(f"the reference std image is {q.shape[1]}x{q.shape[0]}x{q.shape[2]}; expected {shape[1]}x{shape[0]}x{mean.shape[2]}")
             ref_n = reference_n
             if chosen == "welch":
-                ref_var = _tile_variance_of_mean(q * q, kk)
                 ref_img_var = (q * q).sum(axis=(0, 1)) / float(q.shape[0] * q.shape[1]) ** 2
-                if kk > 1:
-                    messages.append("tile variance of the reference from its std image assumes independent reference pixels")
             if chosen == "t":
                 messages.append("test='t': the reference's std was given but is ignored (the reference is taken as exact)")
 
+    def _ref_at(kk: int) -> tuple[np.ndarray, np.ndarray | None]:
+        if rm is not None:
+            m, v, _ = rm.at_tile(kk)
+            return m, (v if chosen == "welch" else None)
+        rv = _tile_variance_of_mean(q * q, kk) if (q is not None and chosen == "welch") else None
+        return tile_means(ref_s, kk), rv
+
+    def _testable(kk: int, m: np.ndarray, v: np.ndarray, g: np.ndarray | None, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        equal = ~(v > 0) & (np.abs(m - r) <= 1e-6 * np.maximum(np.abs(m), np.abs(r)))
+        ok = t_testable(n, v, g if screen else None) if screen else np.ones(m.shape, bool)
+        return ok | equal, equal
+
+    # The tile size ----------------------------------------------------------------
+    if auto:
+        h, w = shape
+        sizes = [kk for kk in AUTO_TILES if kk == 1 or min(h, w) >= 4 * kk]
+        shares = {}
+        for kk in sizes:
+            m_k, v_k, g_k = pm.at_tile(kk)
+            ok_k, _ = _testable(kk, m_k, v_k, g_k, _ref_at(kk)[0])
+            shares[kk] = float(1.0 - ok_k.mean())
+            if shares[kk] <= AUTO_UNTESTABLE_SHARE:
+                break
+        kk = next((x for x in sizes if shares.get(x, 1.0) <= AUTO_UNTESTABLE_SHARE), min(shares, key=lambda x: (shares[x], x)))
+        mean, var, skew = pm.at_tile(kk)
+        if kk > 1 or shares[kk] > 0:
+            messages.append(
+                f"tile auto: {kk}x{kk} ({shares[kk]:.1%} untestable; per tile size: "
+                + ", ".join(f"{x}: {shares[x]:.1%}" for x in shares) + ")"
+            )
+        k = kk
+    kk = k or 1
+    ref_t, ref_var = _ref_at(kk)
+
     # Pixel level -------------------------------------------------------------
     t, p, zero, equal = _t_test(mean, var, n, ref_t, ref_var, ref_n if ref_var is not None else None)
+    testable, _ = _testable(kk, mean, var, skew, ref_t)
+    p = np.where(testable, p, np.nan)
     levels = 2 if (image_test and image_means is not None) else 1
     a_level = alpha / levels
-    adj = correct(p, correction)
-    rejected = adj < a_level
-    n_tests = int(p.size)
-    p_pix = float(adj.min()) if n_tests else 1.0
+    adj = np.full(p.shape, np.nan)
+    if testable.any():
+        adj[testable] = correct(p[testable], correction)
+    rejected = np.nan_to_num(adj, nan=1.0) < a_level
+    n_tests = int(testable.sum())
+    p_pix = float(np.nanmin(adj)) if n_tests else 1.0
     zero_n = int(zero.sum())
     zero_fail = int((zero & ~equal).sum())
+    where_word = "tiles" if kk > 1 else "pixels"
     if zero_n:
-        messages.append(f"{zero_n} {'tiles' if kk > 1 else 'pixels'} have zero variance across renders (e.g. background); {zero_n - zero_fail} equal the reference (p = 1)")
+        messages.append(f"{zero_n} {where_word} have zero variance across renders (e.g. background); {zero_n - zero_fail} equal the reference (p = 1)")
     if zero_fail:
         idx = np.argwhere(zero & ~equal)[0]
         messages.append(
-            f"{zero_fail} zero-variance {'tiles' if kk > 1 else 'pixels'} differ from the reference (p = 0), e.g. at (x={idx[1] * kk}, y={idx[0] * kk}): "
-            "every render has the same value there, and it is not the reference's"
+            f"{zero_fail} zero-variance {where_word} differ from the reference, e.g. at (x={idx[1] * kk}, y={idx[0] * kk}): "
+            "every render has the same value there, so a t-test cannot judge them (contributions too rare to be sampled, or a real bias); "
+            "they are left to the whole-image test (NaN in the p map)"
+        )
+    skewed = int((~testable & ~zero).sum())
+    if skewed:
+        messages.append(
+            f"{skewed} {where_word} are too skewed for a t-test at N = {n} (Cochran's rule N >= 25 G1^2 on the skewness' lower bound) and are left to the whole-image test; "
+            "render more samples per run, more runs, or use larger tiles"
         )
     finite_t = np.abs(t[np.isfinite(t)])
     stat = float(np.abs(t).max()) if t.size else 0.0

@@ -169,10 +169,45 @@ def test_zero_variance_pixels(rng):
     r = check(x, ref)
     assert r.passed and r.zero_variance == 16 and r.zero_variance_failing == 0
     assert np.all(r.p_map[:2] == 1.0)
-    x[:, 0, 0] = 0.25  # constant but wrong
-    r = check(x, ref)
-    assert not r.passed and r.zero_variance_failing == 1 and r.p_map[0, 0, 0] == 0.0
+    # Constant but unlike the reference: what an unbiased renderer shows where a
+    # contribution is rarer than 1/N. A t-test cannot judge it: untestable (NaN),
+    # left to the whole-image test, and named.
+    x[:, 0, 0] = 0.25
+    r = check(x, ref, tile=1)
+    assert r.zero_variance_failing == 1 and np.isnan(r.p_map[0, 0, 0]) and r.n_tests == 63
     assert any("differ from the reference" in m for m in r.messages)
+    # A whole constant region that is wrong is a bias the whole-image test sees.
+    x[:, :2] = 0.5
+    assert not check(x, ref, tile=1).passed
+
+
+def test_rare_contributions_do_not_fail_an_unbiased_set(rng):
+    # A pixel hit with probability 2% (value 50, mean 1.0) looks exactly like
+    # "always 0" in most sets of 32 renders, or wildly skewed in the others.
+    # The per-pixel t-test would fail the set; the screen and auto tiles don't.
+    n, shape = 32, (32, 32)
+    fails = {"screen": 0, "no screen": 0}
+    for trial in range(10):
+        r = np.random.default_rng(trial)
+        x = r.normal(1.0, 0.1, (n, *shape))
+        rare = r.random((n, 8, 8)) < 0.02
+        x[:, :8, :8] = np.where(rare, 50.0, 0.0)
+        ref = np.ones(shape)
+        fails["screen"] += not check(x, ref, alpha=0.01).passed
+        fails["no screen"] += not check(x, ref, alpha=0.01, tile=1, screen=False).passed
+    assert fails["screen"] == 0
+    assert fails["no screen"] >= 8
+
+
+def test_auto_tile_picks_the_smallest_testable_size(rng):
+    ref = np.ones((32, 32))
+    x = ref + rng.normal(0, 0.1, (40, 32, 32))
+    assert check(x, ref).tile == 1  # Gaussian pixels: per-pixel test
+    # Exponential pixels at N=12 (skewness 2): too skewed per pixel, fine as 4x4 tiles.
+    y = rng.exponential(1.0, (12, 32, 32))
+    r = check(y, ref)
+    assert r.tile > 1 and r.passed
+    assert any("tile auto" in m for m in r.messages)
 
 
 def test_broken_renders_are_skipped(rng):
@@ -277,3 +312,16 @@ def test_toy_integrator_against_its_exact_reference():
         assert r.passed, (alg, r.messages)
     r = check([toy.render("pt-clamp", width=w, height=h, spp=spp, seed=toy.run_seed(0, k)) for k in range(n)], ref)
     assert not r.passed and r.image_bias < -0.02 and r.failing > 10
+
+
+@pytest.mark.parametrize("folder", ["cbox_path", "cbox_ptracer", "cbox_path_spp8"])
+def test_real_mitsuba_renders_pass_against_their_reference(folder):
+    # 32 runs at 1-8 spp: most pixels are far too skewed for a per-pixel t-test
+    # (a light seen by one jittered ray, or not). Auto tiles keep the gate quiet.
+    from pathlib import Path
+
+    d = Path(__file__).resolve().parents[1] / "fixtures" / folder
+    r = check(d, alpha=0.01)
+    assert r.passed, r.messages
+    assert r.tile > 1
+    assert not check(d, alpha=0.01, tile=1, screen=False).passed  # what a naive per-pixel test says

@@ -96,3 +96,20 @@ def test_bad_values_raise(bad):
 def test_unknown_method_names_the_choices():
     with pytest.raises(ValueError, match="bootstrap-t"):
         mean_interval(np.arange(5.0), method="jackknife")
+
+
+@pytest.mark.parametrize("split", [0, 3, 10])
+def test_third_moment_merge_gives_scipy_skewness(rng, split):
+    from scipy import stats
+
+    xs = rng.lognormal(0, 0.8, (23, 4, 5))
+    a, b = Moments(third=True), Moments(third=True)
+    for x in xs[:split]:
+        a.add(x)
+    for x in xs[split:]:
+        b.add(x)
+    a.merge(b)
+    np.testing.assert_allclose(a.skewness, stats.skew(xs, axis=0, bias=False), rtol=1e-10)
+    np.testing.assert_allclose(a.variance, xs.var(axis=0, ddof=1), rtol=1e-12)
+    c = Moments.from_dict(a.to_dict())
+    np.testing.assert_allclose(c.skewness, a.skewness)

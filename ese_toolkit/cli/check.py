@@ -46,7 +46,8 @@ def check_cli(
     alpha: float = typer.Option(0.01, "--alpha", help="Chance that an unbiased set fails (the false-alarm rate of the gate)."),
     correction: str = typer.Option("sidak", "--correction", help="Multiple-testing correction: 'sidak' (familywise, default), 'bh' (Benjamini-Hochberg, false discovery rate) or 'bonferroni'."),
     test: str = typer.Option("auto", "--test", help="'auto' (Welch when the reference's variance is given, else t), 't' or 'welch'."),
-    tile: Optional[int] = typer.Option(None, "--tile", help="Average each KxK tile of every render first, then test tiles: more power against smooth, low-contrast bias."),
+    tile: str = typer.Option("auto", "--tile", help="Average each KxK tile of every render first, then test tiles: more power against smooth bias, and testable at low spp. 'auto' (default): the smallest K in 1, 2, 4, 8, 16 at which at most 1% of tiles are untestable; 1: per pixel."),
+    screen: bool = typer.Option(True, "--screen/--no-screen", help="Leave pixels too skewed for a t-test (Cochran's rule N >= 25 skewness^2) to the whole-image test instead of testing them (default)."),
     image_test: bool = typer.Option(True, "--image-test/--no-image-test", help="Also test the whole-image mean (catches a small bias spread over every pixel)."),
     color: str = typer.Option("luminance", "--color", help="'luminance' (one test per pixel) or 'rgb' (one per pixel and channel)."),
     layer: Optional[str] = typer.Option(None, "--layer", help="EXR layer or part to read."),
@@ -67,7 +68,8 @@ def check_cli(
         reference_std=reference_std,
         reference_n=reference_n,
         reference_runs=reference_runs,
-        tile=tile,
+        tile=_parse_tile(tile),
+        screen=screen,
         image_test=image_test,
         layer=layer,
         channels=parse_channels(channels),
@@ -90,6 +92,17 @@ def check_cli(
         typer.echo(f"  wrote {paths['verdict'].parent}/ ({', '.join(p.name for p in paths.values())})")
     if not result.passed:
         raise typer.Exit(1)
+
+
+def _parse_tile(text: str) -> int | str:
+    from ..errors import InputError
+
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        return int(text)
+    except ValueError:
+        raise InputError(f"--tile must be 'auto' or a whole number of pixels; got {text!r}") from None
 
 
 def _input_dirs(*inputs) -> dict:

@@ -25,7 +25,7 @@ def _biased(root, factor=1.1, n=12, seed=3):
 
 def test_unbiased_exit_0_and_files(render_folder, tmp_path):
     out = tmp_path / "out"
-    r = _run("check", render_folder, "--out", out, "--json", tmp_path / "v.json")
+    r = _run("check", render_folder, "--out", out, "--json", tmp_path / "v.json", "--no-screen")
     assert r.exit_code == 0, r.output
     assert r.output.startswith("UNBIASED")
     for f in ("p_map.exr", "p_adjusted.exr", "p_hist.png", "verdict.json"):
@@ -51,7 +51,7 @@ def test_biased_exit_1_after_verdict(tmp_path):
 
 def test_welch_with_reference_runs(render_folder, tmp_path):
     d = _biased(tmp_path / "runs", factor=1.0, n=10, seed=9)
-    r = _run("check", render_folder / "renders", "--reference-runs", d / "renders", "--out", tmp_path / "out", "--color", "rgb")
+    r = _run("check", render_folder / "renders", "--reference-runs", d / "renders", "--out", tmp_path / "out", "--color", "rgb", "--no-screen", "--tile", "1")
     assert r.exit_code == 0, r.output
     v = json.loads((tmp_path / "out" / "verdict.json").read_text())
     assert v["test"] == "welch" and v["n_reference"] == 10 and v["n_tests"] == 24 * 32 * 3
