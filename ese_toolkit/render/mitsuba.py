@@ -54,6 +54,7 @@ from typing import Any
 
 import numpy as np
 
+from .._progress import progress_bar
 from .._validate import check_choice, check_positive_int
 from ..errors import InputError, MissingDependencyError
 
@@ -310,20 +311,6 @@ def _seed_top(width: int, height: int, stride: int) -> int:
 # --------------------------------------------------------------------------- progress
 
 
-def _progress(enabled: bool) -> Any:
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    console = Console(stderr=True)
-    return Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-        console=console,
-        disable=not (enabled and console.is_terminal),
-        transient=False,
-    )
 
 
 # --------------------------------------------------------------------------- output folder
@@ -512,7 +499,7 @@ def render_mitsuba(
         "reference": str(ref_path) if ref_path is not None else None,
         "reference_spp": None if ref_path is not None else reference_spp,
     }
-    with _pool(n_workers, variant, spec) as pool, _progress(progress) as bar:
+    with _pool(n_workers, variant, spec) as pool, progress_bar(progress) as bar:
         size = (height, width) if width and height else None
         task = bar.add_task(f"{integrator} x{runs} @ {spp} spp", total=runs)
         stride = top = None

@@ -123,6 +123,7 @@ from typing import Any
 
 import numpy as np
 
+from ..._progress import progress_bar
 from ..._validate import check_choice, check_positive_int
 from ...errors import InputError
 
@@ -381,20 +382,6 @@ def _prepare(out: Path, *, overwrite: bool) -> list[Path]:
     return existing
 
 
-def _progress_bar(enabled: bool) -> Any:
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    console = Console(stderr=True)
-    return Progress(
-        TextColumn("[progress.description]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-        console=console,
-        disable=not (enabled and console.is_terminal),
-        transient=False,
-    )
 
 
 def render_folder(
@@ -484,7 +471,7 @@ def render_folder(
     write_exr(folder / "reference.exr", reference(w, h), attributes={"ese_reference": "closed form"})
 
     tasks = [(algorithm, k, w, h, n_spp, base, str(renders)) for k in range(n_runs)]
-    with _progress_bar(progress) as bar:
+    with progress_bar(progress) as bar:
         job = bar.add_task(f"{algorithm} {w}x{h} {n_spp} spp", total=n_runs)
         if n_workers == 1:
             for t in tasks:
