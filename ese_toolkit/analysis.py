@@ -34,8 +34,9 @@ import datetime as _dt
 import json
 import math
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -44,7 +45,7 @@ import numpy as np
 
 from . import __version__
 from ._validate import check_borders, check_choice, check_image, check_probability
-from .color import COLOR_MODES, RELATIVE_FORMS, error_image, to_scalar
+from .color import COLOR_MODES, LUMINANCE, RELATIVE_FORMS, error_image, to_scalar
 from .errors import EseError, InputError, ReadError
 from .stats import INTERVAL_METHODS, Interval, Moments, expected_mse_interval
 
@@ -76,7 +77,7 @@ class _Skip(Exception):
 
 
 def _load(item: _Item, *, layer: str | None, channels: Sequence[str] | None) -> tuple[np.ndarray, float | None, int | None]:
-    """Pixels (float64 H x W x C) and metadata of one item, or ``_Skip(reason)``."""
+    """Pixels (H x W x C, float32 as decoded or float64) and metadata of one item, or ``_Skip(reason)``."""
     from .io import read_image, render_metadata
 
     if item.array is not None:
@@ -92,7 +93,10 @@ def _load(item: _Item, *, layer: str | None, channels: Sequence[str] | None) -> 
     except Exception as exc:  # a decoder failing in an unforeseen way is still a bad file
         raise _Skip(f"unreadable ({type(exc).__name__}: {exc})") from None
     meta = render_metadata(item.path, img.attributes)
-    return img.pixels.astype(np.float64), meta.time_s, meta.spp
+    px = img.pixels
+    if px.dtype not in (np.float32, np.float64):
+        px = px.astype(np.float64)
+    return px, meta.time_s, meta.spp
 
 
 def _validate_pixels(px: np.ndarray, shape: tuple[int, int], n_channels: int | None) -> None:
@@ -100,10 +104,78 @@ def _validate_pixels(px: np.ndarray, shape: tuple[int, int], n_channels: int | N
         raise _Skip(f"wrong size: {px.shape[1]}x{px.shape[0]}, expected {shape[1]}x{shape[0]} (width x height)")
     if n_channels is not None and px.shape[2] != n_channels:
         raise _Skip(f"wrong channel count: {px.shape[2]}, expected {n_channels}")
+    if math.isfinite(float(px.sum(dtype=np.float64))):  # one fast pass; NaN and Inf propagate
+        return
     bad = ~np.isfinite(px)
     if bad.any():
         nan = int(np.isnan(px).sum())
         raise _Skip(f"non-finite values: {nan} NaN and {int(bad.sum()) - nan} Inf samples")
+
+
+# ------------------------------------------------------------------ accumulators
+
+
+class _Sum:
+    """Count and float64 sum of equally shaped arrays (merged by addition)."""
+
+    __slots__ = ("n", "total")
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.total: np.ndarray | None = None
+
+    def add(self, x: np.ndarray) -> None:
+        if self.total is None:
+            self.total = np.array(x, dtype=np.float64)
+        else:
+            self.total += x
+        self.n += 1
+
+    def merge(self, other: _Sum) -> None:
+        if other.n == 0:
+            return
+        self.total = other.total.copy() if self.total is None else self.total + other.total
+        self.n += other.n
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self.total / self.n
+
+
+class _Shifted:
+    """Per-chunk pixel moments as sums about the chunk's first render, then :class:`Moments`.
+
+    ``d = x - K``; ``mean = K + sum(d) / n``; ``M2 = sum(d^2) - sum(d)^2 / n``.
+    Shifting by a sample keeps the subtraction benign (the shifted-data
+    algorithm, Chan et al. 1983) at a third of Welford's per-sample cost.
+    """
+
+    __slots__ = ("n", "k", "s", "q", "tmp")
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.k = self.s = self.q = self.tmp = None
+
+    def add(self, x: np.ndarray) -> None:
+        if self.k is None:
+            self.k = np.array(x, dtype=np.float64)
+            self.s = np.zeros_like(self.k)
+            self.q = np.zeros_like(self.k)
+            self.tmp = np.empty_like(self.k)
+        else:
+            np.subtract(x, self.k, out=self.tmp)
+            self.s += self.tmp
+            np.multiply(self.tmp, self.tmp, out=self.tmp)
+            self.q += self.tmp
+        self.n += 1
+
+    def moments(self) -> Moments:
+        m = Moments()
+        if self.n:
+            m.n = self.n
+            m.mean = self.k + self.s / self.n
+            m.m2 = np.maximum(self.q - self.s * self.s / self.n, 0.0)
+        return m
 
 
 @dataclass
@@ -116,13 +188,152 @@ class _ChunkResult:
     spp: list[float] = field(default_factory=list)
     skipped: list[tuple[int, str, str]] = field(default_factory=list)
     pixels: Moments = field(default_factory=Moments)
-    err2: Moments = field(default_factory=Moments)
-    power: Moments = field(default_factory=Moments)
+    err2: _Sum = field(default_factory=_Sum)
+    power: _Sum = field(default_factory=_Sum)
+
+
+def _merge(acc: _ChunkResult, r: _ChunkResult) -> None:
+    """Fold ``r`` into ``acc`` (lists concatenated, accumulators merged)."""
+    acc.index += r.index
+    acc.name += r.name
+    acc.mse += r.mse
+    acc.radial += r.radial
+    acc.time_s += r.time_s
+    acc.spp += r.spp
+    acc.skipped += r.skipped
+    acc.pixels.merge(r.pixels)
+    acc.err2.merge(r.err2)
+    acc.power.merge(r.power)
+
+
+def _fold(results: Iterable[_ChunkResult]) -> _ChunkResult:
+    acc = _ChunkResult()
+    for r in results:
+        _merge(acc, r)
+    return acc
+
+
+def _to_arrays(r: _ChunkResult, chunk: _Chunk) -> dict[str, np.ndarray]:
+    """A chunk result as plain arrays for the cache (positions relative to the chunk)."""
+    first = chunk.items[0].index
+    d: dict[str, np.ndarray] = {
+        "local": np.asarray([i - first for i in r.index], dtype=np.int64),
+        "mse": np.asarray(r.mse, dtype=np.float64),
+        "time_s": np.asarray(r.time_s, dtype=np.float64),
+        "spp": np.asarray(r.spp, dtype=np.float64),
+        "skipped_local": np.asarray([i - first for i, _, _ in r.skipped], dtype=np.int64),
+        "skipped_reason": np.asarray([w for _, _, w in r.skipped], dtype=str),
+    }
+    if r.radial:
+        d["radial"] = np.vstack(r.radial)
+    for key, acc in (("err2", r.err2), ("power", r.power)):
+        d[f"{key}_n"] = np.asarray(acc.n)
+        if acc.n:
+            d[f"{key}_total"] = acc.total
+    d["pixels_n"] = np.asarray(r.pixels.n)
+    if r.pixels.n:
+        d["pixels_mean"], d["pixels_m2"] = r.pixels.mean, r.pixels.m2
+    return d
+
+
+def _from_arrays(d: dict[str, np.ndarray] | None, chunk: _Chunk) -> _ChunkResult | None:
+    if d is None:
+        return None
+    try:
+        r = _ChunkResult()
+        items = chunk.items
+        r.index = [items[int(i)].index for i in d["local"]]
+        r.name = [items[int(i)].name for i in d["local"]]
+        r.mse = [float(x) for x in d["mse"]]
+        r.radial = list(d["radial"]) if "radial" in d else []
+        r.time_s = [float(x) for x in d["time_s"]]
+        r.spp = [float(x) for x in d["spp"]]
+        r.skipped = [(items[int(i)].index, items[int(i)].name, str(w)) for i, w in zip(d["skipped_local"], d["skipped_reason"])]
+        for key, acc in (("err2", r.err2), ("power", r.power)):
+            acc.n = int(d[f"{key}_n"])
+            acc.total = d[f"{key}_total"] if acc.n else None
+        r.pixels = Moments.from_dict({"n": d["pixels_n"], "mean": d.get("pixels_mean"), "m2": d.get("pixels_m2")})
+    except (KeyError, IndexError, ValueError):
+        return None
+    if not (len(r.mse) == len(r.radial) == len(r.time_s) == len(r.spp)) or len(r.mse) not in (0, len(r.index)):
+        return None
+    return r
+
+
+# ----------------------------------------------------------------- per render
+
+
+def _scalar(px: np.ndarray, color: str) -> np.ndarray:
+    """:func:`ese_toolkit.color.to_scalar` without the float64 copy of all channels."""
+    if color == "luminance" and px.shape[-1] >= 3:
+        y = np.multiply(px[..., 0], LUMINANCE[0], dtype=np.float64)
+        y += np.multiply(px[..., 1], LUMINANCE[1], dtype=np.float64)
+        y += np.multiply(px[..., 2], LUMINANCE[2], dtype=np.float64)
+        return y[..., None]
+    return to_scalar(px, color)
+
+
+@lru_cache(maxsize=8)
+def _half_annuli(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Annulus labels and Hermitian weights of the ``H x (W//2+1)`` half spectrum.
+
+    Column ``c`` of the half stands for itself and, for ``1 <= c <= W - W//2 - 1``,
+    for its mirror ``(-y, W - c)``, which lies in the same annulus: weight 2.
+    """
+    from .spectra import _annuli
+
+    labels, counts, _ = _annuli(h, w)
+    k = w // 2 + 1
+    half = np.ascontiguousarray(labels.reshape(h, w)[:, :k]).ravel()
+    wts = np.ones(k)
+    wts[1 : w - k + 1] = 2.0
+    return half, np.broadcast_to(wts, (h, k)).ravel().copy(), counts
+
+
+def _spectrum_terms(e: np.ndarray, convention: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(P to accumulate, radial average)`` of one ``H x W x c`` error image.
+
+    ``normalized``: ``P`` is the ``H x (W//2+1)`` half of ``|fft2(e)|^2/(HW)``
+    (the full spectrum is rebuilt once, from the mean); the radial average bins
+    the half with Hermitian weights. Equal to
+    :func:`ese_toolkit.spectra.radial_average` of
+    :func:`ese_toolkit.spectra.power_spectrum` up to rounding.
+    """
+    if convention != "normalized":
+        from .spectra import power_spectrum, radial_average
+
+        p = power_spectrum(e, convention=convention)
+        return p, radial_average(p, convention=convention)
+    from scipy import fft
+
+    h, w, c = e.shape
+    if c == 1:
+        f = fft.rfft2(e[:, :, 0], workers=1)
+        p = np.square(f.real)
+        p += np.square(f.imag)
+    else:
+        f = fft.rfft2(e, axes=(0, 1), workers=1)
+        p = np.mean(np.square(f.real) + np.square(f.imag), axis=2)
+    p /= h * w
+    labels, wts, counts = _half_annuli(h, w)
+    return p, np.bincount(labels, weights=p.ravel() * wts, minlength=counts.size) / counts
+
+
+def _full_power(p: np.ndarray, width: int, convention: str) -> np.ndarray:
+    if convention != "normalized":
+        return p
+    from .spectra import _full_from_rfft
+
+    return _full_from_rfft(p, width)
+
+
+# --------------------------------------------------------------------- chunks
 
 
 def _mean_chunk(chunk: _Chunk, *, layer, channels, shape, n_channels) -> _ChunkResult:
     """Pass 1 (reference-less): accumulate the renders' pixel moments."""
     res = _ChunkResult()
+    pixels = _Shifted()
     for it in chunk.items:
         try:
             px, _, _ = _load(it, layer=layer, channels=channels)
@@ -131,7 +342,9 @@ def _mean_chunk(chunk: _Chunk, *, layer, channels, shape, n_channels) -> _ChunkR
             res.skipped.append((it.index, it.name, str(s)))
             continue
         res.index.append(it.index)
-        res.pixels.add(px)
+        res.name.append(it.name)
+        pixels.add(px)
+    res.pixels = pixels.moments()
     return res
 
 
@@ -149,9 +362,9 @@ def _error_chunk(
     accumulate_pixels: bool,
 ) -> _ChunkResult:
     """Pass 2: per-render MSE and radial average; error and power accumulators."""
-    from .spectra import power_spectrum, radial_average
-
     res = _ChunkResult()
+    pixels = _Shifted()
+    form = RELATIVE_FORMS[relative][1] if relative else None
     for it in chunk.items:
         try:
             px, t, spp = _load(it, layer=layer, channels=channels)
@@ -159,20 +372,33 @@ def _error_chunk(
         except _Skip as s:
             res.skipped.append((it.index, it.name, str(s)))
             continue
-        e = error_image(px, ref_scalar, color=color, relative=relative)
-        p = power_spectrum(e, convention=convention)
+        e = _scalar(px, color) - ref_scalar
+        if form is not None:
+            e = form(e, ref_scalar)
+        p, radial = _spectrum_terms(e, convention)
+        e2 = np.square(e, out=e)
         res.index.append(it.index)
         res.name.append(it.name)
-        res.mse.append(float(np.mean(e * e)))
-        res.radial.append(radial_average(p, convention=convention))
+        res.mse.append(float(e2.mean()))
+        res.radial.append(radial)
         res.time_s.append(np.nan if t is None else float(t))
         res.spp.append(np.nan if spp is None else float(spp))
         if accumulate_pixels:
-            res.pixels.add(px)
-        res.err2.add(e * e)
+            pixels.add(px)
+        res.err2.add(e2)
         res.power.add(p)
+    res.pixels = pixels.moments()
     return res
 
+
+_STAGES: dict[str, Callable[..., _ChunkResult]] = {"mean": _mean_chunk, "error": _error_chunk}
+
+
+def _run_task(task: tuple[tuple[_Chunk, ...], bool], *, stage: str, **state: Any) -> _ChunkResult | list[_ChunkResult]:
+    """One task: several chunks, reduced one by one; folded into one result when asked."""
+    chunks, fold = task
+    out = [_STAGES[stage](c, **state) for c in chunks]
+    return _fold(out) if fold else out
 
 # ------------------------------------------------------------------------ result
 
@@ -344,12 +570,12 @@ class Analysis:
         return out
 
 
-def _refuse_input_folder(out: Path, options: dict[str, Any]) -> None:
+def _refuse_input_folder(out: Path, options: dict[str, Any], *, what: str = "output folder", hint: str = "choose another --out") -> None:
     o = out.resolve()
     for key in ("input_dir", "renders_dir"):
         d = options.get(key)
         if d and (o == Path(d).resolve() or Path(d).resolve() in o.parents):
-            raise InputError(f"the output folder {out} is inside the input folder {d}; choose another --out (inputs are never written to)")
+            raise InputError(f"the {what} {out} is inside the input folder {d}; {hint} (inputs are never written to)")
 
 
 def _jsonable(x: Any) -> Any:
@@ -392,7 +618,7 @@ def _items_and_reference(renders: Any, reference: Any) -> tuple[list[_Item], Any
             return items, reference, info
         renders = seq
     found = discover_renders(renders)
-    items = [_Item(i, p.name, path=p) for i, p in enumerate(found.paths)]
+    items = [_Item(i, p.name, path=p.absolute()) for i, p in enumerate(found.paths)]
     info["input"] = found.source
     if is_pathlike(renders) and Path(str(renders)).is_dir():
         info["input_dir"] = str(Path(str(renders)).resolve())
@@ -441,23 +667,165 @@ def _probe_shape(items: Sequence[_Item], *, layer, channels) -> tuple[tuple[int,
 
 
 def _progress_callback(progress: Any, total: int, description: str):
-    """A ``(advance, close)`` pair for a rich progress bar, or no-ops."""
+    """A ``(advance, close)`` pair for a rich progress bar (renders/s, ETA) on stderr, or no-ops."""
     if callable(progress):
         return progress, lambda: None
     if not progress:
         return None, lambda: None
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.text import Text
+
+    class _Rate(ProgressColumn):
+        def render(self, task: Any) -> Text:
+            speed = task.finished_speed or task.speed
+            return Text(f"{speed:.1f} renders/s" if speed else "- renders/s", style="progress.data.speed")
 
     bar = Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
+        _Rate(),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
         TimeRemainingColumn(),
+        console=Console(stderr=True),
         transient=True,
     )
     bar.start()
     task = bar.add_task(description, total=total)
     return (lambda k: bar.advance(task, k)), bar.stop
+
+
+#: Chunks per group: a Dask task reduces a group and ships back one set of accumulators.
+_GROUP = 4
+
+
+def _open_cache(cache_dir: Any, fresh: bool, items: Sequence[_Item], info: dict[str, Any]):
+    """The :class:`~ese_toolkit.cache.ChunkCache`, or ``None`` (no folder, or array input)."""
+    if cache_dir is None or items[0].path is None:
+        return None
+    from .cache import ChunkCache
+
+    folder = Path(cache_dir)
+    _refuse_input_folder(folder, info, what="cache folder", hint="choose another cache folder (or --out, or --no-cache)")
+    return ChunkCache(folder, fresh=fresh)
+
+
+def _identities(items: Sequence[_Item], cache: Any) -> list[Any] | None:
+    """``[name, image hash, sidecar hash]`` per item (what a cache key depends on)."""
+    if cache is None:
+        return None
+    from .cache import file_hashes
+    from .io.metadata import sidecar_path
+
+    paths = [it.path for it in items]
+    sides = [sidecar_path(p) for p in paths]
+    hashes, index = file_hashes([*paths, *sides], index=cache.read_index())
+    cache.remember(index)
+    n = len(paths)
+    return [[it.name, hashes[i], hashes[n + i]] for i, it in enumerate(items)]
+
+
+def _key_options(stage: str, state: dict[str, Any]) -> dict[str, Any]:
+    import hashlib
+
+    opts: dict[str, Any] = {"stage": stage, "toolkit": __version__}
+    for k, v in state.items():
+        if isinstance(v, np.ndarray):
+            a = np.ascontiguousarray(v)
+            opts[k] = [list(a.shape), str(a.dtype), hashlib.sha256(a.tobytes()).hexdigest()]
+        else:
+            opts[k] = list(v) if isinstance(v, tuple) else v
+    return opts
+
+
+def _run_pass(
+    stage: str,
+    chunks: Sequence[_Chunk],
+    state: dict[str, Any],
+    *,
+    workers: int | None,
+    dask: Any,
+    cache: Any,
+    idents: list[Any] | None,
+    progress: Any,
+    description: str,
+) -> tuple[_ChunkResult, dict[str, int]]:
+    """Reduce every chunk of one pass, from the cache where possible; merged in a fixed order.
+
+    The merge tree depends only on the chunks: chunk results fold into
+    groups of :data:`_GROUP` consecutive chunks, groups fold into the total,
+    always in order. A Dask task reduces one group (or a run of uncached
+    chunks of it) with the same code, so every backend gives the same bits.
+    """
+    from .cache import chunk_key
+    from .parallel import map_chunks
+
+    keys: list[str | None] = [None] * len(chunks)
+    if cache is not None:
+        opts = _key_options(stage, state)
+        keys = [chunk_key(opts, [idents[it.index] for it in c.items]) for c in chunks]
+    cached = [k is not None and cache.has(k) for k in keys]
+    remote = dask is not None
+    plan: list[list[tuple[str, tuple[int, ...], bool]]] = []
+    tasks: list[tuple[tuple[_Chunk, ...], bool]] = []
+    sizes: list[int] = []
+    for g0 in range(0, len(chunks), _GROUP):
+        group = range(g0, min(len(chunks), g0 + _GROUP))
+        steps: list[tuple[str, tuple[int, ...], bool]] = []
+        run: list[int] = []
+
+        def flush() -> None:
+            if not run:
+                return
+            units = [tuple(run)] if remote else [(ci,) for ci in run]
+            for u in units:
+                fold = remote and cache is None and len(u) == len(group)
+                steps.append(("task", u, fold))
+                tasks.append((tuple(chunks[ci] for ci in u), fold))
+                sizes.append(sum(len(chunks[ci].items) for ci in u))
+            run.clear()
+
+        for ci in group:
+            if cached[ci]:
+                flush()
+                steps.append(("cache", (ci,), False))
+            else:
+                run.append(ci)
+        flush()
+        plan.append(steps)
+
+    advance, close = _progress_callback(progress, sum(len(c.items) for c in chunks), description)
+    outputs = map_chunks(_run_task, tasks, state={**state, "stage": stage}, workers=workers, dask=dask, progress=advance, sizes=sizes)
+    total = _ChunkResult()
+    reused = 0
+    try:
+        for steps in plan:
+            acc = _ChunkResult()
+            for kind, unit, fold in steps:
+                if kind == "cache":
+                    ci = unit[0]
+                    r = _from_arrays(cache.load(keys[ci]), chunks[ci])
+                    if r is None:  # damaged entry: compute it here
+                        r = _STAGES[stage](chunks[ci], **state)
+                        cache.save(keys[ci], _to_arrays(r, chunks[ci]))
+                    else:
+                        reused += len(chunks[ci].items)
+                    if advance:
+                        advance(len(chunks[ci].items))
+                    _merge(acc, r)
+                    continue
+                out = next(outputs)
+                for ci, r in zip(unit, [out] if fold else out):
+                    if cache is not None:
+                        cache.save(keys[ci], _to_arrays(r, chunks[ci]))
+                    _merge(acc, r)
+            _merge(total, acc)
+    finally:
+        outputs.close()
+        close()
+    return total, {"reused": reused, "total": sum(len(c.items) for c in chunks)}
 
 
 def analyze(
@@ -479,6 +847,8 @@ def analyze(
     examples: bool = True,
     progress: Any = False,
     warn: bool = True,
+    cache_dir: str | PathLike | None = None,
+    fresh: bool = False,
 ) -> Analysis:
     """Analyse a set of short independent renders against a reference.
 
@@ -509,9 +879,14 @@ def analyze(
     interval
         Interval method, a key of :data:`ese_toolkit.stats.INTERVAL_METHODS`.
     workers
-        Local processes; ``None``: all cores.
+        Local processes; ``None``: all cores; 1: in this process. The result
+        does not depend on it (chunks and their merge order are fixed by the
+        file names, see :mod:`ese_toolkit.parallel`).
     dask
-        ``None``, ``"local"``, ``"tcp://host:port"`` or a ``distributed.Client``.
+        ``None``; ``"local"`` (a ``LocalCluster`` of ``workers`` processes,
+        one thread each, closed afterwards); ``"tcp://host:port"`` (an
+        existing scheduler; its workers need ese-toolkit and the files on a
+        shared path); or a ``distributed.Client``. Needs the ``dask`` extra.
     layer, channels
         What to read from each file (see :func:`ese_toolkit.io.read_image`).
     name
@@ -522,6 +897,15 @@ def analyze(
         Show a progress bar (``True``), or a callable receiving advances.
     warn
         Emit one :class:`SkipWarning` per skipped render.
+    cache_dir
+        Keep each chunk's result in this folder as it is computed (see
+        :mod:`ese_toolkit.cache`): a rerun after an interruption, or after
+        renders were added, computes only what is missing, and gives the
+        same numbers as a run without the cache. ``None``: no cache.
+        Ignored for array input. ``options["cache"]`` says how many renders
+        were reused.
+    fresh
+        Ignore what ``cache_dir`` holds (and overwrite it).
 
     Returns
     -------
@@ -564,13 +948,17 @@ def analyze(
     items, reference, info = _items_and_reference(renders, reference)
     if len(items) < 2:
         raise InputError(f"need at least 2 renders; got {len(items)}")
-    from .parallel import chunked, map_chunks
+    from .parallel import CHUNK, chunk_bounds, chunked
 
-    chunks = [_Chunk(tuple(items[i] for i in r)) for r in chunked(len(items))]
-    sizes = [len(c.items) for c in chunks]
+    names_in = [it.name for it in items]
+    bounds = chunk_bounds(names_in) if items[0].path is not None else chunked(len(items), CHUNK)
+    chunks = [_Chunk(tuple(items[i] for i in r)) for r in bounds]
     common = {"layer": layer, "channels": channels}
     skipped: dict[int, tuple[str, str]] = {}
-    pixels = Moments()
+    cache = _open_cache(cache_dir, fresh, items, info)
+    idents = _identities(items, cache)
+    runner = {"workers": workers, "dask": dask, "cache": cache, "idents": idents, "progress": progress}
+    cache_stats: dict[str, Any] = {}
 
     if reference is not None:
         ref_px, ref_label = _read_reference(reference, **common)
@@ -580,22 +968,20 @@ def analyze(
     else:
         shape, n_ch = _probe_shape(items, **common)
         ref_label = "mean of the renders"
-        advance, close = _progress_callback(progress, len(items), "pass 1/2: mean")
-        try:
-            for res in map_chunks(_mean_chunk, chunks, state={**common, "shape": shape, "n_channels": n_ch}, workers=workers, dask=dask, progress=advance, sizes=sizes):
-                pixels.merge(res.pixels)
-                for i, nm, why in res.skipped:
-                    skipped[i] = (nm, why)
-        finally:
-            close()
-        if pixels.n < 2:
-            raise InputError(f"need at least 2 usable renders; got {pixels.n} of {len(items)}" + _first_reasons(skipped))
+        state1 = {**common, "shape": tuple(shape), "n_channels": n_ch}
+        res1, cache_stats["mean"] = _run_pass("mean", chunks, state1, description="pass 1/2: mean", **runner)
+        for i, nm, why in res1.skipped:
+            skipped[i] = (nm, why)
+        if res1.pixels.n < 2:
+            raise InputError(f"need at least 2 usable renders; got {res1.pixels.n} of {len(items)}" + _first_reasons(skipped))
+        pixels = res1.pixels
         ref_px = pixels.mean
+        del res1
     ref_scalar = to_scalar(ref_px, color)
 
     state = {
         **common,
-        "shape": shape,
+        "shape": tuple(shape),
         "n_channels": n_ch,
         "ref_scalar": ref_scalar,
         "color": color,
@@ -603,30 +989,16 @@ def analyze(
         "convention": convention,
         "accumulate_pixels": reference is not None,
     }
-    idx: list[int] = []
-    names: list[str] = []
-    mse: list[float] = []
-    radial: list[np.ndarray] = []
-    times: list[float] = []
-    spps: list[float] = []
-    err2, power = Moments(), Moments()
-    advance, close = _progress_callback(progress, len(items), "analysing" if reference is not None else "pass 2/2: errors")
-    try:
-        for res in map_chunks(_error_chunk, chunks, state=state, workers=workers, dask=dask, progress=advance, sizes=sizes):
-            idx += res.index
-            names += res.name
-            mse += res.mse
-            radial += res.radial
-            times += res.time_s
-            spps += res.spp
-            if reference is not None:
-                pixels.merge(res.pixels)
-            err2.merge(res.err2)
-            power.merge(res.power)
-            for i, nm, why in res.skipped:
-                skipped.setdefault(i, (nm, why))
-    finally:
-        close()
+    res, cache_stats["error"] = _run_pass("error", chunks, state, description="analysing" if reference is not None else "pass 2/2: errors", **runner)
+    if cache is not None:
+        cache.flush()
+        cache.prune()
+    idx, names, mse, radial, times, spps = res.index, res.name, res.mse, res.radial, res.time_s, res.spp
+    if reference is not None:
+        pixels = res.pixels
+    err2, power = res.err2, res.power
+    for i, nm, why in res.skipped:
+        skipped.setdefault(i, (nm, why))
     skipped_list = [skipped[i] for i in sorted(skipped)]
     if len(mse) < 2:
         raise InputError(f"need at least 2 usable renders; got {len(mse)} of {len(items)}" + _first_reasons(skipped))
@@ -673,6 +1045,9 @@ def analyze(
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "n_inputs": len(items),
     }
+    if cache is not None:
+        last = cache_stats["error"]
+        options["cache"] = {"dir": str(cache.folder), "reused": last["reused"], "total": last["total"], "fresh": bool(fresh)}
     result = Analysis(
         n=len(mse_a),
         width=int(shape[1]),
@@ -689,7 +1064,7 @@ def analyze(
         mean_image=pixels.mean,
         std_image=pixels.std,
         sdpp_image=np.sqrt(err2.mean * scale),
-        power_image=power.mean * scale,
+        power_image=_full_power(power.mean, int(shape[1]), convention) * scale,
         time_s=times_a,
         spp=spp_a,
         options=options,

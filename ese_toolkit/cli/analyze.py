@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import shutil
 import sys
 import warnings
 from pathlib import Path
@@ -40,6 +42,19 @@ def print_summary(result, out: Path | None = None) -> None:
         typer.echo(f"  wrote {out}/ (summary.json, renders.csv, ese.csv, radial.npz, mean/std/sdpp.exr, report.html)")
 
 
+@contextlib.contextmanager
+def _drop_new_cache_on_error(out: Path, new_out: bool, errors: type):
+    """A run that fails on bad input leaves no folder it created (an interrupted one keeps its cache)."""
+    try:
+        yield
+    except errors:
+        if new_out:
+            shutil.rmtree(out / ".ese-cache", ignore_errors=True)
+            with contextlib.suppress(OSError):
+                out.rmdir()
+        raise
+
+
 @app.command("analyze")
 @guarded
 def analyze_cli(
@@ -53,8 +68,10 @@ def analyze_cli(
     borders: str = typer.Option("10,20,50,80,90", help="Percentile borders of the ensemble bands."),
     confidence: float = typer.Option(0.95, help="Coverage of the E[MSE] interval."),
     interval: str = typer.Option("bootstrap-t", help="E[MSE] interval: 'bootstrap-t' (studentized; holds up on heavy-tailed MSE), 'bca', 'percentile' or 'normal'."),
-    workers: Optional[int] = typer.Option(None, help="Local worker processes. Default: all cores."),
-    dask: Optional[str] = typer.Option(None, help="Run on Dask: 'local' (a LocalCluster) or a scheduler address tcp://host:port. Needs the dask extra."),
+    workers: Optional[int] = typer.Option(None, help="Local worker processes that decode and reduce renders in parallel (with --dask local: the cluster's processes). Default: all cores. The numbers do not depend on it."),
+    dask: Optional[str] = typer.Option(None, help="Run on Dask: 'local' (a LocalCluster of --workers processes) or the address of a running scheduler, tcp://host:8786 (its workers need ese-toolkit and the renders on a shared path). Needs the dask extra: pip install 'ese-toolkit[dask]'."),
+    cache: bool = typer.Option(True, "--cache/--no-cache", help="Keep each chunk's result in OUT/.ese-cache as it is computed, so an interrupted run resumes and renders added later are folded in without recomputing the rest. A changed file or option invalidates only what it affects."),
+    fresh: bool = typer.Option(False, "--fresh", help="Ignore what the cache holds and recompute everything (the cache is rewritten)."),
     layer: Optional[str] = typer.Option(None, help="EXR layer or part to read, e.g. 'ViewLayer.Combined'. Default: unprefixed R,G,B (or Y), else the only RGB layer."),
     channels: Optional[str] = typer.Option(None, help="Channels within the layer, e.g. 'R,G,B' or 'Y'."),
     name: Optional[str] = typer.Option(None, help="Label in plots and tables. Default: the input folder's name."),
@@ -71,8 +88,10 @@ def analyze_cli(
     Example: ese analyze toy-renders --out toy-analysis
     """
     from ..analysis import SkipWarning, analyze
+    from ..errors import EseError
 
-    with warnings.catch_warnings(record=True) as caught:
+    new_out = not out.exists()
+    with warnings.catch_warnings(record=True) as caught, _drop_new_cache_on_error(out, new_out, EseError):
         warnings.simplefilter("always", SkipWarning)
         result = analyze(
             renders,
@@ -90,10 +109,15 @@ def analyze_cli(
             channels=parse_channels(channels),
             name=name,
             progress=not quiet and sys.stderr.isatty(),
+            cache_dir=(out / ".ese-cache") if cache else None,
+            fresh=fresh,
         )
     for w in caught:
         if issubclass(w.category, SkipWarning):
             echo_err(f"ese: warning: {w.message}")
+    c = result.options.get("cache")
+    if c and not quiet:
+        echo_err(f"ese: reused {c['reused']} of {c['total']} renders from the cache ({c['dir']})")
     result.save(out, plots=plots)
     if not quiet:
         print_summary(result, out)

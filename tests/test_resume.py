@@ -1,0 +1,159 @@
+"""Resumable, incremental analysis: the chunk cache."""
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ese_toolkit as ese
+from ese_toolkit.io import write_exr, write_sidecar
+
+KEYS = ("mse", "radial", "std_image", "mean_image", "sdpp_image", "power_image", "time_s")
+
+
+def _write(folder, names, shape=(16, 20), seed=0):
+    folder.mkdir(parents=True, exist_ok=True)
+    for nm in names:
+        r = np.random.default_rng([seed, int(re.sub(r"\D", "", nm) or 0)])
+        p = folder / nm
+        write_exr(p, 0.5 + r.normal(0, 0.1, (*shape, 3)))
+        write_sidecar(p, time_s=1.0, spp=4)
+
+
+def _same(a, b):
+    assert a.files == b.files
+    for k in KEYS:
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+
+
+def _names(lo, hi):
+    return [f"r_{i:03d}.exr" for i in range(lo, hi)]
+
+
+def test_rerun_reuses_everything_and_matches(tmp_path):
+    d = tmp_path / "renders"
+    _write(d, _names(0, 40))
+    ref = np.full((16, 20, 3), 0.5)
+    a = ese.analyze(d, ref, workers=1, cache_dir=tmp_path / "c", examples=False)
+    assert a.options["cache"]["reused"] == 0
+    b = ese.analyze(d, ref, workers=2, cache_dir=tmp_path / "c", examples=False)
+    assert b.options["cache"] == {**b.options["cache"], "reused": 40, "total": 40}
+    plain = ese.analyze(d, ref, workers=1, examples=False)
+    _same(a, plain)
+    _same(b, plain)
+    c = ese.analyze(d, ref, workers=1, cache_dir=tmp_path / "c", fresh=True, examples=False)
+    assert c.options["cache"]["reused"] == 0
+    _same(c, plain)
+
+
+def test_added_changed_and_option_changes(tmp_path):
+    d = tmp_path / "renders"
+    _write(d, _names(0, 60))
+    c = tmp_path / "c"
+    ese.analyze(d, workers=1, cache_dir=c, examples=False)  # reference-less: two passes
+    # appended renders are folded in; the earlier chunks are reused
+    _write(d, _names(60, 70))
+    r = ese.analyze(d, workers=1, cache_dir=c, examples=False)
+    # the mean (hence the reference) changed, so pass 2 is recomputed; pass 1 is reused up to the last chunk
+    _same(r, ese.analyze(d, workers=1, examples=False))
+    ref = tmp_path / "ref.exr"
+    write_exr(ref, np.full((16, 20, 3), 0.5))
+    ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
+    _write(d, ["r_0305.exr"], seed=1)  # inserted (sorts among the r_03x files)
+    _write(d, _names(70, 75))
+    r = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
+    assert 40 <= r.options["cache"]["reused"] < 70, r.options["cache"]
+    _same(r, ese.analyze(d, ref, workers=1, examples=False))
+    # a changed file: same name and size, new content
+    time.sleep(0.01)
+    _write(d, ["r_010.exr"], seed=7)
+    r = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
+    assert r.options["cache"]["reused"] >= r.n - 2 * 24 and r.options["cache"]["reused"] < r.n
+    _same(r, ese.analyze(d, ref, workers=1, examples=False))
+    # a changed sidecar (render time) invalidates its chunk too
+    write_sidecar(d / "r_020.exr", time_s=3.0, spp=4)
+    r = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
+    assert r.options["cache"]["reused"] < r.n
+    _same(r, ese.analyze(d, ref, workers=1, examples=False))
+    # an option change invalidates everything
+    r = ese.analyze(d, ref, workers=1, cache_dir=c, color="rgb", examples=False)
+    assert r.options["cache"]["reused"] == 0
+    _same(r, ese.analyze(d, ref, workers=1, color="rgb", examples=False))
+    # only entries of the last run are kept
+    assert len(list((c / "chunks").glob("*.npz"))) == len(__import__("ese_toolkit.parallel", fromlist=["x"]).chunk_bounds(r.files))
+
+
+def test_damaged_entry_is_recomputed(tmp_path):
+    d = tmp_path / "renders"
+    _write(d, _names(0, 20))
+    ref = np.full((16, 20, 3), 0.5)
+    c = tmp_path / "c"
+    a = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
+    victim = sorted((c / "chunks").glob("*.npz"))[0]
+    victim.write_bytes(victim.read_bytes()[:100])
+    b = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
+    assert b.options["cache"]["reused"] < 20
+    _same(a, b)
+
+
+def test_cache_inside_the_input_is_refused(tmp_path):
+    d = tmp_path / "renders"
+    _write(d, _names(0, 4))
+    with pytest.raises(ValueError, match="inside the input folder"):
+        ese.analyze(d, np.full((16, 20, 3), 0.5), workers=1, cache_dir=d / ".ese-cache")
+    assert not (d / ".ese-cache").exists()
+
+
+def _cli(*args):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(ese.__file__).parents[1]), os.environ.get("PYTHONPATH", "")])}
+    return [sys.executable, "-m", "ese_toolkit.cli", "analyze", *map(str, args)], env
+
+
+def test_killed_run_resumes_without_recomputing(tmp_path):
+    n = 64
+    d = tmp_path / "set"
+    _write(d / "renders", _names(0, n), shape=(256, 256))
+    write_exr(d / "reference.exr", np.full((256, 256, 3), 0.5))
+    out = tmp_path / "out"
+    cmd, env = _cli(d, "--out", out, "--workers", 1, "--no-plots", "-q")
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    chunks = out / ".ese-cache" / "chunks"
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 60 and proc.poll() is None and len(list(chunks.glob("*.npz"))) < 2:
+        time.sleep(0.005)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = len(list(chunks.glob("*.npz")))
+    assert done >= 1
+    assert not (out / "summary.json").exists()  # it really was killed part-way
+    cmd, env = _cli(d, "--out", out, "--workers", 2, "--no-plots")
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    m = re.search(r"reused (\d+) of (\d+) renders from the cache", r.stderr)
+    assert m and 0 < int(m.group(1)) < n and int(m.group(2)) == n, r.stderr
+    ese.analyze(d, workers=1).save(tmp_path / "fresh", plots=False, report=False)
+    a, b = ese.load(out), ese.load(tmp_path / "fresh")
+    assert a.files == b.files and a.n == n
+    np.testing.assert_array_equal(a.mse, b.mse)
+    np.testing.assert_array_equal(a.radial, b.radial)
+    np.testing.assert_array_equal(a.std_image, b.std_image)
+
+
+def test_cli_no_cache_writes_no_cache(tmp_path):
+    from typer.testing import CliRunner
+
+    from ese_toolkit.cli.app import app
+
+    d = tmp_path / "renders"
+    _write(d, _names(0, 6))
+    r = CliRunner().invoke(app, ["analyze", str(d), "--out", str(tmp_path / "o"), "--workers", "1", "--no-plots", "--no-cache"])
+    assert r.exit_code == 0, r.output
+    assert not (tmp_path / "o" / ".ese-cache").exists() and "reused" not in r.output
+    r = CliRunner().invoke(app, ["analyze", str(d), "--out", str(tmp_path / "o"), "--workers", "1", "--no-plots"])
+    assert r.exit_code == 0 and "reused 0 of 6 renders" in r.output
