@@ -33,6 +33,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
+import time
 import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -699,6 +700,14 @@ def _progress_callback(progress: Any, total: int, description: str):
 
 #: Chunks per group: a Dask task reduces a group and ships back one set of accumulators.
 _GROUP = 4
+#: Seconds between compactions of the cache into its prefix entry.
+_CHECKPOINT_S = 20.0
+#: Cache size (bytes) above which chunk entries are compacted into a prefix.
+#: Below it every chunk keeps its own entry, so a file inserted anywhere only
+#: costs its chunk; above it the cache holds one merged set of accumulators
+#: plus the chunks not yet folded in (4000 renders of 4 megapixels would
+#: otherwise need about 100 GB).
+_CACHE_BUDGET = 1 << 30
 
 
 def _open_cache(cache_dir: Any, fresh: bool, items: Sequence[_Item], info: dict[str, Any]):
@@ -766,12 +775,23 @@ def _run_pass(
     if cache is not None:
         opts = _key_options(stage, state)
         keys = [chunk_key(opts, [idents[it.index] for it in c.items]) for c in chunks]
+    # A stored prefix (whole groups, merged in order) that still matches the chunks.
+    start, total, reused = 0, _ChunkResult(), 0
+    got = cache.load_prefix(stage) if cache is not None else None
+    if got is not None:
+        pkeys, arrays = got
+        m = len(pkeys)
+        if m and m % _GROUP == 0 and pkeys == keys[:m]:
+            r = _from_arrays(arrays, _prefix_chunk(chunks, m))
+            if r is not None:
+                start, total = m, r
+                reused = sum(len(c.items) for c in chunks[:m])
     cached = [k is not None and cache.has(k) for k in keys]
     remote = dask is not None
-    plan: list[list[tuple[str, tuple[int, ...], bool]]] = []
+    plan: list[tuple[int, list[tuple[str, tuple[int, ...], bool]]]] = []
     tasks: list[tuple[tuple[_Chunk, ...], bool]] = []
     sizes: list[int] = []
-    for g0 in range(0, len(chunks), _GROUP):
+    for g0 in range(start, len(chunks), _GROUP):
         group = range(g0, min(len(chunks), g0 + _GROUP))
         steps: list[tuple[str, tuple[int, ...], bool]] = []
         run: list[int] = []
@@ -794,14 +814,18 @@ def _run_pass(
             else:
                 run.append(ci)
         flush()
-        plan.append(steps)
+        plan.append((group.stop, steps))
 
     advance, close = _progress_callback(progress, sum(len(c.items) for c in chunks), description)
+    if advance and reused:
+        advance(reused)
     outputs = map_chunks(_run_task, tasks, state={**state, "stage": stage}, workers=workers, dask=dask, progress=advance, sizes=sizes)
-    total = _ChunkResult()
-    reused = 0
+    last_checkpoint = time.monotonic()
+    # The prefix never takes the group of the last chunk: that is the chunk
+    # renders appended later change.
+    full_groups = (len(chunks) - 1) // _GROUP * _GROUP
     try:
-        for steps in plan:
+        for done, steps in plan:
             acc = _ChunkResult()
             for kind, unit, fold in steps:
                 if kind == "cache":
@@ -822,10 +846,32 @@ def _run_pass(
                         cache.save(keys[ci], _to_arrays(r, chunks[ci]))
                     _merge(acc, r)
             _merge(total, acc)
+            # Compact whole groups into the prefix entry now and then, and at
+            # the end, when one entry per chunk would exceed the budget.
+            if (
+                cache is not None
+                and done % _GROUP == 0
+                and done <= full_groups
+                and _accumulator_bytes(total) * len(chunks) > _CACHE_BUDGET
+                and (done == full_groups or time.monotonic() - last_checkpoint > _CHECKPOINT_S)
+            ):
+                cache.save_prefix(stage, keys[:done], _to_arrays(total, _prefix_chunk(chunks, done)))
+                last_checkpoint = time.monotonic()
     finally:
         outputs.close()
         close()
     return total, {"reused": reused, "total": sum(len(c.items) for c in chunks)}
+
+
+def _accumulator_bytes(r: _ChunkResult) -> int:
+    """Bytes of the image-sized accumulators of one result (what a cache entry costs)."""
+    arrays = [r.pixels.mean, r.pixels.m2, getattr(r.err2, "total", None), getattr(r.power, "total", None)]
+    return sum(a.nbytes for a in arrays if isinstance(a, np.ndarray))
+
+
+def _prefix_chunk(chunks: Sequence[_Chunk], m: int) -> _Chunk:
+    """The first ``m`` chunks as one (the items a prefix entry covers)."""
+    return _Chunk(tuple(it for c in chunks[:m] for it in c.items))
 
 
 def analyze(

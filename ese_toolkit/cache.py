@@ -9,9 +9,14 @@ image shape, the pass) and of the identities of the chunk's files (name,
 content hash of the image and of its sidecar). So
 
 - a killed run loses at most the chunks that were in flight;
-- renders added to the folder later are folded in: only the chunks they fall
-  in are computed (appending after the last name touches only the last
-  chunk, inserting one touches its chunk and rarely the next);
+- the cache stays small: every few seconds the chunks merged so far (in
+  their fixed order) are compacted into one *prefix* entry per pass and their
+  chunk files deleted, so it holds one set of accumulators plus a handful of
+  chunks, not one set per chunk;
+- renders added to the folder later are folded in: appending after the last
+  name reuses the prefix and recomputes only the chunks after it; a file
+  inserted or changed inside the prefix invalidates the prefix (its merged
+  accumulators cannot be split), and those renders are computed again;
 - a changed file or option gives a new key, so a stale result is never used;
 - merging cached and fresh chunk results in chunk order gives exactly the
   bits of a run without the cache.
@@ -181,6 +186,40 @@ class ChunkCache:
         self._ensure()
         atomic_write_bytes(self._path(key), buf.getvalue())
         self.used.add(key)
+
+    def _prefix_path(self, stage: str) -> Path:
+        return self.folder / f"prefix-{stage}.npz"
+
+    def load_prefix(self, stage: str) -> tuple[list[str], dict[str, np.ndarray]] | None:
+        """The stored prefix of ``stage``: the keys of the chunks it merges, and its arrays."""
+        if self.fresh:
+            return None
+        try:
+            with np.load(self._prefix_path(stage), allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+            keys = [str(k) for k in data.pop("prefix_keys")]
+        except Exception:  # missing or damaged: start from the chunk files
+            return None
+        return keys, data
+
+    def save_prefix(self, stage: str, keys: Sequence[str], arrays: Mapping[str, np.ndarray]) -> None:
+        """Store the merged result of the chunks ``keys`` (in order), then drop their chunk files.
+
+        This compaction keeps the cache at one merged set of accumulators plus
+        the few chunks not yet folded in, whatever the number of renders.
+        """
+        import io
+
+        buf = io.BytesIO()
+        np.savez(buf, prefix_keys=np.asarray(list(keys), dtype=str), **arrays)
+        self._ensure()
+        atomic_write_bytes(self._prefix_path(stage), buf.getvalue())
+        for k in keys:
+            self.used.discard(k)
+            try:
+                self._path(k).unlink()
+            except OSError:
+                pass
 
     def read_index(self) -> dict[str, Any]:
         if self.fresh:

@@ -157,3 +157,29 @@ def test_cli_no_cache_writes_no_cache(tmp_path):
     assert not (tmp_path / "o" / ".ese-cache").exists() and "reused" not in r.output
     r = CliRunner().invoke(app, ["analyze", str(d), "--out", str(tmp_path / "o"), "--workers", "1", "--no-plots"])
     assert r.exit_code == 0 and "reused 0 of 6 renders" in r.output
+
+
+def test_large_caches_are_compacted_into_a_prefix(tmp_path, monkeypatch):
+    # Above the budget, chunk entries are folded into one prefix entry per pass,
+    # so the cache does not grow with N; results stay bit-identical.
+    import ese_toolkit.analysis as an
+
+    monkeypatch.setattr(an, "_CACHE_BUDGET", 0)
+    d, c = tmp_path / "renders", tmp_path / "c"
+    _write(d, _names(0, 120))
+    first = ese.analyze(d, workers=1, cache_dir=c, examples=False)
+    chunk_files = list((c / "chunks").glob("*.npz"))
+    assert (c / "prefix-error.npz").is_file() and (c / "prefix-mean.npz").is_file()
+    assert len(chunk_files) <= 2 * an._GROUP  # per pass, only the last group keeps its own entries
+    again = ese.analyze(d, workers=1, cache_dir=c, examples=False)
+    _same(first, again)
+    assert again.options["cache"]["reused"] == 120
+    # Appended renders reuse the prefix: only chunks after it are computed.
+    ref = tmp_path / "ref.exr"
+    write_exr(ref, np.full((16, 20, 3), 0.5))
+    base = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
+    _write(d, _names(120, 130))
+    grown = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
+    assert grown.options["cache"]["reused"] >= 0.6 * 120
+    _same(grown, ese.analyze(d, ref, workers=1, examples=False))
+    assert base.n == 120 and grown.n == 130
