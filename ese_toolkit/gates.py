@@ -864,10 +864,8 @@ def check(
             f"{skewed} {where_word} are too skewed for a t-test at N = {n} (Cochran's rule N >= 25 G1^2 on the skewness' lower bound) and are left to the whole-image test; "
             "render more samples per run, more runs, or use larger tiles"
         )
-    finite_t = np.abs(t[np.isfinite(t)])
-    stat = float(np.abs(t).max()) if t.size else 0.0
-    if not np.isfinite(stat) and finite_t.size:
-        stat = float("inf")
+    t = np.where(testable, t, np.nan)  # like p_map: NaN where untestable
+    stat = float(np.nanmax(np.abs(t))) if n_tests else 0.0
 
     # Whole-image level -----------------------------------------------------------
     p_img = t_img = bias_img = None
@@ -932,6 +930,7 @@ def _plot_check(result: CheckResult, path: Path) -> None:
     plt = _pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
     p = result.p_map.ravel()
+    p = p[np.isfinite(p)]  # untestable pixels are NaN
     bins = 40
     ax1.hist(p, bins=bins, range=(0, 1), color="#4477aa", edgecolor="white")
     ax1.axhline(p.size / bins, color="k", ls="--", lw=1, label="uniform (unbiased)")
@@ -941,8 +940,10 @@ def _plot_check(result: CheckResult, path: Path) -> None:
     ax1.legend(loc="upper right")
     with np.errstate(divide="ignore"):
         lp = -np.log10(np.maximum(result.p_map.min(axis=2), 1e-300))
-    im = ax2.imshow(lp, cmap="magma", interpolation="nearest")
-    ax2.set_title("-log10 p (min over channels)" + (f", {result.tile}x{result.tile} tiles" if result.tile else ""))
+    cmap = plt.get_cmap("magma").copy()
+    cmap.set_bad("#bbbbbb")
+    im = ax2.imshow(np.ma.masked_invalid(lp), cmap=cmap, interpolation="nearest")
+    ax2.set_title("-log10 p (min over channels)" + (f", {result.tile}x{result.tile} tiles" if result.tile else "") + "; grey: untestable", fontsize=9)
     ax2.set_xticks([])
     ax2.set_yticks([])
     fig.colorbar(im, ax=ax2, shrink=0.8)
