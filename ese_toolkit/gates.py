@@ -940,8 +940,7 @@ def _plot_check(result: CheckResult, path: Path) -> None:
     ax1.legend(loc="upper right")
     with np.errstate(divide="ignore"):
         lp = -np.log10(np.maximum(result.p_map.min(axis=2), 1e-300))
-    cmap = plt.get_cmap("magma").copy()
-    cmap.set_bad("#bbbbbb")
+    cmap = plt.get_cmap("magma").with_extremes(bad="#bbbbbb")
     im = ax2.imshow(np.ma.masked_invalid(lp), cmap=cmap, interpolation="nearest")
     ax2.set_title("-log10 p (min over channels)" + (f", {result.tile}x{result.tile} tiles" if result.tile else "") + "; grey: untestable", fontsize=9)
     ax2.set_xticks([])
