@@ -86,11 +86,28 @@ def read_exr_header(path: str | PathLike) -> dict[str, Any]:
     """The first part's header attributes, without reading pixels."""
     import OpenEXR
 
+    _check_magic(path)
     try:
         with OpenEXR.File(str(path), header_only=True) as f:
             return {k: _plain(v) for k, v in f.header().items() if k != "channels"}
     except Exception as exc:  # OpenEXR raises RuntimeError/ValueError/... for bad files
         raise ReadError(f"not a readable EXR file ({_reason(exc)})") from None
+
+
+_MAGIC = b"\x76\x2f\x31\x01"
+
+
+def _check_magic(path: str | PathLike) -> None:
+    """A one-line reason for files that are not EXR at all (OpenEXR's own says "Unable to open")."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4)
+    except OSError as exc:
+        raise ReadError(f"cannot read the file ({exc.strerror})") from None
+    if len(head) < 4:
+        raise ReadError(f"not an EXR file ({'empty' if not head else 'only ' + str(len(head)) + ' bytes'})")
+    if head != _MAGIC:
+        raise ReadError("not an EXR file (no OpenEXR magic number at its start)")
 
 
 def _reason(exc: BaseException) -> str:
@@ -122,6 +139,7 @@ def read_exr(
     import OpenEXR
 
     what = str(path)
+    _check_magic(path)
     with _captured_output() as noise:
         try:
             f = OpenEXR.File(str(path), separate_channels=True, num_threads=threads)

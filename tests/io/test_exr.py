@@ -89,3 +89,11 @@ def test_broken_files_raise_read_error_with_reason(tmp_path, rng, content):
 def test_missing_file():
     with pytest.raises(ReadError, match="no such file"):
         read_image("/nonexistent/x.exr")
+
+
+@pytest.mark.parametrize("content, word", [(b"", "empty"), (b"ab", "2 bytes"), (b"GIF89a and more", "magic number")])
+def test_non_exr_files_say_so(tmp_path, content, word):
+    p = tmp_path / "x.exr"
+    p.write_bytes(content)
+    with pytest.raises(ReadError, match=word):
+        read_image(p)
