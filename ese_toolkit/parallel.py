@@ -18,9 +18,11 @@ process.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import hashlib
 import os
 import signal
+import sys
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
@@ -102,6 +104,28 @@ def _worker_init() -> None:
     # Ctrl-C goes to the whole process group: let the main process handle it
     # (cancel what is queued, keep what is done) instead of every worker.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def _main_script_hidden() -> Iterator[None]:
+    """Keep new workers from re-running the user's script.
+
+    Non-fork workers re-import a ``__main__`` that was run as a file, so a
+    plain script calling :func:`ese_toolkit.analyze` without an
+    ``if __name__ == "__main__":`` guard would run again in every worker (and
+    fail). The tasks only need :mod:`ese_toolkit`, so the script's path is
+    hidden while workers start.
+    """
+    main = sys.modules.get("__main__")
+    hide = main is not None and getattr(getattr(main, "__spec__", None), "name", None) is None and hasattr(main, "__file__")
+    saved = main.__file__ if hide else None
+    if hide:
+        del main.__file__
+    try:
+        yield
+    finally:
+        if hide:
+            main.__file__ = saved
 
 
 def _call(func: Callable[..., Any], chunk: Any, state: dict[str, Any]) -> Any:
@@ -203,7 +227,8 @@ def map_chunks(
                 c = next(source)
             except StopIteration:
                 return
-            pending.append(pool.submit(_call, func, c, state))
+            with _main_script_hidden():  # workers start lazily, on submit
+                pending.append(pool.submit(_call, func, c, state))
 
     i = 0
     ok = False

@@ -93,3 +93,25 @@ def test_results_identical_for_any_worker_count(tmp_path):
 
     y = np.stack([read_image(p).pixels.astype(np.float64) @ LUMINANCE for p in sorted((folder / "renders").glob("*.exr"))]) - ref @ LUMINANCE
     np.testing.assert_allclose(runs[0].mse, (y**2).mean(axis=(1, 2)) * runs[0].options["time_scale"], rtol=1e-12)
+
+
+def test_plain_script_without_main_guard_works(tmp_path):
+    # Workers must not re-run a user's script (non-fork start methods re-import __main__).
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from ese_toolkit.io import write_exr
+
+    for i in range(24):
+        write_exr(tmp_path / f"r{i:02d}.exr", np.random.default_rng(i).normal(0.5, 0.1, (8, 8, 3)))
+    script = tmp_path / "user_script.py"
+    script.write_text(
+        "import ese_toolkit as ese\n"
+        f"r = ese.analyze({str(tmp_path)!r}, workers=2, examples=False)\n"
+        "print('N', r.n)\n"
+    )
+    env = {**__import__("os").environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.count("N 24") == 1  # ran once, not once per worker
