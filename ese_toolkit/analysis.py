@@ -37,7 +37,6 @@ import time
 import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -48,6 +47,7 @@ from . import __version__
 from ._validate import check_borders, check_choice, check_image, check_probability
 from .color import COLOR_MODES, LUMINANCE, RELATIVE_FORMS, error_image, to_scalar
 from .errors import EseError, InputError, ReadError
+from .spectra import _full_from_streaming, _streaming_terms
 from .stats import INTERVAL_METHODS, Interval, Moments, expected_mse_interval
 
 __all__ = ["Analysis", "analyze", "load", "SkipWarning"]
@@ -274,60 +274,6 @@ def _scalar(px: np.ndarray, color: str) -> np.ndarray:
     return to_scalar(px, color)
 
 
-@lru_cache(maxsize=8)
-def _half_annuli(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Annulus labels and Hermitian weights of the ``H x (W//2+1)`` half spectrum.
-
-    Column ``c`` of the half stands for itself and, for ``1 <= c <= W - W//2 - 1``,
-    for its mirror ``(-y, W - c)``, which lies in the same annulus: weight 2.
-    """
-    from .spectra import _annuli
-
-    labels, counts, _ = _annuli(h, w)
-    k = w // 2 + 1
-    half = np.ascontiguousarray(labels.reshape(h, w)[:, :k]).ravel()
-    wts = np.ones(k)
-    wts[1 : w - k + 1] = 2.0
-    return half, np.broadcast_to(wts, (h, k)).ravel().copy(), counts
-
-
-def _spectrum_terms(e: np.ndarray, convention: str) -> tuple[np.ndarray, np.ndarray]:
-    """``(P to accumulate, radial average)`` of one ``H x W x c`` error image.
-
-    ``normalized``: ``P`` is the ``H x (W//2+1)`` half of ``|fft2(e)|^2/(HW)``
-    (the full spectrum is rebuilt once, from the mean); the radial average bins
-    the half with Hermitian weights. Equal to
-    :func:`ese_toolkit.spectra.radial_average` of
-    :func:`ese_toolkit.spectra.power_spectrum` up to rounding.
-    """
-    if convention != "normalized":
-        from .spectra import power_spectrum, radial_average
-
-        p = power_spectrum(e, convention=convention)
-        return p, radial_average(p, convention=convention)
-    from scipy import fft
-
-    h, w, c = e.shape
-    if c == 1:
-        f = fft.rfft2(e[:, :, 0], workers=1)
-        p = np.square(f.real)
-        p += np.square(f.imag)
-    else:
-        f = fft.rfft2(e, axes=(0, 1), workers=1)
-        p = np.mean(np.square(f.real) + np.square(f.imag), axis=2)
-    p /= h * w
-    labels, wts, counts = _half_annuli(h, w)
-    return p, np.bincount(labels, weights=p.ravel() * wts, minlength=counts.size) / counts
-
-
-def _full_power(p: np.ndarray, width: int, convention: str) -> np.ndarray:
-    if convention != "normalized":
-        return p
-    from .spectra import _full_from_rfft
-
-    return _full_from_rfft(p, width)
-
-
 # --------------------------------------------------------------------- chunks
 
 
@@ -376,7 +322,7 @@ def _error_chunk(
         e = _scalar(px, color) - ref_scalar
         if form is not None:
             e = form(e, ref_scalar)
-        p, radial = _spectrum_terms(e, convention)
+        p, radial = _streaming_terms(e, convention)
         e2 = np.square(e, out=e)
         res.index.append(it.index)
         res.name.append(it.name)
@@ -668,31 +614,14 @@ def _probe_shape(items: Sequence[_Item], *, layer, channels) -> tuple[tuple[int,
 
 
 def _progress_callback(progress: Any, total: int, description: str):
-    """A ``(advance, close)`` pair for a rich progress bar (renders/s, ETA) on stderr, or no-ops."""
+    """A ``(advance, close)`` pair for the shared progress bar (renders/s, ETA) on stderr, or no-ops."""
     if callable(progress):
         return progress, lambda: None
     if not progress:
         return None, lambda: None
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-    from rich.text import Text
+    from ._progress import progress_bar
 
-    class _Rate(ProgressColumn):
-        def render(self, task: Any) -> Text:
-            speed = task.finished_speed or task.speed
-            return Text(f"{speed:.1f} renders/s" if speed else "- renders/s", style="progress.data.speed")
-
-    bar = Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        _Rate(),
-        TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-        console=Console(stderr=True),
-        transient=True,
-    )
+    bar = progress_bar(True, transient=True)
     bar.start()
     task = bar.add_task(description, total=total)
     return (lambda k: bar.advance(task, k)), bar.stop
@@ -1110,7 +1039,7 @@ def analyze(
         mean_image=pixels.mean,
         std_image=pixels.std,
         sdpp_image=np.sqrt(err2.mean * scale),
-        power_image=_full_power(power.mean, int(shape[1]), convention) * scale,
+        power_image=_full_from_streaming(power.mean, int(shape[1]), convention) * scale,
         time_s=times_a,
         spp=spp_a,
         options=options,

@@ -57,11 +57,21 @@ def _as_stack(e: np.ndarray) -> np.ndarray:
     return a
 
 
-def _fft_power(e: np.ndarray) -> np.ndarray:
+def _half_power(e: np.ndarray) -> np.ndarray:
+    """``|rfft2(e)|^2`` averaged over channels: the ``H x (W//2+1)`` half, unnormalised."""
     from scipy import fft
 
+    if e.shape[2] == 1:
+        f = fft.rfft2(e[:, :, 0], workers=1)
+        p = np.square(f.real)
+        p += np.square(f.imag)
+        return p
     f = fft.rfft2(e, axes=(0, 1), workers=1)
-    return _full_from_rfft(np.mean(f.real**2 + f.imag**2, axis=2), e.shape[1])
+    return np.mean(np.square(f.real) + np.square(f.imag), axis=2)
+
+
+def _fft_power(e: np.ndarray) -> np.ndarray:
+    return _full_from_rfft(_half_power(e), e.shape[1])
 
 
 def _full_from_rfft(half: np.ndarray, w: int) -> np.ndarray:
@@ -109,6 +119,45 @@ def _annuli(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     labels = remap[k]
     freqs = used * step
     return labels, counts[used].astype(np.float64), freqs
+
+
+@lru_cache(maxsize=8)
+def _half_annuli(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Annulus labels and Hermitian weights of the ``H x (W//2+1)`` half spectrum.
+
+    Column ``c`` of the half stands for itself and, for ``1 <= c <= W - W//2 - 1``,
+    for its mirror ``(-y, W - c)``, which lies in the same annulus: weight 2.
+    """
+    labels, counts, _ = _annuli(h, w)
+    k = w // 2 + 1
+    half = np.ascontiguousarray(labels.reshape(h, w)[:, :k]).ravel()
+    wts = np.ones(k)
+    wts[1 : w - k + 1] = 2.0
+    return half, np.broadcast_to(wts, (h, k)).ravel().copy(), counts
+
+
+def _streaming_terms(e: np.ndarray, convention: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(P to accumulate, radial average)`` of one ``H x W x c`` error image, for the pipeline.
+
+    ``normalized``: ``P`` is the ``H x (W//2+1)`` half of ``|fft2(e)|^2/(HW)``
+    (rebuild the full mean spectrum once with :func:`_full_from_streaming`);
+    the radial average bins the half with Hermitian weights. Equal to
+    :func:`radial_average` of :func:`power_spectrum` up to rounding, at
+    half the work per render.
+    """
+    if convention != "normalized":
+        p = power_spectrum(e, convention=convention)
+        return p, radial_average(p, convention=convention)
+    h, w = e.shape[:2]
+    p = _half_power(e)
+    p /= h * w
+    labels, wts, counts = _half_annuli(h, w)
+    return p, np.bincount(labels, weights=p.ravel() * wts, minlength=counts.size) / counts
+
+
+def _full_from_streaming(p: np.ndarray, width: int, convention: str) -> np.ndarray:
+    """The full spectrum from an accumulated :func:`_streaming_terms` ``P``."""
+    return _full_from_rfft(p, width) if convention == "normalized" else p
 
 
 def _radial_normalized(p: np.ndarray) -> np.ndarray:

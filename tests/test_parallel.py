@@ -6,6 +6,7 @@ import pytest
 import ese_toolkit as ese
 from ese_toolkit import analysis as A
 from ese_toolkit import parallel as P
+from ese_toolkit import spectra as S
 from ese_toolkit.spectra import power_spectrum, radial_average
 
 
@@ -49,9 +50,9 @@ def test_chunk_bounds_depend_only_on_names():
 @pytest.mark.parametrize("c", [1, 3])
 def test_half_spectrum_path_equals_public_spectra(rng, shape, c):
     e = rng.normal(size=(*shape, c))
-    p_half, radial = A._spectrum_terms(e, "normalized")
+    p_half, radial = S._streaming_terms(e, "normalized")
     full = power_spectrum(e)
-    np.testing.assert_allclose(A._full_power(p_half, shape[1], "normalized"), full, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(S._full_from_streaming(p_half, shape[1], "normalized"), full, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(radial, radial_average(full), rtol=1e-12, atol=1e-15)
 
 
