@@ -543,6 +543,13 @@ def _unique_prefix(out: Path, stem: str) -> str:
         i += 1
 
 
+def _save_failure(result: Any, save_dir: str | PathLike, stem: str) -> None:
+    """Save a failed test's data and plot in ``save_dir``, under a prefix no earlier file uses."""
+    out = Path(save_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    result.save(out, prefix=_unique_prefix(out, stem))
+
+
 def _label(x: Any) -> str:
     from .io.discovery import is_pathlike
 
@@ -920,15 +927,17 @@ def check(
         t_map=t,
     )
     if save_dir is not None and not passed:
-        out = Path(save_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        result.save(out, prefix=_unique_prefix(out, f"check-{label}"))
+        _save_failure(result, save_dir, f"check-{label}")
     return result
 
 
 def _plot_check(result: CheckResult, path: Path) -> None:
-    plt = _pyplot()
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    import matplotlib
+
+    from .plots import _figure
+
+    fig = _figure(10, 4)
+    ax1, ax2 = fig.subplots(1, 2)
     p = result.p_map.ravel()
     p = p[np.isfinite(p)]  # untestable pixels are NaN
     bins = 40
@@ -940,15 +949,13 @@ def _plot_check(result: CheckResult, path: Path) -> None:
     ax1.legend(loc="upper right")
     with np.errstate(divide="ignore"):
         lp = -np.log10(np.maximum(result.p_map.min(axis=2), 1e-300))
-    cmap = plt.get_cmap("magma").with_extremes(bad="#bbbbbb")
+    cmap = matplotlib.colormaps["magma"].with_extremes(bad="#bbbbbb")
     im = ax2.imshow(np.ma.masked_invalid(lp), cmap=cmap, interpolation="nearest")
     ax2.set_title("-log10 p (min over channels)" + (f", {result.tile}x{result.tile} tiles" if result.tile else "") + "; grey: untestable", fontsize=9)
     ax2.set_xticks([])
     ax2.set_yticks([])
     fig.colorbar(im, ax=ax2, shrink=0.8)
-    fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 # ---------------------------------------------------------------------- compare
@@ -1517,15 +1524,15 @@ def compare(
         candidate_mse=mc * (tc.mean() if equal_time else 1.0),
     )
     if save_dir is not None and result.failed:
-        out = Path(save_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        result.save(out, prefix=_unique_prefix(out, f"compare-{_label(candidate) if not hasattr(candidate, 'name') else _label(candidate.name)}"))
+        _save_failure(result, save_dir, f"compare-{_label(candidate) if not hasattr(candidate, 'name') else _label(candidate.name)}")
     return result
 
 
 def _plot_compare(result: CompareResult, path: Path) -> None:
-    plt = _pyplot()
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    from .plots import _figure
+
+    fig = _figure(11, 4)
+    ax1, ax2 = fig.subplots(1, 2)
     data = [d for d in (result.baseline_mse, result.candidate_mse) if d is not None]
     if len(data) == 2:
         ax1.boxplot(data, showmeans=True)
@@ -1547,18 +1554,7 @@ def _plot_compare(result: CompareResult, path: Path) -> None:
     ax2.set_xlabel("ESE band (MSE percentiles)")
     ax2.set_ylabel("power ratio candidate / baseline")
     ax2.legend(fontsize=8)
-    fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _jsonable(x: Any) -> Any:

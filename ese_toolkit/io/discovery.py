@@ -15,8 +15,6 @@ from os import PathLike
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ..errors import InputError
 
 __all__ = ["IMAGE_EXTENSIONS", "RenderSet", "discover_renders", "is_pathlike"]
@@ -89,7 +87,3 @@ def discover_renders(renders: str | PathLike | Sequence[str | PathLike]) -> Rend
         return RenderSet(tuple(Path(x) for x in items), None, f"{len(items)} listed files")
     raise InputError(f"renders must be a folder, a glob, a list of paths or of arrays; got {type(renders).__name__}")
 
-
-def looks_like_arrays(renders: Any) -> bool:
-    """True when ``renders`` is an array or an iterable whose items are arrays (not paths)."""
-    return isinstance(renders, np.ndarray)

@@ -185,26 +185,11 @@ def _edit_xml(path: Path, *, integrator: str, max_depth: int, width: int | None,
 
 
 def _load_scene(mi: Any, spec: dict[str, Any]) -> Any:
+    edits = {k: spec[k] for k in ("integrator", "max_depth", "width", "height", "rfilter")}
     if spec["scene"] == "cbox":
-        return mi.load_dict(
-            _cbox_dict(
-                mi,
-                integrator=spec["integrator"],
-                max_depth=spec["max_depth"],
-                width=spec["width"],
-                height=spec["height"],
-                rfilter=spec["rfilter"],
-            )
-        )
+        return mi.load_dict(_cbox_dict(mi, **edits))
     path = Path(spec["scene"])
-    text = _edit_xml(
-        path,
-        integrator=spec["integrator"],
-        max_depth=spec["max_depth"],
-        width=spec["width"],
-        height=spec["height"],
-        rfilter=spec["rfilter"],
-    )
+    text = _edit_xml(path, **edits)
     resolver = mi.file_resolver() if hasattr(mi, "file_resolver") else mi.Thread.thread().file_resolver()
     resolver.prepend(str(path.resolve().parent))
     return mi.load_string(text)
