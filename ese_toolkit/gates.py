@@ -153,6 +153,14 @@ def correct(p: np.ndarray, method: str = "sidak") -> np.ndarray:
 # ---------------------------------------------------------------- pixel moments
 
 
+def _tile_sums(a: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sums over ``k x k`` tiles of ``H x W x c`` and the pixel count of each tile (edges hold fewer)."""
+    h, w = a.shape[:2]
+    rows, cols = np.arange(0, h, k), np.arange(0, w, k)
+    s = np.add.reduceat(np.add.reduceat(a, rows, axis=0), cols, axis=1)
+    return s, np.minimum(k, h - rows)[:, None] * np.minimum(k, w - cols)[None, :]
+
+
 def tile_means(x: np.ndarray, k: int) -> np.ndarray:
     """Average ``H x W x c`` over ``k x k`` tiles; edge tiles average the pixels they have.
 
@@ -164,10 +172,7 @@ def tile_means(x: np.ndarray, k: int) -> np.ndarray:
     a = np.asarray(x, dtype=np.float64)
     if k == 1:
         return a
-    h, w = a.shape[:2]
-    rows, cols = np.arange(0, h, k), np.arange(0, w, k)
-    s = np.add.reduceat(np.add.reduceat(a, rows, axis=0), cols, axis=1)
-    cnt = np.minimum(k, h - rows)[:, None] * np.minimum(k, w - cols)[None, :]
+    s, cnt = _tile_sums(a, k)
     return s / cnt[:, :, None]
 
 
@@ -175,10 +180,7 @@ def _tile_variance_of_mean(var: np.ndarray, k: int) -> np.ndarray:
     """Variance of a tile mean from per-pixel variances, assuming independent pixels."""
     if k == 1:
         return var
-    h, w = var.shape[:2]
-    rows, cols = np.arange(0, h, k), np.arange(0, w, k)
-    s = np.add.reduceat(np.add.reduceat(var, rows, axis=0), cols, axis=1)
-    cnt = np.minimum(k, h - rows)[:, None] * np.minimum(k, w - cols)[None, :]
+    s, cnt = _tile_sums(var, k)
     return s / (cnt * cnt)[:, :, None]
 
 
