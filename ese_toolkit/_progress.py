@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["progress_bar"]
+__all__ = ["progress_bar", "progress_callback"]
 
 
 def progress_bar(enabled: bool, *, transient: bool = False, unit: str = "renders") -> Any:
@@ -33,3 +33,15 @@ def progress_bar(enabled: bool, *, transient: bool = False, unit: str = "renders
         disable=not (enabled and console.is_terminal),
         transient=transient,
     )
+
+
+def progress_callback(progress: Any, total: int, description: str):
+    """A ``(advance, close)`` pair for the shared progress bar (renders/s, ETA) on stderr, or no-ops."""
+    if callable(progress):
+        return progress, lambda: None
+    if not progress:
+        return None, lambda: None
+    bar = progress_bar(True, transient=True)
+    bar.start()
+    task = bar.add_task(description, total=total)
+    return (lambda k: bar.advance(task, k)), bar.stop

@@ -56,6 +56,7 @@ import numpy as np
 from ._validate import check_borders, check_choice, check_positive_int, check_probability
 from .color import COLOR_MODES, LUMINANCE, to_scalar
 from .errors import EseError, InputError
+from ._json import jsonable
 from .stats import Moments
 
 __all__ = [
@@ -265,12 +266,13 @@ def pixel_moments(
     >>> pm.n, pm.mean.shape, float(pm.variance.max())
     (3, (2, 3, 1), 0.0)
     """
-    from .analysis import _Skip, _first_reasons, _items_and_reference, _load, _progress_callback, _validate_pixels
+    from ._progress import progress_callback
+    from .analysis.read import Skip, first_reasons, items_and_reference, load_item, validate_pixels
 
     check_choice("color", color, COLOR_MODES)
     k = 1 if tile is None else check_positive_int("tile", tile)
     channels = tuple(channels) if channels is not None else None
-    items, found_ref, info = _items_and_reference(renders, None)
+    items, found_ref, info = items_and_reference(renders, None)
     sizes = [k] + [check_positive_int("tile", t) for t in also_tiles if t != k]
     accs = {kk: Moments(third=skewness) for kk in dict.fromkeys(sizes)}
     pix, img = accs[k], Moments()
@@ -280,20 +282,20 @@ def pixel_moments(
     means: list[np.ndarray] = []
     skipped: dict[int, tuple[str, str]] = {}
     n_ch = None
-    advance, close = _progress_callback(progress, len(items), "reading renders")
+    advance, close = progress_callback(progress, len(items), "reading renders")
     try:
         for it in items:
             try:
-                px, t, s = _load(it, layer=layer, channels=channels)
+                px, t, s = load_item(it, layer=layer, channels=channels)
                 if shape is None:
                     shape = px.shape[:2]
-                _validate_pixels(px, tuple(shape), None)
+                validate_pixels(px, tuple(shape), None)
                 y = to_scalar(px, color)
                 if n_ch is None:
                     n_ch = y.shape[2]
                 elif y.shape[2] != n_ch:
-                    raise _Skip(f"wrong channel count: {px.shape[2]}")
-            except _Skip as exc:
+                    raise Skip(f"wrong channel count: {px.shape[2]}")
+            except Skip as exc:
                 skipped[it.index] = (it.name, str(exc))
             except ValueError as exc:  # luminance of a 2-channel image
                 skipped[it.index] = (it.name, str(exc))
@@ -311,7 +313,7 @@ def pixel_moments(
     finally:
         close()
     if pix.n < 2:
-        raise InputError(f"need at least 2 usable renders; got {pix.n} of {len(items)}" + _first_reasons(skipped))
+        raise InputError(f"need at least 2 usable renders; got {pix.n} of {len(items)}" + first_reasons(skipped))
     return PixelMoments(
         n=pix.n,
         mean=pix.mean,
@@ -432,7 +434,7 @@ class CheckResult:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON verdict (no arrays)."""
-        return _jsonable(
+        return jsonable(
             {
                 "verdict": self.verdict,
                 "passed": self.passed,
@@ -518,10 +520,10 @@ def _t_test(mean, var, n, ref, ref_var=None, ref_n=None):
 
 
 def _read_std(reference_std: Any, *, layer, channels) -> np.ndarray:
-    from .analysis import _read_reference
+    from .analysis.read import read_reference
 
     try:
-        px, _ = _read_reference(reference_std, layer=layer, channels=channels)
+        px, _ = read_reference(reference_std, layer=layer, channels=channels)
     except InputError as exc:
         raise InputError(str(exc).replace("reference", "reference std", 1)) from None
     if np.any(px < 0):
@@ -703,7 +705,8 @@ def check(
     >>> check(1.1 * ref + rng.normal(0, 0.2, (30, 16, 16)), ref).verdict
     'biased'
     """
-    from .analysis import Analysis, _read_reference
+    from .analysis import Analysis
+    from .analysis.read import read_reference
 
     alpha = check_probability("alpha", alpha)
     check_choice("correction", correction, CORRECTIONS)
@@ -758,7 +761,7 @@ def check(
     else:
         shape0 = None
         if reference is not None:
-            ref_px, _ = _read_reference(reference, layer=layer, channels=channels)
+            ref_px, _ = read_reference(reference, layer=layer, channels=channels)
             shape0 = ref_px.shape[:2]
         pm = pixel_moments(
             renders, shape=shape0, color=color, tile=k0, also_tiles=also, skewness=screen,
@@ -789,7 +792,7 @@ def check(
         if reference is None:
             raise InputError("no reference: give one (or reference_runs); none was found beside the renders")
         if ref_px is None:
-            ref_px, _ = _read_reference(reference, layer=layer, channels=channels)
+            ref_px, _ = read_reference(reference, layer=layer, channels=channels)
         if ref_px.shape[:2] != tuple(shape):
             raise InputError(f"the reference is {ref_px.shape[1]}x{ref_px.shape[0]} but the renders are {shape[1]}x{shape[0]} (width x height)")
         try:
@@ -1186,7 +1189,7 @@ class CompareResult:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON verdict."""
-        return _jsonable(
+        return jsonable(
             {
                 "verdict": self.verdict,
                 "gate": "fail" if self.failed else "pass",
@@ -1557,15 +1560,3 @@ def _plot_compare(result: CompareResult, path: Path) -> None:
     ax2.set_ylabel("power ratio candidate / baseline")
     ax2.legend(fontsize=8)
     fig.savefig(path, dpi=100)
-
-
-def _jsonable(x: Any) -> Any:
-    from .analysis import _jsonable as j
-
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    return j(x)

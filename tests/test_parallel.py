@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import ese_toolkit as ese
-from ese_toolkit import analysis as A
+from ese_toolkit.analysis import core as A
 from ese_toolkit import parallel as P
 from ese_toolkit import spectra as S
 from ese_toolkit.spectra import power_spectrum, radial_average

@@ -162,7 +162,7 @@ def test_cli_no_cache_writes_no_cache(tmp_path):
 def test_large_caches_are_compacted_into_a_prefix(tmp_path, monkeypatch):
     # Above the budget, chunk entries are folded into one prefix entry per pass,
     # so the cache does not grow with N; results stay bit-identical.
-    import ese_toolkit.analysis as an
+    import ese_toolkit.analysis.core as an
 
     monkeypatch.setattr(an, "_CACHE_BUDGET", 0)
     d, c = tmp_path / "renders", tmp_path / "c"

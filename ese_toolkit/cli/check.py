@@ -56,7 +56,7 @@ def check_cli(
     json_path: Optional[Path] = typer.Option(None, "--json", help="Also write the JSON verdict to this file."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the verdict line."),
 ) -> None:
-    from ..analysis import _refuse_input_folder
+    from ..analysis.read import refuse_input_folder
     from ..gates import check
 
     result = check(
@@ -76,7 +76,7 @@ def check_cli(
         color=color,
         progress=not quiet and sys.stderr.isatty(),
     )
-    _refuse_input_folder(out, _input_dirs(renders, reference_runs))
+    refuse_input_folder(out, _input_dirs(renders, reference_runs))
     paths = result.save(out)
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)

@@ -43,12 +43,15 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
-from ._validate import check_borders, check_choice, check_image, check_probability
-from .color import COLOR_MODES, LUMINANCE, RELATIVE_FORMS, error_image, to_scalar
-from .errors import EseError, InputError, ReadError
-from .spectra import _full_from_streaming, _streaming_terms
-from .stats import INTERVAL_METHODS, Interval, Moments, expected_mse_interval
+from .. import __version__
+from .._validate import check_borders, check_choice, check_image, check_probability
+from ..color import COLOR_MODES, LUMINANCE, RELATIVE_FORMS, error_image, to_scalar
+from .._json import jsonable
+from .._progress import progress_callback
+from ..errors import EseError, InputError, ReadError
+from .read import Item, Skip, first_reasons, items_and_reference, load_item, probe_shape, read_reference, refuse_input_folder, validate_pixels
+from ..spectra import _full_from_streaming, _streaming_terms
+from ..stats import INTERVAL_METHODS, Interval, Moments, expected_mse_interval
 
 __all__ = ["Analysis", "analyze", "load", "SkipWarning"]
 
@@ -60,57 +63,17 @@ class SkipWarning(UserWarning):
 # --------------------------------------------------------------------------- items
 
 
-@dataclass(frozen=True)
-class _Item:
-    index: int
-    name: str
-    path: Path | None = None
-    array: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
 class _Chunk:
-    items: tuple[_Item, ...]
+    items: tuple[Item, ...]
 
 
-class _Skip(Exception):
-    pass
 
 
-def _load(item: _Item, *, layer: str | None, channels: Sequence[str] | None) -> tuple[np.ndarray, float | None, int | None]:
-    """Pixels (H x W x C, float32 as decoded or float64) and metadata of one item, or ``_Skip(reason)``."""
-    from .io import read_image, render_metadata
-
-    if item.array is not None:
-        try:
-            px = check_image(item.name, item.array)
-        except EseError as exc:
-            raise _Skip(str(exc)) from None
-        return px, None, None
-    try:
-        img = read_image(item.path, layer=layer, channels=channels)
-    except ReadError as exc:
-        raise _Skip(str(exc).replace(f"{item.path}: ", "")) from None
-    except Exception as exc:  # a decoder failing in an unforeseen way is still a bad file
-        raise _Skip(f"unreadable ({type(exc).__name__}: {exc})") from None
-    meta = render_metadata(item.path, img.attributes)
-    px = img.pixels
-    if px.dtype not in (np.float32, np.float64):
-        px = px.astype(np.float64)
-    return px, meta.time_s, meta.spp
 
 
-def _validate_pixels(px: np.ndarray, shape: tuple[int, int], n_channels: int | None) -> None:
-    if px.shape[:2] != shape:
-        raise _Skip(f"wrong size: {px.shape[1]}x{px.shape[0]}, expected {shape[1]}x{shape[0]} (width x height)")
-    if n_channels is not None and px.shape[2] != n_channels:
-        raise _Skip(f"wrong channel count: {px.shape[2]}, expected {n_channels}")
-    if math.isfinite(float(px.sum(dtype=np.float64))):  # one fast pass; NaN and Inf propagate
-        return
-    bad = ~np.isfinite(px)
-    if bad.any():
-        nan = int(np.isnan(px).sum())
-        raise _Skip(f"non-finite values: {nan} NaN and {int(bad.sum()) - nan} Inf samples")
 
 
 # ------------------------------------------------------------------ accumulators
@@ -283,9 +246,9 @@ def _mean_chunk(chunk: _Chunk, *, layer, channels, shape, n_channels) -> _ChunkR
     pixels = _Shifted()
     for it in chunk.items:
         try:
-            px, _, _ = _load(it, layer=layer, channels=channels)
-            _validate_pixels(px, shape, n_channels)
-        except _Skip as s:
+            px, _, _ = load_item(it, layer=layer, channels=channels)
+            validate_pixels(px, shape, n_channels)
+        except Skip as s:
             res.skipped.append((it.index, it.name, str(s)))
             continue
         res.index.append(it.index)
@@ -314,9 +277,9 @@ def _error_chunk(
     form = RELATIVE_FORMS[relative][1] if relative else None
     for it in chunk.items:
         try:
-            px, t, spp = _load(it, layer=layer, channels=channels)
-            _validate_pixels(px, shape, n_channels)
-        except _Skip as s:
+            px, t, spp = load_item(it, layer=layer, channels=channels)
+            validate_pixels(px, shape, n_channels)
+        except Skip as s:
             res.skipped.append((it.index, it.name, str(s)))
             continue
         e = _scalar(px, color) - ref_scalar
@@ -477,12 +440,12 @@ class Analysis:
         """
         import pandas as pd
 
-        from .io import write_exr
+        from ..io import write_exr
 
         out = Path(out_dir)
-        _refuse_input_folder(out, self.options)
+        refuse_input_folder(out, self.options)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "summary.json").write_text(json.dumps(_jsonable(self.summary()), indent=2) + "\n")
+        (out / "summary.json").write_text(json.dumps(jsonable(self.summary()), indent=2) + "\n")
         table = pd.DataFrame({"file": self.files, "mse": self.mse, "rmse": np.sqrt(self.mse)})
         if np.isfinite(self.time_s).any():
             table["time_s"] = self.time_s
@@ -505,126 +468,31 @@ class Analysis:
         write_exr(out / "spectrum.exr", spec)
         for k, img in self.examples.items():
             write_exr(out / f"error_{k}.exr", img)
-        (out / "options.json").write_text(json.dumps(_jsonable(self.options), indent=2) + "\n")
+        (out / "options.json").write_text(json.dumps(jsonable(self.options), indent=2) + "\n")
         if plots:
-            from .plots import save_analysis_plots
+            from ..plots import save_analysis_plots
 
             save_analysis_plots(self, out)
         if report:
-            from .report import write_report
+            from ..report import write_report
 
             write_report([self], out / "report.html", assets=out)
         return out
 
 
-def _refuse_input_folder(out: Path, options: dict[str, Any], *, what: str = "output folder", hint: str = "choose another --out") -> None:
-    o = out.resolve()
-    for key in ("input_dir", "renders_dir"):
-        d = options.get(key)
-        if d and (o == Path(d).resolve() or Path(d).resolve() in o.parents):
-            raise InputError(f"the {what} {out} is inside the input folder {d}; {hint} (inputs are never written to)")
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, Path):
-        return str(x)
-    return x
 
 
 # ---------------------------------------------------------------------- analyze
 
 
-def _items_and_reference(renders: Any, reference: Any) -> tuple[list[_Item], Any, dict[str, Any]]:
-    from .io import discover_renders
-    from .io.discovery import is_pathlike
-
-    info: dict[str, Any] = {}
-    if isinstance(renders, np.ndarray):
-        arr = renders if renders.ndim >= 3 else renders[None]
-        if renders.ndim < 3:
-            raise InputError(f"an array of renders must be N x H x W (x C); got shape {renders.shape}")
-        items = [_Item(i, f"array_{i:04d}", array=a) for i, a in enumerate(arr)]
-        info["input"] = f"array of {len(items)} renders"
-        return items, reference, info
-    if not is_pathlike(renders) and isinstance(renders, Iterable):
-        seq = renders if isinstance(renders, Sequence) else list(renders)
-        if len(seq) and not is_pathlike(seq[0]):
-            items = [_Item(i, f"array_{i:04d}", array=np.asarray(a)) for i, a in enumerate(seq)]
-            info["input"] = f"{len(items)} arrays"
-            return items, reference, info
-        renders = seq
-    found = discover_renders(renders)
-    items = [_Item(i, p.name, path=p.absolute()) for i, p in enumerate(found.paths)]
-    info["input"] = found.source
-    if is_pathlike(renders) and Path(str(renders)).is_dir():
-        info["input_dir"] = str(Path(str(renders)).resolve())
-    dirs = {str(p.parent.resolve()) for p in found.paths}
-    if len(dirs) == 1:
-        info["renders_dir"] = dirs.pop()
-    if reference is None and found.reference is not None:
-        reference = found.reference
-    return items, reference, info
 
 
-def _read_reference(reference: Any, *, layer, channels) -> tuple[np.ndarray, str]:
-    from .io import read_image
-    from .io.discovery import is_pathlike
-
-    if is_pathlike(reference):
-        p = Path(str(reference))
-        try:
-            img = read_image(p, layer=layer, channels=channels)
-        except ReadError as exc:
-            raise InputError(f"unusable reference {p}: {str(exc).replace(f'{p}: ', '')}") from None
-        except Exception as exc:
-            raise InputError(f"unusable reference {p}: {type(exc).__name__}: {exc}") from None
-        px, label = img.pixels.astype(np.float64), str(p)
-    else:
-        try:
-            px = check_image("reference", reference)
-        except EseError as exc:
-            raise InputError(f"unusable reference: {exc}") from None
-        label = "array"
-    if not np.all(np.isfinite(px)):
-        raise InputError(f"unusable reference {label}: it holds NaN or Inf values")
-    return px, label
 
 
-def _probe_shape(items: Sequence[_Item], *, layer, channels) -> tuple[tuple[int, int], int]:
-    """Size and channel count of the first readable render (reference-less mode)."""
-    for it in items:
-        try:
-            px, _, _ = _load(it, layer=layer, channels=channels)
-        except _Skip:
-            continue
-        if np.all(np.isfinite(px)):
-            return px.shape[:2], px.shape[2]
-    raise InputError(f"none of the {len(items)} renders could be read")
 
 
-def _progress_callback(progress: Any, total: int, description: str):
-    """A ``(advance, close)`` pair for the shared progress bar (renders/s, ETA) on stderr, or no-ops."""
-    if callable(progress):
-        return progress, lambda: None
-    if not progress:
-        return None, lambda: None
-    from ._progress import progress_bar
-
-    bar = progress_bar(True, transient=True)
-    bar.start()
-    task = bar.add_task(description, total=total)
-    return (lambda k: bar.advance(task, k)), bar.stop
 
 
 #: Chunks per group: a Dask task reduces a group and ships back one set of accumulators.
@@ -639,23 +507,23 @@ _CHECKPOINT_S = 20.0
 _CACHE_BUDGET = 1 << 30
 
 
-def _open_cache(cache_dir: Any, fresh: bool, items: Sequence[_Item], info: dict[str, Any]):
+def _open_cache(cache_dir: Any, fresh: bool, items: Sequence[Item], info: dict[str, Any]):
     """The :class:`~ese_toolkit.cache.ChunkCache`, or ``None`` (no folder, or array input)."""
     if cache_dir is None or items[0].path is None:
         return None
-    from .cache import ChunkCache
+    from ..cache import ChunkCache
 
     folder = Path(cache_dir)
-    _refuse_input_folder(folder, info, what="cache folder", hint="choose another cache folder (or --out, or --no-cache)")
+    refuse_input_folder(folder, info, what="cache folder", hint="choose another cache folder (or --out, or --no-cache)")
     return ChunkCache(folder, fresh=fresh)
 
 
-def _identities(items: Sequence[_Item], cache: Any) -> list[Any] | None:
+def _identities(items: Sequence[Item], cache: Any) -> list[Any] | None:
     """``[name, image hash, sidecar hash]`` per item (what a cache key depends on)."""
     if cache is None:
         return None
-    from .cache import file_hashes
-    from .io.metadata import sidecar_path
+    from ..cache import file_hashes
+    from ..io.metadata import sidecar_path
 
     paths = [it.path for it in items]
     sides = [sidecar_path(p) for p in paths]
@@ -697,8 +565,8 @@ def _run_pass(
     always in order. A Dask task reduces one group (or a run of uncached
     chunks of it) with the same code, so every backend gives the same bits.
     """
-    from .cache import chunk_key
-    from .parallel import map_chunks
+    from ..cache import chunk_key
+    from ..parallel import map_chunks
 
     keys: list[str | None] = [None] * len(chunks)
     if cache is not None:
@@ -745,7 +613,7 @@ def _run_pass(
         flush()
         plan.append((group.stop, steps))
 
-    advance, close = _progress_callback(progress, sum(len(c.items) for c in chunks), description)
+    advance, close = progress_callback(progress, sum(len(c.items) for c in chunks), description)
     if advance and reused:
         advance(reused)
     outputs = map_chunks(_run_task, tasks, state={**state, "stage": stage}, workers=workers, dask=dask, progress=advance, sizes=sizes)
@@ -903,7 +771,7 @@ def analyze(
     >>> r.n, round(r.expected_mse.value, 2)
     (50, 0.25)
     """
-    from .spectra import CONVENTIONS, radial_frequencies
+    from ..spectra import CONVENTIONS, radial_frequencies
 
     check_choice("convention", convention, CONVENTIONS)
     check_choice("color", color, COLOR_MODES)
@@ -920,10 +788,10 @@ def analyze(
         raise InputError(f"workers must be a positive integer or None; got {workers!r}")
     channels = tuple(channels) if channels is not None else None
 
-    items, reference, info = _items_and_reference(renders, reference)
+    items, reference, info = items_and_reference(renders, reference)
     if len(items) < 2:
         raise InputError(f"need at least 2 renders; got {len(items)}")
-    from .parallel import CHUNK, chunk_bounds, chunked
+    from ..parallel import CHUNK, chunk_bounds, chunked
 
     names_in = [it.name for it in items]
     bounds = chunk_bounds(names_in) if items[0].path is not None else chunked(len(items), CHUNK)
@@ -936,19 +804,19 @@ def analyze(
     cache_stats: dict[str, Any] = {}
 
     if reference is not None:
-        ref_px, ref_label = _read_reference(reference, **common)
+        ref_px, ref_label = read_reference(reference, **common)
         shape, n_ch = ref_px.shape[:2], None
         if color == "rgb":
             n_ch = ref_px.shape[2]
     else:
-        shape, n_ch = _probe_shape(items, **common)
+        shape, n_ch = probe_shape(items, **common)
         ref_label = "mean of the renders"
         state1 = {**common, "shape": tuple(shape), "n_channels": n_ch}
         res1, cache_stats["mean"] = _run_pass("mean", chunks, state1, description="pass 1/2: mean", **runner)
         for i, nm, why in res1.skipped:
             skipped[i] = (nm, why)
         if res1.pixels.n < 2:
-            raise InputError(f"need at least 2 usable renders; got {res1.pixels.n} of {len(items)}" + _first_reasons(skipped))
+            raise InputError(f"need at least 2 usable renders; got {res1.pixels.n} of {len(items)}" + first_reasons(skipped))
         pixels = res1.pixels
         ref_px = pixels.mean
         del res1
@@ -976,7 +844,7 @@ def analyze(
         skipped.setdefault(i, (nm, why))
     skipped_list = [skipped[i] for i in sorted(skipped)]
     if len(mse) < 2:
-        raise InputError(f"need at least 2 usable renders; got {len(mse)} of {len(items)}" + _first_reasons(skipped))
+        raise InputError(f"need at least 2 usable renders; got {len(mse)} of {len(items)}" + first_reasons(skipped))
     if warn:
         for nm, why in skipped_list:
             warnings.warn(f"skipped {nm}: {why}", SkipWarning, stacklevel=2)
@@ -992,7 +860,7 @@ def analyze(
     mse_a = mse_a * scale
     radial_a = np.vstack(radial) * scale
     freqs = radial_frequencies(shape[0], shape[1], convention=convention)
-    from .ensemble import ensemble_bands
+    from ..ensemble import ensemble_bands
 
     interval_res = expected_mse_interval(mse_a, confidence=confidence, method=interval)
     error_desc = "e_n = " + ("Y" if color == "luminance" else "RGB") + "(render_n) - " + ("Y" if color == "luminance" else "RGB") + "(reference)"
@@ -1049,15 +917,9 @@ def analyze(
     return result
 
 
-def _first_reasons(skipped: dict[int, tuple[str, str]]) -> str:
-    if not skipped:
-        return ""
-    nm, why = skipped[min(skipped)]
-    more = f" (and {len(skipped) - 1} more)" if len(skipped) > 1 else ""
-    return f"; e.g. {nm}: {why}{more}"
 
 
-def _examples(result: Analysis, items: Sequence[_Item], idx: list[int], state: dict[str, Any], scale: float) -> dict[str, np.ndarray]:
+def _examples(result: Analysis, items: Sequence[Item], idx: list[int], state: dict[str, Any], scale: float) -> dict[str, np.ndarray]:
     """Error images of the lowest-, median- and highest-MSE renders (read again)."""
     order = np.argsort(result.mse, kind="stable")
     picks = {"lowest": order[0], "median": order[len(order) // 2], "highest": order[-1]}
@@ -1065,8 +927,8 @@ def _examples(result: Analysis, items: Sequence[_Item], idx: list[int], state: d
     for key, k in picks.items():
         it = items[idx[k]]
         try:
-            px, _, _ = _load(it, layer=state["layer"], channels=state["channels"])
-        except _Skip:
+            px, _, _ = load_item(it, layer=state["layer"], channels=state["channels"])
+        except Skip:
             continue
         out[key] = error_image(px, state["ref_scalar"], color=state["color"], relative=state["relative"], scale=scale)
     return out
@@ -1085,7 +947,7 @@ def load(path: str | PathLike) -> Analysis:
     """
     import pandas as pd
 
-    from .io import read_image
+    from ..io import read_image
 
     d = Path(path)
     if not (d / "summary.json").is_file() or not (d / "radial.npz").is_file():

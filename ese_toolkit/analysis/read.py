@@ -1,0 +1,163 @@
+"""Reading and validating the inputs of a run: render items, the reference, skip reasons.
+
+This is the *read* stage shared by :func:`ese_toolkit.analysis.analyze` and the
+CI gates (:mod:`ese_toolkit.gates`): one definition of what a render item is,
+how it is decoded, and why it is skipped.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._validate import check_image
+from ..errors import EseError, InputError, ReadError
+
+__all__ = [
+    "Item",
+    "Skip",
+    "load_item",
+    "validate_pixels",
+    "items_and_reference",
+    "read_reference",
+    "probe_shape",
+    "first_reasons",
+    "refuse_input_folder",
+]
+
+
+@dataclass(frozen=True)
+class Item:
+    index: int
+    name: str
+    path: Path | None = None
+    array: np.ndarray | None = None
+
+
+class Skip(Exception):
+    """A render left out of the run; ``str(exc)`` is the one-line reason."""
+
+
+def load_item(item: Item, *, layer: str | None, channels: Sequence[str] | None) -> tuple[np.ndarray, float | None, int | None]:
+    """Pixels (H x W x C, float32 as decoded or float64) and metadata of one item, or ``Skip(reason)``."""
+    from ..io import read_image, render_metadata
+
+    if item.array is not None:
+        try:
+            px = check_image(item.name, item.array)
+        except EseError as exc:
+            raise Skip(str(exc)) from None
+        return px, None, None
+    try:
+        img = read_image(item.path, layer=layer, channels=channels)
+    except ReadError as exc:
+        raise Skip(str(exc).replace(f"{item.path}: ", "")) from None
+    except Exception as exc:  # a decoder failing in an unforeseen way is still a bad file
+        raise Skip(f"unreadable ({type(exc).__name__}: {exc})") from None
+    meta = render_metadata(item.path, img.attributes)
+    px = img.pixels
+    if px.dtype not in (np.float32, np.float64):
+        px = px.astype(np.float64)
+    return px, meta.time_s, meta.spp
+
+
+def validate_pixels(px: np.ndarray, shape: tuple[int, int], n_channels: int | None) -> None:
+    if px.shape[:2] != shape:
+        raise Skip(f"wrong size: {px.shape[1]}x{px.shape[0]}, expected {shape[1]}x{shape[0]} (width x height)")
+    if n_channels is not None and px.shape[2] != n_channels:
+        raise Skip(f"wrong channel count: {px.shape[2]}, expected {n_channels}")
+    if math.isfinite(float(px.sum(dtype=np.float64))):  # one fast pass; NaN and Inf propagate
+        return
+    bad = ~np.isfinite(px)
+    if bad.any():
+        nan = int(np.isnan(px).sum())
+        raise Skip(f"non-finite values: {nan} NaN and {int(bad.sum()) - nan} Inf samples")
+
+
+def items_and_reference(renders: Any, reference: Any) -> tuple[list[Item], Any, dict[str, Any]]:
+    from ..io import discover_renders
+    from ..io.discovery import is_pathlike
+
+    info: dict[str, Any] = {}
+    if isinstance(renders, np.ndarray):
+        arr = renders if renders.ndim >= 3 else renders[None]
+        if renders.ndim < 3:
+            raise InputError(f"an array of renders must be N x H x W (x C); got shape {renders.shape}")
+        items = [Item(i, f"array_{i:04d}", array=a) for i, a in enumerate(arr)]
+        info["input"] = f"array of {len(items)} renders"
+        return items, reference, info
+    if not is_pathlike(renders) and isinstance(renders, Iterable):
+        seq = renders if isinstance(renders, Sequence) else list(renders)
+        if len(seq) and not is_pathlike(seq[0]):
+            items = [Item(i, f"array_{i:04d}", array=np.asarray(a)) for i, a in enumerate(seq)]
+            info["input"] = f"{len(items)} arrays"
+            return items, reference, info
+        renders = seq
+    found = discover_renders(renders)
+    items = [Item(i, p.name, path=p.absolute()) for i, p in enumerate(found.paths)]
+    info["input"] = found.source
+    if is_pathlike(renders) and Path(str(renders)).is_dir():
+        info["input_dir"] = str(Path(str(renders)).resolve())
+    dirs = {str(p.parent.resolve()) for p in found.paths}
+    if len(dirs) == 1:
+        info["renders_dir"] = dirs.pop()
+    if reference is None and found.reference is not None:
+        reference = found.reference
+    return items, reference, info
+
+
+def read_reference(reference: Any, *, layer, channels) -> tuple[np.ndarray, str]:
+    from ..io import read_image
+    from ..io.discovery import is_pathlike
+
+    if is_pathlike(reference):
+        p = Path(str(reference))
+        try:
+            img = read_image(p, layer=layer, channels=channels)
+        except ReadError as exc:
+            raise InputError(f"unusable reference {p}: {str(exc).replace(f'{p}: ', '')}") from None
+        except Exception as exc:
+            raise InputError(f"unusable reference {p}: {type(exc).__name__}: {exc}") from None
+        px, label = img.pixels.astype(np.float64), str(p)
+    else:
+        try:
+            px = check_image("reference", reference)
+        except EseError as exc:
+            raise InputError(f"unusable reference: {exc}") from None
+        label = "array"
+    if not np.all(np.isfinite(px)):
+        raise InputError(f"unusable reference {label}: it holds NaN or Inf values")
+    return px, label
+
+
+def probe_shape(items: Sequence[Item], *, layer, channels) -> tuple[tuple[int, int], int]:
+    """Size and channel count of the first readable render (reference-less mode)."""
+    for it in items:
+        try:
+            px, _, _ = load_item(it, layer=layer, channels=channels)
+        except Skip:
+            continue
+        if np.all(np.isfinite(px)):
+            return px.shape[:2], px.shape[2]
+    raise InputError(f"none of the {len(items)} renders could be read")
+
+
+def first_reasons(skipped: dict[int, tuple[str, str]]) -> str:
+    if not skipped:
+        return ""
+    nm, why = skipped[min(skipped)]
+    more = f" (and {len(skipped) - 1} more)" if len(skipped) > 1 else ""
+    return f"; e.g. {nm}: {why}{more}"
+
+
+def refuse_input_folder(out: Path, options: dict[str, Any], *, what: str = "output folder", hint: str = "choose another --out") -> None:
+    o = out.resolve()
+    for key in ("input_dir", "renders_dir"):
+        d = options.get(key)
+        if d and (o == Path(d).resolve() or Path(d).resolve() in o.parents):
+            raise InputError(f"the {what} {out} is inside the input folder {d}; {hint} (inputs are never written to)")
