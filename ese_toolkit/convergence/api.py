@@ -1,0 +1,157 @@
+"""``convergence()``: the stages (read, fit, proxy check, self-convergence) put together."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .._validate import check_choice, check_probability
+from ..errors import InputError
+from ..stats import Interval
+from .fit import BOOTSTRAP_REPLICATES, RATE_INTERVALS, fit_rate, resample_sets
+from .proxy import proxy_check
+from .result import BandRate, Convergence, SetResult
+from .selfconv import MIN_RENDERS_SELF, self_convergence
+from .sets import FREQUENCY_BANDS, RenderSet, choose_budget, read_set
+
+__all__ = ["convergence"]
+
+
+def _check_sets(sets: Sequence[RenderSet]) -> None:
+    first = sets[0]
+    for s in sets[1:]:
+        if (s.width, s.height) != (first.width, first.height):
+            raise InputError(f"the sets differ in size: {first.path} is {first.width}x{first.height}, {s.path} is {s.width}x{s.height}")
+
+
+def _self_convergence(largest: RenderSet, *, color: str, layer, channels, confidence: float) -> Any:
+    if largest.renders is None or largest.n < MIN_RENDERS_SELF or largest.reference is None:
+        return None
+    return self_convergence(largest.renders, largest.reference, color=color, layer=layer, channels=channels, confidence=confidence)
+
+
+def convergence(
+    sets: Sequence[Any],
+    *,
+    reference: Any = None,
+    budget: str | None = None,
+    budgets: Sequence[float] | None = None,
+    color: str = "luminance",
+    confidence: float = 0.95,
+    method: str = "bootstrap-t",
+    n_boot: int = BOOTSTRAP_REPLICATES,
+    seed: int = 0,
+    self_check: bool = True,
+    layer: str | None = None,
+    channels: Sequence[str] | None = None,
+    workers: int | None = None,
+    label: str | None = None,
+    progress: Any = False,
+) -> Convergence:
+    """Measure how one algorithm converges from render sets at increasing budgets.
+
+    Parameters
+    ----------
+    sets
+        Two or more render folders, saved analyses (``ese analyze --out``) or
+        :class:`~ese_toolkit.Analysis` results of one algorithm on one scene.
+    reference
+        The reference (path or array) of every set; ``None``: each set's own
+        ``reference.exr``.
+    budget
+        ``"spp"`` or ``"time"`` (mean over each set's renders); ``None``:
+        spp when every set has it, else time.
+    budgets
+        Explicit budgets, one per set (when the metadata has none).
+    color
+        ``"luminance"`` or ``"rgb"``.
+    confidence
+        Coverage of every interval.
+    method
+        Bootstrap interval of the rates and ratios, a key of
+        :data:`~ese_toolkit.convergence.RATE_INTERVALS`.
+    n_boot, seed
+        Bootstrap replicates and their seed (results are reproducible).
+    self_check
+        Also run the self-convergence of the largest set (a second pass over
+        its renders; needs the render files).
+
+    Returns
+    -------
+    Convergence
+
+    Raises
+    ------
+    InputError
+        Fewer than 2 sets, sets of different sizes, no reference, missing
+        budget metadata, fewer than 2 distinct budgets.
+
+    References
+    ----------
+    .. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the
+       Error of Light Transport Algorithms. CGF 38(4), EGSR 2019.
+    .. [2] B. Efron, R. Tibshirani. An Introduction to the Bootstrap, 1993.
+
+    Examples
+    --------
+    >>> from ese_toolkit.render.toy import reference, render
+    >>> ref = reference(16, 16)
+    >>> sets = [[render("is", width=16, height=16, spp=s, seed=1000 * s + k) for k in range(32)] for s in (1, 4, 16)]
+    >>> c = convergence(sets, reference=ref, budgets=[1, 4, 16], n_boot=400, self_check=False)
+    >>> bool(c.beta.low < 1 < c.beta.high)
+    True
+    """
+    check_choice("method", method, RATE_INTERVALS)
+    confidence = check_probability("confidence", confidence)
+    sets = list(sets)
+    if len(sets) < 2:
+        raise InputError(f"convergence needs render sets at 2 or more budgets; got {len(sets)}")
+    data = [read_set(s, reference=reference, color=color, layer=layer, channels=channels, workers=workers, progress=progress) for s in sets]
+    _check_sets(data)
+    axis, b = choose_budget(data, budget, budgets)
+    order = np.argsort(b, kind="stable")
+    data, b = [data[i] for i in order], b[order]
+    reps = resample_sets([d.columns() for d in data], n_boot=n_boot, seed=seed)
+    rate = fit_rate(b, reps, confidence=confidence, method=method)
+    bands = []
+    for c, (name, (lo, hi)) in enumerate(FREQUENCY_BANDS.items(), start=1):
+        if np.all(np.isfinite(reps.mean[:, c])) and np.all(reps.mean[:, c] > 0):
+            r = fit_rate(b, reps, column=c, confidence=confidence, method=method)
+            bands.append(BandRate(name, lo, hi, r.value, r.low, r.high, r.p_rate_one))
+    ratios = proxy_check(b, reps, confidence=confidence, method=method)
+    from ..stats import expected_mse_interval
+
+    rows = []
+    for d, bb, pr in zip(data, b, ratios):
+        iv = expected_mse_interval(d.mse, confidence=confidence)
+        extra = {} if pr is None else {"predicted": pr.predicted, "ratio": pr.ratio, "ratio_low": pr.low, "ratio_high": pr.high}
+        rows.append(SetResult(d.path, d.label, float(bb), d.n, iv.value, iv.low, iv.high, spp=d.spp, time_s=d.time_s, **extra))
+    sc = _self_convergence(data[-1], color=color, layer=layer, channels=channels, confidence=confidence) if self_check else None
+    mname = RATE_INTERVALS[method].format(b=n_boot)
+    return Convergence(
+        beta=Interval(rate.value, rate.low, rate.high, confidence, mname, int(sum(d.n for d in data))),
+        p_rate_one=rate.p_rate_one,
+        bias2=None if sc is None else sc.bias2,
+        bands=tuple(bands),
+        sets=tuple(rows),
+        budget_axis=axis,
+        log_c=rate.log_c,
+        beta_se=rate.se,
+        self_convergence=sc,
+        label=label or data[0].label,
+        estimators=_estimators(mname, iv.method),
+    )
+
+
+def _estimators(rate_method: str, mse_method: str) -> dict[str, str]:
+    bands = ", ".join(f"{k} [{lo:.3g}, {hi:.3g})" for k, (lo, hi) in FREQUENCY_BANDS.items())
+    return {
+        "expected_mse": "E[MSE] = mean_n MSE_n per set (not time-normalised); interval: " + mse_method,
+        "beta": "E[MSE] = C b^-beta by weighted least squares of log E[MSE] on log b, weights 1/Var(log E[MSE]) = n E^2 / s^2 (delta method); interval and p-value of beta = 1: " + rate_method,
+        "bands": f"the same fit of each render's mean radial power in the frequency bands (cycles per pixel) {bands}",
+        "proxy": "predicted = E[MSE](smallest budget) * b_smallest / b; ratio = measured / predicted; interval of log ratio by the same bootstrap",
+        "efficiency": "1 / (E[MSE] * mean render time)",
+        "bias2": "self-convergence of the largest set: E[MSE_k] = b^2 + v/k over disjoint k-averages, delete-one-block jackknife interval",
+    }

@@ -1,0 +1,164 @@
+"""The result of :func:`ese_toolkit.convergence.convergence` and its files (``convergence.json``, ``convergence.csv``)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._json import jsonable
+from ..stats import Interval
+from .selfconv import SelfConvergence
+
+__all__ = ["SetResult", "BandRate", "Convergence", "CSV_COLUMNS"]
+
+#: Columns of ``convergence.csv``, one row per set.
+CSV_COLUMNS = (
+    "path", "label", "budget", "spp", "time_s", "n", "expected_mse", "low", "high",
+    "efficiency", "predicted", "ratio", "ratio_low", "ratio_high", "ratio_excludes_one",
+)
+
+
+@dataclass(frozen=True)
+class SetResult:
+    """One set: its budget, ``E[MSE]`` with interval, mean spp and time, efficiency ``1/(E[MSE] t)``, and the proxy's prediction from the smallest set.
+
+    ``predicted``, ``ratio`` (measured/predicted), ``ratio_low``,
+    ``ratio_high`` are ``None`` for the smallest set.
+    """
+
+    path: str
+    label: str
+    budget: float
+    n: int
+    expected_mse: float
+    low: float
+    high: float
+    spp: float | None = None
+    time_s: float | None = None
+    predicted: float | None = None
+    ratio: float | None = None
+    ratio_low: float | None = None
+    ratio_high: float | None = None
+
+    @property
+    def efficiency(self) -> float | None:
+        """``1 / (E[MSE] t)``, ``t`` the mean render time; ``None`` without times."""
+        return None if self.time_s is None or self.expected_mse <= 0 else 1.0 / (self.expected_mse * self.time_s)
+
+    @property
+    def ratio_excludes_one(self) -> bool | None:
+        if self.ratio_low is None:
+            return None
+        return bool(self.ratio_low > 1.0 or self.ratio_high < 1.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in CSV_COLUMNS}
+
+
+@dataclass(frozen=True)
+class BandRate:
+    """The rate of one frequency band: ``band`` (name), ``lo``/``hi`` (cycles per pixel), ``beta`` with ``low``/``high``, ``p_rate_one``."""
+
+    band: str
+    lo: float
+    hi: float
+    beta: float
+    low: float
+    high: float
+    p_rate_one: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"band": self.band, "lo": self.lo, "hi": self.hi, "beta": self.beta, "low": self.low, "high": self.high, "p_rate_one": self.p_rate_one}
+
+
+@dataclass(frozen=True, eq=False)
+class Convergence:
+    """How one algorithm converges over several render sets (see :func:`~ese_toolkit.convergence.convergence`).
+
+    Attributes carry the names of ``convergence.json``: ``beta`` (an
+    :class:`~ese_toolkit.stats.Interval`: value, low, high, confidence,
+    method), ``p_rate_one`` (p-value of beta = 1), ``bias2`` (``b^2`` of the
+    largest set's self-convergence, an ``Interval``, or ``None``), ``bands``
+    (:class:`BandRate` per frequency band), ``sets`` (:class:`SetResult`, by
+    budget), ``budget_axis`` (``"spp"``, ``"time"`` or ``"budget"``); plus
+    ``log_c`` (the fit's intercept, ``E = exp(log_c) b^-beta``), ``beta_se``,
+    ``self_convergence`` (the full :class:`SelfConvergence` or ``None``),
+    ``label``, ``estimators`` and ``messages``.
+    """
+
+    beta: Interval
+    p_rate_one: float
+    bias2: Interval | None
+    bands: tuple[BandRate, ...]
+    sets: tuple[SetResult, ...]
+    budget_axis: str
+    log_c: float
+    beta_se: float
+    self_convergence: SelfConvergence | None = None
+    label: str = ""
+    estimators: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def budgets(self) -> np.ndarray:
+        return np.array([s.budget for s in self.sets])
+
+    def fitted(self, budget: np.ndarray | float) -> np.ndarray:
+        """The fitted ``E[MSE] = C b^-beta`` at ``budget``."""
+        return np.exp(self.log_c - self.beta.value * np.log(np.asarray(budget, dtype=float)))
+
+    @property
+    def rate_verdict(self) -> str:
+        b = self.beta
+        if b.low <= 1.0 <= b.high:
+            return f"beta = {b.value:.3f} [{b.low:.3f}, {b.high:.3f}]: consistent with the 1/b rate of unbiased Monte Carlo (p = {self.p_rate_one:.3g})"
+        side = "faster" if b.low > 1.0 else "slower"
+        return f"beta = {b.value:.3f} [{b.low:.3f}, {b.high:.3f}]: converges {side} than 1/b (p = {self.p_rate_one:.3g})"
+
+    @property
+    def messages(self) -> list[str]:
+        """One line each: the rate, the proxy's failures, the self-convergence verdict."""
+        out = [self.rate_verdict]
+        for s in self.sets:
+            if s.ratio_excludes_one:
+                out.append(
+                    f"proxy prediction fails at {self.budget_axis} {s.budget:g}: measured/predicted = {s.ratio:.3g} [{s.ratio_low:.3g}, {s.ratio_high:.3g}]"
+                )
+        if self.self_convergence is not None:
+            out.append(self.self_convergence.message())
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """The content of ``convergence.json``."""
+        b = self.beta
+        return {
+            "label": self.label,
+            "budget_axis": self.budget_axis,
+            "beta": {"value": b.value, "low": b.low, "high": b.high, "confidence": b.confidence, "method": b.method, "se": self.beta_se},
+            "p_rate_one": self.p_rate_one,
+            "log_c": self.log_c,
+            "bias2": None if self.bias2 is None else {"value": self.bias2.value, "low": self.bias2.low, "high": self.bias2.high, "confidence": self.bias2.confidence, "method": self.bias2.method},
+            "self_convergence": None if self.self_convergence is None else self.self_convergence.to_dict(),
+            "bands": [x.to_dict() for x in self.bands],
+            "sets": [s.to_dict() for s in self.sets],
+            "messages": self.messages,
+            "estimators": dict(self.estimators),
+        }
+
+    def save(self, out_dir: str | PathLike, *, plots: bool = True) -> Path:
+        """Write ``convergence.json``, ``convergence.csv`` and (``plots``) the figures into ``out_dir``; returns the folder."""
+        import pandas as pd
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "convergence.json").write_text(json.dumps(jsonable(self.to_dict()), indent=2) + "\n")
+        pd.DataFrame([s.to_dict() for s in self.sets], columns=list(CSV_COLUMNS)).to_csv(out / "convergence.csv", index=False)
+        if plots:
+            from .plots import save_convergence_plots
+
+            save_convergence_plots([self], out)
+        return out
