@@ -14,7 +14,7 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-__all__ = ["__version__", "analyze", "load", "Analysis", "Interval"]
+__all__ = ["__version__", "analyze", "load", "Analysis", "Interval", "convergence", "Convergence"]
 
 
 def __getattr__(name: str):
@@ -27,6 +27,10 @@ def __getattr__(name: str):
         from .stats import Interval
 
         return Interval
+    if name in ("convergence", "Convergence"):
+        from . import convergence as _convergence
+
+        return getattr(_convergence, name)
     if name in ("check", "compare"):
         from . import gates
 

@@ -66,7 +66,7 @@ render_app = typer.Typer(
 app.add_typer(render_app, name="render")
 
 #: Modules under ``ese_toolkit.cli`` that define commands, in help order.
-COMMAND_MODULES = ("analyze", "demo", "check", "compare", "plot", "report", "render_toy", "render_mitsuba")
+COMMAND_MODULES = ("analyze", "demo", "check", "compare", "convergence", "plot", "report", "render_toy", "render_mitsuba")
 
 for _name in COMMAND_MODULES:
     try:

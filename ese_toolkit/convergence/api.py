@@ -140,9 +140,18 @@ def convergence(
         log_c=rate.log_c,
         beta_se=rate.se,
         self_convergence=sc,
-        label=label or data[0].label,
+        label=label or _common_label([d.label for d in data]),
         estimators=_estimators(mname, iv.method),
     )
+
+
+def _common_label(labels: Sequence[str]) -> str:
+    """The sets' common name prefix without a trailing budget tag (``runs_spp1``, ``runs_spp4`` -> ``runs``)."""
+    import os
+    import re
+
+    prefix = re.sub(r"[_\-. ]*(spp|t|time|budget)?[_\-. ]*$", "", os.path.commonprefix(list(labels)), flags=re.I)
+    return prefix or labels[0]
 
 
 def _estimators(rate_method: str, mse_method: str) -> dict[str, str]:

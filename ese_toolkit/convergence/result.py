@@ -153,7 +153,12 @@ class Convergence:
         """Write ``convergence.json``, ``convergence.csv`` and (``plots``) the figures into ``out_dir``; returns the folder."""
         import pandas as pd
 
+        from ..analysis.read import refuse_input_folder
+
         out = Path(out_dir)
+        for st in self.sets:
+            if Path(st.path).is_dir():
+                refuse_input_folder(out, {"input_dir": st.path})
         out.mkdir(parents=True, exist_ok=True)
         (out / "convergence.json").write_text(json.dumps(jsonable(self.to_dict()), indent=2) + "\n")
         pd.DataFrame([s.to_dict() for s in self.sets], columns=list(CSV_COLUMNS)).to_csv(out / "convergence.csv", index=False)
