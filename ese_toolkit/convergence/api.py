@@ -150,7 +150,8 @@ def _common_label(labels: Sequence[str]) -> str:
     import os
     import re
 
-    prefix = re.sub(r"[_\-. ]*(spp|t|time|budget)?[_\-. ]*$", "", os.path.commonprefix(list(labels)), flags=re.I)
+    prefix = re.sub(r"[\d_\-. ]*$", "", os.path.commonprefix(list(labels)))
+    prefix = re.sub(r"[_\-. ]+(spp|t|time|budget)$", "", prefix, flags=re.I)
     return prefix or labels[0]
 
 
