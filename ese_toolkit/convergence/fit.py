@@ -1,13 +1,15 @@
 r"""The rate fit: ``E[MSE] = C b^{-beta}`` by weighted least squares on the log scale.
 
 Each set ``i`` (budget ``b_i``, ``n_i`` independent renders with MSE values
-``m_{i,1..n_i}``) gives ``y_i = log mean(m_i)`` with the delta-method variance
+``m_{i,1..n_i}``) gives ``y_i = log mean(m_i) + v_i / 2`` with the delta-method variance
 
 .. math::
 
-    \operatorname{Var}(y_i) \approx \frac{s_i^2}{n_i \bar m_i^2},
+    v_i = \operatorname{Var}(y_i) \approx \frac{s_i^2}{n_i \bar m_i^2},
 
-``s_i^2`` the sample variance (N-1) of its MSE values. The line
+``s_i^2`` the sample variance (N-1) of its MSE values; the ``v_i / 2`` term
+is the second-order correction of the log's bias (Jensen), which matters for
+the heavy-tailed MSE values of small budgets. The line
 ``y = log C - beta log b`` is fitted with weights ``w_i = 1 / Var(y_i)``;
 ``se(beta) = (sum_i w_i (x_i - x_w)^2)^{-1/2}`` is the known-variance WLS
 standard error.
@@ -92,10 +94,16 @@ def wls_line(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, n
 
 
 def log_mean_variance(mean: np.ndarray, var: np.ndarray, n: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:
-    """``(log mean, var / (n mean^2))``: the log of a sample mean and its delta-method variance."""
+    """``(log mean + v / 2, v)``, ``v = var / (n mean^2)``: the bias-corrected log of a sample mean and its delta-method variance.
+
+    ``E[log m] = log mu - v / 2 + O(n^-2)`` (second-order delta method), so
+    adding ``v / 2`` removes the first-order bias, which for heavy-tailed
+    MSE values at small budgets (large ``v``) would flatten the fitted rate.
+    """
     mean = np.asarray(mean, dtype=np.float64)
     var = np.maximum(np.asarray(var, dtype=np.float64), _VAR_FLOOR * mean * mean)
-    return np.log(mean), var / (np.asarray(n, dtype=np.float64) * mean * mean)
+    v = var / (np.asarray(n, dtype=np.float64) * mean * mean)
+    return np.log(mean) + 0.5 * v, v
 
 
 @dataclass(frozen=True)

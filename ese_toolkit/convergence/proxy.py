@@ -8,8 +8,9 @@ means the prediction fails there (bias showing at long budgets, correlated
 samples, a rate other than ``1/b``).
 
 The interval is that of the log ratio ``log E_b - log E_0 + log(b / b_0)``
-(delta-method standard error ``sqrt(Var(log E_b) + Var(log E_0))``, the sets
-independent), by the bootstrap of :mod:`.fit` with renders resampled within
+(each log bias-corrected as in :func:`.fit.log_mean_variance`; delta-method
+standard error ``sqrt(Var(log E_b) + Var(log E_0))``, the sets independent),
+by the bootstrap of :mod:`.fit` with renders resampled within
 each set, mapped back by ``exp``.
 
 References
@@ -74,5 +75,5 @@ def proxy_check(budgets: np.ndarray, reps: SetReplicates, *, confidence: float =
         bs = np.sqrt(bvy[:, i] + bvy[:, i0])
         lo, hi, p = bootstrap_interval(theta, se, bt, bs, confidence=confidence, method=method, null=0.0)
         predicted = float(reps.mean[i0, 0] * b[i0] / b[i])
-        out.append(ProxyRatio(predicted, math.exp(theta), math.exp(lo), math.exp(hi), p))
+        out.append(ProxyRatio(predicted, float(reps.mean[i, 0]) / predicted, math.exp(lo), math.exp(hi), p))
     return out
