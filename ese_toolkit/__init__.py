@@ -28,9 +28,11 @@ def __getattr__(name: str):
 
         return Interval
     if name in ("convergence", "Convergence"):
-        from . import convergence as _convergence
+        # ``convergence`` is the package, callable as the function (see its __init__).
+        import importlib
 
-        return getattr(_convergence, name)
+        mod = importlib.import_module(".convergence", __name__)
+        return mod if name == "convergence" else mod.Convergence
     if name in ("check", "compare"):
         from . import gates
 

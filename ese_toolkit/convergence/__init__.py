@@ -15,6 +15,9 @@ References
 
 from __future__ import annotations
 
+import sys as _sys
+import types as _types
+
 from .api import convergence
 from .fit import RATE_INTERVALS, fit_rate, resample_sets, wls_line
 from .proxy import ProxyRatio, proxy_check
@@ -40,3 +43,18 @@ __all__ = [
     "FREQUENCY_BANDS",
     "band_powers",
 ]
+
+
+class _CallableModule(_types.ModuleType):
+    """``ese_toolkit.convergence`` is this package and, called, :func:`convergence`.
+
+    The package and the function share the public name ``ese.convergence``:
+    once the package is imported, Python binds the name to the module, so the
+    module forwards calls to the function.
+    """
+
+    def __call__(self, *args, **kwargs):
+        return convergence(*args, **kwargs)
+
+
+_sys.modules[__name__].__class__ = _CallableModule

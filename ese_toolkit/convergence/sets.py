@@ -100,7 +100,8 @@ def read_set(
         a = _analysis.analyze(
             source, reference, color=color, time_normalize=False, examples=False, layer=layer, channels=channels, workers=workers, progress=progress
         )
-        path, renders = str(source), source
+        path = str(source) if isinstance(source, (str, PathLike)) else str(a.options.get("input", "renders"))
+        renders = source
     ref_label = a.options.get("reference")
     if ref_label in (None, "mean of the renders"):
         raise InputError(f"{path}: no reference (pass --reference, or put reference.exr beside the renders); convergence is measured against one")
