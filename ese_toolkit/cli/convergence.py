@@ -62,8 +62,12 @@ def convergence_cli(
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write the figures."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the rate line."),
 ) -> None:
+    from ..analysis.read import refuse_input_folder
     from ..convergence import convergence
 
+    for s in sets:  # before the work: inputs are never written to
+        if Path(s).is_dir():
+            refuse_input_folder(out, {"input_dir": s})
     result = convergence(
         sets,
         reference=reference,
