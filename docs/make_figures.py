@@ -3,7 +3,7 @@
 Run from the repository root::
 
     python docs/make_figures.py              # all three, about a minute on 2 cores
-    python docs/make_figures.py --only toy   # one of: toy, expectation, cbox
+    python docs/make_figures.py --only toy   # one of: toy, expectation, cbox, convergence
 
 Writes (PNG, 4.6 in wide at 160 dpi, well under 150 KB each):
 
@@ -15,7 +15,12 @@ Writes (PNG, 4.6 in wide at 160 dpi, well under 150 KB each):
 - ``docs/figures/cbox_path_vs_ptracer.png``: Mitsuba 3's path tracer against
   its particle tracer on the Cornell box, from the committed fixtures
   ``fixtures/cbox_path`` and ``fixtures/cbox_ptracer``: the ensembles and the
-  SDpp images on a shared scale.
+  SDpp images on a shared scale;
+- ``docs/figures/convergence.png``: ``ese convergence`` on Mitsuba's path
+  tracer (the committed ``fixtures/cbox_path_spp1..64``), the toy ``mcmc``
+  and the toy ``pt-clamp`` (64 x 64, 64 runs at 1, 4, 16, 64 spp): E[MSE]
+  against spp with the fitted rates, the rate per frequency band, and the
+  self-convergence of the largest set.
 
 Render times enter the captions (``t: SPPxSECs``), so the figures differ
 slightly from machine to machine; everything else is seeded.
@@ -78,7 +83,23 @@ def cbox(out: Path) -> Path:
     return save_figure(fig, out / "cbox_path_vs_ptracer.png", dpi=DPI)
 
 
-FIGURES = {"toy": toy, "expectation": expectation, "cbox": cbox}
+def convergence(out: Path) -> Path:
+    from ese_toolkit.convergence import convergence as measure
+    from ese_toolkit.convergence.plots import plot_convergence_study
+    from ese_toolkit.plots import save_figure
+    from ese_toolkit.render.toy import reference, render
+
+    spps = (1, 4, 16, 64)
+    res = [measure([ROOT / "fixtures" / f"cbox_path_spp{k}" for k in spps], label="Mitsuba path (Cornell box)")]
+    ref = reference(64, 64)
+    for algo in ("mcmc", "pt-clamp"):
+        sets = [[render(algo, width=64, height=64, spp=s, seed=1_000_000 * s + k) for k in range(64)] for s in spps]
+        res.append(measure(sets, reference=ref, budget="spp", budgets=list(spps), label=f"toy {algo}"))
+    fig = plot_convergence_study(res, width=WIDTH_IN * 2.2)
+    return save_figure(fig, out / "convergence.png", dpi=DPI)
+
+
+FIGURES = {"toy": toy, "expectation": expectation, "cbox": cbox, "convergence": convergence}
 
 
 def main(argv: list[str] | None = None) -> int:

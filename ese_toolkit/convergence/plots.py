@@ -53,7 +53,7 @@ def plot_rates(results: Any, *, ax: Any = None) -> Any:
         e = np.array([s.expected_mse for s in r.sets])
         lo, hi = np.array([s.low for s in r.sets]), np.array([s.high for s in r.sets])
         name = r.label or f"set {i + 1}"
-        ax.errorbar(b, e, yerr=[e - lo, hi - e], fmt="o", color=c, capsize=3, label=f"{name}: beta {r.beta.value:.2f} [{r.beta.low:.2f}, {r.beta.high:.2f}]")
+        ax.errorbar(b, e, yerr=[e - lo, hi - e], fmt="o", ms=4, color=c, capsize=3, label=f"{name}: beta {r.beta.value:.2f} [{r.beta.low:.2f}, {r.beta.high:.2f}]")
         bb = np.geomspace(b.min(), b.max(), 50)
         xc = float(np.mean(np.log(b)))
         yc = r.log_c - r.beta.value * xc
@@ -61,12 +61,14 @@ def plot_rates(results: Any, *, ax: Any = None) -> Any:
         ax.plot(bb, r.fitted(bb), "-", color=c, lw=1.2)
         ax.fill_between(bb, np.minimum(*lines), np.maximum(*lines), color=c, alpha=0.15, lw=0)
         s0 = r.sets[int(np.argmin(b))]
-        ax.plot(bb, s0.expected_mse * s0.budget / bb, "--", color=c, lw=1, alpha=0.8, label=f"{name}: proxy prediction from {r.budget_axis} {s0.budget:g}")
-        if i == 0:
-            ax.plot(bb, np.exp(yc) * np.exp(xc) / bb * 0.5, ":", color="0.4", lw=1, label="slope 1/b (reference)")
-    axis = items[0].budget_axis
-    ax.set(xscale="log", yscale="log", xlabel=_axis_label(axis), ylabel="E[MSE]", title="convergence")
-    ax.legend(loc="best", fontsize="x-small")
+        ax.plot(bb, s0.expected_mse * s0.budget / bb, "--", color=c, lw=1, alpha=0.8)
+    r0 = items[0]
+    b0 = r0.budgets
+    ax.plot(b0, 0.5 * r0.fitted(b0.min()) * b0.min() / b0, ":", color="0.4", lw=1)
+    ax.set(xscale="log", yscale="log", xlabel=_axis_label(r0.budget_axis), ylabel="E[MSE]")
+    ax.set_title("E[MSE] vs budget", fontsize="medium")
+    ax.text(0.02, 0.02, "solid: fit (band: beta interval)\ndashed: proxy from smallest set\ndotted: slope 1/b", transform=ax.transAxes, fontsize="x-small", va="bottom", color="0.3")
+    ax.legend(loc="upper right", fontsize="x-small")
     return fig
 
 
@@ -84,43 +86,46 @@ def plot_band_rates(results: Any, *, ax: Any = None) -> Any:
         ax.errorbar(xs, v[:, 0], yerr=[v[:, 0] - v[:, 1], v[:, 2] - v[:, 0]], fmt="o", color=_COLORS[i % len(_COLORS)], capsize=3, label=r.label or f"set {i + 1}")
     ax.axhline(1.0, color="0.4", ls=":", lw=1)
     ax.set_xticks(x, ["all"] + names)
-    ax.set(ylabel="beta (E ~ b^-beta)", title="rate by frequency band")
+    ax.set(ylabel="beta (E[MSE] ~ b^-beta)")
+    ax.set_title("rate by frequency band (1: unbiased MC)", fontsize="medium")
     ax.legend(loc="best", fontsize="x-small")
     return fig
 
 
 def plot_self_convergence(results: Any, *, ax: Any = None) -> Any:
-    """E[MSE_k] of k-averages against k (log-log), the fit b^2 + v/k, and the b^2 floor with its interval."""
-    items = [r for r in _results(results) if r.self_convergence is not None]
+    """E[MSE_k] of k-averages against k (log-log), the fit b^2 + v/k, and the b^2 floor with its interval where it excludes 0."""
+    items = [(i, r) for i, r in enumerate(_results(results)) if r.self_convergence is not None]
     fig, ax = _axes(ax)
-    for i, r in enumerate(items):
+    ks_all: set[int] = set()
+    for i, r in items:
         c = _COLORS[i % len(_COLORS)]
         sc = r.self_convergence
+        ks_all.update(int(k) for k in sc.ks)
         kk = np.geomspace(1, sc.ks[-1], 40)
-        ax.plot(sc.ks, sc.mse, "o", color=c, label=f"{r.label or f'set {i + 1}'}: {sc.verdict}")
-        ax.plot(kk, np.clip(sc.bias2.value + sc.v / kk, 1e-300, None), "-", color=c, lw=1)
+        ax.plot(sc.ks, sc.mse, "o", ms=4, color=c, label=f"{r.label or f'set {i + 1}'}: {sc.verdict}")
+        ax.plot(kk, np.clip(sc.bias2.value + sc.v / kk, sc.mse.min() * 0.1, None), "-", color=c, lw=1)
         ax.plot(kk, sc.mse[0] / kk, ":", color=c, lw=1, alpha=0.7)
-        if sc.bias2.high > 0:
-            ax.axhspan(max(sc.bias2.low, sc.mse.min() * 1e-3), sc.bias2.high, color=c, alpha=0.12, lw=0)
-        if sc.bias2.value > 0:
+        if sc.levels_off:
+            ax.axhspan(sc.bias2.low, sc.bias2.high, color=c, alpha=0.15, lw=0)
             ax.axhline(sc.bias2.value, color=c, ls="--", lw=1)
-    ax.set(xscale="log", yscale="log", xlabel="renders averaged (k)", ylabel="E[MSE_k]", title="self-convergence (dotted: 1/k; dashed: b^2)")
+    ax.set(xscale="log", yscale="log", xlabel="renders averaged (k)", ylabel="E[MSE_k]")
+    ax.set_title("self-convergence (largest set)", fontsize="medium")
     if items:
-        ks = items[0].self_convergence.ks
-        ax.set_xticks(ks, [f"{int(k)}" for k in ks])
+        ks = sorted(ks_all)
+        ax.set_xticks(ks, [str(k) for k in ks])
         ax.minorticks_off()
-    if items:
-        ax.legend(loc="best", fontsize="x-small")
+        ax.text(0.02, 0.02, "solid: fit b^2 + v/k; dotted: 1/k\ndashed: b^2 floor (where it excludes 0)", transform=ax.transAxes, fontsize="x-small", va="bottom", color="0.3")
+        ax.legend(loc="upper right", fontsize="x-small")
     return fig
 
 
-def plot_convergence_study(results: Any) -> Any:
-    """The three panels side by side: rates, band rates, self-convergence."""
+def plot_convergence_study(results: Any, *, width: float = 14.0) -> Any:
+    """The three panels side by side (``width`` inches): rates, band rates, self-convergence."""
     _axes(None)
     from matplotlib.figure import Figure
 
     items = _results(results)
-    fig = Figure(figsize=(14, 4.2), layout="constrained")
+    fig = Figure(figsize=(width, width * 0.31), layout="constrained")
     axes = fig.subplots(1, 3)
     plot_rates(items, ax=axes[0])
     plot_band_rates(items, ax=axes[1])
@@ -132,7 +137,6 @@ def save_convergence_plots(results: Sequence[Any], out_dir: str | PathLike) -> l
     """Write ``convergence.png`` (three panels) into ``out_dir``; returns the paths."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    fig = plot_convergence_study(results)
-    path = out / "convergence.png"
-    fig.savefig(path, dpi=110)
-    return [path]
+    from ..plots import save_figure
+
+    return [save_figure(plot_convergence_study(results), out / "convergence.png", dpi=110)]
