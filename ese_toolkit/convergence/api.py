@@ -115,19 +115,8 @@ def convergence(
     data, b = [data[i] for i in order], b[order]
     reps = resample_sets([d.columns() for d in data], n_boot=n_boot, seed=seed)
     rate = fit_rate(b, reps, confidence=confidence, method=method)
-    bands = []
-    for c, (name, (lo, hi)) in enumerate(FREQUENCY_BANDS.items(), start=1):
-        if np.all(np.isfinite(reps.mean[:, c])) and np.all(reps.mean[:, c] > 0):
-            r = fit_rate(b, reps, column=c, confidence=confidence, method=method)
-            bands.append(BandRate(name, lo, hi, r.value, r.low, r.high, r.p_rate_one))
-    ratios = proxy_check(b, reps, confidence=confidence, method=method)
-    from ..stats import expected_mse_interval
-
-    rows = []
-    for d, bb, pr in zip(data, b, ratios):
-        iv = expected_mse_interval(d.mse, confidence=confidence)
-        extra = {} if pr is None else {"predicted": pr.predicted, "ratio": pr.ratio, "ratio_low": pr.low, "ratio_high": pr.high}
-        rows.append(SetResult(d.path, d.label, float(bb), d.n, iv.value, iv.low, iv.high, spp=d.spp, time_s=d.time_s, **extra))
+    bands = _band_rates(b, reps, confidence=confidence, method=method)
+    rows, mse_method = _set_rows(data, b, proxy_check(b, reps, confidence=confidence, method=method), confidence=confidence)
     sc = _self_convergence(data[-1], color=color, layer=layer, channels=channels, confidence=confidence) if self_check else None
     mname = RATE_INTERVALS[method].format(b=n_boot)
     return Convergence(
@@ -141,8 +130,31 @@ def convergence(
         beta_se=rate.se,
         self_convergence=sc,
         label=label or _common_label([d.label for d in data]),
-        estimators=_estimators(mname, iv.method),
+        estimators=_estimators(mname, mse_method),
     )
+
+
+def _band_rates(b: np.ndarray, reps: Any, *, confidence: float, method: str) -> list[BandRate]:
+    """The rate fit of each :data:`FREQUENCY_BANDS` column (bands with no power are left out)."""
+    out = []
+    for c, (name, (lo, hi)) in enumerate(FREQUENCY_BANDS.items(), start=1):
+        if np.all(np.isfinite(reps.mean[:, c])) and np.all(reps.mean[:, c] > 0):
+            r = fit_rate(b, reps, column=c, confidence=confidence, method=method)
+            out.append(BandRate(name, lo, hi, r.value, r.low, r.high, r.p_rate_one))
+    return out
+
+
+def _set_rows(data: Sequence[RenderSet], b: np.ndarray, ratios: Sequence[Any], *, confidence: float) -> tuple[list[SetResult], str]:
+    """One :class:`SetResult` per set (E[MSE] interval by :func:`ese_toolkit.stats.expected_mse_interval`), and that interval's method."""
+    from ..stats import expected_mse_interval
+
+    rows, method = [], ""
+    for d, bb, pr in zip(data, b, ratios):
+        iv = expected_mse_interval(d.mse, confidence=confidence)
+        extra = {} if pr is None else {"predicted": pr.predicted, "ratio": pr.ratio, "ratio_low": pr.low, "ratio_high": pr.high}
+        rows.append(SetResult(d.path, d.label, float(bb), d.n, iv.value, iv.low, iv.high, spp=d.spp, time_s=d.time_s, **extra))
+        method = iv.method
+    return rows, method
 
 
 def _common_label(labels: Sequence[str]) -> str:
