@@ -216,3 +216,17 @@ def test_lazy_top_level_names():
     sets = _toy_sets("is", size=8, n=8, spps=(1, 4))
     c = ese.convergence(sets, reference=reference(8, 8), budgets=[1, 4], n_boot=100, self_check=False, workers=1)
     assert isinstance(c, Convergence)
+
+
+def test_saved_result_round_trips(tmp_path):
+    from ese_toolkit.convergence import load_convergence
+
+    c = convergence(_toy_sets("pt-clamp", size=8, n=16), reference=reference(8, 8), budgets=[1, 4, 16], n_boot=200, workers=1, label="clamp")
+    back = load_convergence(c.save(tmp_path / "c", plots=False))
+    from ese_toolkit._json import jsonable
+
+    assert jsonable(back.to_dict()) == json.loads((tmp_path / "c" / "convergence.json").read_text())
+    assert back.beta.value == c.beta.value and back.sets == c.sets and back.bands[-1].hi == np.inf
+    assert back.self_convergence.verdict == c.self_convergence.verdict and back.messages == c.messages
+    with pytest.raises(InputError, match="no convergence.json"):
+        load_convergence(tmp_path)

@@ -24,7 +24,8 @@ smallest set against every larger one (measured/predicted with interval); and
 measures the largest set's self-convergence E[MSE_k] = b^2 + v/k.
 
 \b
-Writes OUT/convergence.json, OUT/convergence.csv and the plots.
+Writes OUT/convergence.json, OUT/convergence.csv and the plots; --with DIR
+draws an earlier result (another algorithm) in the same figure.
 Exit codes: 0 done, 2 bad input.
 
 Example: ese convergence runs_spp1 runs_spp4 runs_spp16 runs_spp64 --reference ref.exr --out conv
@@ -60,11 +61,13 @@ def convergence_cli(
     channels: Optional[str] = typer.Option(None, "--channels", help="Channels within the layer, e.g. 'R,G,B'."),
     workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes. Default: all cores."),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write the figures."),
+    others: Optional[list[Path]] = typer.Option(None, "--with", help="A folder written by an earlier `ese convergence --out` (another algorithm) to draw in the same figure; repeatable."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the rate line."),
 ) -> None:
     from ..analysis.read import refuse_input_folder
-    from ..convergence import convergence
+    from ..convergence import convergence, load_convergence
 
+    earlier = [load_convergence(p) for p in others or ()]
     for s in sets:  # before the work: inputs are never written to
         if Path(s).is_dir():
             refuse_input_folder(out, {"input_dir": s})
@@ -83,7 +86,7 @@ def convergence_cli(
         channels=parse_channels(channels),
         workers=workers,
     )
-    result.save(out, plots=plots)
+    result.save(out, plots=plots, others=earlier)
     msgs = result.messages
     typer.echo(msgs[0])
     if quiet:

@@ -21,13 +21,14 @@ import types as _types
 from .api import convergence
 from .fit import RATE_INTERVALS, fit_rate, resample_sets, wls_line
 from .proxy import ProxyRatio, proxy_check
-from .result import BandRate, Convergence, SetResult
+from .result import BandRate, Convergence, SetResult, load_convergence
 from .selfconv import SelfConvergence, SelfConvergenceAccumulator, bias_message, self_convergence
 from .sets import FREQUENCY_BANDS, band_powers
 
 __all__ = [
     "convergence",
     "Convergence",
+    "load_convergence",
     "SetResult",
     "BandRate",
     "SelfConvergence",

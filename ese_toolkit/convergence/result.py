@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
@@ -11,10 +12,11 @@ from typing import Any
 import numpy as np
 
 from .._json import jsonable
+from ..errors import InputError
 from ..stats import Interval
 from .selfconv import SelfConvergence
 
-__all__ = ["SetResult", "BandRate", "Convergence", "CSV_COLUMNS"]
+__all__ = ["SetResult", "BandRate", "Convergence", "CSV_COLUMNS", "load_convergence"]
 
 #: Columns of ``convergence.csv``, one row per set.
 CSV_COLUMNS = (
@@ -149,8 +151,11 @@ class Convergence:
             "estimators": dict(self.estimators),
         }
 
-    def save(self, out_dir: str | PathLike, *, plots: bool = True) -> Path:
-        """Write ``convergence.json``, ``convergence.csv`` and (``plots``) the figures into ``out_dir``; returns the folder."""
+    def save(self, out_dir: str | PathLike, *, plots: bool = True, others: Sequence[Convergence] = ()) -> Path:
+        """Write ``convergence.json``, ``convergence.csv`` and (``plots``) the figures into ``out_dir``; returns the folder.
+
+        ``others``: more results (e.g. other algorithms, :func:`load_convergence`) drawn in the same figure.
+        """
         import pandas as pd
 
         from ..analysis.read import refuse_input_folder
@@ -165,5 +170,56 @@ class Convergence:
         if plots:
             from .plots import save_convergence_plots
 
-            save_convergence_plots([self], out)
+            save_convergence_plots([self, *others], out)
         return out
+
+
+def _num(x: Any) -> float:
+    return float("nan") if x is None else float(x)
+
+
+def _interval(d: dict[str, Any], n: int) -> Interval:
+    return Interval(_num(d["value"]), _num(d["low"]), _num(d["high"]), float(d.get("confidence", 0.95)), str(d.get("method", "")), n)
+
+
+def _from_dict(d: dict[str, Any]) -> Convergence:
+    sets = tuple(SetResult(**{k: s.get(k) for k in SetResult.__dataclass_fields__}) for s in d["sets"])
+    n = sum(int(s.n) for s in sets)
+    sc = None
+    if d.get("self_convergence"):
+        x = d["self_convergence"]
+        sc = SelfConvergence(
+            ks=np.asarray(x["ks"], dtype=float), mse=np.asarray(x["mse"], dtype=float), n_groups=np.asarray(x["n_groups"]),
+            bias2=_interval(x["bias2"], int(x["n"])), v=_num(x["v"]), verdict=str(x["verdict"]), n=int(x["n"]), method=str(x["method"]),
+        )
+    return Convergence(
+        beta=_interval(d["beta"], n),
+        p_rate_one=_num(d["p_rate_one"]),
+        bias2=None if d.get("bias2") is None else _interval(d["bias2"], sc.n if sc else n),
+        bands=tuple(BandRate(b["band"], _num(b["lo"]), _num(b.get("hi")) if b.get("hi") is not None else float("inf"), _num(b["beta"]), _num(b["low"]), _num(b["high"]), _num(b["p_rate_one"])) for b in d["bands"]),
+        sets=sets,
+        budget_axis=str(d["budget_axis"]),
+        log_c=_num(d["log_c"]),
+        beta_se=_num(d["beta"].get("se")),
+        self_convergence=sc,
+        label=str(d.get("label", "")),
+        estimators=dict(d.get("estimators", {})),
+    )
+
+
+def load_convergence(path: str | PathLike) -> Convergence:
+    """Read a :class:`Convergence` saved by :meth:`Convergence.save` (a folder, or its ``convergence.json``).
+
+    Raises
+    ------
+    InputError
+        No ``convergence.json``, or a damaged one.
+    """
+    p = Path(path)
+    f = p / "convergence.json" if p.is_dir() else p
+    if not f.is_file():
+        raise InputError(f"{p} holds no convergence.json (written by ese convergence --out)")
+    try:
+        return _from_dict(json.loads(f.read_text()))
+    except (ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"{f} is damaged: {exc}") from None

@@ -83,3 +83,14 @@ def test_bad_input_one_line_exit_2(tmp_path, case, message):
     lines = [x for x in r.output.splitlines() if x.strip()]
     assert len(lines) == 1 and lines[0].startswith("ese: error:") and message in lines[0], r.output
     assert "Traceback" not in r.output
+
+
+def test_with_draws_an_earlier_result(tmp_path):
+    a, b = _folder(tmp_path / "a", spp=1, seed=1), _folder(tmp_path / "b", spp=8, seed=2)
+    r = _run("convergence", a, b, "--out", tmp_path / "first", "--boot", 200, "--no-plots", "--workers", 1)
+    assert r.exit_code == 0, r.output
+    r = _run("convergence", a, b, "--out", tmp_path / "second", "--boot", 200, "--with", tmp_path / "first", "--workers", 1)
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "second" / "convergence.png").is_file()
+    r = _run("convergence", a, b, "--out", tmp_path / "third", "--with", tmp_path / "nothing", "--workers", 1)
+    assert r.exit_code == 2 and "no convergence.json" in r.output
