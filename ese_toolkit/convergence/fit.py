@@ -54,6 +54,7 @@ __all__ = [
     "SetReplicates",
     "resample_sets",
     "bootstrap_interval",
+    "RateFit",
     "fit_rate",
 ]
 
@@ -171,7 +172,9 @@ def bootstrap_interval(
 
 
 @dataclass(frozen=True)
-class _Rate:
+class RateFit:
+    """``beta`` of one fit with its interval (``low``, ``high``), ``p_rate_one``, the WLS ``se`` and the intercept ``log_c``."""
+
     value: float
     low: float
     high: float
@@ -187,7 +190,7 @@ def fit_rate(
     column: int = 0,
     confidence: float = 0.95,
     method: str = "bootstrap-t",
-) -> _Rate:
+) -> RateFit:
     """``beta`` of ``mean = C b^{-beta}`` for one column of :func:`resample_sets`, with its interval and the p-value of ``beta = 1``.
 
     Examples
@@ -215,4 +218,4 @@ def fit_rate(
         _, bs, bse = wls_line(x, by, 1.0 / bvy)
     beta, bbeta = -float(s), -bs
     lo, hi, p = bootstrap_interval(beta, float(se), bbeta, bse, confidence=confidence, method=method, null=1.0)
-    return _Rate(beta, lo, hi, p, float(se), float(a))
+    return RateFit(beta, lo, hi, p, float(se), float(a))
