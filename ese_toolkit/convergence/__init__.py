@@ -19,10 +19,10 @@ import sys as _sys
 import types as _types
 
 from .api import convergence
-from .fit import RATE_INTERVALS, fit_rate, resample_sets, wls_line
+from .fit import RATE_INTERVALS, RateFit, fit_rate, resample_sets, wls_line
 from .proxy import ProxyRatio, proxy_check
 from .result import BandRate, Convergence, SetResult, load_convergence
-from .selfconv import SelfConvergence, SelfConvergenceAccumulator, bias_message, self_convergence
+from .selfconv import MIN_RENDERS_SELF, SelfConvergence, SelfConvergenceAccumulator, bias_message, self_convergence
 from .sets import FREQUENCY_BANDS, band_powers
 
 __all__ = [
@@ -35,9 +35,11 @@ __all__ = [
     "SelfConvergenceAccumulator",
     "self_convergence",
     "bias_message",
+    "MIN_RENDERS_SELF",
     "ProxyRatio",
     "proxy_check",
     "fit_rate",
+    "RateFit",
     "resample_sets",
     "wls_line",
     "RATE_INTERVALS",
