@@ -46,7 +46,7 @@ def _parse_budgets(text: str | None) -> list[float] | None:
 @app.command("convergence", help=_HELP)
 @guarded
 def convergence_cli(
-    sets: list[str] = typer.Argument(..., metavar="SET...", help="Two or more render folders or saved analyses, one per budget."),
+    sets: list[str] = typer.Argument(..., metavar="SET", help="Two or more render folders or saved analyses, one per budget."),
     reference: Optional[Path] = typer.Option(None, "--reference", "-r", help="Reference image of every set. Default: each set's reference.exr."),
     out: Path = typer.Option(..., "--out", "-o", help="Output folder (convergence.json, convergence.csv, plots)."),
     budget: Optional[str] = typer.Option(None, "--budget", help="Budget axis: 'spp' or 'time' (mean per set, from the render metadata). Default: spp when known, else time."),
