@@ -114,7 +114,10 @@ def test_proxy_ratio_is_one_for_exact_scaling_and_flags_bias():
         assert r.ratio == pytest.approx(1.0, rel=1e-12) and r.low <= 1.0 <= r.high and not r.excludes_one
     # a floor (squared bias) the proxy does not predict: measured/predicted grows with the budget
     biased = proxy_check(BUDGETS, resample_sets([base / b + 0.2 for b in BUDGETS], n_boot=300))
-    assert [round(r.ratio, 6) for r in biased[1:]] == [round((1.2 / 4 + 0.2 * 0) * 0 + (np.mean(base) / b + 0.2) / ((np.mean(base) + 0.2) / b), 6) for b in BUDGETS[1:]]
+    m = base.mean()
+    expected = [(m / b + 0.2) / ((m + 0.2) / b) for b in BUDGETS[1:]]  # measured / (E_1 * 1 / b)
+    np.testing.assert_allclose([r.ratio for r in biased[1:]], expected, rtol=1e-12)
+    np.testing.assert_allclose([r.predicted for r in biased[1:]], [(m + 0.2) / b for b in BUDGETS[1:]], rtol=1e-12)
     assert all(r.excludes_one and r.low > 1 for r in biased[1:])
 
 
