@@ -34,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from ese_toolkit.convergence import SelfConvergenceAccumulator, convergence  # noqa: E402
+from ese_toolkit.rates import SelfConvergenceAccumulator, convergence  # noqa: E402
 from ese_toolkit.color import to_scalar  # noqa: E402
 from ese_toolkit.render.toy import reference, render  # noqa: E402
 

@@ -84,8 +84,8 @@ def cbox(out: Path) -> Path:
 
 
 def convergence(out: Path) -> Path:
-    from ese_toolkit.convergence import convergence as measure
-    from ese_toolkit.convergence.plots import plot_convergence_study
+    from ese_toolkit.rates import convergence as measure
+    from ese_toolkit.rates.plots import plot_convergence_study
     from ese_toolkit.plots import save_figure
     from ese_toolkit.render.toy import reference, render
 

@@ -28,11 +28,9 @@ def __getattr__(name: str):
 
         return Interval
     if name in ("convergence", "Convergence"):
-        # ``convergence`` is the package, callable as the function (see its __init__).
-        import importlib
+        from . import rates
 
-        mod = importlib.import_module(".convergence", __name__)
-        return mod if name == "convergence" else mod.Convergence
+        return getattr(rates, name)
     if name in ("check", "compare"):
         from . import gates
 

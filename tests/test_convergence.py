@@ -1,4 +1,4 @@
-"""``ese_toolkit.convergence``: the rate fit, its intervals, the proxy check, the result files."""
+"""``ese_toolkit.rates``: the rate fit, its intervals, the proxy check, the result files."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pandas as pd
 import pytest
 
 import ese_toolkit as ese
-from ese_toolkit.convergence import Convergence, convergence, fit_rate, proxy_check, resample_sets, wls_line
-from ese_toolkit.convergence.fit import log_mean_variance
+from ese_toolkit.rates import Convergence, convergence, fit_rate, proxy_check, resample_sets, wls_line
+from ese_toolkit.rates.fit import log_mean_variance
 from ese_toolkit.errors import InputError
 from ese_toolkit.render.toy import reference, render
 
@@ -213,8 +213,8 @@ def test_json_csv_keys_and_plot(tmp_path):
 
 
 def test_lazy_top_level_names():
-    # the package ese_toolkit.convergence is callable as the function
-    assert ese.Convergence is Convergence and ese.convergence.convergence is convergence
+    # the package ese_toolkit.rates is callable as the function
+    assert ese.Convergence is Convergence and ese.convergence is convergence
     assert "convergence" in ese.__all__ and "Convergence" in ese.__all__
     sets = _toy_sets("is", size=8, n=8, spps=(1, 4))
     c = ese.convergence(sets, reference=reference(8, 8), budgets=[1, 4], n_boot=100, self_check=False, workers=1)
@@ -222,7 +222,7 @@ def test_lazy_top_level_names():
 
 
 def test_saved_result_round_trips(tmp_path):
-    from ese_toolkit.convergence import load_convergence
+    from ese_toolkit.rates import load_convergence
 
     c = convergence(_toy_sets("pt-clamp", size=8, n=16), reference=reference(8, 8), budgets=[1, 4, 16], n_boot=200, workers=1, label="clamp")
     back = load_convergence(c.save(tmp_path / "c", plots=False))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ese_toolkit.color import to_scalar
-from ese_toolkit.convergence import SelfConvergenceAccumulator, bias_message, self_convergence
+from ese_toolkit.rates import SelfConvergenceAccumulator, bias_message, self_convergence
 from ese_toolkit.errors import InputError
 from ese_toolkit.render.toy import reference, render
 

@@ -65,7 +65,7 @@ def convergence_cli(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the rate line."),
 ) -> None:
     from ..analysis.read import refuse_input_folder
-    from ..convergence import convergence, load_convergence
+    from ..rates import convergence, load_convergence
 
     earlier = [load_convergence(p) for p in others or ()]
     for s in sets:  # before the work: inputs are never written to

@@ -71,7 +71,7 @@ def convergence(
         Coverage of every interval.
     method
         Bootstrap interval of the rates and ratios, a key of
-        :data:`~ese_toolkit.convergence.RATE_INTERVALS`.
+        :data:`~ese_toolkit.rates.RATE_INTERVALS`.
     n_boot, seed
         Bootstrap replicates and their seed (results are reproducible).
     self_check

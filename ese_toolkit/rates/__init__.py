@@ -1,4 +1,4 @@
-"""How light-transport algorithms converge: rates with intervals, by band, self-convergence, and the proxy checked.
+"""``ese.convergence``: how light-transport algorithms converge: rates with intervals, by band, self-convergence, and the proxy checked.
 
 The stages live in their own modules: :mod:`.sets` (each render set as
 per-render numbers and a budget), :mod:`.fit` (the weighted log-log fit of
@@ -14,9 +14,6 @@ References
 """
 
 from __future__ import annotations
-
-import sys as _sys
-import types as _types
 
 from .api import convergence
 from .fit import RATE_INTERVALS, RateFit, fit_rate, resample_sets, wls_line
@@ -46,18 +43,3 @@ __all__ = [
     "FREQUENCY_BANDS",
     "band_powers",
 ]
-
-
-class _CallableModule(_types.ModuleType):
-    """``ese_toolkit.convergence`` is this package and, called, :func:`convergence`.
-
-    The package and the function share the public name ``ese.convergence``:
-    once the package is imported, Python binds the name to the module, so the
-    module forwards calls to the function.
-    """
-
-    def __call__(self, *args, **kwargs):
-        return convergence(*args, **kwargs)
-
-
-_sys.modules[__name__].__class__ = _CallableModule

@@ -51,7 +51,7 @@ def proxy_check(budgets: np.ndarray, reps: SetReplicates, *, confidence: float =
 
     Examples
     --------
-    >>> from ese_toolkit.convergence.fit import resample_sets
+    >>> from ese_toolkit.rates.fit import resample_sets
     >>> rng = np.random.default_rng(2)
     >>> b = np.array([1.0, 8.0])
     >>> r = proxy_check(b, resample_sets([rng.exponential(1.0 / x, 100) for x in b], n_boot=500))

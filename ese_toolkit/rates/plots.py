@@ -1,4 +1,4 @@
-"""Figures of :class:`~ese_toolkit.convergence.Convergence` results (matplotlib, imported lazily, no pyplot state).
+"""Figures of :class:`~ese_toolkit.rates.Convergence` results (matplotlib, imported lazily, no pyplot state).
 
 Every function takes several results, so algorithms can be read off one
 figure (on the time axis: equal-time comparisons), and an optional ``ax``.
@@ -23,7 +23,7 @@ _COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e
 def _results(results: Any) -> list[Any]:
     items = [results] if hasattr(results, "beta") else list(results)
     if not items or not all(hasattr(r, "beta") and hasattr(r, "sets") for r in items):
-        raise InputError("expected one or more Convergence results (from ese_toolkit.convergence)")
+        raise InputError("expected one or more Convergence results (from ese_toolkit.rates)")
     return items
 
 

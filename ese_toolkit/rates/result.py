@@ -1,4 +1,4 @@
-"""The result of :func:`ese_toolkit.convergence.convergence` and its files (``convergence.json``, ``convergence.csv``)."""
+"""The result of :func:`ese_toolkit.rates.convergence` and its files (``convergence.json``, ``convergence.csv``)."""
 
 from __future__ import annotations
 
@@ -80,7 +80,7 @@ class BandRate:
 
 @dataclass(frozen=True, eq=False)
 class Convergence:
-    """How one algorithm converges over several render sets (see :func:`~ese_toolkit.convergence.convergence`).
+    """How one algorithm converges over several render sets (see :func:`~ese_toolkit.rates.convergence`).
 
     Attributes carry the names of ``convergence.json``: ``beta`` (an
     :class:`~ese_toolkit.stats.Interval`: value, low, high, confidence,
