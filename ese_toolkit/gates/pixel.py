@@ -1,0 +1,319 @@
+"""Per-element statistics of a render set: streaming moments, tiles and t-tests.
+
+One pass over the renders (:func:`pixel_moments`) accumulates per-pixel
+mean, variance and (optionally) the third central moment with the mergeable
+:class:`~ese_toolkit.stats.Moments`, at several tile sizes at once;
+:func:`t_test` turns them into Student or Welch t-statistics against a
+reference [1]_.
+
+References
+----------
+.. [1] A. Jung, J. Hanika, C. Dachsbacher. Detecting Bias in Monte Carlo
+   Renderers using Welch's t-test. JCGT 9(2), 2020.
+.. [2] D. D. Boos, J. M. Hughes-Oliver. How large does n have to be for Z and
+   t intervals? The American Statistician 54(2), 2000.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._progress import progress_callback
+from .._validate import check_choice, check_positive_int
+from ..color import COLOR_MODES, to_scalar
+from ..errors import InputError
+from ..stats import Moments
+
+__all__ = [
+    "TESTS",
+    "ZERO_TOLERANCE",
+    "AUTO_TILES",
+    "AUTO_UNTESTABLE_SHARE",
+    "SKEW_MARGIN",
+    "PixelMoments",
+    "pixel_moments",
+    "tile_sums",
+    "tile_means",
+    "tile_variance_of_mean",
+    "equals_reference",
+    "skewness_se",
+    "t_testable",
+    "t_test",
+]
+
+
+#: Test name -> description; ``"auto"`` picks ``welch`` when the reference's variance is given.
+TESTS: dict[str, str] = {
+    "auto": "Welch's t-test when the reference's variance is given, else the one-sample t-test",
+    "t": "one-sample Student t-test of the renders' mean against the reference (reference exact)",
+    "welch": "Welch's unequal-variance t-test (reference with its own variance and sample count)",
+}
+
+
+#: Relative tolerance at which a zero-variance element "equals" the reference
+#: (float32 storage of renders and references).
+ZERO_TOLERANCE = 1e-6
+
+
+def equals_reference(mean: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Where ``mean`` equals ``ref`` to :data:`ZERO_TOLERANCE` (relative).
+
+    Examples
+    --------
+    >>> equals_reference(np.array([1.0, 1.0, 0.0]), np.array([1.0 + 1e-8, 1.1, 0.0])).tolist()
+    [True, False, True]
+    """
+    m, r = np.asarray(mean), np.asarray(ref)
+    return np.abs(m - r) <= ZERO_TOLERANCE * np.maximum(np.abs(m), np.abs(r))
+
+
+def tile_sums(a: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sums over ``k x k`` tiles of ``H x W x c`` and the pixel count of each tile (edges hold fewer)."""
+    h, w = a.shape[:2]
+    rows, cols = np.arange(0, h, k), np.arange(0, w, k)
+    s = np.add.reduceat(np.add.reduceat(a, rows, axis=0), cols, axis=1)
+    return s, np.minimum(k, h - rows)[:, None] * np.minimum(k, w - cols)[None, :]
+
+
+def tile_means(x: np.ndarray, k: int) -> np.ndarray:
+    """Average ``H x W x c`` over ``k x k`` tiles; edge tiles average the pixels they have.
+
+    Examples
+    --------
+    >>> tile_means(np.arange(9.0).reshape(3, 3, 1), 2)[:, :, 0].tolist()
+    [[2.0, 3.5], [6.5, 8.0]]
+    """
+    a = np.asarray(x, dtype=np.float64)
+    if k == 1:
+        return a
+    s, cnt = tile_sums(a, k)
+    return s / cnt[:, :, None]
+
+
+def tile_variance_of_mean(var: np.ndarray, k: int) -> np.ndarray:
+    """Variance of a tile mean from per-pixel variances, assuming independent pixels."""
+    if k == 1:
+        return var
+    s, cnt = tile_sums(var, k)
+    return s / (cnt * cnt)[:, :, None]
+
+
+@dataclass(frozen=True, eq=False)
+class PixelMoments:
+    """Per-pixel (or per-tile) mean and variance of a render set, from one streaming pass.
+
+    ``mean``/``variance`` are ``H' x W' x c`` (``H' = ceil(H / tile)``; ``c``
+    is 1 for luminance, 3 for RGB), ``image_means`` is ``N x c`` (each
+    render's whole-image mean), ``shape`` the untiled ``(H, W)``.
+    """
+
+    n: int
+    mean: np.ndarray
+    variance: np.ndarray
+    image_means: np.ndarray
+    shape: tuple[int, int]
+    tile: int
+    color: str
+    names: tuple[str, ...]
+    skipped: tuple[tuple[str, str], ...]
+    time_s: np.ndarray
+    spp: np.ndarray
+    found_reference: Path | None = None
+    source: dict[str, Any] = field(default_factory=dict)
+    skewness: np.ndarray | None = None
+    by_tile: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
+
+    def at_tile(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """``(mean, variance, skewness)`` at tile size ``k`` (one of those accumulated)."""
+        if k == self.tile:
+            return self.mean, self.variance, self.skewness
+        if k not in self.by_tile:
+            raise ValueError(f"tile size {k} was not accumulated; have {sorted({self.tile, *self.by_tile})}")
+        return self.by_tile[k]
+
+
+def pixel_moments(
+    renders: Any,
+    *,
+    shape: tuple[int, int] | None = None,
+    color: str = "luminance",
+    tile: int | None = None,
+    also_tiles: Sequence[int] = (),
+    skewness: bool = False,
+    layer: str | None = None,
+    channels: Sequence[str] | None = None,
+    progress: Any = False,
+) -> PixelMoments:
+    """Stream a render set once into per-pixel moments (renders are never all in memory).
+
+    Files are read with the reader path of :func:`ese_toolkit.analysis.analyze`
+    (the same skip reasons: unreadable, wrong size, NaN/Inf samples).
+
+    Parameters
+    ----------
+    renders
+        A folder, glob, list of paths, ``N x H x W (x C)`` array or list of arrays.
+    shape
+        Expected ``(H, W)``; default: the first readable render's.
+    color
+        ``"luminance"`` or ``"rgb"``.
+    tile
+        Average each ``tile x tile`` block of each render first (``None``: 1).
+    also_tiles
+        More tile sizes to accumulate in the same pass (see :meth:`PixelMoments.at_tile`).
+    skewness
+        Also accumulate the third central moment (for the sample skewness).
+    layer, channels
+        What to read from each file.
+    progress
+        Show a progress bar.
+
+    Raises
+    ------
+    InputError
+        Fewer than 2 usable renders.
+
+    Examples
+    --------
+    >>> pm = pixel_moments(np.ones((3, 4, 6)), tile=2)
+    >>> pm.n, pm.mean.shape, float(pm.variance.max())
+    (3, (2, 3, 1), 0.0)
+    """
+    from ..analysis.read import Skip, first_reasons, items_and_reference, load_item, validate_pixels
+
+    check_choice("color", color, COLOR_MODES)
+    k = 1 if tile is None else check_positive_int("tile", tile)
+    channels = tuple(channels) if channels is not None else None
+    items, found_ref, info = items_and_reference(renders, None)
+    sizes = [k] + [check_positive_int("tile", t) for t in also_tiles if t != k]
+    accs = {kk: Moments(third=skewness) for kk in dict.fromkeys(sizes)}
+    pix, img = accs[k], Moments()
+    names: list[str] = []
+    times: list[float] = []
+    spps: list[float] = []
+    means: list[np.ndarray] = []
+    skipped: dict[int, tuple[str, str]] = {}
+    n_ch = None
+    advance, close = progress_callback(progress, len(items), "reading renders")
+    try:
+        for it in items:
+            try:
+                px, t, s = load_item(it, layer=layer, channels=channels)
+                if shape is None:
+                    shape = px.shape[:2]
+                validate_pixels(px, tuple(shape), None)
+                y = to_scalar(px, color)
+                if n_ch is None:
+                    n_ch = y.shape[2]
+                elif y.shape[2] != n_ch:
+                    raise Skip(f"wrong channel count: {px.shape[2]}")
+            except Skip as exc:
+                skipped[it.index] = (it.name, str(exc))
+            except ValueError as exc:  # luminance of a 2-channel image
+                skipped[it.index] = (it.name, str(exc))
+            else:
+                for kk, acc in accs.items():
+                    acc.add(tile_means(y, kk))
+                m = y.mean(axis=(0, 1))
+                img.add(m)
+                means.append(m)
+                names.append(it.name)
+                times.append(np.nan if t is None else float(t))
+                spps.append(np.nan if s is None else float(s))
+            if advance:
+                advance(1)
+    finally:
+        close()
+    if pix.n < 2:
+        raise InputError(f"need at least 2 usable renders; got {pix.n} of {len(items)}" + first_reasons(skipped))
+    return PixelMoments(
+        n=pix.n,
+        mean=pix.mean,
+        variance=pix.variance,
+        image_means=np.vstack(means),
+        shape=(int(shape[0]), int(shape[1])),
+        tile=k,
+        color=color,
+        names=tuple(names),
+        skipped=tuple(skipped[i] for i in sorted(skipped)),
+        time_s=np.asarray(times),
+        spp=np.asarray(spps),
+        found_reference=found_ref,
+        source=info,
+        skewness=pix.skewness if skewness else None,
+        by_tile={kk: (a.mean, a.variance, a.skewness if skewness else None) for kk, a in accs.items() if kk != k},
+    )
+
+
+#: Tile sizes ``tile="auto"`` chooses from, smallest first.
+AUTO_TILES = (1, 2, 4, 8, 16)
+#: Largest share of untestable elements ``tile="auto"`` accepts.
+AUTO_UNTESTABLE_SHARE = 0.01
+#: Cochran's rule is applied to ``|G1| - SKEW_MARGIN * SE(G1)``.
+SKEW_MARGIN = 2.0
+
+
+def skewness_se(n: int) -> float:
+    """Standard error of the sample skewness G1 of ``n`` normal samples."""
+    return math.sqrt(6.0 * n * (n - 1) / ((n - 2) * (n + 1) * (n + 3)))
+
+
+def t_testable(n: int, variance: np.ndarray, skewness: np.ndarray | None) -> np.ndarray:
+    """Where a t-test on ``n`` samples can be trusted: variance > 0 and Cochran's rule.
+
+    Monte Carlo pixel estimates are skewed (rare bright paths), and the t-test
+    of a skewed mean is optimistic until ``n`` is large against the skewness
+    ``G1``: the rule of thumb ``n >= 25 G1^2`` (Cochran 1977; Boos and
+    Hughes-Oliver 2000) is where the one-sided error stays near nominal. The
+    sample skewness is itself noisy at small ``n`` (standard error about
+    ``sqrt(6 / n)`` for normal data), so the rule is applied to
+    ``|G1| - SE(G1)`` (:data:`SKEW_MARGIN`): a pixel is only set aside when it is clearly
+    skewed, not when Gaussian noise happens to look skewed.
+
+    Examples
+    --------
+    >>> t_testable(30, np.array([1.0, 1.0, 1.0, 0.0]), np.array([0.5, 1.5, 3.0, np.nan])).tolist()
+    [True, True, False, False]
+    """
+    ok = np.asarray(variance) > 0
+    if skewness is not None and n > 3:
+        g = np.abs(np.nan_to_num(np.asarray(skewness), nan=0.0))
+        lower = np.maximum(g - SKEW_MARGIN * skewness_se(n), 0.0)
+        ok &= n >= 25.0 * lower * lower
+    return ok
+
+
+def t_test(mean, var, n, ref, ref_var=None, ref_n=None):
+    """t, df and two-sided p per element; zero-variance elements are decided exactly.
+
+    (Johnson's 1978 skewness-corrected t was tried for skewed pixels: it
+    added the noise of the sample skewness to t and broke the calibration on
+    Gaussian data at N = 20, so skewed pixels are screened out instead.)
+    """
+    from scipy import stats
+
+    v1 = var / n
+    if ref_var is None:
+        se2 = v1
+        df = np.full(np.shape(mean), float(n - 1))
+    else:
+        v2 = ref_var / ref_n
+        se2 = v1 + v2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            df = se2 * se2 / (v1 * v1 / (n - 1) + v2 * v2 / (ref_n - 1))
+        df = np.where(np.isfinite(df), df, float(min(n, ref_n) - 1))
+    diff = mean - ref
+    zero = ~(se2 > 0)
+    equal = zero & equals_reference(mean, ref)
+    num = diff
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = num / np.sqrt(se2)
+    t = np.where(zero, np.where(equal, 0.0, np.copysign(np.inf, diff)), t)
+    p = np.where(zero, np.where(equal, 1.0, 0.0), 2.0 * stats.t.sf(np.abs(t), np.maximum(df, 1.0)))
+    return t, p, zero, equal

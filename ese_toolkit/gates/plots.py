@@ -1,0 +1,43 @@
+"""Plots of the gates' results (matplotlib's object API, no pyplot state)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["figure", "plot_check"]
+
+
+def figure(width: float, height: float) -> Any:
+    """A matplotlib ``Figure`` with constrained layout, not registered with pyplot."""
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), layout="constrained")
+
+
+def plot_check(result: Any, path: Path) -> None:
+    """Histogram of the raw p-values and a -log10 p map of a :class:`~ese_toolkit.gates.result.CheckResult`."""
+    import matplotlib
+
+    fig = figure(10, 4)
+    ax1, ax2 = fig.subplots(1, 2)
+    p = result.p_map.ravel()
+    p = p[np.isfinite(p)]  # untestable pixels are NaN
+    bins = 40
+    ax1.hist(p, bins=bins, range=(0, 1), color="#4477aa", edgecolor="white")
+    ax1.axhline(p.size / bins, color="k", ls="--", lw=1, label="uniform (unbiased)")
+    ax1.set_xlabel("per-pixel p-value (uncorrected)")
+    ax1.set_ylabel("count")
+    ax1.set_title(f"{result.verdict}: {result.failing} of {result.n_tests} fail ({result.correction})")
+    ax1.legend(loc="upper right")
+    with np.errstate(divide="ignore"):
+        lp = -np.log10(np.maximum(result.p_map.min(axis=2), 1e-300))
+    cmap = matplotlib.colormaps["magma"].with_extremes(bad="#bbbbbb")
+    im = ax2.imshow(np.ma.masked_invalid(lp), cmap=cmap, interpolation="nearest")
+    ax2.set_title("-log10 p (min over channels)" + (f", {result.tile}x{result.tile} tiles" if result.tile else "") + "; grey: untestable", fontsize=9)
+    ax2.set_xticks([])
+    ax2.set_yticks([])
+    fig.colorbar(im, ax=ax2, shrink=0.8)
+    fig.savefig(path, dpi=100)

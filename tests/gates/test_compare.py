@@ -1,0 +1,99 @@
+"""The regression gate `compare` and its ratio test: calibration and power by seeded simulation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ese_toolkit.analysis import analyze
+from ese_toolkit.gates import compare, mse_ratio_test
+
+
+def _limit(alpha: float, trials: int) -> float:
+    return alpha + 2 * math.sqrt(alpha * (1 - alpha) / trials)
+
+
+def test_compare_calibrated_on_equal_sets():
+    rng = np.random.default_rng(31)
+    trials, alpha = 300, 0.05
+    fails = 0
+    for i in range(trials):
+        # per-render MSE of 16x16 error images, N = 20 each, plus rare fireflies (heavy tails)
+        def mse():
+            e2 = rng.normal(0, 0.2, (20, 256)) ** 2 + (rng.random((20, 256)) < 0.003) * rng.pareto(1.5, (20, 256)) * 5
+            return e2.mean(axis=1)
+
+        fails += mse_ratio_test(mse(), mse(), seed=i, n_boot=1000).p_worse < alpha
+    assert fails / trials <= _limit(alpha, trials)
+
+
+def test_compare_equal_time_calibrated():
+    rng = np.random.default_rng(32)
+    trials, alpha = 200, 0.05
+    fails = 0
+    for i in range(trials):
+        m = lambda: rng.gamma(5, 0.2, 20)  # noqa: E731
+        t = lambda: rng.normal(2.0, 0.2, 20)  # noqa: E731
+        fails += mse_ratio_test(m(), m(), baseline_time=t(), candidate_time=t(), seed=i, n_boot=1000).p_worse < alpha
+    assert fails / trials <= _limit(alpha, trials)
+
+
+def test_compare_catches_twice_the_variance():
+    rng = np.random.default_rng(43)
+    caught = 0
+    for i in range(20):
+        base = (rng.normal(0, 0.2, (60, 256)) ** 2).mean(axis=1)
+        cand = (rng.normal(0, 0.2 * math.sqrt(2), (60, 256)) ** 2).mean(axis=1)
+        r = mse_ratio_test(base, cand, seed=i, n_boot=1000)
+        caught += r.p_worse < 0.01 and r.low > 1
+    assert caught == 20
+
+
+def test_compare_end_to_end_bands_and_bias(rng, tmp_path):
+    ref = np.ones((16, 16))
+    base = analyze(ref + rng.normal(0, 0.1, (40, 16, 16)), ref, workers=1, examples=False)
+    # candidate: the same white noise plus low-frequency (smooth) noise: worse at low frequencies only
+    yy, xx = np.mgrid[0:16, 0:16] / 16
+    smooth = np.array([rng.normal(0, 0.1) * np.cos(2 * np.pi * xx) + rng.normal(0, 0.1) * np.sin(2 * np.pi * yy) for _ in range(40)])
+    cand_px = ref + rng.normal(0, 0.1, (40, 16, 16)) + smooth
+    r = compare(base, analyze(cand_px, ref, workers=1, examples=False), n_boot=1000)
+    assert r.verdict == "regression" and r.failed and r.low > 1
+    mean = r.bands[r.bands.band == "mean"].set_index("range")
+    assert mean.loc["low", "worse"] and not mean.loc["high", "worse"]
+    assert "mean/low" in r.worse_bands() and "mean/high" not in r.worse_bands()
+    assert r.bias is None and any("not checked for bias" in m for m in r.messages)
+    # the reverse is an improvement
+    r2 = compare(analyze(cand_px, ref, workers=1, examples=False), base, n_boot=1000)
+    assert r2.verdict == "improvement" and not r2.failed
+
+
+def test_compare_equal_time_from_saved_analyses(tmp_path):
+    from ese_toolkit.io import write_exr, write_sidecar
+
+    rng = np.random.default_rng(5)
+
+    def folder(name, sigma, t):
+        d = tmp_path / name
+        (d / "renders").mkdir(parents=True)
+        write_exr(d / "reference.exr", np.full((12, 12, 3), 0.5))
+        for i in range(24):
+            p = d / "renders" / f"r_{i:03d}.exr"
+            write_exr(p, 0.5 + rng.normal(0, sigma, (12, 12, 3)))
+            write_sidecar(p, time_s=t, spp=4)
+        return d
+
+    base = folder("base", 0.1, 1.0)
+    cand = folder("cand", 0.1 * math.sqrt(2), 0.25)  # twice the MSE in a quarter of the time
+    r = compare(base, cand, workers=1, n_boot=1000)
+    assert r.equal_time and r.metric == "E[MSE] x mean time" and r.verdict == "improvement"
+    assert r.ratio == pytest.approx(0.5, rel=0.15)
+    assert r.bias is not None and r.bias.passed
+    r = compare(base, cand, equal_time=False, workers=1, n_boot=1000)
+    assert r.verdict == "regression" and r.ratio == pytest.approx(2.0, rel=0.15)
+    # a saved analysis (time-normalised on disk) gives the same ratio as its render folder
+    an = analyze(base, workers=1)
+    an.save(tmp_path / "base-analysis", plots=False, report=False)
+    r2 = compare(tmp_path / "base-analysis", cand, equal_time=False, workers=1, n_boot=1000)
+    assert r2.ratio == pytest.approx(r.ratio, rel=1e-5)
