@@ -23,21 +23,22 @@ from __future__ import annotations
 from .check import check
 from .compare import FREQUENCY_RANGES, CompareResult, compare
 from .corrections import CORRECTIONS, correct
-from .pixel import TESTS, PixelMoments, pixel_moments, t_testable, tile_means
+from .pixel import TESTS, PixelMoments, pixel_moments, tile_means
 from .ratio import RatioTest, mse_ratio_test
-from .result import CheckResult
+from .result import VERDICTS, CheckResult, LevelResult
 
 __all__ = [
     "CORRECTIONS",
     "TESTS",
     "FREQUENCY_RANGES",
     "PixelMoments",
+    "VERDICTS",
     "CheckResult",
+    "LevelResult",
     "RatioTest",
     "CompareResult",
     "pixel_moments",
     "tile_means",
-    "t_testable",
     "correct",
     "check",
     "mse_ratio_test",

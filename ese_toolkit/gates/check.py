@@ -1,39 +1,45 @@
 """The bias gate, :func:`check`: is a set of renders unbiased against a reference?
 
-Stages: read the renders into per-element moments (:mod:`.pixel`), read the
-reference, choose the tile size, test the elements, test the whole image
-(:mod:`.image`), and combine the levels into a :class:`~.result.CheckResult`.
+Stages: read the renders into per-element moments at every tile level
+(:mod:`.inputs`), test each level (:mod:`.levels`: pooled-skewness screen,
+t-tests, constant-tile bounds), test the whole-image mean (:mod:`.image`),
+and combine the families into a three-way verdict (:class:`~.result.CheckResult`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from os import PathLike
 from typing import Any
 
 import numpy as np
 
 from .._validate import check_choice, check_positive_int, check_probability
-from ..color import COLOR_MODES, LUMINANCE, to_scalar
+from ..color import COLOR_MODES
 from ..errors import InputError
-from .corrections import CORRECTIONS, correct
-from .image import image_mean_test
-from .pixel import (
-    AUTO_TILES,
-    AUTO_UNTESTABLE_SHARE,
-    TESTS,
-    PixelMoments,
-    equals_reference,
-    pixel_moments,
-    t_test,
-    t_testable,
-    tile_means,
-    tile_variance_of_mean,
-)
-from .result import CheckResult, input_label, save_failure
+from .constant import constant_log_bound, tile_constant_log_bound
+from .corrections import CORRECTIONS
+from .image import ImageTest, image_mean_test
+from .inputs import ReferenceSet, RenderSet, read_reference_set, read_renders
+from .levels import LevelInput, covered_pixels, test_level
+from .pixel import TESTS
+from .result import CheckResult, LevelResult, save_failure
+from .screen import SKEW_RHO
 
-__all__ = ["check", "scalar_std"]
+__all__ = ["AUTO_LEVELS", "IMAGE_SHARE", "UNCOVERED_SHARE", "METHOD", "check"]
+
+#: Tile sizes ``tile="auto"`` tests, each at a Bonferroni share of alpha (sizes with fewer than 2x2 tiles are dropped).
+AUTO_LEVELS = (1, 2, 4, 8, 16)
+#: Share of alpha given to the whole-image test (the tile levels share the rest).
+IMAGE_SHARE = 0.5
+#: Largest share of pixels no level may test before the verdict is inconclusive.
+UNCOVERED_SHARE = 0.01
+#: The procedure, as named in the results.
+METHOD = (
+    "multi-scale tile t-tests (levels at Bonferroni shares of alpha) screened by pooled skewness "
+    "(Edgeworth tail error <= {rho} at each level's z), constant tiles judged by the non-negativity bound, "
+    "whole-image t-test of the per-render means screened the same way"
+)
 
 
 def check(
@@ -49,6 +55,8 @@ def check(
     tile: int | str | None = "auto",
     screen: bool = True,
     image_test: bool = True,
+    max_value: float | None = None,
+    inconclusive_reasons: Sequence[str] = (),
     layer: str | None = None,
     channels: Sequence[str] | None = None,
     color: str = "luminance",
@@ -57,91 +65,79 @@ def check(
 ) -> CheckResult:
     r"""Test whether a set of renders is unbiased against a reference (the bias gate).
 
-    Per pixel ``i`` (and channel), with the renders' mean ``m_i``, sample
-    variance ``s_i^2`` and count ``N``:
+    Monte Carlo pixel estimates are skewed, zero-inflated and firefly-prone,
+    and a t-test's tail at the z of a per-pixel multiple test (about 4.5) is
+    far off for them (:mod:`ese_toolkit.gates.screen`). So the renders are
+    tested at several scales, each only where the t-test can be trusted:
 
-    - ``test="t"``: ``t_i = (m_i - r_i) / sqrt(s_i^2 / N)``, ``N - 1``
-      degrees of freedom (the reference ``r`` taken as exact);
-    - ``test="welch"``: ``t_i = (m_i - r_i) / sqrt(s_i^2 / N + q_i^2 / M)``
-      with the reference's std ``q_i`` over ``M`` samples and
-      Welch-Satterthwaite degrees of freedom [2]_;
+    - **Tile levels** (``tile="auto"``: :data:`AUTO_LEVELS`): at each size
+      ``k`` the ``k x k`` tile means of every render are the elements.
+      An element is t-tested (Student, or Welch when the reference's
+      variance is known [1]_) when the skewness *pooled over its
+      neighbourhood* passes the Edgeworth screen at the level's ``z``
+      (:func:`~ese_toolkit.gates.screen.skew_testable`); averaging ``k x k``
+      independent pixels divides the skewness by ``k``. A tile whose every
+      pixel is constant over the renders and unlike the reference is
+      judged by the non-negativity bound (:mod:`ese_toolkit.gates.constant`;
+      upper bound ``max_value``, default the largest value seen). Each level
+      is corrected by ``correction`` within itself and run at
+      ``alpha * (1 - IMAGE_SHARE) / L`` (Bonferroni over the ``L`` levels).
+    - **Whole image** (``image_test``): a t-test of the N per-render image
+      means at ``alpha * IMAGE_SHARE``, screened the same way (pooled
+      skewness of the image mean from the pixels' third cumulants); it
+      catches a small bias spread over every pixel and is immune to pixel
+      correlation.
 
-    two-sided p-values, corrected by ``correction`` over the testable
-    pixels. A pixel whose renders all agree (zero variance, e.g. a black
-    background) gets ``p = 1`` when its mean equals the reference (to 1e-6
-    relative, float32 storage). Otherwise a t-test cannot judge it: all N
-    renders equal and unlike the reference happens to an unbiased renderer
-    whenever a pixel's contribution is rarer than 1/N (a light seen through a
-    gap, a caustic at 1 spp). Such pixels, and pixels too skewed for the
-    t-test's normal approximation (Cochran's rule, :func:`t_testable`), are
-    *untestable*: NaN in ``p_map``, named in the messages, and left to the
-    whole-image test. ``tile="auto"`` (default) picks the smallest tile size
-    in :data:`AUTO_TILES` at which at most 1% of the tiles are untestable:
-    averaging ``k x k`` pixels divides the skewness of independent pixels by
-    ``k``, which is what makes low-spp path-traced renders testable at all.
-
-    The pass rule (the default is calibrated and powerful): the set is
-    *biased* when the smallest corrected per-pixel p-value is below ``alpha``
-    - equivalently, when any pixel fails after correction. Under the null
-    (every pixel unbiased) Šidák and Bonferroni bound the chance that any
-    pixel fails by ``alpha`` (Šidák exactly for independent pixels, and by
-    Šidák's inequality for correlated Gaussian t-statistics; the BH global
-    test is Simes' test, at most ``alpha`` under independence or positive
-    dependence) [3]_ [4]_. A share-of-pixels rule such as Mitsuba 3's
-    "pass when >= 99.75% of pixels pass" [5]_ is calibrated too but throws
-    power away: a bias confined to fewer than 0.25% of the pixels (a
-    caustic, an edge) never fails. The failing share is reported alongside.
-    Per-pixel tests are weak against a small bias spread over the whole
-    image (at N = 40 and noise 0.2 a 3% offset moves each pixel's t by about
-    1), so with ``image_test`` (default) one more test runs on the N
-    per-render whole-image means: it is a t-test on independent renders, so
-    correlation between pixels (MCMC, denoisers) cannot miscalibrate it. The
-    two levels are combined by Bonferroni: each is run at ``alpha / 2``.
+    Verdict: ``"biased"`` when any family rejects; else ``"inconclusive"``
+    when the data cannot support a calibrated test (the image mean is too
+    skewed at this N, more than :data:`UNCOVERED_SHARE` of the pixels are
+    untested at every level, or a reason in ``inconclusive_reasons``), with
+    ``renders_needed`` estimated from the measured skewness; else
+    ``"unbiased"``. The measured false-alarm and power rates are in
+    ``docs/ci.md`` (``benchmarks/calibrate_gates.py``).
 
     Parameters
     ----------
     renders
         A folder, glob, list of paths, ``N x H x W (x C)`` array, list of
-        arrays, or an :class:`~ese_toolkit.analysis.Analysis` (its mean and
-        std images; no tiles, no whole-image test).
+        arrays, or an :class:`~ese_toolkit.analysis.Analysis` (its renders
+        are re-read from its input folder when it exists; otherwise the
+        verdict is inconclusive: mean and std alone cannot be screened).
     reference
         The reference image (path or array); ``None``: the mean of
         ``reference_runs``, else ``reference.exr`` beside the renders.
     alpha
-        Significance level of the whole gate: the chance that an unbiased
-        set fails. Default 0.01 (a CI job runs often).
+        Significance level of the whole gate. Default 0.01.
     correction
-        A key of :data:`CORRECTIONS`: ``"sidak"`` (default), ``"bh"``, ``"bonferroni"``.
+        A key of :data:`~ese_toolkit.gates.CORRECTIONS`, within each level.
     test
-        ``"auto"``, ``"t"`` or ``"welch"`` (:data:`TESTS`).
+        ``"auto"``, ``"t"`` or ``"welch"`` (:data:`~ese_toolkit.gates.TESTS`).
     reference_std, reference_n
-        The reference's per-pixel standard deviation image (of its
-        per-sample estimates, as written by ``ese analyze`` in ``std.exr``)
-        and the number of samples it was averaged from; they enable Welch.
-        In luminance mode an RGB std is reduced to the upper bound
-        ``sum_c w_c q_c`` (conservative); with tiles, pixels are assumed
-        independent.
+        The reference's per-pixel std image (of its per-sample estimates)
+        and its sample count: they enable Welch. In luminance mode an RGB std
+        is reduced to the upper bound ``sum_c w_c q_c``.
     reference_runs
-        Instead: independent renders of the reference (folder, glob, list);
-        their mean is the reference and their variance enters Welch exactly.
+        Instead: independent reference renders; their mean is the reference
+        and their variance (and skewness, screened too) enters Welch.
     tile
-        Average each ``K x K`` tile of each render (and reference) first,
-        then test tiles: fewer tests, more power against spatially smooth
-        bias. ``"auto"`` (default): the smallest size in :data:`AUTO_TILES`
-        with at most 1% untestable tiles; ``None``: per pixel.
+        ``"auto"`` (default): the levels :data:`AUTO_LEVELS`; an integer
+        ``K``: the single level ``K``; ``None``: per pixel only.
     screen
-        Leave pixels that fail Cochran's rule ``N >= 25 G1^2`` out of the
-        per-pixel test (default); ``False`` tests every pixel with variance.
+        Apply the pooled-skewness screen (default). ``False`` t-tests every
+        varying element: the naive test, miscalibrated on skewed noise.
     image_test
-        Also test the whole-image mean (see above).
-    layer, channels
-        What to read from each file.
-    color
-        ``"luminance"`` (one test per pixel) or ``"rgb"`` (one per pixel and channel).
+        Also test the whole-image mean.
+    max_value
+        Upper bound on a pixel value for the constant-region bound below the
+        reference (default: the largest value seen in renders and reference).
+    inconclusive_reasons
+        Reasons from outside (e.g. "renders are not independent") that make
+        an otherwise unbiased verdict inconclusive.
+    layer, channels, color
+        What to read; ``"luminance"`` (one test per element) or ``"rgb"``.
     save_dir
-        When given and the set is biased, write the p-value maps, the
-        histogram plot and the JSON verdict there (names prefixed with the
-        input's name and a counter, so nothing is overwritten).
+        When given and the verdict is not unbiased, write the p-value maps,
+        the plot and the JSON verdict there (prefixed, never overwriting).
     progress
         Show a progress bar while reading.
 
@@ -158,16 +154,12 @@ def check(
     ----------
     .. [1] A. Jung, J. Hanika, C. Dachsbacher. Detecting Bias in Monte Carlo
        Renderers using Welch's t-test. JCGT 9(2), 2020.
-    .. [2] Z. Šidák. Rectangular confidence regions for the means of
+    .. [2] P. Hall. Inverting an Edgeworth expansion. Annals of Statistics
+       11(2), 1983.
+    .. [3] Z. Šidák. Rectangular confidence regions for the means of
        multivariate normal distributions. JASA 62(318), 1967.
-    .. [3] Y. Benjamini, Y. Hochberg. Controlling the false discovery rate.
+    .. [4] Y. Benjamini, Y. Hochberg. Controlling the false discovery rate.
        JRSS B 57(1), 1995.
-    .. [4] R. J. Simes. An improved Bonferroni procedure for multiple tests
-       of significance. Biometrika 73(3), 1986.
-    .. [5] Mitsuba 3 render tests (``src/render/tests/test_render.py``): a
-       z-test with Šidák correction, passing at >= 99.75% of pixels.
-    .. [6] D. D. Boos, J. M. Hughes-Oliver. How large does n have to be for
-       Z and t intervals? The American Statistician 54(2), 2000.
 
     Examples
     --------
@@ -181,35 +173,34 @@ def check(
     alpha = check_probability("alpha", alpha)
     check_choice("correction", correction, CORRECTIONS)
     check_choice("color", color, COLOR_MODES)
-    auto, k, chosen, reference_n = _options(tile, test, reference, reference_std, reference_n, reference_runs)
-    channels = tuple(channels) if channels is not None else None
-    opts = {"layer": layer, "channels": channels, "color": color}
-    also = AUTO_TILES if auto else ()
-    s = _read_renders(renders, reference, tile=k, also=also, screen=screen, image_test=image_test, progress=progress, **opts)
-    auto = auto and s.moments is not None
-    r = _read_reference(s, reference, reference_std, reference_n, reference_runs, chosen, tile=k or 1, also=also if auto else (), **opts)
-    if auto:
-        k = _auto_tile(s, r, screen)
-    kk = k or 1
-    if auto or s.moments is not None and kk != 1:
-        s.mean, s.var, s.skew = s.moments.at_tile(kk)
-    el = _elements(s, r, kk, alpha / (2 if (image_test and s.image_means is not None) else 1), correction, screen)
-    img = None
-    if image_test and s.image_means is not None:
-        img = image_mean_test(s.image_means, r.image_mean, reference_variance=r.image_var, reference_n=r.n if r.image_var is not None else None)
-    result = _result(s, r, el, img, alpha=alpha, correction=correction, test=chosen, tile=k)
+    levels, chosen, reference_n = _options(tile, test, reference, reference_std, reference_n, reference_runs)
+    if max_value is not None and not (np.isfinite(max_value) and max_value > 0):
+        raise InputError(f"max_value must be a positive number; got {max_value!r}")
+    opts = {"layer": layer, "channels": tuple(channels) if channels is not None else None, "color": color}
+    from ..analysis import Analysis
+
+    if isinstance(renders, Analysis):
+        src = _analysis_source(renders, reference)
+        if src is None:
+            return _bare_analysis(renders, alpha=alpha, correction=correction, test=chosen)
+        renders, reference = src
+    s = read_renders(renders, reference, levels=levels, progress=progress, **opts)
+    r = read_reference_set(s, reference, reference_std, reference_n, reference_runs, chosen, levels=levels, **opts)
+    img_share = IMAGE_SHARE if image_test else 0.0
+    results, covered = _test_levels(s, r, levels, alpha=alpha * (1 - img_share) / len(levels), correction=correction, screen=screen, max_value=max_value)
+    img = _image(s, r, alpha * img_share, screen) if image_test else None
+    result = _verdict(s, r, results, covered, img, alpha=alpha, correction=correction, test=chosen, reasons=inconclusive_reasons, screen=screen)
     if save_dir is not None and not result.passed:
         save_failure(result, save_dir, f"check-{s.label}")
     return result
 
 
 def _options(tile, test, reference, reference_std, reference_n, reference_runs):
-    """Validate the tile and test options; return ``(auto, k, chosen test, reference_n)``."""
+    """Validate the tile and test options; return ``(levels, chosen test, reference_n)``."""
     check_choice("test", test, TESTS)
-    auto = isinstance(tile, str)
-    if auto and tile != "auto":
+    if isinstance(tile, str) and tile != "auto":
         raise InputError(f"tile must be a positive integer, 'auto' or None; got {tile!r}")
-    k = None if (tile is None or auto) else check_positive_int("tile", tile)
+    levels = AUTO_LEVELS if tile == "auto" else (1,) if tile is None else (check_positive_int("tile", tile),)
     if reference_n is not None:
         reference_n = check_positive_int("reference_n", reference_n, minimum=2)
     if reference_std is not None and reference_runs is not None:
@@ -224,247 +215,176 @@ def _options(tile, test, reference, reference_std, reference_n, reference_runs):
     if test == "welch" and not has_var:
         raise InputError("test='welch' needs the reference's variance: reference_std with reference_n, or reference_runs")
     chosen = ("welch" if has_var else "t") if test == "auto" else test
-    return auto, k, chosen, reference_n
+    return tuple(levels), chosen, reference_n
 
 
-@dataclass(eq=False)
-class _Renders:
-    """What the read stage gives the test stages (the mean/var/skew of the tile size being tested)."""
+def _analysis_source(an, reference) -> tuple[Any, Any] | None:
+    """The renders (and reference) a saved or in-memory analysis was made from, when they are still on disk."""
+    from pathlib import Path
 
-    mean: np.ndarray
-    var: np.ndarray
-    skew: np.ndarray | None
-    n: int
-    shape: tuple[int, int]
-    image_means: np.ndarray | None
-    moments: PixelMoments | None
-    skipped: tuple
-    found_reference: Any
-    label: str
-    ref_px: np.ndarray | None
-    messages: list
-
-
-def _read_renders(renders, reference, *, tile, also, screen, image_test, progress, layer, channels, color) -> _Renders:
-    from ..analysis import Analysis
-    from ..analysis.read import read_reference
-
-    if isinstance(renders, Analysis):
-        return _from_analysis(renders, tile=tile, screen=screen, image_test=image_test, color=color)
-    ref_px = shape0 = None
-    if reference is not None:
-        ref_px, _ = read_reference(reference, layer=layer, channels=channels)
-        shape0 = ref_px.shape[:2]
-    pm = pixel_moments(
-        renders, shape=shape0, color=color, tile=tile or 1, also_tiles=also, skewness=screen,
-        layer=layer, channels=channels, progress=progress,
-    )
-    messages = [f"skipped {nm}: {why}" for nm, why in pm.skipped]
-    return _Renders(pm.mean, pm.variance, pm.skewness, pm.n, pm.shape, pm.image_means, pm, pm.skipped, pm.found_reference, input_label(renders), ref_px, messages)
-
-
-def _from_analysis(an, *, tile, screen, image_test, color) -> _Renders:
-    if tile is not None and tile > 1:
-        raise InputError("tiles need the renders themselves; a saved analysis only holds per-pixel mean and std")
-    std = scalar_std(an.std_image, color)
-    messages = []
-    if color == "luminance" and an.mean_image.shape[2] >= 3:
-        messages.append("from a saved analysis: luminance std bounded above by sum_c w_c std_c (conservative)")
-    if image_test:
-        messages.append("from a saved analysis: the whole-image test needs the renders and was not run")
-    if screen:
-        messages.append("from a saved analysis: no skewness, so pixels are not screened by Cochran's rule")
-    return _Renders(to_scalar(an.mean_image, color), std * std, None, an.n, (an.height, an.width), None, None, tuple(an.skipped), None, an.name, None, messages)
-
-
-def scalar_std(std: np.ndarray, color: str) -> np.ndarray:
-    """Std in the colour mode; luminance of RGB std is bounded above by ``sum_c w_c s_c`` (perfectly correlated channels)."""
-    if color == "luminance" and std.shape[2] >= 3:
-        return (std[:, :, :3] @ LUMINANCE)[:, :, None]
-    return to_scalar(std, color)
-
-
-@dataclass(eq=False)
-class _Reference:
-    """The reference at the tested resolution: exact image, std image, or reference runs."""
-
-    chosen: str
-    image: np.ndarray | None  # scalar reference (None with runs)
-    q: np.ndarray | None  # reference std, scalar
-    runs: PixelMoments | None
-    n: int | None
-    image_mean: np.ndarray
-    image_var: np.ndarray | None
-
-    def at(self, k: int) -> tuple[np.ndarray, np.ndarray | None]:
-        """Reference mean and (for Welch) variance of its mean at tile size ``k``."""
-        if self.runs is not None:
-            m, v, _ = self.runs.at_tile(k)
-            return m, (v if self.chosen == "welch" else None)
-        rv = tile_variance_of_mean(self.q * self.q, k) if (self.q is not None and self.chosen == "welch") else None
-        return tile_means(self.image, k), rv
-
-
-def _read_reference(s: _Renders, reference, reference_std, reference_n, reference_runs, chosen, *, tile, also, layer, channels, color) -> _Reference:
-    from ..analysis.read import read_reference
-
-    if reference_runs is not None:
-        rm = pixel_moments(reference_runs, shape=s.shape, color=color, tile=tile, also_tiles=also, layer=layer, channels=channels)
-        s.messages.extend(f"skipped reference run {nm}: {why}" for nm, why in rm.skipped)
-        ivar = rm.image_means.var(axis=0, ddof=1) if chosen == "welch" else None
-        return _Reference(chosen, None, None, rm, rm.n, rm.image_means.mean(axis=0), ivar)
-    reference = s.found_reference if reference is None else reference
+    src = an.options.get("input")
+    if not src or not isinstance(src, str) or not (Path(src).exists() or any(c in src for c in "*?[")):
+        return None
     if reference is None:
-        raise InputError("no reference: give one (or reference_runs); none was found beside the renders")
-    ref_px = s.ref_px if s.ref_px is not None else read_reference(reference, layer=layer, channels=channels)[0]
-    shape = s.shape
-    if ref_px.shape[:2] != tuple(shape):
-        raise InputError(f"the reference is {ref_px.shape[1]}x{ref_px.shape[0]} but the renders are {shape[1]}x{shape[0]} (width x height)")
-    try:
-        ref_s = to_scalar(ref_px, color)
-    except ValueError as exc:
-        raise InputError(f"unusable reference: {exc}") from None
-    if ref_s.shape[2] != s.mean.shape[2]:
-        raise InputError(f"the reference has {ref_px.shape[2]} channels, the renders {s.mean.shape[2]} in {color} mode")
-    q = ivar = None
-    if reference_std is not None:
-        q = scalar_std(_read_std(reference_std, layer=layer, channels=channels), color)
-        if q.shape[:2] != tuple(shape) or q.shape[2] != s.mean.shape[2]:
-            raise InputError(f"the reference std image is {q.shape[1]}x{q.shape[0]}x{q.shape[2]}; expected {shape[1]}x{shape[0]}x{s.mean.shape[2]}")
-        if chosen == "welch":
-            ivar = (q * q).sum(axis=(0, 1)) / float(q.shape[0] * q.shape[1]) ** 2
-        else:
-            s.messages.append("test='t': the reference's std was given but is ignored (the reference is taken as exact)")
-    return _Reference(chosen, ref_s, q, None, reference_n if reference_std is not None else None, ref_s.mean(axis=(0, 1)), ivar)
+        label = an.options.get("reference")
+        if label and label not in ("mean of the renders", "array") and Path(str(label)).is_file():
+            reference = label
+    return src, reference
 
 
-def _read_std(reference_std: Any, *, layer, channels) -> np.ndarray:
-    from ..analysis.read import read_reference
-
-    try:
-        px, _ = read_reference(reference_std, layer=layer, channels=channels)
-    except InputError as exc:
-        raise InputError(str(exc).replace("reference", "reference std", 1)) from None
-    if np.any(px < 0):
-        raise InputError("the reference std image holds negative values")
-    return px
-
-
-def _testable(n, m, v, g, r, screen):
-    equal = ~(v > 0) & equals_reference(m, r)
-    ok = t_testable(n, v, g) if screen else np.ones(m.shape, bool)
-    return ok | equal
-
-
-def _auto_tile(s: _Renders, r: _Reference, screen: bool) -> int:
-    """The smallest size in :data:`AUTO_TILES` with at most :data:`AUTO_UNTESTABLE_SHARE` untestable tiles."""
-    h, w = s.shape
-    sizes = [kk for kk in AUTO_TILES if kk == 1 or min(h, w) >= 4 * kk]
-    shares = {}
-    for kk in sizes:
-        m_k, v_k, g_k = s.moments.at_tile(kk)
-        shares[kk] = float(1.0 - _testable(s.n, m_k, v_k, g_k, r.at(kk)[0], screen).mean())
-        if shares[kk] <= AUTO_UNTESTABLE_SHARE:
-            break
-    kk = next((x for x in sizes if shares.get(x, 1.0) <= AUTO_UNTESTABLE_SHARE), min(shares, key=lambda x: (shares[x], x)))
-    if kk > 1 or shares[kk] > 0:
-        s.messages.append(
-            f"tile auto: {kk}x{kk} ({shares[kk]:.1%} untestable; per tile size: "
-            + ", ".join(f"{x}: {shares[x]:.1%}" for x in shares) + ")"
-        )
-    return kk
-
-
-@dataclass(eq=False)
-class _Elements:
-    t: np.ndarray
-    p: np.ndarray
-    adj: np.ndarray
-    n_tests: int
-    p_min: float
-    failing: int
-    zero: int
-    zero_fail: int
-    a_level: float
-    k: int
-
-
-def _elements(s: _Renders, r: _Reference, kk: int, a_level: float, correction: str, screen: bool) -> _Elements:
-    """Per-element t-tests at tile size ``kk``, corrected over the testable elements."""
-    ref_t, ref_var = r.at(kk)
-    t, p, zero, equal = t_test(s.mean, s.var, s.n, ref_t, ref_var, r.n if ref_var is not None else None)
-    testable = _testable(s.n, s.mean, s.var, s.skew, ref_t, screen)
-    p = np.where(testable, p, np.nan)
-    adj = np.full(p.shape, np.nan)
-    if testable.any():
-        adj[testable] = correct(p[testable], correction)
-    n_tests = int(testable.sum())
-    zero_n, zero_fail = int(zero.sum()), int((zero & ~equal).sum())
-    _element_messages(s, kk, zero, equal, testable)
-    t = np.where(testable, t, np.nan)  # like p_map: NaN where untestable
-    failing = int((np.nan_to_num(adj, nan=1.0) < a_level).sum())
-    return _Elements(t, p, adj, n_tests, float(np.nanmin(adj)) if n_tests else 1.0, failing, zero_n, zero_fail, a_level, kk)
-
-
-def _element_messages(s: _Renders, kk: int, zero, equal, testable) -> None:
-    where_word = "tiles" if kk > 1 else "pixels"
-    zero_n, zero_fail = int(zero.sum()), int((zero & ~equal).sum())
-    if zero_n:
-        s.messages.append(f"{zero_n} {where_word} have zero variance across renders (e.g. background); {zero_n - zero_fail} equal the reference (p = 1)")
-    if zero_fail:
-        idx = np.argwhere(zero & ~equal)[0]
-        s.messages.append(
-            f"{zero_fail} zero-variance {where_word} differ from the reference, e.g. at (x={idx[1] * kk}, y={idx[0] * kk}): "
-            "every render has the same value there, so a t-test cannot judge them (contributions too rare to be sampled, or a real bias); "
-            "they are left to the whole-image test (NaN in the p map)"
-        )
-    skewed = int((~testable & ~zero).sum())
-    if skewed:
-        s.messages.append(
-            f"{skewed} {where_word} are too skewed for a t-test at N = {s.n} (Cochran's rule N >= 25 G1^2 on the skewness' lower bound) and are left to the whole-image test; "
-            "render more samples per run, more runs, or use larger tiles"
-        )
-
-
-def _result(s: _Renders, r: _Reference, el: _Elements, img, *, alpha, correction, test, tile) -> CheckResult:
-    levels = 2 if img is not None else 1
-    p_global = min(1.0, levels * min(el.p_min, img.p_value if img is not None else 1.0))
-    passed = bool(p_global >= alpha)
-    where = "tiles" if el.k > 1 else "pixels"
-    messages = list(s.messages)
-    messages.insert(
-        0,
-        f"{'unbiased' if passed else 'biased'}: {el.failing} of {el.n_tests} {where} fail after {correction} correction "
-        f"(smallest corrected p = {el.p_min:.3g}, alpha = {el.a_level:.3g})"
-        + (f"; whole-image mean {img.relative_bias:+.3%} vs reference, p = {img.p_value:.3g}" if img is not None else ""),
+def _bare_analysis(an, *, alpha: float, correction: str, test: str) -> CheckResult:
+    """An analysis without its renders: mean and std cannot be screened for skewness, so say so."""
+    why = (
+        "a saved analysis holds per-pixel mean and std only, and its renders are not at hand: "
+        "the skewness screen and the constant-region bound need the renders; run check on the render folder"
     )
-    if test == "t" and s.n < 10:
-        messages.append(f"N = {s.n} renders: the t-test's p-values are rough below ~10 renders")
-    if s.moments is not None and s.n >= 3 and not passed and el.failing and el.failing <= 3:
-        messages.append("only a few pixels fail: if the renders are firefly-prone, heavy tails make per-pixel t-tests optimistic; render more samples per run")
+    empty = np.full((an.height, an.width, 1), np.nan)
     return CheckResult(
-        statistic=float(np.nanmax(np.abs(el.t))) if el.n_tests else 0.0,
+        verdict="inconclusive", statistic=0.0, p_value=1.0, correction=correction, alpha=alpha, n_tests=0, failing_share=0.0,
+        messages=(f"inconclusive: {why}",), p_map=empty, p_adjusted=empty, test=test, tile=None, n=an.n, n_reference=None,
+        failing=0, pixel_p_value=1.0, raw_failing_share=0.0, zero_variance=0, zero_variance_failing=0, image_p_value=None,
+        image_statistic=None, image_bias=None, skipped=tuple(an.skipped), t_map=empty, method="none (no renders)",
+        inconclusive_reasons=(why,),
+    )
+
+
+def _levels_for(levels: Sequence[int], shape: tuple[int, int]) -> list[int]:
+    out = [k for k in levels if k == 1 or min(shape) >= 2 * k]
+    return out or [min(levels)]
+
+
+def _test_levels(s: RenderSet, r: ReferenceSet, levels, *, alpha, correction, screen, max_value) -> tuple[list[LevelResult], np.ndarray]:
+    """Every level's result and the ``H x W`` mask of pixels some level covers."""
+    pm = s.moments
+    m1, v1, g1 = pm.at_tile(1)
+    ref1 = r.at(1)[0]
+    varying = v1 > 0
+    logb = None
+    if pm.min_value >= 0 and float(np.min(ref1)) >= 0:
+        bound = max_value if max_value is not None else max(pm.max_value, r.max_value)
+        logb = constant_log_bound(m1, ref1, pm.n, bound)
+    else:
+        s.messages.append("negative values: the constant-region bound needs non-negative estimates, constant tiles are not judged")
+    ks = _levels_for(levels, s.shape)
+    alpha_k = alpha * len(levels) / len(ks)
+    results, covered = [], np.zeros(s.shape, bool)
+    for k in ks:
+        m, v, g = pm.at_tile(k)
+        rm, rv, rg = r.at(k)
+        const, lb = tile_constant_log_bound(varying, logb if logb is not None else np.zeros(m1.shape), k)
+        x = LevelInput(
+            k, pm.n, m, v, g, rm, rv, r.n if rv is not None else None, const, lb if logb is not None else None,
+            rg, r.n if rg is not None else None, v1, g1,
+        )
+        res, cov = test_level(x, alpha=alpha_k, correction=correction, screen=screen)
+        results.append(res)
+        covered |= covered_pixels(cov, k, s.shape)
+    return results, covered
+
+
+def _image(s: RenderSet, r: ReferenceSet, alpha: float, screen: bool) -> ImageTest:
+    from .image import image_mean_skewness
+
+    pm = s.moments
+    g = None
+    if screen:
+        _, v1, g1 = pm.at_tile(1)
+        g = image_mean_skewness(pm.image_means, v1, g1)
+    rn = r.n if r.image_var is not None else None
+    return image_mean_test(pm.image_means, r.image_mean, reference_variance=r.image_var, reference_n=rn, skewness=g, alpha=alpha)
+
+
+def _reasons(s: RenderSet, results, covered, img, extra) -> tuple[list[str], int | None]:
+    """Why the data cannot support a calibrated verdict, and how many renders would settle it."""
+    reasons, needs = [str(x) for x in extra], []  # the one place outside reasons (e.g. independence) enter
+    if img is not None and not img.testable:
+        reasons.append(
+            f"the whole-image mean is too skewed for a calibrated test at N = {s.n} (pooled skewness {img.skewness:.3g}); "
+            f"about {img.renders_needed} renders (or {img.renders_needed / s.n:.2g}x the samples per render) would settle it"
+        )
+        needs.append(img.renders_needed)
+    h, w = s.shape
+    unc = int((~covered).sum())
+    if unc > UNCOVERED_SHARE * h * w:
+        cand = [lv for lv in results if lv.renders_needed]
+        best = min(cand, key=lambda lv: lv.renders_needed) if cand else None
+        hint = (
+            f"; about {best.renders_needed} renders (or {best.renders_needed / s.n:.2g}x the samples per render) would make the {best.tile}x{best.tile} tiles testable"
+            if best else ""
+        )
+        reasons.append(f"{unc} of {h * w} pixels ({unc / (h * w):.1%}) are untested at every tile level (too skewed for N = {s.n}, or constant and undecided by the bound){hint}")
+        if best:
+            needs.append(best.renders_needed)
+    return reasons, (max(needs) if needs else None)
+
+
+def _primary(results: list[LevelResult], biased: bool) -> LevelResult:
+    """The level whose maps are reported: the most significant when biased, else the finest tested."""
+    if biased:
+        return min(results, key=lambda lv: lv.p_value / lv.alpha)
+    return next((lv for lv in results if lv.n_tested), results[0])
+
+
+def _level_line(lv: LevelResult) -> str:
+    word = "tiles" if lv.tile > 1 else "pixels"
+    size = f"{lv.tile}x{lv.tile} " if lv.tile > 1 else ""
+    return (
+        f"{size}{word}: {lv.n_tested} of {lv.n_elements} t-tested, {lv.n_constant} constant judged by the bound, "
+        f"{lv.untestable} too skewed (pooled |g| 99th pct {lv.skewness:.3g}, z {lv.z:.2f}); "
+        f"{lv.failing} fail, smallest corrected p = {lv.p_value:.3g} at alpha {lv.alpha:.3g}"
+    )
+
+
+def _verdict(s, r, results, covered, img, *, alpha, correction, test, reasons, screen) -> CheckResult:
+    fams = [(lv.p_value, lv.alpha) for lv in results]
+    if img is not None and img.testable:
+        fams.append((img.p_value, alpha * IMAGE_SHARE))
+    biased = any(p < a for p, a in fams)
+    p_global = min(1.0, min(p * alpha / a for p, a in fams)) if fams else 1.0
+    why, need = _reasons(s, results, covered, img, reasons)
+    verdict = "biased" if biased else ("inconclusive" if why else "unbiased")
+    lv = _primary(results, biased)
+    failing = sum(x.failing for x in results)
+    n_judged = sum(x.n_tested + x.n_constant for x in results)
+    head = f"{verdict}: {failing} elements fail over {len(results)} tile level(s) ({correction} within each level)"
+    if img is not None:
+        head += f"; whole-image mean {img.relative_bias:+.3%} vs reference, p = {img.p_value:.3g}" + ("" if img.testable else " (too skewed to trust)")
+    messages = [head] + [f"inconclusive: {x}" for x in why] + [_level_line(x) for x in results] + s.messages
+    if not screen:
+        messages.append("screen off: every varying element is t-tested; on skewed Monte Carlo noise this false-alarms far above alpha")
+    pm = s.moments
+    v1 = pm.at_tile(1)[1]
+    p_lv = lv.p_map[np.isfinite(lv.p_map)]
+    return CheckResult(
+        verdict=verdict,
+        statistic=lv.statistic,
         p_value=float(p_global),
         correction=correction,
         alpha=alpha,
-        n_tests=el.n_tests,
-        failing_share=el.failing / el.n_tests if el.n_tests else 0.0,
-        passed=passed,
+        n_tests=lv.n_tested + lv.n_constant,
+        failing_share=failing / n_judged if n_judged else 0.0,
         messages=tuple(messages),
-        p_map=el.p,
-        p_adjusted=el.adj,
+        p_map=lv.p_map,
+        p_adjusted=lv.p_adjusted,
         test=test,
-        tile=tile,
-        n=s.n,
+        tile=lv.tile,
+        n=pm.n,
         n_reference=r.n,
-        failing=el.failing,
-        pixel_p_value=el.p_min,
-        raw_failing_share=float((el.p < alpha).mean()) if el.n_tests else 0.0,
-        zero_variance=el.zero,
-        zero_variance_failing=el.zero_fail,
+        failing=failing,
+        pixel_p_value=min(1.0, min(x.p_value * alpha / x.alpha for x in results)),
+        raw_failing_share=float((p_lv < alpha).mean()) if p_lv.size else 0.0,
+        zero_variance=int((~(v1 > 0)).sum()),
+        zero_variance_failing=sum(x.failing for x in results if x.n_constant),
         image_p_value=None if img is None else img.p_value,
         image_statistic=None if img is None else img.statistic,
         image_bias=None if img is None else img.relative_bias,
-        skipped=tuple(s.skipped),
-        t_map=el.t,
+        skipped=tuple(pm.skipped),
+        t_map=lv.t_map,
+        method=METHOD.format(rho=SKEW_RHO) + f"; {test}",
+        levels=tuple(results),
+        inconclusive_reasons=tuple(why),
+        renders_needed=need,
+        uncovered=int((~covered).sum()),
+        image_skewness=None if img is None else img.skewness,
+        image_testable=None if img is None else img.testable,
     )

@@ -19,18 +19,56 @@ import numpy as np
 from ..stats import Moments
 from .corrections import CORRECTIONS
 from .pixel import t_test
+from .screen import renders_needed, skew_testable, z_for
 
-__all__ = ["ImageTest", "image_mean_test"]
+__all__ = ["ImageTest", "image_mean_skewness", "image_mean_test"]
 
 
 @dataclass(frozen=True)
 class ImageTest:
-    """The whole-image test: Šidák-corrected p over channels, the t of the worst channel and its relative bias."""
+    """The whole-image test: Šidák-corrected p over channels, the t of the worst channel and its relative bias.
+
+    ``skewness`` is the screened skewness of the image mean (worst channel),
+    ``testable`` whether it passes the screen at the test's z (or the
+    rejection is in the skewness' conservative tail: a right-skewed mean
+    found too high), ``renders_needed`` how many renders would pass it.
+    """
 
     p_value: float
     statistic: float
     relative_bias: float
     method: str
+    skewness: float = float("nan")
+    testable: bool = True
+    renders_needed: int | None = None
+
+
+def image_mean_skewness(image_means: np.ndarray, variance: np.ndarray, skewness: np.ndarray) -> np.ndarray:
+    """Per channel, the larger of the N image means' own sample skewness and the pixels' pooled one.
+
+    For independent pixels the image mean's third cumulant and variance are
+    sums over pixels, so its skewness is ``sum_p k3_p / (sum_p var_p)^1.5``
+    with ``k3_p = G1_p s_p^3``: pooled over every pixel, it sees the tail
+    that a few rare bright paths put into the image mean even when the N
+    image means happened to miss it.
+
+    Examples
+    --------
+    >>> means = np.array([[1.0], [1.1], [0.9], [1.0], [1.3]])
+    >>> float(image_mean_skewness(means, np.ones((2, 2, 1)), np.zeros((2, 2, 1)))[0]) > 0.5
+    True
+    """
+    x = np.asarray(image_means, dtype=np.float64)
+    n = x.shape[0]
+    d = x - x.mean(axis=0)
+    m2, m3 = (d**2).mean(axis=0), (d**3).mean(axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        own = np.where(m2 > 0, m3 / m2**1.5 * np.sqrt(n * (n - 1)) / max(n - 2, 1), 0.0)
+        v = np.where(np.asarray(variance) > 0, variance, 0.0)
+        k3 = np.nan_to_num(np.asarray(skewness)) * v**1.5
+        pooled = k3.sum(axis=(0, 1)) / v.sum(axis=(0, 1)) ** 1.5
+    pooled = np.nan_to_num(pooled)
+    return np.where(np.abs(own) >= np.abs(pooled), own, pooled)
 
 
 def image_mean_test(
@@ -39,8 +77,13 @@ def image_mean_test(
     *,
     reference_variance: np.ndarray | None = None,
     reference_n: int | None = None,
+    skewness: np.ndarray | None = None,
+    alpha: float = 0.01,
 ) -> ImageTest:
     """t-test (or Welch's) of the ``N x c`` per-render image means against the reference's image mean.
+
+    With ``skewness`` (per channel, e.g. :func:`image_mean_skewness`) the
+    test is screened at the z of ``alpha`` (:mod:`ese_toolkit.gates.screen`).
 
     Examples
     --------
@@ -57,4 +100,14 @@ def image_mean_test(
     refm = float(np.asarray(reference_mean).ravel()[j])
     bias = float((np.asarray(im.mean).ravel()[j] - refm) / refm) if refm != 0 else float("nan")
     method = "Welch t-test of the per-render image means" if reference_variance is not None else "one-sample t-test of the per-render image means"
-    return ImageTest(float(CORRECTIONS["sidak"](pi).min()), float(np.asarray(ti).ravel()[j]), bias, method)
+    p, t = float(CORRECTIONS["sidak"](pi).min()), float(np.asarray(ti).ravel()[j])
+    if skewness is None:
+        return ImageTest(p, t, bias, method)
+    g = np.asarray(skewness, dtype=np.float64).ravel()
+    z = z_for(alpha, g.size)
+    gj = float(g[j])
+    ok = bool(np.all(skew_testable(g, im.n, z)))
+    conservative = p < alpha and gj * t > 0  # a right-skewed mean found too high (or left-skewed too low)
+    gmax = float(g[np.argmax(np.abs(g))])
+    need = None if ok else renders_needed(gmax, z)
+    return ImageTest(p, t, bias, method + ", screened by pooled skewness", gmax, ok or conservative, need)

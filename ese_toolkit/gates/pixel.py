@@ -16,7 +16,6 @@ References
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,17 +32,12 @@ from ..stats import Moments
 __all__ = [
     "TESTS",
     "ZERO_TOLERANCE",
-    "AUTO_TILES",
-    "AUTO_UNTESTABLE_SHARE",
-    "SKEW_MARGIN",
     "PixelMoments",
     "pixel_moments",
     "tile_sums",
     "tile_means",
     "tile_variance_of_mean",
     "equals_reference",
-    "skewness_se",
-    "t_testable",
     "t_test",
 ]
 
@@ -110,7 +104,9 @@ class PixelMoments:
 
     ``mean``/``variance`` are ``H' x W' x c`` (``H' = ceil(H / tile)``; ``c``
     is 1 for luminance, 3 for RGB), ``image_means`` is ``N x c`` (each
-    render's whole-image mean), ``shape`` the untiled ``(H, W)``.
+    render's whole-image mean), ``shape`` the untiled ``(H, W)``;
+    ``min_value``/``max_value`` the extreme pixel values over all renders
+    (in the colour mode).
     """
 
     n: int
@@ -128,6 +124,8 @@ class PixelMoments:
     source: dict[str, Any] = field(default_factory=dict)
     skewness: np.ndarray | None = None
     by_tile: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
+    min_value: float = float("nan")
+    max_value: float = float("nan")
 
     def at_tile(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """``(mean, variance, skewness)`` at tile size ``k`` (one of those accumulated)."""
@@ -200,6 +198,7 @@ def pixel_moments(
     means: list[np.ndarray] = []
     skipped: dict[int, tuple[str, str]] = {}
     n_ch = None
+    lo, hi = np.inf, -np.inf
     advance, close = progress_callback(progress, len(items), "reading renders")
     try:
         for it in items:
@@ -221,6 +220,7 @@ def pixel_moments(
                 for kk, acc in accs.items():
                     acc.add(tile_means(y, kk))
                 m = y.mean(axis=(0, 1))
+                lo, hi = min(lo, float(y.min())), max(hi, float(y.max()))
                 img.add(m)
                 means.append(m)
                 names.append(it.name)
@@ -248,45 +248,9 @@ def pixel_moments(
         source=info,
         skewness=pix.skewness if skewness else None,
         by_tile={kk: (a.mean, a.variance, a.skewness if skewness else None) for kk, a in accs.items() if kk != k},
+        min_value=lo,
+        max_value=hi,
     )
-
-
-#: Tile sizes ``tile="auto"`` chooses from, smallest first.
-AUTO_TILES = (1, 2, 4, 8, 16)
-#: Largest share of untestable elements ``tile="auto"`` accepts.
-AUTO_UNTESTABLE_SHARE = 0.01
-#: Cochran's rule is applied to ``|G1| - SKEW_MARGIN * SE(G1)``.
-SKEW_MARGIN = 2.0
-
-
-def skewness_se(n: int) -> float:
-    """Standard error of the sample skewness G1 of ``n`` normal samples."""
-    return math.sqrt(6.0 * n * (n - 1) / ((n - 2) * (n + 1) * (n + 3)))
-
-
-def t_testable(n: int, variance: np.ndarray, skewness: np.ndarray | None) -> np.ndarray:
-    """Where a t-test on ``n`` samples can be trusted: variance > 0 and Cochran's rule.
-
-    Monte Carlo pixel estimates are skewed (rare bright paths), and the t-test
-    of a skewed mean is optimistic until ``n`` is large against the skewness
-    ``G1``: the rule of thumb ``n >= 25 G1^2`` (Cochran 1977; Boos and
-    Hughes-Oliver 2000) is where the one-sided error stays near nominal. The
-    sample skewness is itself noisy at small ``n`` (standard error about
-    ``sqrt(6 / n)`` for normal data), so the rule is applied to
-    ``|G1| - SE(G1)`` (:data:`SKEW_MARGIN`): a pixel is only set aside when it is clearly
-    skewed, not when Gaussian noise happens to look skewed.
-
-    Examples
-    --------
-    >>> t_testable(30, np.array([1.0, 1.0, 1.0, 0.0]), np.array([0.5, 1.5, 3.0, np.nan])).tolist()
-    [True, True, False, False]
-    """
-    ok = np.asarray(variance) > 0
-    if skewness is not None and n > 3:
-        g = np.abs(np.nan_to_num(np.asarray(skewness), nan=0.0))
-        lower = np.maximum(g - SKEW_MARGIN * skewness_se(n), 0.0)
-        ok &= n >= 25.0 * lower * lower
-    return ok
 
 
 def t_test(mean, var, n, ref, ref_var=None, ref_n=None):

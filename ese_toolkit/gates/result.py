@@ -14,44 +14,97 @@ from .._json import jsonable
 from .corrections import CORRECTION_NAMES
 from .pixel import TESTS
 
-__all__ = ["RULE", "CheckResult", "unique_prefix", "save_failure", "input_label"]
+__all__ = ["RULE", "VERDICTS", "LevelResult", "CheckResult", "unique_prefix", "save_failure", "input_label"]
+
+
+VERDICTS = ("unbiased", "biased", "inconclusive")
+
+
+@dataclass(frozen=True, eq=False)
+class LevelResult:
+    """One tile level of :func:`~ese_toolkit.gates.check`: ``k x k`` tiles tested at a Bonferroni share of alpha.
+
+    ``n_tested`` elements passed the pooled-skewness screen and were
+    t-tested, ``n_constant`` constant tiles were judged by their bound,
+    ``untestable`` varying tiles were too skewed; ``z`` is the two-sided
+    per-test z of the share; ``skewness`` the 99th percentile of the pooled
+    ``|g|``; ``renders_needed`` how many renders (at the same spp) would make
+    99% of the varying tiles testable.
+    """
+
+    tile: int
+    alpha: float
+    z: float
+    n_elements: int
+    n_tested: int
+    n_constant: int
+    untestable: int
+    p_value: float
+    failing: int
+    statistic: float
+    skewness: float
+    renders_needed: int | None
+    p_map: np.ndarray
+    p_adjusted: np.ndarray
+    t_map: np.ndarray
+
+    def to_dict(self) -> dict[str, Any]:
+        """The level's numbers (no arrays)."""
+        keys = ("tile", "alpha", "z", "n_elements", "n_tested", "n_constant", "untestable", "p_value", "failing", "statistic", "skewness", "renders_needed")
+        return {k: getattr(self, k) for k in keys}
 
 
 @dataclass(frozen=True, eq=False)
 class CheckResult:
-    """The bias test's verdict (:func:`check`).
+    """The bias test's verdict (:func:`~ese_toolkit.gates.check`).
 
     Attributes
     ----------
+    verdict
+        ``"unbiased"``, ``"biased"`` or ``"inconclusive"`` (:data:`VERDICTS`);
+        ``passed`` is ``verdict == "unbiased"``.
     statistic
-        The largest ``|t|`` over the tested pixels (or tiles).
+        The largest ``|t|`` over the tested elements of the reported level ``tile``.
     p_value
-        Global p-value of "the renders are unbiased": the smallest corrected
-        per-pixel p-value, combined by Bonferroni with the whole-image test's
-        p-value when that runs (``min(1, 2 min(p_pixels, p_image))``).
+        Global p-value of "the renders are unbiased": the smallest p-value of
+        any family (tile level or whole image) divided by its share of alpha
+        (Bonferroni over the families), capped at 1.
     correction, alpha, test, tile
-        How it was tested.
+        How it was tested; ``tile`` is the level whose maps are reported
+        (the most significant one, else the finest tested).
+    method
+        The named procedure (levels, screen, constant-region bound, image test).
+    levels
+        One :class:`LevelResult` per tile level.
+    inconclusive_reasons
+        Why the data cannot support a calibrated verdict (empty unless
+        inconclusive or biased anyway); the verdict logic reads only this.
+    renders_needed
+        Renders (at the same spp) that would settle an inconclusive verdict.
     n_tests
-        Pixels (or tiles) times channels tested.
+        Elements tested at the reported level.
     failing, failing_share
-        Count and share of tests rejected after correction (at the alpha of
-        the pixel level).
-    passed
-        ``p_value >= alpha``: no pixel fails after correction and the
-        whole-image mean agrees with the reference's.
+        Rejected elements over all levels, and their share of the tested ones.
+    raw_failing_share
+        Share of the tested elements of the reported level with raw p < alpha
+        (untestable elements are not in the denominator).
+    uncovered
+        Pixels that no level could test (too skewed everywhere, or constant
+        and undecided by the bound).
     messages
-        What a reader needs to know (skipped renders, zero-variance pixels, ...).
-    p_map, p_adjusted
-        Raw and corrected p-values, ``H' x W' x c``.
+        What a reader needs to know (skipped renders, untestable regions, ...).
+    p_map, p_adjusted, t_map
+        Raw and corrected p-values and t of the reported level, ``H' x W' x c``
+        (NaN where untested).
     """
 
+    verdict: str
     statistic: float
     p_value: float
     correction: str
     alpha: float
     n_tests: int
     failing_share: float
-    passed: bool
     messages: tuple[str, ...]
     p_map: np.ndarray
     p_adjusted: np.ndarray
@@ -69,23 +122,33 @@ class CheckResult:
     image_bias: float | None
     skipped: tuple[tuple[str, str], ...] = ()
     t_map: np.ndarray | None = None
+    method: str = ""
+    levels: tuple[LevelResult, ...] = ()
+    inconclusive_reasons: tuple[str, ...] = ()
+    renders_needed: int | None = None
+    uncovered: int = 0
+    image_skewness: float | None = None
+    image_testable: bool | None = None
 
     @property
-    def verdict(self) -> str:
-        """``"unbiased"`` or ``"biased"``."""
-        return "unbiased" if self.passed else "biased"
+    def passed(self) -> bool:
+        """``verdict == "unbiased"``."""
+        return self.verdict == "unbiased"
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON verdict (no arrays)."""
+        word = "tiles" if (self.tile or 1) > 1 else "pixels"
         return jsonable(
             {
                 "verdict": self.verdict,
                 "passed": self.passed,
                 "test": self.test,
                 "test_description": TESTS[self.test],
+                "method": self.method,
                 "statistic": self.statistic,
-                "statistic_description": "max |t| over the tested pixels" + (" (tiles)" if self.tile else ""),
+                "statistic_description": f"max |t| over the tested {word}" + (f" ({self.tile}x{self.tile})" if (self.tile or 1) > 1 else ""),
                 "p_value": self.p_value,
+                "p_value_description": "global: smallest family p-value over its share of alpha (Bonferroni over tile levels and the whole-image test)",
                 "alpha": self.alpha,
                 "correction": self.correction,
                 "correction_description": CORRECTION_NAMES[self.correction],
@@ -98,10 +161,20 @@ class CheckResult:
                 "failing_share": self.failing_share,
                 "raw_failing_share": self.raw_failing_share,
                 "pixel_p_value": self.pixel_p_value,
+                "levels": [lv.to_dict() for lv in self.levels],
+                "uncovered_pixels": self.uncovered,
+                "inconclusive_reasons": list(self.inconclusive_reasons),
+                "renders_needed": self.renders_needed,
                 "image_test": None
                 if self.image_p_value is None
-                else {"p_value": self.image_p_value, "t": self.image_statistic, "relative_bias": self.image_bias},
-                "zero_variance": {"pixels": self.zero_variance, "failing": self.zero_variance_failing},
+                else {
+                    "p_value": self.image_p_value,
+                    "t": self.image_statistic,
+                    "relative_bias": self.image_bias,
+                    "skewness": self.image_skewness,
+                    "testable": self.image_testable,
+                },
+                "zero_variance": {"elements": self.zero_variance, "failing": self.zero_variance_failing},
                 "skipped": [{"file": f, "reason": r} for f, r in self.skipped],
                 "messages": list(self.messages),
             }
@@ -128,8 +201,10 @@ class CheckResult:
 
 
 RULE = (
-    "biased when the smallest corrected per-pixel p-value, or the whole-image test's p-value, "
-    "is below alpha/L (L = 2 levels with the whole-image test, else 1)"
+    "biased when any family rejects at its share of alpha: each tile level's elements (t-tests that pass the pooled-skewness "
+    "screen, and constant tiles judged by their non-negativity bound, corrected within the level) at alpha/(2L), "
+    "the whole-image mean at alpha/2; inconclusive when no family rejects but the whole-image test is too skewed to trust, "
+    "more than 1% of the pixels are untested at every level, or an external reason applies; else unbiased"
 )
 
 

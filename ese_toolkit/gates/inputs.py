@@ -1,0 +1,133 @@
+"""The read stage of :func:`~ese_toolkit.gates.check`: the renders and the reference at every tile level.
+
+One streaming pass over the renders accumulates per-pixel mean, variance and
+third central moment at every tile size (:func:`.pixel.pixel_moments`); the
+reference is an exact image (optionally with its std image, for Welch) or
+the mean of independent reference runs (their moments too).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..color import LUMINANCE, to_scalar
+from ..errors import InputError
+from .pixel import PixelMoments, pixel_moments, tile_means, tile_variance_of_mean
+from .result import input_label
+
+__all__ = ["RenderSet", "ReferenceSet", "read_renders", "read_reference_set", "scalar_std"]
+
+
+@dataclass(eq=False)
+class RenderSet:
+    """The renders' moments at every level (``moments``), what was skipped, and messages so far."""
+
+    moments: PixelMoments
+    label: str
+    ref_px: np.ndarray | None
+    messages: list[str] = field(default_factory=list)
+
+    @property
+    def n(self) -> int:
+        return self.moments.n
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.moments.shape
+
+
+def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progress: Any, layer, channels, color) -> RenderSet:
+    """Stream the renders once into moments (with skewness) at every size in ``levels``."""
+    from ..analysis.read import read_reference
+
+    ref_px = shape0 = None
+    if reference is not None:
+        ref_px, _ = read_reference(reference, layer=layer, channels=channels)
+        shape0 = ref_px.shape[:2]
+    pm = pixel_moments(renders, shape=shape0, color=color, tile=1, also_tiles=levels, skewness=True, layer=layer, channels=channels, progress=progress)
+    return RenderSet(pm, input_label(renders), ref_px, [f"skipped {nm}: {why}" for nm, why in pm.skipped])
+
+
+def scalar_std(std: np.ndarray, color: str) -> np.ndarray:
+    """Std in the colour mode; luminance of RGB std is bounded above by ``sum_c w_c s_c`` (perfectly correlated channels)."""
+    if color == "luminance" and std.shape[2] >= 3:
+        return (std[:, :, :3] @ LUMINANCE)[:, :, None]
+    return to_scalar(std, color)
+
+
+@dataclass(eq=False)
+class ReferenceSet:
+    """The reference: an exact image (``image``, with an optional std image ``q``) or reference ``runs``."""
+
+    chosen: str
+    image: np.ndarray | None
+    q: np.ndarray | None
+    runs: PixelMoments | None
+    n: int | None
+    image_mean: np.ndarray
+    image_var: np.ndarray | None
+
+    def at(self, k: int) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """Reference mean, (for Welch) variance of its mean, and (runs) skewness at tile size ``k``."""
+        if self.runs is not None:
+            m, v, g = self.runs.at_tile(k)
+            return m, (v if self.chosen == "welch" else None), (g if self.chosen == "welch" else None)
+        rv = tile_variance_of_mean(self.q * self.q, k) if (self.q is not None and self.chosen == "welch") else None
+        return tile_means(self.image, k), rv, None
+
+    @property
+    def max_value(self) -> float:
+        """The largest reference value (for the constant-region bound)."""
+        if self.runs is not None:
+            return float(self.runs.max_value)
+        return float(np.max(self.image)) if self.image.size else 0.0
+
+
+def read_reference_set(s: RenderSet, reference, reference_std, reference_n, reference_runs, chosen, *, levels, layer, channels, color) -> ReferenceSet:
+    """Read the reference (image, std image or runs) and check it matches the renders."""
+    from ..analysis.read import read_reference
+
+    if reference_runs is not None:
+        rm = pixel_moments(reference_runs, shape=s.shape, color=color, tile=1, also_tiles=levels, skewness=True, layer=layer, channels=channels)
+        s.messages.extend(f"skipped reference run {nm}: {why}" for nm, why in rm.skipped)
+        ivar = rm.image_means.var(axis=0, ddof=1) if chosen == "welch" else None
+        return ReferenceSet(chosen, None, None, rm, rm.n, rm.image_means.mean(axis=0), ivar)
+    reference = s.moments.found_reference if reference is None else reference
+    if reference is None:
+        raise InputError("no reference: give one (or reference_runs); none was found beside the renders")
+    ref_px = s.ref_px if s.ref_px is not None else read_reference(reference, layer=layer, channels=channels)[0]
+    shape, nch = s.shape, s.moments.mean.shape[2]
+    if ref_px.shape[:2] != tuple(shape):
+        raise InputError(f"the reference is {ref_px.shape[1]}x{ref_px.shape[0]} but the renders are {shape[1]}x{shape[0]} (width x height)")
+    try:
+        ref_s = to_scalar(ref_px, color)
+    except ValueError as exc:
+        raise InputError(f"unusable reference: {exc}") from None
+    if ref_s.shape[2] != nch:
+        raise InputError(f"the reference has {ref_px.shape[2]} channels, the renders {nch} in {color} mode")
+    q = ivar = None
+    if reference_std is not None:
+        q = scalar_std(_read_std(reference_std, layer=layer, channels=channels), color)
+        if q.shape[:2] != tuple(shape) or q.shape[2] != nch:
+            raise InputError(f"the reference std image is {q.shape[1]}x{q.shape[0]}x{q.shape[2]}; expected {shape[1]}x{shape[0]}x{nch}")
+        if chosen == "welch":
+            ivar = (q * q).sum(axis=(0, 1)) / float(q.shape[0] * q.shape[1]) ** 2
+        else:
+            s.messages.append("test='t': the reference's std was given but is ignored (the reference is taken as exact)")
+    return ReferenceSet(chosen, ref_s, q, None, reference_n if reference_std is not None else None, ref_s.mean(axis=(0, 1)), ivar)
+
+
+def _read_std(reference_std: Any, *, layer, channels) -> np.ndarray:
+    from ..analysis.read import read_reference
+
+    try:
+        px, _ = read_reference(reference_std, layer=layer, channels=channels)
+    except InputError as exc:
+        raise InputError(str(exc).replace("reference", "reference std", 1)) from None
+    if np.any(px < 0):
+        raise InputError("the reference std image holds negative values")
+    return px

@@ -1,0 +1,157 @@
+r"""When can a t-test on N skewed Monte Carlo estimates be trusted at a given z? (the skewness screen)
+
+For the mean of ``N`` values with skewness ``g``, the one-sided tail of the
+studentized mean at ``z`` has the Edgeworth expansion (Hall 1983 [1]_)
+
+.. math:: P(T \le -z) \approx \Phi(-z) + \frac{g}{6\sqrt N}(2z^2 + 1)\,\varphi(z),
+
+so its *relative* error is about ``g / (6 sqrt N) (2 z^2 + 1) z``
+(:func:`tail_factor`). At the Šidák levels of a per-pixel test (``z`` about
+4.5) that is ``31 g / sqrt N``: a skewed pixel needs thousands of renders.
+Averaging ``k x k`` independent pixels divides the skewness by ``k`` and
+reduces the number of tests, hence ``z``; the screen keeps an element when
+``|g| / sqrt(N) * tail_factor(z) <= SKEW_RHO``.
+
+The skewness is never the element's own sample skewness alone: an element
+whose N values happened to miss the rare bright tail looks unskewed and
+carries a large negative t, which is exactly the false alarm to avoid.
+:func:`pooled_skewness` pools over an enclosing block of elements (tile
+cumulants: the third cumulant and variance of independent values add), where
+the neighbours did sample the tail.
+
+References
+----------
+.. [1] P. Hall. Inverting an Edgeworth expansion. Annals of Statistics 11(2),
+   1983; N. J. Johnson. Modified t tests and confidence intervals for
+   asymmetrical populations. JASA 73(363), 1978.
+.. [2] D. D. Boos, J. M. Hughes-Oliver. How large does n have to be for Z and
+   t intervals? The American Statistician 54(2), 2000.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .pixel import tile_sums
+
+__all__ = ["SKEW_RHO", "POOL", "tail_factor", "z_for", "pooled_skewness", "skew_testable", "renders_needed"]
+
+#: Largest tolerated first-order relative error of the t-test's tail (calibrated
+#: by ``benchmarks/calibrate_gates.py``; see docs/ci.md).
+SKEW_RHO = 0.5
+#: Side, in elements, of the enclosing block the skewness is pooled over.
+POOL = 8
+
+
+def tail_factor(z: float) -> float:
+    """``z (2 z^2 + 1) / 6``: the relative tail error of a t-test at ``z`` per unit ``g / sqrt(N)``.
+
+    Examples
+    --------
+    >>> round(tail_factor(4.5), 1)
+    31.1
+    """
+    return z * (2.0 * z * z + 1.0) / 6.0
+
+
+def z_for(alpha: float, m: int) -> float:
+    """The two-sided z of a Bonferroni/Šidák share ``alpha / m``.
+
+    Examples
+    --------
+    >>> round(z_for(0.01, 1), 3), round(z_for(0.005, 1024), 2)
+    (2.576, 4.93)
+    """
+    from scipy import stats
+
+    return float(stats.norm.isf(alpha / (2.0 * max(int(m), 1))))
+
+
+def _expand(s: np.ndarray, pool: int, shape: tuple[int, int]) -> np.ndarray:
+    return np.repeat(np.repeat(s, pool, axis=0), pool, axis=1)[: shape[0], : shape[1]]
+
+
+def pooled_skewness(
+    variance: np.ndarray,
+    skewness: np.ndarray,
+    *,
+    n: int,
+    k: int = 1,
+    pixel_variance: np.ndarray | None = None,
+    pixel_skewness: np.ndarray | None = None,
+    pool: int = POOL,
+) -> np.ndarray:
+    """Per element of a ``k x k`` tile level, the skewness pooled over its enclosing ``pool x pool`` block of elements.
+
+    The largest in magnitude (signed) of three pooled estimates:
+
+    - from the pixels' cumulants (when ``pixel_variance``/``pixel_skewness``
+      are given): for independent pixels the third cumulant and the variance
+      of a sum add, so the block's ``sum k3_p / (sum var_p)^1.5`` scaled by
+      ``sqrt(pixels in block / k^2)`` is a tile's skewness; every pixel's
+      estimate enters, which makes it the least noisy;
+    - the ``s^3``-weighted mean ``sum k3_j / sum s_j^3`` of the elements'
+      own sample skewness (dominated by the elements that sampled the tail;
+      it also sees skewness that correlated pixels put into a tile), and
+    - their plain mean;
+
+    each shrunk towards 0 by twice its standard error for normal data
+    (``sqrt(6 / n)`` per element, averaged over the block). Zero-variance elements do not enter;
+    a block without any variance gives NaN.
+
+    Examples
+    --------
+    >>> v = np.ones((4, 4, 1)); g = np.zeros((4, 4, 1)); g[0, 0] = 4.0
+    >>> round(float(pooled_skewness(v, g, n=10**6, pool=2)[1, 1, 0]), 3)
+    1.0
+    """
+    var = np.asarray(variance, dtype=np.float64)
+    ok = var > 0
+    g = np.where(ok, np.nan_to_num(np.asarray(skewness, dtype=np.float64)), 0.0)
+    s3 = np.where(ok, var, 0.0) ** 1.5
+    shape = var.shape[:2]
+    k3, w = tile_sums(g * s3, pool)[0], tile_sums(s3, pool)[0]
+    gs, cnt = tile_sums(g, pool)[0], tile_sums(ok.astype(np.float64), pool)[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        margin = 2.0 * np.sqrt(6.0 / (n * cnt))
+        est = [_shrink(k3 / w, margin), _shrink(gs / cnt, margin)]
+        if pixel_variance is not None and pixel_skewness is not None:
+            pv = np.where(pixel_variance > 0, pixel_variance, 0.0)
+            pk3 = np.nan_to_num(np.asarray(pixel_skewness, dtype=np.float64)) * pv**1.5
+            sk3, sv = tile_sums(pk3, k * pool)[0], tile_sums(pv, k * pool)
+            npix = sv[1][:, :, None]
+            est.append(_shrink(sk3 / sv[0] ** 1.5 * np.sqrt(npix / (k * k)), 2.0 * np.sqrt(6.0 / (n * npix)) / k))
+    est = [np.nan_to_num(e) for e in est]
+    out = est[0]
+    for e in est[1:]:
+        out = np.where(np.abs(e) > np.abs(out), e, out)
+    return _expand(np.where(cnt > 0, out, np.nan), pool, shape)
+
+
+def _shrink(g: np.ndarray, margin: np.ndarray) -> np.ndarray:
+    return np.sign(g) * np.maximum(np.abs(g) - margin, 0.0)
+
+
+def skew_testable(g: np.ndarray, n: int, z: float, *, rho: float = SKEW_RHO) -> np.ndarray:
+    """Where ``|g| / sqrt(n) * tail_factor(z) <= rho`` (NaN: not testable).
+
+    Examples
+    --------
+    >>> skew_testable(np.array([0.0, 0.05, 2.0, np.nan]), 32, 4.5).tolist()
+    [True, True, False, False]
+    """
+    with np.errstate(invalid="ignore"):
+        return np.abs(np.asarray(g)) / math.sqrt(n) * tail_factor(z) <= rho
+
+
+def renders_needed(g: float, z: float, *, rho: float = SKEW_RHO) -> int:
+    """Renders (at the same spp) for which skewness ``g`` passes the screen at ``z``.
+
+    Examples
+    --------
+    >>> renders_needed(0.5, 4.0)
+    1764
+    """
+    return int(math.ceil((abs(g) * tail_factor(z) / rho) ** 2))
