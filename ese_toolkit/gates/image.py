@@ -12,6 +12,7 @@ References
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +20,7 @@ import numpy as np
 from ..stats import Moments
 from .corrections import CORRECTIONS
 from .pixel import t_test
-from .screen import renders_needed, skew_testable, z_for
+from .screen import renders_needed, shrink, skew_testable, z_for
 
 __all__ = ["ImageTest", "image_mean_skewness", "image_mean_test"]
 
@@ -44,7 +45,7 @@ class ImageTest:
 
 
 def image_mean_skewness(image_means: np.ndarray, variance: np.ndarray, skewness: np.ndarray) -> np.ndarray:
-    """Per channel, the larger of the N image means' own sample skewness and the pixels' pooled one.
+    """Per channel, the larger of the N image means' own sample skewness (less twice its standard error) and the pixels' pooled one.
 
     For independent pixels the image mean's third cumulant and variance are
     sums over pixels, so its skewness is ``sum_p k3_p / (sum_p var_p)^1.5``
@@ -55,8 +56,8 @@ def image_mean_skewness(image_means: np.ndarray, variance: np.ndarray, skewness:
     Examples
     --------
     >>> means = np.array([[1.0], [1.1], [0.9], [1.0], [1.3]])
-    >>> float(image_mean_skewness(means, np.ones((2, 2, 1)), np.zeros((2, 2, 1)))[0]) > 0.5
-    True
+    >>> float(image_mean_skewness(means, np.ones((2, 2, 1)), np.full((2, 2, 1), 2.0))[0])
+    1.0
     """
     x = np.asarray(image_means, dtype=np.float64)
     n = x.shape[0]
@@ -64,6 +65,7 @@ def image_mean_skewness(image_means: np.ndarray, variance: np.ndarray, skewness:
     m2, m3 = (d**2).mean(axis=0), (d**3).mean(axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
         own = np.where(m2 > 0, m3 / m2**1.5 * np.sqrt(n * (n - 1)) / max(n - 2, 1), 0.0)
+        own = shrink(own, 2.0 * math.sqrt(6.0 * n * (n - 1) / ((n - 2) * (n + 1) * (n + 3)))) if n > 2 else own * 0.0
         v = np.where(np.asarray(variance) > 0, variance, 0.0)
         k3 = np.nan_to_num(np.asarray(skewness)) * v**1.5
         pooled = k3.sum(axis=(0, 1)) / v.sum(axis=(0, 1)) ** 1.5

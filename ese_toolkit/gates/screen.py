@@ -36,13 +36,13 @@ import numpy as np
 
 from .pixel import tile_sums
 
-__all__ = ["SKEW_RHO", "POOL", "tail_factor", "z_for", "pooled_skewness", "skew_testable", "renders_needed"]
+__all__ = ["SKEW_RHO", "POOL", "tail_factor", "z_for", "pooled_skewness", "shrink", "skew_testable", "renders_needed"]
 
 #: Largest tolerated first-order relative error of the t-test's tail (calibrated
 #: by ``benchmarks/calibrate_gates.py``; see docs/ci.md).
 SKEW_RHO = 0.5
-#: Side, in elements, of the enclosing block the skewness is pooled over.
-POOL = 8
+#: Side, in pixels, of the neighbourhood the skewness is pooled over (at least the tile itself).
+POOL = 16
 
 
 def tail_factor(z: float) -> float:
@@ -83,7 +83,10 @@ def pooled_skewness(
     pixel_skewness: np.ndarray | None = None,
     pool: int = POOL,
 ) -> np.ndarray:
-    """Per element of a ``k x k`` tile level, the skewness pooled over its enclosing ``pool x pool`` block of elements.
+    """Per element of a ``k x k`` tile level, the skewness pooled over its enclosing ``pool x pool``-pixel neighbourhood.
+
+    The neighbourhood is the block of ``max(1, pool // k)`` elements square
+    that holds the element (so at least the tile itself).
 
     The largest in magnitude (signed) of three pooled estimates:
 
@@ -112,30 +115,32 @@ def pooled_skewness(
     g = np.where(ok, np.nan_to_num(np.asarray(skewness, dtype=np.float64)), 0.0)
     s3 = np.where(ok, var, 0.0) ** 1.5
     shape = var.shape[:2]
-    k3, w = tile_sums(g * s3, pool)[0], tile_sums(s3, pool)[0]
-    gs, cnt = tile_sums(g, pool)[0], tile_sums(ok.astype(np.float64), pool)[0]
+    b = max(1, pool // k)
+    k3, w = tile_sums(g * s3, b)[0], tile_sums(s3, b)[0]
+    gs, cnt = tile_sums(g, b)[0], tile_sums(ok.astype(np.float64), b)[0]
     with np.errstate(divide="ignore", invalid="ignore"):
         margin = 2.0 * np.sqrt(6.0 / (n * cnt))
-        est = [_shrink(k3 / w, margin), _shrink(gs / cnt, margin)]
+        est = [shrink(k3 / w, margin), shrink(gs / cnt, margin)]
         if pixel_variance is not None and pixel_skewness is not None:
             pv = np.where(pixel_variance > 0, pixel_variance, 0.0)
             pk3 = np.nan_to_num(np.asarray(pixel_skewness, dtype=np.float64)) * pv**1.5
-            sk3, sv = tile_sums(pk3, k * pool)[0], tile_sums(pv, k * pool)
+            sk3, sv = tile_sums(pk3, k * b)[0], tile_sums(pv, k * b)
             npix = sv[1][:, :, None]
-            est.append(_shrink(sk3 / sv[0] ** 1.5 * np.sqrt(npix / (k * k)), 2.0 * np.sqrt(6.0 / (n * npix)) / k))
+            est.append(shrink(sk3 / sv[0] ** 1.5 * np.sqrt(npix / (k * k)), 2.0 * np.sqrt(6.0 / (n * npix)) / k))
     est = [np.nan_to_num(e) for e in est]
     out = est[0]
     for e in est[1:]:
         out = np.where(np.abs(e) > np.abs(out), e, out)
-    return _expand(np.where(cnt > 0, out, np.nan), pool, shape)
+    return _expand(np.where(cnt > 0, out, np.nan), b, shape)
 
 
-def _shrink(g: np.ndarray, margin: np.ndarray) -> np.ndarray:
+def shrink(g: np.ndarray, margin: np.ndarray | float) -> np.ndarray:
+    """``g`` moved towards 0 by ``margin`` (and not past it): a skewness estimate less its noise level."""
     return np.sign(g) * np.maximum(np.abs(g) - margin, 0.0)
 
 
-def skew_testable(g: np.ndarray, n: int, z: float, *, rho: float = SKEW_RHO) -> np.ndarray:
-    """Where ``|g| / sqrt(n) * tail_factor(z) <= rho`` (NaN: not testable).
+def skew_testable(g: np.ndarray, n: int, z: float, *, rho: float | None = None) -> np.ndarray:
+    """Where ``|g| / sqrt(n) * tail_factor(z) <= rho`` (default :data:`SKEW_RHO`; NaN: not testable).
 
     Examples
     --------
@@ -143,10 +148,10 @@ def skew_testable(g: np.ndarray, n: int, z: float, *, rho: float = SKEW_RHO) -> 
     [True, True, False, False]
     """
     with np.errstate(invalid="ignore"):
-        return np.abs(np.asarray(g)) / math.sqrt(n) * tail_factor(z) <= rho
+        return np.abs(np.asarray(g)) / math.sqrt(n) * tail_factor(z) <= (SKEW_RHO if rho is None else rho)
 
 
-def renders_needed(g: float, z: float, *, rho: float = SKEW_RHO) -> int:
+def renders_needed(g: float, z: float, *, rho: float | None = None) -> int:
     """Renders (at the same spp) for which skewness ``g`` passes the screen at ``z``.
 
     Examples
@@ -154,4 +159,4 @@ def renders_needed(g: float, z: float, *, rho: float = SKEW_RHO) -> int:
     >>> renders_needed(0.5, 4.0)
     1764
     """
-    return int(math.ceil((abs(g) * tail_factor(z) / rho) ** 2))
+    return int(math.ceil((abs(g) * tail_factor(z) / (SKEW_RHO if rho is None else rho)) ** 2))
