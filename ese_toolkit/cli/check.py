@@ -1,4 +1,4 @@
-"""``ese check``: the bias gate (exit 1 when the renders are biased against the reference)."""
+"""``ese check``: the bias gate (exit 0 unbiased, 1 biased, 3 inconclusive, 2 bad input)."""
 
 from __future__ import annotations
 
@@ -16,20 +16,29 @@ __all__ = ["check_cli"]
 
 _HELP = """Test whether a set of renders is unbiased against a reference (the CI bias gate).
 
-Per pixel, the renders' mean is compared with the reference: a one-sample
-t-test (the reference taken as exact), or Welch's t-test when the reference's
-own noise is known (--reference-std with --reference-n, or --reference-runs).
-The p-values are corrected for the number of pixels tested (--correction).
-A second test on the whole-image mean catches a small bias spread over all
-pixels. The set is BIASED when any pixel fails after correction or the
-whole-image test fails (each level at alpha/2): an unbiased set fails at a
-rate of at most --alpha.
+The renders' tile means are compared with the reference at several tile
+sizes (1, 2, 4, 8, 16 pixels; --tile), each level at a Bonferroni share of
+--alpha: a one-sample t-test (the reference taken as exact), or Welch's
+t-test when the reference's own noise is known (--reference-std with
+--reference-n, or --reference-runs). A tile is t-tested only where the
+skewness pooled over its neighbourhood keeps the t-test's tail calibrated at
+that level (Monte Carlo estimates are skewed); tiles no render varies in are
+judged by a non-negativity bound (--max-value). A test of the whole-image
+mean catches a small bias spread over every pixel.
 
 \b
-Exit codes: 0 unbiased, 1 biased, 2 bad input.
-Writes to --out: p_map.exr (raw per-pixel p-values), p_adjusted.exr,
+Verdicts: UNBIASED; BIASED (some level or the image test rejects);
+INCONCLUSIVE (no rejection, but the data cannot support a calibrated test:
+too few renders for the measured skewness, or regions no level can test;
+the message says how many renders would settle it).
+Measured false-alarm rates and power: docs/ci.md.
+
+\b
+Exit codes: 0 unbiased, 1 biased, 2 bad input, 3 inconclusive
+(--inconclusive pass: exit 0 instead).
+Writes to --out: p_map.exr (raw p-values of the reported level), p_adjusted.exr,
 p_hist.png (histogram: flat when unbiased, and a -log10 p map) and
-verdict.json (statistic, p-value, correction, failing share, alpha, messages).
+verdict.json (verdict, levels, p-values, reasons, messages).
 
 Example: ese check toy-renders/renders --reference toy-renders/reference.exr
 """
@@ -46,8 +55,10 @@ def check_cli(
     alpha: float = typer.Option(0.01, "--alpha", help="Chance that an unbiased set fails (the false-alarm rate of the gate)."),
     correction: str = typer.Option("sidak", "--correction", help="Multiple-testing correction: 'sidak' (familywise, default), 'bh' (Benjamini-Hochberg, false discovery rate) or 'bonferroni'."),
     test: str = typer.Option("auto", "--test", help="'auto' (Welch when the reference's variance is given, else t), 't' or 'welch'."),
-    tile: str = typer.Option("auto", "--tile", help="Average each KxK tile of every render first, then test tiles: more power against smooth bias, and testable at low spp. 'auto' (default): the smallest K in 1, 2, 4, 8, 16 at which at most 1% of tiles are untestable; 1: per pixel."),
-    screen: bool = typer.Option(True, "--screen/--no-screen", help="Leave pixels too skewed for a t-test (Cochran's rule N >= 25 skewness^2) to the whole-image test instead of testing them (default)."),
+    tile: str = typer.Option("auto", "--tile", help="'auto' (default): test tile levels 1, 2, 4, 8 and 16 pixels, each at a share of alpha; K: only KxK tiles; 1: per pixel only."),
+    screen: bool = typer.Option(True, "--screen/--no-screen", help="t-test only tiles whose pooled skewness keeps the t-test calibrated (default). --no-screen tests every varying tile: the naive test, which false-alarms on skewed noise."),
+    max_value: Optional[float] = typer.Option(None, "--max-value", help="Upper bound on pixel values, for judging constant regions darker than the reference. Default: the largest value seen in renders and reference."),
+    inconclusive: str = typer.Option("fail", "--inconclusive", help="What an INCONCLUSIVE verdict exits with: 'fail' (default, exit 3) or 'pass' (exit 0)."),
     image_test: bool = typer.Option(True, "--image-test/--no-image-test", help="Also test the whole-image mean (catches a small bias spread over every pixel)."),
     color: str = typer.Option("luminance", "--color", help="'luminance' (one test per pixel) or 'rgb' (one per pixel and channel)."),
     layer: Optional[str] = typer.Option(None, "--layer", help="EXR layer or part to read."),
@@ -57,7 +68,11 @@ def check_cli(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the verdict line."),
 ) -> None:
     from ..analysis.read import refuse_input_folder
+    from ..errors import InputError
     from ..gates import check
+
+    if inconclusive not in ("pass", "fail"):
+        raise InputError(f"--inconclusive must be 'pass' or 'fail'; got {inconclusive!r}")
 
     result = check(
         renders,
@@ -71,6 +86,7 @@ def check_cli(
         tile=_parse_tile(tile),
         screen=screen,
         image_test=image_test,
+        max_value=max_value,
         layer=layer,
         channels=parse_channels(channels),
         color=color,
@@ -84,14 +100,16 @@ def check_cli(
     typer.echo(f"{result.verdict.upper()}: {result.messages[0]}")
     if not quiet:
         typer.echo(
-            f"  test: {result.test}, {result.n} renders, {result.n_tests} tests, max |t| = {result.statistic:.3g}, "
-            f"global p = {result.p_value:.3g} (alpha {result.alpha:g}), failing share {result.failing_share:.3%}"
+            f"  test: {result.test}, {result.n} renders, {result.n_tests} {'tiles' if (result.tile or 1) > 1 else 'pixels'} tested at the reported level, max |t| = {result.statistic:.3g}, "
+            f"global p = {result.p_value:.3g} (alpha {result.alpha:g}), reported level {result.tile}x{result.tile}, failing share {result.failing_share:.3%}"
         )
         for m in result.messages[1:]:
             typer.echo(f"  {m}")
         typer.echo(f"  wrote {paths['verdict'].parent}/ ({', '.join(p.name for p in paths.values())})")
-    if not result.passed:
+    if result.verdict == "biased":
         raise typer.Exit(1)
+    if result.verdict == "inconclusive" and inconclusive == "fail":
+        raise typer.Exit(3)
 
 
 def _parse_tile(text: str) -> int | str:

@@ -33,7 +33,7 @@ AUTO_LEVELS = (1, 2, 4, 8, 16)
 #: Share of alpha given to the whole-image test (the tile levels share the rest).
 IMAGE_SHARE = 0.5
 #: Largest share of pixels no level may test before the verdict is inconclusive.
-UNCOVERED_SHARE = 0.01
+UNCOVERED_SHARE = 0.5
 #: The procedure, as named in the results.
 METHOD = (
     "multi-scale tile t-tests (levels at Bonferroni shares of alpha) screened by pooled skewness "

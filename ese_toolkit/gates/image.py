@@ -45,7 +45,8 @@ class ImageTest:
 
 
 def image_mean_skewness(image_means: np.ndarray, variance: np.ndarray, skewness: np.ndarray) -> np.ndarray:
-    """Per channel, the larger of the N image means' own sample skewness (less twice its standard error) and the pixels' pooled one.
+    """Per channel, the larger of the N image means' own sample skewness (less twice its standard error) and the pixels' pooled one (less
+    twice its standard error for normal pixels of equal variance).
 
     For independent pixels the image mean's third cumulant and variance are
     sums over pixels, so its skewness is ``sum_p k3_p / (sum_p var_p)^1.5``
@@ -69,7 +70,8 @@ def image_mean_skewness(image_means: np.ndarray, variance: np.ndarray, skewness:
         v = np.where(np.asarray(variance) > 0, variance, 0.0)
         k3 = np.nan_to_num(np.asarray(skewness)) * v**1.5
         pooled = k3.sum(axis=(0, 1)) / v.sum(axis=(0, 1)) ** 1.5
-    pooled = np.nan_to_num(pooled)
+        npix = np.maximum((v > 0).sum(axis=(0, 1)), 1)
+    pooled = shrink(np.nan_to_num(pooled), 2.0 * np.sqrt(6.0 / (n * npix)))
     return np.where(np.abs(own) >= np.abs(pooled), own, pooled)
 
 

@@ -28,15 +28,16 @@ def plot_check(result: Any, path: Path) -> None:
     bins = 40
     ax1.hist(p, bins=bins, range=(0, 1), color="#4477aa", edgecolor="white")
     ax1.axhline(p.size / bins, color="k", ls="--", lw=1, label="uniform (unbiased)")
-    ax1.set_xlabel("per-pixel p-value (uncorrected)")
+    word = "tile" if (result.tile or 1) > 1 else "pixel"
+    ax1.set_xlabel(f"per-{word} p-value (uncorrected)")
     ax1.set_ylabel("count")
-    ax1.set_title(f"{result.verdict}: {result.failing} of {result.n_tests} fail ({result.correction})")
+    ax1.set_title(f"{result.verdict}: {result.failing} fail over all levels; {result.n_tests} {word}s tested here ({result.correction})", fontsize=9)
     ax1.legend(loc="upper right")
     with np.errstate(divide="ignore"):
         lp = -np.log10(np.maximum(result.p_map.min(axis=2), 1e-300))
     cmap = matplotlib.colormaps["magma"].with_extremes(bad="#bbbbbb")
     im = ax2.imshow(np.ma.masked_invalid(lp), cmap=cmap, interpolation="nearest")
-    ax2.set_title("-log10 p (min over channels)" + (f", {result.tile}x{result.tile} tiles" if result.tile else "") + "; grey: untestable", fontsize=9)
+    ax2.set_title("-log10 p (min over channels)" + (f", {result.tile}x{result.tile} tiles" if (result.tile or 1) > 1 else ", pixels") + "; grey: untested", fontsize=9)
     ax2.set_xticks([])
     ax2.set_yticks([])
     fig.colorbar(im, ax=ax2, shrink=0.8)

@@ -204,7 +204,7 @@ RULE = (
     "biased when any family rejects at its share of alpha: each tile level's elements (t-tests that pass the pooled-skewness "
     "screen, and constant tiles judged by their non-negativity bound, corrected within the level) at alpha/(2L), "
     "the whole-image mean at alpha/2; inconclusive when no family rejects but the whole-image test is too skewed to trust, "
-    "more than 1% of the pixels are untested at every level, or an external reason applies; else unbiased"
+    "more than half of the pixels are untested at every level, or an external reason applies; else unbiased"
 )
 
 

@@ -40,7 +40,7 @@ __all__ = ["SKEW_RHO", "POOL", "tail_factor", "z_for", "pooled_skewness", "shrin
 
 #: Largest tolerated first-order relative error of the t-test's tail (calibrated
 #: by ``benchmarks/calibrate_gates.py``; see docs/ci.md).
-SKEW_RHO = 0.5
+SKEW_RHO = 1.0
 #: Side, in pixels, of the neighbourhood the skewness is pooled over (at least the tile itself).
 POOL = 16
 

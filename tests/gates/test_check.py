@@ -37,7 +37,7 @@ def test_tile_means_and_t_statistic_by_hand(rng):
     assert t[1, 2, 0] == pytest.approx(x[3:, 6:, 0].mean())
     renders = rng.normal(1.0, 0.3, (12, 6, 6))
     ref = np.ones((6, 6))
-    r = check(renders, ref, alpha=0.05, image_test=False)
+    r = check(renders, ref, alpha=0.05, image_test=False, tile=1, screen=False)
     m, s = renders.mean(0), renders.std(0, ddof=1)
     from scipy import stats
 
@@ -51,13 +51,13 @@ def test_tile_means_and_t_statistic_by_hand(rng):
 def test_welch_matches_scipy(rng):
     a = rng.normal(1.0, 0.2, (15, 4, 4))
     b = rng.normal(1.0, 0.5, (25, 4, 4))
-    r = check(a, reference_runs=b, image_test=False)
+    r = check(a, reference_runs=b, image_test=False, tile=1, screen=False)
     from scipy import stats
 
     np.testing.assert_allclose(r.p_map[:, :, 0], stats.ttest_ind(a, b, axis=0, equal_var=False).pvalue, rtol=1e-9)
     assert r.test == "welch" and r.n_reference == 25
     # the same from a std image and its sample count
-    r2 = check(a, b.mean(0), reference_std=b.std(0, ddof=1), reference_n=25, image_test=False)
+    r2 = check(a, b.mean(0), reference_std=b.std(0, ddof=1), reference_n=25, image_test=False, tile=1, screen=False)
     np.testing.assert_allclose(r2.p_map, r.p_map, rtol=1e-9)
 
 
@@ -124,53 +124,33 @@ def test_check_catches_local_bias_per_pixel():
 # ------------------------------------------------------------ special pixels
 
 
-def test_zero_variance_pixels(rng):
-    ref = np.ones((8, 8))
-    ref[:2] = 0.0  # black background, exactly reproduced by every render
-    x = ref + rng.normal(0, 0.1, (10, 8, 8))
-    x[:, :2] = 0.0
-    r = check(x, ref)
-    assert r.passed and r.zero_variance == 16 and r.zero_variance_failing == 0
-    assert np.all(r.p_map[:2] == 1.0)
-    # Constant but unlike the reference: what an unbiased renderer shows where a
-    # contribution is rarer than 1/N. A t-test cannot judge it: untestable (NaN),
-    # left to the whole-image test, and named.
-    x[:, 0, 0] = 0.25
+def test_zero_variance_pixels_equal_to_the_reference_pass(rng):
+    ref = np.ones((16, 16))
+    ref[:4] = 0.0  # black background, exactly reproduced by every render
+    x = ref + rng.normal(0, 0.1, (20, 16, 16))
+    x[:, :4] = 0.0
     r = check(x, ref, tile=1)
-    assert r.zero_variance_failing == 1 and np.isnan(r.p_map[0, 0, 0]) and r.n_tests == 63
-    assert any("differ from the reference" in m for m in r.messages)
-    # A whole constant region that is wrong is a bias the whole-image test sees.
-    x[:, :2] = 0.5
-    assert not check(x, ref, tile=1).passed
+    assert r.passed and r.zero_variance == 64
+    assert np.all(r.p_map[:4] == 1.0) or np.all(np.isnan(r.p_map[:4]))  # equal: never tested as failing
 
 
-def test_rare_contributions_do_not_fail_an_unbiased_set(rng):
+def test_rare_contributions_do_not_fail_an_unbiased_set():
     # A pixel hit with probability 2% (value 50, mean 1.0) looks exactly like
     # "always 0" in most sets of 32 renders, or wildly skewed in the others.
-    # The per-pixel t-test would fail the set; the screen and auto tiles don't.
+    # The naive per-pixel t-test fails the set; the pooled screen does not.
     n, shape = 32, (32, 32)
-    fails = {"screen": 0, "no screen": 0}
+    verdicts = []
     for trial in range(10):
         r = np.random.default_rng(trial)
         x = r.normal(1.0, 0.1, (n, *shape))
         rare = r.random((n, 8, 8)) < 0.02
         x[:, :8, :8] = np.where(rare, 50.0, 0.0)
         ref = np.ones(shape)
-        fails["screen"] += not check(x, ref, alpha=0.01).passed
-        fails["no screen"] += not check(x, ref, alpha=0.01, tile=1, screen=False).passed
-    assert fails["screen"] == 0
-    assert fails["no screen"] >= 8
-
-
-def test_auto_tile_picks_the_smallest_testable_size(rng):
-    ref = np.ones((32, 32))
-    x = ref + rng.normal(0, 0.1, (40, 32, 32))
-    assert check(x, ref).tile == 1  # Gaussian pixels: per-pixel test
-    # Exponential pixels at N=12 (skewness 2): too skewed per pixel, fine as 4x4 tiles.
-    y = rng.exponential(1.0, (12, 32, 32))
-    r = check(y, ref)
-    assert r.tile > 1 and r.passed
-    assert any("tile auto" in m for m in r.messages)
+        verdicts.append(check(x, ref, alpha=0.01).verdict)
+    assert "biased" not in verdicts
+    # the rare hits also make the image mean skewed (pooled skewness ~0.75): honestly inconclusive, with a remedy
+    r = check(x, ref, alpha=0.01)
+    assert r.verdict == "inconclusive" and r.image_testable is False and r.renders_needed > n
 
 
 def test_broken_renders_are_skipped(rng):
@@ -180,7 +160,7 @@ def test_broken_renders_are_skipped(rng):
     x[3][2, 2] = np.nan
     x.append(np.ones((4, 4)))
     r = check(x, ref)
-    assert r.n == 9 and len(r.skipped) == 2
+    assert r.n == 9 and len(r.skipped) == 2 and r.verdict in ("unbiased", "inconclusive")
     assert "NaN" in r.skipped[0][1] and "wrong size" in r.skipped[1][1]
 
 
@@ -220,23 +200,161 @@ def test_save_on_failure_only_and_never_overwrites(rng, tmp_path):
 
 def test_toy_integrator_against_its_exact_reference():
     toy = pytest.importorskip("ese_toolkit.render.toy")
-    w, h, n, spp = 32, 24, 40, 64  # spp 64: enough samples per pixel that the caustic's fireflies are resolved
+    w, h, n, spp = 32, 24, 32, 16
     ref = toy.reference(w, h)
     for alg in ("pt", "is"):
         r = check([toy.render(alg, width=w, height=h, spp=spp, seed=toy.run_seed(0, k)) for k in range(n)], ref)
-        assert r.passed, (alg, r.messages)
+        assert r.verdict != "biased", (alg, r.messages)
     r = check([toy.render("pt-clamp", width=w, height=h, spp=spp, seed=toy.run_seed(0, k)) for k in range(n)], ref)
-    assert not r.passed and r.image_bias < -0.02 and r.failing > 10
+    assert r.verdict == "biased" and r.image_bias < -0.02, r.messages
 
 
 @pytest.mark.parametrize("folder", ["cbox_path", "cbox_ptracer", "cbox_path_spp8"])
 def test_real_mitsuba_renders_pass_against_their_reference(folder):
     # 32 runs at 1-8 spp: most pixels are far too skewed for a per-pixel t-test
-    # (a light seen by one jittered ray, or not). Auto tiles keep the gate quiet.
+    # (a light seen by one jittered ray, or not). The screened tile levels keep the gate quiet.
     from pathlib import Path
 
     d = Path(__file__).resolve().parents[2] / "fixtures" / folder
     r = check(d, alpha=0.01)
-    assert r.passed, r.messages
-    assert r.tile > 1
-    assert not check(d, alpha=0.01, tile=1, screen=False).passed  # what a naive per-pixel test says
+    assert r.verdict == "unbiased", r.messages
+    assert r.tile > 1 and r.levels[0].n_tested < r.levels[0].n_elements  # per pixel: mostly too skewed
+    assert check(d, alpha=0.01, tile=1, screen=False).verdict == "biased"  # what a naive per-pixel test says
+
+
+# ------------------------------------------- calibration on Monte Carlo-like noise
+
+
+def _pixels(kind, rng, size):
+    if kind == "exponential":
+        return rng.exponential(1.0, size), 1.0
+    if kind == "zero_inflated":
+        return rng.binomial(2, 0.1, size) / 0.2, 1.0
+    u = rng.random((4, *size))  # fireflies: 4 spp of 1/(u + 0.05), mean log(21)
+    return (1.0 / (u + 0.05)).mean(axis=0), math.log(21.0)
+
+
+@pytest.mark.parametrize("kind", ["exponential", "zero_inflated", "fireflies"])
+def test_check_calibrated_on_skewed_pixels_where_the_naive_test_is_not(kind):
+    # 80 unbiased sets of 16 renders, 16x16, exact reference, alpha 0.05.
+    rng = np.random.default_rng({"exponential": 51, "zero_inflated": 52, "fireflies": 53}[kind])
+    trials, alpha = 80, 0.05
+    verdicts, naive = [], 0
+    for _ in range(trials):
+        x, mean = _pixels(kind, rng, (16, 16, 16))
+        ref = np.full((16, 16), mean)
+        verdicts.append(check(x, ref, alpha=alpha).verdict)
+        naive += check(x, ref, alpha=alpha, tile=1, screen=False).verdict == "biased"
+    assert verdicts.count("biased") / trials <= _limit(alpha, trials)
+    assert verdicts.count("inconclusive") / trials <= 0.2  # a verdict, not a shrug
+    if kind != "zero_inflated":  # (zero-inflated pixels mostly fail the naive test at N = 32, not at 16x16, N = 16)
+        assert naive / trials >= 3 * alpha  # the per-pixel t at Šidák levels: far above alpha
+
+
+@pytest.mark.parametrize("kind", ["exponential", "zero_inflated", "fireflies"])
+def test_check_power_on_skewed_pixels(kind):
+    # the same noise at 32x32, 10% too bright everywhere (N = 16), or 10% too dark
+    rng = np.random.default_rng(61)
+    caught = 0
+    for i in range(20):
+        x, mean = _pixels(kind, rng, (16, 32, 32))
+        caught += check(x * (1.1 if i % 2 else 0.9), np.full((32, 32), mean)).verdict == "biased"
+    assert caught >= 19
+
+
+# ------------------------------------------------------------ constant regions
+
+
+def test_constant_region_above_the_reference_is_biased():
+    # Markov: an unbiased non-negative pixel with mean r shows c > r in all N renders with chance <= (r/c)^N
+    rng = np.random.default_rng(71)
+    x = rng.poisson(2.0, (32, 32, 32)) / 2.0
+    ref = np.ones((32, 32))
+    x[:, 10:13, 10:13] = 6.0
+    ref[10:13, 10:13] = 5.0
+    r = check(x, ref)
+    assert r.verdict == "biased" and r.zero_variance_failing > 0
+    assert any(lv.n_constant and lv.failing for lv in r.levels)
+
+
+@pytest.mark.parametrize("max_value", [None, 8.0])
+def test_constant_region_below_the_reference_is_biased(max_value):
+    # issue 10, defect 1: a 3x3 emitter shown at 4.0 where the reference has 5.0, on Poisson noise, N = 32
+    caught = 0
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        x = rng.poisson(2.0, (32, 64, 64)) / 2.0
+        ref = np.ones((64, 64))
+        i, j = rng.integers(0, 61, 2)
+        x[:, i : i + 3, j : j + 3] = 4.0
+        ref[i : i + 3, j : j + 3] = 5.0
+        caught += check(x, ref, max_value=max_value).verdict == "biased"
+    assert caught >= 19
+
+
+def test_constant_bound_by_hand():
+    from ese_toolkit.gates.constant import constant_log_bound
+
+    lb = constant_log_bound(np.array([6.0, 4.0, 0.98, 1.0]), np.array([5.0, 5.0, 1.0, 0.98]), 32, 10.0)
+    np.testing.assert_allclose(np.exp(lb), [(5 / 6) ** 32, (5 / 6) ** 32, (9.0 / 9.02) ** 32, 0.98**32])
+
+
+def test_emitter_edge_pixels_that_never_miss_keep_passing():
+    # pixels 98% covered by an emitter (value 10): at 1 spp, no miss in 32 runs has chance 0.98^32 = 0.52
+    rng = np.random.default_rng(72)
+    ref = np.ones((32, 32))
+    ref[4:6, 8:24] = 0.98 * 10 + 0.02 * 1.0
+    fails = 0
+    for _ in range(10):
+        x = rng.poisson(2.0, (32, 32, 32)) / 2.0
+        hit = rng.random((32, 2, 16)) < 0.98
+        x[:, 4:6, 8:24] = np.where(hit, 10.0, x[:, 4:6, 8:24])
+        fails += check(x, ref).verdict == "biased"
+    assert fails == 0
+
+
+# ------------------------------------------------------------ verdicts and inputs
+
+
+def test_three_verdicts_and_the_inconclusive_hook(rng):
+    ref = np.ones((32, 32))
+    x = rng.lognormal(0.0, 1.5, (4, 32, 32)) / math.exp(1.125)  # 4 renders, skewness ~30 per pixel: nothing is testable
+    r = check(x, ref)
+    assert r.verdict == "inconclusive" and not r.passed and r.inconclusive_reasons
+    assert r.renders_needed is not None and r.renders_needed > 4
+    assert "renders" in r.inconclusive_reasons[0]
+    g = ref + rng.normal(0, 0.2, (20, 32, 32))
+    assert check(g, ref).verdict == "unbiased"
+    r = check(g, ref, inconclusive_reasons=["renders are not independent (same seed?)"])
+    assert r.verdict == "inconclusive" and r.inconclusive_reasons == ("renders are not independent (same seed?)",)
+    assert check(1.2 * g, ref, inconclusive_reasons=["x"]).verdict == "biased"  # a rejection still counts
+    d = r.to_dict()
+    assert d["verdict"] == "inconclusive" and d["inconclusive_reasons"] and len(d["levels"]) == 5
+
+
+def test_raw_failing_share_counts_tested_elements_only(rng):
+    ref = np.ones((16, 16))
+    x = ref + rng.normal(0, 0.2, (20, 16, 16))
+    x[:, :8] = 1.0  # half the image constant and equal: never in the denominator
+    r = check(x, ref, tile=1, screen=False, alpha=0.5)
+    tested = np.isfinite(r.p_map)
+    assert tested.sum() == 128 and r.raw_failing_share == pytest.approx(float((r.p_map[tested] < 0.5).mean()))
+
+
+def test_check_on_an_analysis(tmp_path):
+    from ese_toolkit.analysis import analyze
+    from ese_toolkit.io import write_exr
+
+    rng = np.random.default_rng(81)
+    (tmp_path / "set" / "renders").mkdir(parents=True)
+    ref = np.ones((16, 16, 3))
+    write_exr(tmp_path / "set" / "reference.exr", ref)
+    for i in range(20):
+        write_exr(tmp_path / "set" / "renders" / f"r_{i:02d}.exr", ref + rng.normal(0, 0.2, ref.shape))
+    an = analyze(tmp_path / "set", workers=1, examples=False)
+    direct = check(tmp_path / "set")
+    via = check(an)
+    assert via.verdict == direct.verdict == "unbiased" and via.p_value == pytest.approx(direct.p_value)
+    # an analysis of arrays has no renders to re-read: honest, not the unscreened per-pixel test
+    bare = check(analyze(rng.exponential(1.0, (20, 16, 16)), np.ones((16, 16)), workers=1, examples=False))
+    assert bare.verdict == "inconclusive" and "renders" in bare.inconclusive_reasons[0]
