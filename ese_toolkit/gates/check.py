@@ -29,7 +29,7 @@ from .screen import SKEW_RHO
 __all__ = ["AUTO_LEVELS", "IMAGE_SHARE", "UNCOVERED_SHARE", "METHOD", "check"]
 
 #: Tile sizes ``tile="auto"`` tests, each at a Bonferroni share of alpha (sizes with fewer than 2x2 tiles are dropped).
-AUTO_LEVELS = (1, 2, 4, 8, 16)
+AUTO_LEVELS = (1, 2, 4, 8, 16, 32, 64)
 #: Share of alpha given to the whole-image test (the tile levels share the rest).
 IMAGE_SHARE = 0.5
 #: Largest share of pixels no level may test before the verdict is inconclusive.
@@ -70,7 +70,8 @@ def check(
     far off for them (:mod:`ese_toolkit.gates.screen`). So the renders are
     tested at several scales, each only where the t-test can be trusted:
 
-    - **Tile levels** (``tile="auto"``: :data:`AUTO_LEVELS`): at each size
+    - **Tile levels** (``tile="auto"``: :data:`AUTO_LEVELS`, those with
+      at least 2 x 2 tiles in the image): at each size
       ``k`` the ``k x k`` tile means of every render are the elements.
       An element is t-tested (Student, or Welch when the reference's
       variance is known [1]_) when the skewness *pooled over its
@@ -81,7 +82,7 @@ def check(
       judged by the non-negativity bound (:mod:`ese_toolkit.gates.constant`;
       upper bound ``max_value``, default the largest value seen). Each level
       is corrected by ``correction`` within itself and run at
-      ``alpha * (1 - IMAGE_SHARE) / L`` (Bonferroni over the ``L`` levels).
+      ``alpha * (1 - IMAGE_SHARE) / L`` (Bonferroni over the ``L`` levels that fit).
     - **Whole image** (``image_test``): a t-test of the N per-render image
       means at ``alpha * IMAGE_SHARE``, screened the same way (pooled
       skewness of the image mean from the pixels' third cumulants); it
@@ -187,7 +188,7 @@ def check(
     s = read_renders(renders, reference, levels=levels, progress=progress, **opts)
     r = read_reference_set(s, reference, reference_std, reference_n, reference_runs, chosen, levels=levels, **opts)
     img_share = IMAGE_SHARE if image_test else 0.0
-    results, covered = _test_levels(s, r, levels, alpha=alpha * (1 - img_share) / len(levels), correction=correction, screen=screen, max_value=max_value)
+    results, covered = _test_levels(s, r, levels, alpha=alpha * (1 - img_share), correction=correction, screen=screen, max_value=max_value)
     img = _image(s, r, alpha * img_share, screen) if image_test else None
     result = _verdict(s, r, results, covered, img, alpha=alpha, correction=correction, test=chosen, reasons=inconclusive_reasons, screen=screen)
     if save_dir is not None and not result.passed:
@@ -266,7 +267,7 @@ def _test_levels(s: RenderSet, r: ReferenceSet, levels, *, alpha, correction, sc
     else:
         s.messages.append("negative values: the constant-region bound needs non-negative estimates, constant tiles are not judged")
     ks = _levels_for(levels, s.shape)
-    alpha_k = alpha * len(levels) / len(ks)
+    alpha_k = alpha / len(ks)  # Bonferroni over the levels that fit the image
     results, covered = [], np.zeros(s.shape, bool)
     for k in ks:
         m, v, g = pm.at_tile(k)

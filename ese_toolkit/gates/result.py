@@ -174,7 +174,7 @@ class CheckResult:
                     "skewness": self.image_skewness,
                     "testable": self.image_testable,
                 },
-                "zero_variance": {"elements": self.zero_variance, "failing": self.zero_variance_failing},
+                "zero_variance": {"pixels": self.zero_variance, "failing": self.zero_variance_failing},
                 "skipped": [{"file": f, "reason": r} for f, r in self.skipped],
                 "messages": list(self.messages),
             }
