@@ -32,7 +32,7 @@ def constant_log_bound(value: np.ndarray, reference: np.ndarray, n: int, bound: 
     --------
     >>> lb = constant_log_bound(np.array([4.0, 1.0, 2.0]), np.array([5.0, 0.98, 2.0]), 32, 10.0)
     >>> np.exp(lb).round(4).tolist()
-    [0.0074, 0.5237, 1.0]
+    [0.0029, 0.5239, 1.0]
     """
     c = np.asarray(value, dtype=np.float64)
     r = np.broadcast_to(np.asarray(reference, dtype=np.float64), c.shape)

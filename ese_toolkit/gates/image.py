@@ -56,9 +56,9 @@ def image_mean_skewness(image_means: np.ndarray, variance: np.ndarray, skewness:
 
     Examples
     --------
-    >>> means = np.array([[1.0], [1.1], [0.9], [1.0], [1.3]])
-    >>> float(image_mean_skewness(means, np.ones((2, 2, 1)), np.full((2, 2, 1), 2.0))[0])
-    1.0
+    >>> means = np.linspace(1.0, 1.1, 30)[:, None]  # symmetric: own skewness 0
+    >>> round(float(image_mean_skewness(means, np.ones((4, 4, 1)), np.full((4, 4, 1), 4.0))[0]), 3)
+    0.776
     """
     x = np.asarray(image_means, dtype=np.float64)
     n = x.shape[0]

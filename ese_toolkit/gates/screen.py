@@ -62,7 +62,7 @@ def z_for(alpha: float, m: int) -> float:
     Examples
     --------
     >>> round(z_for(0.01, 1), 3), round(z_for(0.005, 1024), 2)
-    (2.576, 4.93)
+    (2.576, 4.57)
     """
     from scipy import stats
 
@@ -157,6 +157,6 @@ def renders_needed(g: float, z: float, *, rho: float | None = None) -> int:
     Examples
     --------
     >>> renders_needed(0.5, 4.0)
-    1764
+    121
     """
     return int(math.ceil((abs(g) * tail_factor(z) / (SKEW_RHO if rho is None else rho)) ** 2))

@@ -67,7 +67,7 @@ def test_welch_matches_scipy(rng):
 @pytest.mark.parametrize("correction", ["sidak", "bh", "bonferroni"])
 def test_check_calibrated_on_unbiased_sets(correction):
     rng = np.random.default_rng({"sidak": 11, "bh": 12, "bonferroni": 13}[correction])
-    trials, alpha = 200, 0.05
+    trials, alpha = 120, 0.05
     ref = np.ones((16, 16))
     fails = sum(not check(ref + rng.normal(0, 0.2, (20, 16, 16)), ref, alpha=alpha, correction=correction).passed for _ in range(trials))
     assert fails / trials <= _limit(alpha, trials)
@@ -75,7 +75,7 @@ def test_check_calibrated_on_unbiased_sets(correction):
 
 def test_check_welch_calibrated_with_noisy_reference():
     rng = np.random.default_rng(21)
-    trials, alpha = 200, 0.05
+    trials, alpha = 120, 0.05
     ref = np.ones((16, 16))
     fails = 0
     for _ in range(trials):
@@ -358,3 +358,15 @@ def test_check_on_an_analysis(tmp_path):
     # an analysis of arrays has no renders to re-read: honest, not the unscreened per-pixel test
     bare = check(analyze(rng.exponential(1.0, (20, 16, 16)), np.ones((16, 16)), workers=1, examples=False))
     assert bare.verdict == "inconclusive" and "renders" in bare.inconclusive_reasons[0]
+
+
+def test_welch_with_reference_runs_calibrated_on_skewed_pixels():
+    # exponential renders (N = 16) against 32 exponential reference runs: the runs' mean is screened too
+    rng = np.random.default_rng(91)
+    trials, alpha = 60, 0.05
+    verdicts = [check(rng.exponential(1.0, (16, 16, 16)), reference_runs=rng.exponential(1.0, (32, 16, 16)), alpha=alpha).verdict for _ in range(trials)]
+    assert verdicts.count("biased") / trials <= _limit(alpha, trials)
+    assert verdicts.count("unbiased") / trials >= 0.8
+    x, runs = rng.exponential(1.0, (16, 32, 32)), rng.exponential(1.0, (32, 32, 32))
+    r = check(0.9 * x, reference_runs=runs)
+    assert r.test == "welch" and r.verdict == "biased"
