@@ -97,7 +97,8 @@ def check_cli(
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)
         json_path.write_text(json.dumps(result.to_dict(), indent=2, ensure_ascii=False) + "\n")
-    typer.echo(f"{result.verdict.upper()}: {result.messages[0]}")
+    head = result.messages[0]
+    typer.echo(f"{result.verdict.upper()}: {head.split(': ', 1)[1] if head.startswith(result.verdict + ': ') else head}")
     if not quiet:
         typer.echo(
             f"  test: {result.test}, {result.n} renders, {result.n_tests} {'tiles' if (result.tile or 1) > 1 else 'pixels'} tested at the reported level, max |t| = {result.statistic:.3g}, "

@@ -351,6 +351,9 @@ def _verdict(s, r, results, covered, img, *, alpha, correction, test, reasons, s
     if img is not None:
         head += f"; whole-image mean {img.relative_bias:+.3%} vs reference, p = {img.p_value:.3g}" + ("" if img.testable else " (too skewed to trust)")
     messages = [head] + [f"inconclusive: {x}" for x in why] + [_level_line(x) for x in results] + s.messages
+    unc = int((~covered).sum())
+    if unc and not any("untested at every tile level" in x for x in why):
+        messages.append(f"{unc} of {covered.size} pixels are untested at every tile level (too skewed, or constant and undecided); only the whole-image test covers them")
     if not screen:
         messages.append("screen off: every varying element is t-tested; on skewed Monte Carlo noise this false-alarms far above alpha")
     pm = s.moments
