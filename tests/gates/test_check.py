@@ -370,3 +370,29 @@ def test_welch_with_reference_runs_calibrated_on_skewed_pixels():
     x, runs = rng.exponential(1.0, (16, 32, 32)), rng.exponential(1.0, (32, 32, 32))
     r = check(0.9 * x, reference_runs=runs)
     assert r.test == "welch" and r.verdict == "biased"
+
+
+def test_pooled_skewness_sees_the_tail_a_pixel_missed():
+    # 32 renders of 16x16 pixels with a rare bright path (2%, value 20, else 0.5): most pixels' own
+    # samples miss it (sample skewness NaN or small); the pooled skewness of every pixel is the neighbourhood's
+    from ese_toolkit.gates.screen import pooled_skewness
+
+    rng = np.random.default_rng(93)
+    x = np.where(rng.random((32, 16, 16, 1)) < 0.02, 20.0, 0.5) + rng.normal(0, 0.05, (32, 16, 16, 1))
+    pm = pixel_moments(x[..., 0], skewness=True)
+    own = np.abs(np.nan_to_num(pm.skewness))
+    g = pooled_skewness(pm.variance, pm.skewness, n=32, pixel_variance=pm.variance, pixel_skewness=pm.skewness)
+    missed = own < 1.0  # pixels whose 32 samples did not hold the tail
+    assert missed.sum() > 50
+    assert np.all(np.abs(g[missed]) > 2.0)  # the pooled estimate still sees it: they are not t-tested
+
+
+def test_constant_tile_bound_multiplies_over_its_pixels():
+    from ese_toolkit.gates.constant import tile_constant_log_bound
+
+    varying = np.zeros((4, 4, 1), bool)
+    varying[0, 0] = True
+    lb = np.full((4, 4, 1), np.log(0.5))
+    const, lsum = tile_constant_log_bound(varying, lb, 2)
+    assert const[:, :, 0].tolist() == [[False, True], [True, True]]
+    np.testing.assert_allclose(np.exp(lsum[1, 1, 0]), 0.5**4)
