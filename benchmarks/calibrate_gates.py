@@ -51,13 +51,18 @@ def register(title: str, rows: Callable[[bool], list]) -> None:
 
 @dataclass
 class Row:
-    """One table row: ``sets()`` yields ``(renders, reference)`` pairs; ``expect`` is "null" or "power"."""
+    """One table row: ``sets()`` yields argument tuples for ``run`` (default :func:`check`: ``(renders, reference)``).
+
+    ``expect`` is "null" or "power"; ``run(*args, alpha=...)`` must return an
+    object with a ``verdict`` (compare's rows pass their own ``run``).
+    """
 
     name: str
     n: int
     expect: str
     sets: Callable[[], Iterator[tuple]]
     note: str = ""
+    run: Callable | None = None
 
 
 def _pixel_rows(kind: str, ns, count: int, *, scale: float = 1.0, label: str | None = None) -> list[Row]:
@@ -137,12 +142,13 @@ def check_rows(quick: bool = False, *, cache: Path = data.MITSUBA_CACHE) -> list
     return rows
 
 
-def run_row(row: Row, *, alpha: float, run: Callable = check) -> dict:
-    """Run ``run(renders, reference, alpha=alpha)`` on every set of ``row``; count the verdicts."""
+def run_row(row: Row, *, alpha: float) -> dict:
+    """Run ``row.run`` (default :func:`check`) on every set of ``row``; count the verdicts."""
+    run = row.run or check
     t0 = time.perf_counter()
     counts: Counter = Counter()
-    for renders, ref in row.sets():
-        counts[run(renders, ref, alpha=alpha).verdict] += 1
+    for args in row.sets():
+        counts[run(*args, alpha=alpha).verdict] += 1
     return {"row": row, "counts": counts, "sets": sum(counts.values()), "seconds": time.perf_counter() - t0}
 
 
