@@ -27,10 +27,10 @@ def _luminance(x: np.ndarray) -> np.ndarray:
 
 
 def _rgb(x: np.ndarray) -> np.ndarray:
-    return x[..., :3] if x.shape[-1] >= 3 else x
+    return x  # every channel read (R,G,B by default; R,G,B,A or X,Y,Z when chosen)
 
 
-#: Colour mode -> ``f(H x W x C) -> H x W x c``: ``luminance`` (c = 1) or ``rgb`` (c = 3).
+#: Colour mode -> ``f(H x W x C) -> H x W x c``: ``luminance`` (c = 1) or ``rgb`` (c = C, every channel read).
 COLOR_MODES: dict[str, Callable[[np.ndarray], np.ndarray]] = {
     "luminance": _luminance,
     "rgb": _rgb,

@@ -49,11 +49,15 @@ from ..color import COLOR_MODES, LUMINANCE, RELATIVE_FORMS, error_image, to_scal
 from .._json import jsonable
 from .._progress import progress_callback
 from ..errors import EseError, InputError, ReadError
-from .read import Item, Skip, first_reasons, items_and_reference, load_item, probe_shape, read_reference, refuse_input_folder, validate_pixels
+from .read import Item, Skip, first_reasons, items_and_reference, load_item, probe_shape, read_reference, refuse_input_folder, resolve_layout, validate_pixels
 from ..spectra import _full_from_streaming, _streaming_terms
 from ..stats import INTERVAL_METHODS, Interval, Moments, expected_mse_interval
 
 __all__ = ["Analysis", "analyze", "load", "SkipWarning"]
+
+
+#: Provenance keys of the run's :class:`~ese_toolkit.analysis.read.Layout` (issue 11).
+_LAYOUT_KEYS = ("reference_layer", "reference_channels", "quantity", "compression", "pixel_type", "lossy_storage", "default_name")
 
 
 class SkipWarning(UserWarning):
@@ -354,7 +358,8 @@ class Analysis:
     @property
     def name(self) -> str:
         """A label for plots and tables (``options['name']``, else the input folder's name)."""
-        return str(self.options.get("name") or Path(str(self.options.get("input", "renders"))).name or "renders")
+        o = self.options
+        return str(o.get("name") or o.get("default_name") or Path(str(o.get("input", "renders"))).name or "renders")
 
     @property
     def mean_time_s(self) -> float | None:
@@ -425,6 +430,7 @@ class Analysis:
         }
         d["borders"] = list(o.get("borders", ()))
         d["provenance"] = {k: o.get(k) for k in ("input", "toolkit_version", "date", "layer", "channels", "interval_method", "time_scale", "name")}
+        d["provenance"].update({k: o.get(k) for k in _LAYOUT_KEYS})
         return d
 
     # Persistence -------------------------------------------------------------
@@ -686,6 +692,8 @@ def analyze(
     dask: Any = None,
     layer: str | None = None,
     channels: Sequence[str] | None = None,
+    reference_layer: str | None = None,
+    reference_channels: Sequence[str] | None = None,
     name: str | None = None,
     examples: bool = True,
     progress: Any = False,
@@ -731,9 +739,18 @@ def analyze(
         existing scheduler; its workers need ese-toolkit and the files on a
         shared path); or a ``distributed.Client``. Needs the ``dask`` extra.
     layer, channels
-        What to read from each file (see :func:`ese_toolkit.io.read_image`).
+        What to read from each render (see :func:`ese_toolkit.io.read_image`);
+        resolved once on the first render that has them, then read exactly
+        from every file (a render that differs is skipped with its reason).
+        Default: the reference's channels, else the first render's default
+        layer. In luminance mode the channels are R,G,B or one channel.
+    reference_layer, reference_channels
+        What to read from the reference; default: the renders' choice, else
+        the reference's only R,G,B layer (see
+        :func:`ese_toolkit.analysis.read.resolve_layout`).
     name
-        Label for plots and tables; default: the input folder's name.
+        Label for plots and tables; default: the renderer and integrator from
+        the metadata, else ``parent/child`` of the renders' folder.
     examples
         Keep the error images of the lowest-, median- and highest-MSE renders.
     progress
@@ -796,7 +813,10 @@ def analyze(
     names_in = [it.name for it in items]
     bounds = chunk_bounds(names_in) if items[0].path is not None else chunked(len(items), CHUNK)
     chunks = [_Chunk(tuple(items[i] for i in r)) for r in bounds]
-    common = {"layer": layer, "channels": channels}
+    # One layout per run (issue 11): layer and channels resolved once, read explicitly from every file.
+    layout = resolve_layout(items, reference, layer=layer, channels=channels, reference_layer=reference_layer,
+                            reference_channels=reference_channels, color=color, warn=warn)
+    common = layout.render_args
     skipped: dict[int, tuple[str, str]] = {}
     cache = _open_cache(cache_dir, fresh, items, info)
     idents = _identities(items, cache)
@@ -804,12 +824,10 @@ def analyze(
     cache_stats: dict[str, Any] = {}
 
     if reference is not None:
-        ref_px, ref_label = read_reference(reference, **common)
-        shape, n_ch = ref_px.shape[:2], None
-        if color == "rgb":
-            n_ch = ref_px.shape[2]
+        ref_px, ref_label = read_reference(reference, **layout.reference_args)
+        shape, n_ch = ref_px.shape[:2], layout.n_channels
     else:
-        shape, n_ch = probe_shape(items, **common)
+        shape, n_ch = probe_shape(items, **common)[0], layout.n_channels
         ref_label = "mean of the renders"
         state1 = {**common, "shape": tuple(shape), "n_channels": n_ch}
         res1, cache_stats["mean"] = _run_pass("mean", chunks, state1, description="pass 1/2: mean", **runner)
@@ -863,7 +881,8 @@ def analyze(
     from ..ensemble import ensemble_bands
 
     interval_res = expected_mse_interval(mse_a, confidence=confidence, method=interval)
-    error_desc = "e_n = " + ("Y" if color == "luminance" else "RGB") + "(render_n) - " + ("Y" if color == "luminance" else "RGB") + "(reference)"
+    q = "Y" if layout.quantity == "luminance" else layout.quantity if "," not in layout.quantity else f"({layout.quantity})"
+    error_desc = f"e_n = {q}(render_n) - {q}(reference)" + (" with Y the Rec. 709 luminance of R,G,B" if q == "Y" else "")
     if rel:
         error_desc += f", relative: {RELATIVE_FORMS[rel][0]} with d the difference and r the reference"
     if time_normalize:
@@ -882,8 +901,7 @@ def analyze(
         "borders": list(borders),
         "confidence": confidence,
         "interval_method": interval,
-        "layer": layer,
-        "channels": list(channels) if channels else None,
+        **layout.to_dict(),
         "toolkit_version": __version__,
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "n_inputs": len(items),

@@ -9,19 +9,22 @@ from __future__ import annotations
 
 from .discovery import IMAGE_EXTENSIONS, RenderSet, discover_renders
 from .image import Image
-from .metadata import RenderMeta, render_metadata, write_sidecar
-from .readers import READ_IMAGE_METHODS, read_header, read_image
+from .metadata import METADATA_CONVENTIONS, MetadataConvention, RenderMeta, render_metadata, write_sidecar
+from .readers import READ_IMAGE_METHODS, read_header, read_image, read_layers
 from .exr import write_exr
 
 __all__ = [
     "IMAGE_EXTENSIONS",
+    "METADATA_CONVENTIONS",
     "READ_IMAGE_METHODS",
     "Image",
+    "MetadataConvention",
     "RenderMeta",
     "RenderSet",
     "discover_renders",
     "read_header",
     "read_image",
+    "read_layers",
     "render_metadata",
     "write_exr",
     "write_sidecar",

@@ -15,7 +15,19 @@ import numpy as np
 from ..errors import ReadError
 from .image import Image, select_group
 
-__all__ = ["read_exr", "read_exr_header", "write_exr"]
+__all__ = ["read_exr", "read_exr_header", "read_exr_layers", "write_exr", "LOSSY_COMPRESSIONS"]
+
+#: OpenEXR compressions that lose information, -> the pixel types they are lossy for.
+#: DWAA/DWAB quantise in a DCT basis (half and float); B44/B44A compress half
+#: channels only (float channels are stored as they are); PXR24 rounds float
+#: to 24 bits (half is stored losslessly).
+LOSSY_COMPRESSIONS: dict[str, frozenset[str]] = {
+    "DWAA": frozenset({"half", "float"}),
+    "DWAB": frozenset({"half", "float"}),
+    "B44": frozenset({"half"}),
+    "B44A": frozenset({"half"}),
+    "PXR24": frozenset({"float"}),
+}
 
 
 def _split(name: str) -> tuple[str, str]:
@@ -34,19 +46,46 @@ def _plain(value: Any) -> Any:
     return str(value)
 
 
-def _groups(file: Any) -> tuple[dict[str, list[str]], dict[str, tuple[int, str]]]:
-    """Layer key -> base names, and layer key -> (part index, prefix)."""
+def _groups(parts: Sequence[tuple[str, Sequence[str]]]) -> tuple[dict[str, list[str]], dict[str, tuple[int, str]]]:
+    """Layer key -> base names, and layer key -> (part index, prefix), from ``(part name, channel names)``.
+
+    A single part's keys are the channel prefixes (``""``, ``ViewLayer.Combined``);
+    several parts' keys are ``part/prefix``, or just the part name when the
+    prefix is empty or the part's own name (Blender names each part after its
+    layer), so no name is repeated.
+    """
     groups: dict[str, list[str]] = {}
     where: dict[str, tuple[int, str]] = {}
-    multi = len(file.parts) > 1
-    for i, part in enumerate(file.parts):
-        pname = part.name() or f"part{i}"
-        for full in part.channels:
+    multi = len(parts) > 1
+    for i, (name, channels) in enumerate(parts):
+        pname = name or f"part{i}"
+        for full in channels:
             layer, base = _split(full)
-            key = (f"{pname}/{layer}" if layer else pname) if multi else layer
+            key = (f"{pname}/{layer}" if layer and layer != pname else pname) if multi else layer
             groups.setdefault(key, []).append(base)
             where[key] = (i, layer)
     return groups, where
+
+
+def _compression(header: Mapping[str, Any]) -> str:
+    """``DWAA``, ``ZIP``, ``NO``, ... from an OpenEXR header."""
+    c = header.get("compression")
+    name = getattr(c, "name", None) or str(c or "")
+    return name.rpartition(".")[2].removesuffix("_COMPRESSION")
+
+
+def read_exr_layers(path: str | PathLike) -> tuple[dict[str, list[str]], str]:
+    """Layer key -> base channel names, and the compression, from the headers only (no pixels decoded)."""
+    import OpenEXR
+
+    _check_magic(path)
+    try:
+        with OpenEXR.File(str(path), header_only=True) as f:
+            parts = [(p.name(), [c.name for c in p.header.get("channels", ())]) for p in f.parts]
+            compression = _compression(f.parts[0].header)
+    except Exception as exc:  # OpenEXR raises RuntimeError/ValueError/... for bad files
+        raise ReadError(f"not a readable EXR file ({_reason(exc)})") from None
+    return _groups(parts)[0], compression
 
 
 @contextlib.contextmanager
@@ -149,7 +188,7 @@ def read_exr(
     if error is not None:
         raise ReadError(f"not a readable EXR file ({error})")
     with f:
-        groups, where = _groups(f)
+        groups, where = _groups([(p.name(), list(p.channels or ())) for p in f.parts])
         if not groups or any(part.channels is None or len(part.channels) == 0 for part in f.parts):
             detail = next((ln for ln in noise if "EXR_ERR" in ln or "corrupt" in ln.lower()), noise[-1] if noise else "no channel data")
             raise ReadError(f"truncated or corrupt pixel data ({detail.replace(what + ': ', '')})")
@@ -158,6 +197,7 @@ def read_exr(
         part = f.parts[part_index]
         chans = part.channels
         planes = []
+        stored = set()
         for base in names:
             full = f"{prefix}.{base}" if prefix else base
             ch = chans[full]
@@ -166,13 +206,21 @@ def read_exr(
             px = ch.pixels
             if px is None:
                 raise ReadError(f"{what}: channel {full} has no pixel data")
+            stored.add(_PIXEL_TYPES.get(px.dtype.kind + str(px.dtype.itemsize), str(px.dtype)))
             planes.append(np.asarray(px, dtype=np.float32) if px.dtype != np.float64 else px)
         pixels = np.stack(planes, axis=-1)
         header = part.header
         dw = header.get("dataWindow")
         origin = (int(dw[0][0]), int(dw[0][1])) if dw is not None else (0, 0)
         attrs = {k: _plain(v) for k, v in header.items() if k != "channels"}
-    return Image(pixels=pixels, channels=tuple(names), layer=key, origin=origin, attributes=attrs)
+    return Image(
+        pixels=pixels, channels=tuple(names), layer=key, origin=origin, attributes=attrs,
+        pixel_type="+".join(sorted(stored)), compression=_compression(header),
+    )
+
+
+#: numpy kind + item size -> OpenEXR pixel type name.
+_PIXEL_TYPES = {"f2": "half", "f4": "float", "u4": "uint"}
 
 
 def _channel_names(c: int) -> tuple[str, ...]:

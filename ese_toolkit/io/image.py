@@ -29,6 +29,11 @@ class Image:
         ``(x, y)`` of the data window's top-left pixel.
     attributes
         Header attributes (EXR) or extra attributes (OpenImageIO).
+    pixel_type
+        How the channels were stored: ``half``, ``float``, ``uint`` (joined
+        by ``+`` when mixed); ``""`` when the reader does not say.
+    compression
+        The file's compression (``ZIP``, ``PIZ``, ``DWAA``, ...); ``""`` when unknown.
     """
 
     pixels: np.ndarray
@@ -36,6 +41,8 @@ class Image:
     layer: str = ""
     origin: tuple[int, int] = (0, 0)
     attributes: dict[str, Any] = field(default_factory=dict)
+    pixel_type: str = ""
+    compression: str = ""
 
     @property
     def height(self) -> int:
@@ -76,9 +83,14 @@ def select_group(
     Errors list what the file has.
     """
     if layer is not None:
-        matches = [g for g in groups if g == layer or g.endswith("." + layer) or g.split("/")[0] == layer]
+        if layer in groups:  # an exact key (as resolved once per run) names one layer
+            matches = [layer]
+        else:
+            matches = [g for g in groups if layer and (g.endswith("." + layer) or g.split("/")[0] == layer)]
         if not matches:
-            raise ReadError(f"{what}: no layer {layer!r}; the file has {_describe(groups)}")
+            asked = repr(layer) if layer else "without a layer prefix"
+            raise ReadError(f"{what}: no channels {asked}; the file has {_describe(groups)}" if not layer
+                            else f"{what}: no layer {asked}; the file has {_describe(groups)}")
         candidates = matches
     else:
         candidates = list(groups)

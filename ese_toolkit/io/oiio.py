@@ -13,7 +13,7 @@ import numpy as np
 from ..errors import ReadError
 from .image import Image, select_group
 
-__all__ = ["read_oiio", "read_oiio_header"]
+__all__ = ["read_oiio", "read_oiio_header", "read_oiio_layers"]
 
 
 def _open(path: str | PathLike) -> Any:
@@ -71,6 +71,24 @@ def read_oiio_header(path: str | PathLike) -> dict[str, Any]:
         inp.close()
 
 
+def _layer_groups(names: list[str]) -> dict[str, list[str]]:
+    groups: dict[str, list[str]] = {}
+    for n in names:
+        lay, _, base = n.rpartition(".")
+        groups.setdefault(lay, []).append(base)
+    return groups
+
+
+def read_oiio_layers(path: str | PathLike) -> tuple[dict[str, list[str]], str]:
+    """Layer key -> base channel names, and the compression (``""`` if none is named), without decoding pixels."""
+    inp = _open(path)
+    try:
+        spec = inp.spec()
+        return _layer_groups(list(spec.channelnames)), str(spec.get_string_attribute("compression", "")).upper()
+    finally:
+        inp.close()
+
+
 def read_oiio(
     path: str | PathLike,
     *,
@@ -83,10 +101,7 @@ def read_oiio(
     try:
         spec = inp.spec()
         names = list(spec.channelnames)
-        groups: dict[str, list[str]] = {}
-        for n in names:
-            lay, _, base = n.rpartition(".")
-            groups.setdefault(lay, []).append(base)
+        groups = _layer_groups(names)
         # A lone unnamed grey channel is luminance.
         if len(names) == 1 and channels is None and layer is None:
             key, chosen = "", (names[0],)
