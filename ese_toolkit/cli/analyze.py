@@ -73,8 +73,10 @@ def analyze_cli(
     cache: bool = typer.Option(True, "--cache/--no-cache", help="Keep each chunk's result in OUT/.ese-cache as it is computed, so an interrupted run resumes and renders added later are folded in without recomputing the rest. A changed file or option invalidates only what it affects."),
     fresh: bool = typer.Option(False, "--fresh", help="Ignore what the cache holds and recompute everything (the cache is rewritten)."),
     layer: Optional[str] = typer.Option(None, help="EXR layer or part to read, e.g. 'ViewLayer.Combined'. Default: unprefixed R,G,B (or Y), else the only RGB layer."),
-    channels: Optional[str] = typer.Option(None, help="Channels within the layer, e.g. 'R,G,B' or 'Y'."),
-    name: Optional[str] = typer.Option(None, help="Label in plots and tables. Default: the input folder's name."),
+    channels: Optional[str] = typer.Option(None, help="Channels within the layer, e.g. 'R,G,B' or 'Y'. Luminance mode needs R,G,B or one channel; --color rgb uses every channel given."),
+    reference_layer: Optional[str] = typer.Option(None, "--reference-layer", help="Layer of the reference. Default: the renders' --layer, else the reference's only R,G,B layer."),
+    reference_channels: Optional[str] = typer.Option(None, "--reference-channels", help="Channels of the reference. Default: the renders' channels."),
+    name: Optional[str] = typer.Option(None, help="Label in plots and tables. Default: the renderer and integrator from the metadata, else parent/child of the renders' folder."),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write PNG figures and embed them in report.html."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar and no summary."),
 ) -> None:
@@ -88,11 +90,13 @@ def analyze_cli(
     Example: ese analyze toy-renders --out toy-analysis
     """
     from ..analysis import SkipWarning, analyze
+    from ..analysis.read import LayoutWarning
     from ..errors import EseError
 
     new_out = not out.exists()
     with warnings.catch_warnings(record=True) as caught, _drop_new_cache_on_error(out, new_out, EseError):
         warnings.simplefilter("always", SkipWarning)
+        warnings.simplefilter("always", LayoutWarning)
         result = analyze(
             renders,
             reference,
@@ -107,13 +111,15 @@ def analyze_cli(
             dask=dask,
             layer=layer,
             channels=parse_channels(channels),
+            reference_layer=reference_layer,
+            reference_channels=parse_channels(reference_channels),
             name=name,
             progress=not quiet and sys.stderr.isatty(),
             cache_dir=(out / ".ese-cache") if cache else None,
             fresh=fresh,
         )
     for w in caught:
-        if issubclass(w.category, SkipWarning):
+        if issubclass(w.category, (SkipWarning, LayoutWarning)):
             echo_err(f"ese: warning: {w.message}")
     c = result.options.get("cache")
     if c and not quiet:
