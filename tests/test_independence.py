@@ -1,0 +1,126 @@
+"""The independence check: calibration on independent renderer-like noise, power on repeated seeds, duplicates."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ese_toolkit.independence import RULE, Independence, independence, mark_interval, pair_sq_diffs, pixel_digest
+from ese_toolkit.stats import Interval
+
+W = np.array([0.212671, 0.715160, 0.072169])
+
+
+def _skewed(rng, n, size=16):
+    """Zero-inflated lognormal with rare fireflies (renderer-like), mean about 1."""
+    x = rng.lognormal(0.0, 1.0, (n, size, size)) / np.exp(0.5)
+    x *= rng.random((n, size, size)) > 0.3
+    x /= 0.7
+    return np.where(rng.random((n, size, size)) < 1e-3, x * 200.0, x).astype(np.float32)
+
+
+def _toy(seed, n, size=16):
+    from ese_toolkit.render.toy import reference, render
+
+    rs = np.stack([render("pt", width=size, height=size, spp=2, seed=seed * 100 + k) @ W for k in range(n)])
+    return rs.astype(np.float32), reference(size, size) @ W
+
+
+def _check(renders, ref, *, centred=True):
+    e = renders.astype(np.float64) - ref
+    pairs = np.array([(i, i + 1) for i in range(len(e) - 1)])
+    sq = (e**2).reshape(len(e), -1).sum(axis=1) if centred else None
+    return independence([pixel_digest(r) for r in renders], pairs, pair_sq_diffs(e, pairs), float(e.var(axis=0, ddof=1).sum()),
+                        files=[f"r{i:02d}.exr" for i in range(len(e))], sq_sums=sq)
+
+
+@pytest.mark.parametrize("source", ["skewed", "toy"])
+def test_calibration_no_false_warnings_on_independent_sets(source):
+    warned, rhos = 0, []
+    for s in range(60):
+        if source == "skewed":
+            rs, ref = _skewed(np.random.default_rng(s), 20), np.ones((16, 16))
+        else:
+            rs, ref = _toy(s, 20)
+        res = _check(rs, ref)
+        warned += not res.independent
+        rhos.append(res.rho)
+    assert warned == 0  # the measured rate over 200 sets is 0 (docs/inputs.md); 60 here keep CI fast
+    assert abs(np.mean(rhos)) < 0.01  # about 0 for independent renders
+
+
+def test_power_adjacent_repeats_not_bit_identical():
+    """Half of the renders repeat the previous one's seed, stored as half floats (so no digest matches)."""
+    hit = 0
+    for s in range(20):
+        rs = _skewed(np.random.default_rng(100 + s), 30, size=32)
+        rs[1::2] = rs[0::2].astype(np.float16).astype(np.float32)
+        res = _check(rs, np.ones((32, 32)))
+        assert not res.duplicates and res.rho > 0.25
+        hit += not res.independent
+    assert hit >= 19  # measured: 199/200 (docs/inputs.md)
+
+
+def test_centred_form_adds_power_on_random_repeats():
+    """Random repeats (chains of near-copies): the plain form alone (no sq_sums) misses many the centred form catches."""
+    both = plain = 0
+    for s in range(20):
+        rng = np.random.default_rng(300 + s)
+        rs = _skewed(rng, 30, size=32)
+        for i in rng.choice(np.arange(1, 30), size=8, replace=False):
+            rs[i] = rs[i - 1].astype(np.float16).astype(np.float32)
+        both += not _check(rs, np.ones((32, 32))).independent
+        plain += not _check(rs, np.ones((32, 32)), centred=False).independent
+    assert both >= plain + 5
+
+
+def test_bit_identical_renders_named_and_rho_one():
+    rs = np.repeat(_skewed(np.random.default_rng(7), 1), 12, axis=0)
+    res = _check(rs, np.ones((16, 16)))
+    assert not res.independent and res.rho == 1.0 and res.n_duplicates == 11
+    assert res.duplicates == (tuple(f"r{i:02d}.exr" for i in range(12)),)
+    assert "r00.exr" in res.message and "same seed" in res.message
+    d = res.to_dict()
+    assert d["independent"] is False and d["duplicate_groups"][0][0] == "r00.exr" and d["rule"] == RULE
+
+
+def test_some_duplicates_named():
+    rs = _skewed(np.random.default_rng(8), 10)
+    rs[7] = rs[3]
+    res = _check(rs, np.ones((16, 16)))
+    assert res.duplicates == (("r03.exr", "r07.exr"),) and not res.independent
+    assert "r03.exr = r07.exr" in res.message
+
+
+def test_bias_cancels():
+    rs, ref = _toy(3, 20)
+    a, b = _check(rs, ref, centred=False), _check(rs, ref * 0.7, centred=False)
+    assert a.rho == pytest.approx(b.rho, abs=1e-9) and a.independent and b.independent
+
+
+def test_rho_estimates_a_known_correlation():
+    """Pairs of renders with error correlation 0.6 (pairs (0,1), (2,3), ...), measured on those pairs."""
+    rng = np.random.default_rng(9)
+    n, rho = 40, 0.6
+    x = rng.normal(size=(n, 32, 32))
+    x[1::2] = rho * x[0::2] + math.sqrt(1 - rho**2) * x[1::2]
+    e = x
+    pairs = np.array([(i, i + 1) for i in range(0, n, 2)])
+    v = float(e.var(axis=0, ddof=1).sum())
+    res = independence([pixel_digest(r) for r in e], pairs, pair_sq_diffs(e, pairs), v, sq_sums=(e**2).reshape(n, -1).sum(1))
+    assert res.rho == pytest.approx(rho, abs=4 * res.rho_se) and res.rho_se < 0.05 and not res.independent
+
+
+def test_mark_interval_and_validation():
+    iv = Interval(1.0, 0.9, 1.1, 0.95, "bootstrap-t", 30)
+    ok = Independence(30, (), 0.0, 0.01, 0.0, 0.01, 29, True, "fine", "")
+    bad = Independence(30, (("a", "b"),), 1.0, 0.0, 1.0, 0.0, 29, False, "renders are not independent (same seed?)", "")
+    assert mark_interval(iv, ok) is iv
+    m = mark_interval(iv, bad)
+    assert not m.reliable and "same seed" in m.note and (m.low, m.high) == (0.9, 1.1)
+    with pytest.raises(ValueError, match="one value per pair"):
+        independence(["a", "b"], [[0, 1]], [1.0, 2.0], 1.0)
+    with pytest.raises(ValueError, match="error_variance_sum"):
+        independence(["a", "b"], [[0, 1]], [1.0], -1.0)
+    r = independence(["a"], np.zeros((0, 2)), [], 0.0)
+    assert math.isnan(r.rho) and r.independent and r.to_dict()["rho"] is None
