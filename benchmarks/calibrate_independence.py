@@ -7,8 +7,8 @@ deliberately biased) reference. D_ab over consecutive pairs and the error
 variance sum are computed here with numpy, as the analysis streams them.
 
 Power: sets where some renders repeat the seed of the render before them,
-either bit for bit (caught by the digests) or re-stored as half floats (not
-bit-identical: only the pair correlation can catch them), and sets where
+either bit for bit (caught by the digests) or as near copies (1e-6 relative
+rounding differences: only the pair correlation can catch them), and sets where
 every render repeats one seed.
 
 Run: ``python benchmarks/calibrate_independence.py [--sets 200] [--n 30] [--size 32]``
@@ -51,19 +51,17 @@ def _stats(renders: list[np.ndarray], ref: np.ndarray):
     pairs = np.array([(i, i + 1) for i in range(len(renders) - 1)])
     d = np.array([float(np.sum((e[a] - e[b]) ** 2)) for a, b in pairs])
     v = float(e.var(axis=0, ddof=1).sum())
-    return [pixel_digest(r) for r in renders], pairs, d, v, (e**2).sum(axis=(1, 2))
+    return [pixel_digest(r) for r in renders], pairs, d, v
 
 
-def _check(digests, pairs, d, v, sq):
-    return independence(digests, pairs, d, v, sq_sums=sq)
-
-
-def _repeat(renders: list[np.ndarray], k: int, *, half: bool, rng: np.random.Generator) -> list[np.ndarray]:
-    """Make ``k`` renders repeat the seed of their predecessor (as half floats when ``half``)."""
+def _repeat(renders: list[np.ndarray], k: int, *, near: bool, rng: np.random.Generator) -> list[np.ndarray]:
+    """Make ``k`` renders repeat the seed of their predecessor (near copies when ``near``)."""
     out = list(renders)
     for i in rng.choice(np.arange(1, len(out)), size=k, replace=False):
         src = out[i - 1]
-        out[i] = src.astype(np.float16).astype(np.float32) if half else src.copy()
+        # near copy: rounding noise of 1e-6 relative, distinct per file (a re-render of the same seed
+        # with another thread count or summation order), so no digest matches
+        out[i] = (src * np.float32(1 + 1e-6 * i)).astype(np.float32) if near else src.copy()
     return out
 
 
@@ -85,36 +83,35 @@ def main() -> None:
     print(f"# independence check: N = {n} renders of {size}x{size}, rule {RULE}, {a.sets} seeded sets per row")
     print(f"# {platform.node()} {platform.machine()} python {platform.python_version()}, {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC")
     print("\n## False warnings on independent sets")
-    print("| source | warnings | rate | mean rho | sd rho | max rho/se | max centred rho/se |")
+    print("| source | warnings | rate | mean rho | sd rho | max rho/se | 99th percentile rho/se |")
     print("|---|---|---|---|---|---|---|")
     for name, make in sources.items():
-        warn, rhos, zs, zc = 0, [], [], []
+        warn, rhos, zs = 0, [], []
         for s in range(a.sets):
             rs, ref = make(s)
-            res = _check(*_stats(rs, ref))
+            res = independence(*_stats(rs, ref))
             warn += not res.independent
             rhos.append(res.rho)
             zs.append(res.rho / res.rho_se)
-            zc.append(res.rho_centred / res.rho_centred_se)
         print(f"| {name} | {warn}/{a.sets} | {warn / a.sets:.3f} | {np.mean(rhos):+.4f} | {np.std(rhos):.4f} "
-              f"| {np.max(zs):+.2f} | {np.max(zc):+.2f} |")
+              f"| {np.max(zs):+.2f} | {np.quantile(zs, 0.99):+.2f} |")
     print("\n## Power: renders that repeat the seed of the one before")
     print("| source | repeats (of N) | stored | detected | rate | mean rho |")
     print("|---|---|---|---|---|---|")
     rng = np.random.default_rng(12345)
     for name in ("toy pt", "skewed synthetic", "Gaussian (control)"):
         for k in (1, 3, 6, 15):
-            for half in (False, True):
+            for near in (False, True):
                 hit, rhos = 0, []
                 for s in range(a.sets):
                     rs, ref = sources[name](10_000 + s)
-                    res = _check(*_stats(_repeat(rs, k, half=half, rng=rng), ref))
+                    res = independence(*_stats(_repeat(rs, k, near=near, rng=rng), ref))
                     hit += not res.independent
                     rhos.append(res.rho)
-                print(f"| {name} | {k} | {'half copy (not bit-identical)' if half else 'bit-identical'} | {hit}/{a.sets} | {hit / a.sets:.3f} | {np.mean(rhos):+.3f} |")
+                print(f"| {name} | {k} | {'near copy (not bit-identical)' if near else 'bit-identical'} | {hit}/{a.sets} | {hit / a.sets:.3f} | {np.mean(rhos):+.3f} |")
     rs, ref = sources["toy pt"](99)
     same = [rs[0].copy() for _ in rs]
-    res = _check(*_stats(same, ref))
+    res = independence(*_stats(same, ref))
     print(f"\nAll {n} renders from one seed: independent={res.independent}, rho={res.rho}, message: {res.message}")
 
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-__all__ = ["__version__", "analyze", "load", "Analysis", "Interval"]
+__all__ = ["__version__", "analyze", "load", "Analysis", "Interval", "check", "compare"]
 
 
 def __getattr__(name: str):

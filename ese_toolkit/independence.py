@@ -27,24 +27,16 @@ identical renders). Two checks, both from numbers the analysis streams:
   error over pairs (lag-1 covariance included: consecutive pairs share a
   render).
 
-  When each render's :math:`S_n = \sum e_n^2` is known too (it is:
-  ``MSE_n`` times the number of values), a second estimate centres each term,
-  :math:`r_{ab} = 1 - (D_{ab} - S_a - S_b + 2 \bar S) / (2V)`. That removes
-  each render's own spread (a firefly in render a inflates
-  :math:`D_{ab}` and :math:`S_a` alike), leaving the cross term
-  :math:`\langle e_a - \bar e, e_b - \bar e\rangle / V`; the mean is the same up
-  to the two end renders of each run of pairs, and its standard error over
-  pairs is honest under independence (over pairs of the plain terms it is
-  several times too large on heavy-tailed renders: conservative). Under the
-  alternative, though, a near-identical pair's centred term carries that
-  spread back in, so each form catches cases the other misses: the verdict
-  warns when either exceeds the rule. A correlation shared equally by *all* renders cannot be told from
+  Overlapping pairs share renders, and a firefly in one render moves both
+  its pairs' terms, which makes this standard error conservative on
+  heavy-tailed renders (measured in the calibration).
+
+  A correlation shared equally by *all* renders cannot be told from
   bias (it is absorbed in :math:`V`); what is caught is renders that are
   more alike than the rest, e.g. neighbours that repeat a seed.
 
 The verdict (:data:`RULE`): not independent when there is a duplicate group,
-or when :math:`\bar r > \rho_{min}` and :math:`\bar r / \mathrm{se} > z` (for
-the plain or the centred form). Its
+or when :math:`\bar r > \rho_{min}` and :math:`\bar r / \mathrm{se} > z`. Its
 false-warning rate on seeded independent sets is measured by
 ``benchmarks/calibrate_independence.py`` and recorded in ``docs/inputs.md``.
 
@@ -82,7 +74,7 @@ __all__ = [
 #: The warning rule: ``rho_min`` (smallest correlation worth a warning) and
 #: ``z`` (one-sided standard errors above 0). See docs/inputs.md for its
 #: measured false-warning rate and power.
-RULE: dict[str, float] = {"rho_min": 0.05, "z": 3.0}
+RULE: dict[str, float] = {"rho_min": 0.05, "z": 4.0}
 
 
 def pixel_digest(pixels: np.ndarray) -> str:
@@ -127,10 +119,6 @@ class Independence:
         (NaN without pairs; 1 when every pair is identical).
     rho_se
         Its standard error over pairs (lag-1 covariance of overlapping pairs included).
-    rho_centred, rho_centred_se
-        The same with each pair's term centred by the renders' own spread
-        (``S_a + S_b - 2 mean S``; NaN without ``sq_sums``): a tighter null
-        on heavy-tailed renders; the verdict uses both.
     n_pairs
         Pairs the correlation was estimated on.
     independent
@@ -145,8 +133,6 @@ class Independence:
     duplicates: tuple[tuple[str, ...], ...]
     rho: float
     rho_se: float
-    rho_centred: float
-    rho_centred_se: float
     n_pairs: int
     independent: bool
     message: str
@@ -167,8 +153,6 @@ class Independence:
             "n_duplicates": self.n_duplicates,
             "rho": f(self.rho),
             "rho_se": f(self.rho_se),
-            "rho_centred": f(self.rho_centred),
-            "rho_centred_se": f(self.rho_centred_se),
             "n_pairs": self.n_pairs,
             "rule": dict(RULE),
             "method": self.method,
@@ -206,7 +190,6 @@ def independence(
     error_variance_sum: float,
     *,
     files: Sequence[str] | None = None,
-    sq_sums: Any = None,
 ) -> Independence:
     """Check that renders are independent: duplicate digests and the pooled pair correlation.
 
@@ -223,10 +206,6 @@ def independence(
         variance (N-1) of the error, in the same units.
     files
         Names of the renders (default: ``render_<i>``).
-    sq_sums
-        Optional: each render's ``S_n = sum of e_n^2`` (same units, input
-        order): centres each pair's term (see the module notes); ``None``:
-        the uncentred terms (a conservative standard error).
 
     Returns
     -------
@@ -261,28 +240,18 @@ def independence(
     ok = np.isfinite(d)
     pairs, d = pairs[ok], d[ok]
     dups = _groups(digests, names)
-    sq = None
-    if sq_sums is not None:
-        sq = np.asarray(sq_sums, dtype=np.float64).reshape(-1)
-        if len(sq) != n:
-            raise ValueError(f"sq_sums must have one value per render ({n}); got {len(sq)}")
-    rho, se = _estimate(d, v, pairs, None)
-    rho_c, se_c = _estimate(d, v, pairs, sq) if sq is not None else (math.nan, math.nan)
-    correlated = _exceeds(rho, se) or _exceeds(rho_c, se_c)
+    rho, se = _estimate(d, v, pairs)
+    correlated = math.isfinite(rho) and rho > RULE["rho_min"] and (se == 0 or (math.isfinite(se) and rho / se > RULE["z"]))
     method = (
         "duplicates: identical digests of the decoded pixels; rho = mean over pairs of 1 - D_ab / (2 V), "
-        "D_ab = sum (e_a - e_b)^2, V = sum of per-pixel sample variances (N-1) of e"
-        + ("; rho_centred: D_ab - (S_a + S_b - 2 mean S), S_n = sum e_n^2" if sq is not None else "")
-        + f"; se over pairs with lag-1 covariance; not independent if duplicates, or rho (or rho_centred) > {RULE['rho_min']:g} "
-        f"with rho/se > {RULE['z']:g}"
+        "D_ab = sum (e_a - e_b)^2, V = sum of per-pixel sample variances (N-1) of e; "
+        f"se over pairs with lag-1 covariance; not independent if duplicates, or rho > {RULE['rho_min']:g} with rho/se > {RULE['z']:g}"
     )
     return Independence(
         n=n,
         duplicates=dups,
         rho=float(rho),
         rho_se=float(se),
-        rho_centred=float(rho_c),
-        rho_centred_se=float(se_c),
         n_pairs=int(len(d)),
         independent=not dups and not correlated,
         message=_message(n, dups, rho, se, len(d), correlated),
@@ -290,20 +259,13 @@ def independence(
     )
 
 
-def _estimate(d: np.ndarray, v: float, pairs: np.ndarray, sq: np.ndarray | None) -> tuple[float, float]:
-    """Pooled ``mean(1 - D / (2V))`` and its standard error; ``sq``: centre each term by the pair's own spread."""
+def _estimate(d: np.ndarray, v: float, pairs: np.ndarray) -> tuple[float, float]:
+    """Pooled ``mean(1 - D / (2V))`` and its standard error over pairs."""
     if not len(d):
         return math.nan, math.nan
-    scale = float(np.mean(sq)) if sq is not None else float(np.mean(d)) + v
-    if v <= 1e-12 * max(scale, 1e-300):  # no variance: identical renders (up to rounding), or a deterministic pass
-        return (1.0, 0.0) if np.all(d <= 1e-12 * max(scale, 1e-300)) else (math.nan, math.nan)
-    if sq is not None:
-        d = d - (sq[pairs[:, 0]] + sq[pairs[:, 1]] - 2.0 * sq.mean())
+    if v == 0 or v <= 1e-12 * float(np.mean(d)):  # no variance: identical renders, or a deterministic pass
+        return (1.0, 0.0) if np.all(d == 0) else (math.nan, math.nan)
     return _pooled(1.0 - d / (2.0 * v), pairs)
-
-
-def _exceeds(rho: float, se: float) -> bool:
-    return math.isfinite(rho) and rho > RULE["rho_min"] and (se == 0 or (math.isfinite(se) and rho / se > RULE["z"]))
 
 
 def _message(n: int, dups: tuple[tuple[str, ...], ...], rho: float, se: float, n_pairs: int, correlated: bool) -> str:
@@ -335,14 +297,7 @@ def independence_from_analysis(analysis: Any) -> Independence:
     missing = [k for k in need if getattr(analysis, k, None) is None]
     if missing:
         raise ValueError(f"this analysis does not carry {', '.join(missing)} (analysed by an older version?)")
-    o = analysis.options
-    scale = float(o.get("time_scale") or 1.0) if o.get("time_normalized") else 1.0
-    values = analysis.width * analysis.height * (analysis.mean_image.shape[2] if o.get("color") == "rgb" else 1)
-    sq = getattr(analysis, "error_sq_sums", None)
-    if sq is None:  # S_n from MSE_n: mean of e_n^2 over the values, before time normalisation
-        sq = np.asarray(analysis.mse, dtype=np.float64) / scale * values
-    return independence(analysis.digests, analysis.pair_index, analysis.pair_sq_diff, analysis.error_variance_sum,
-                        files=analysis.files, sq_sums=sq)
+    return independence(analysis.digests, analysis.pair_index, analysis.pair_sq_diff, analysis.error_variance_sum, files=analysis.files)
 
 
 def mark_interval(interval: Any, result: Independence) -> Any:

@@ -34,7 +34,7 @@ from typing import Any
 from ._validate import check_choice
 from .errors import InputError
 
-__all__ = ["write_report", "render_report", "REPORT_FIGURES", "FIGURE_EMBEDS"]
+__all__ = ["write_report", "render_report", "mixed_units", "REPORT_FIGURES", "FIGURE_EMBEDS", "UNIT_OPTIONS"]
 
 #: Figures of the report, in order: ``kind -> (heading, how to read it)``.
 REPORT_FIGURES: dict[str, tuple[str, str]] = {
@@ -137,13 +137,38 @@ def _figure_bytes(fig: Any, fmt: str, dpi: float) -> bytes:
     return buf.getvalue()
 
 
+#: Options that change the units of E[MSE]: values differing between analyses cannot share an axis or a ratio.
+UNIT_OPTIONS = {"time_normalized": "time-normalised (MSE x s) and raw (MSE)", "relative": "relative and absolute (or differently relative)"}
+
+
+def mixed_units(analyses: Sequence[Any]) -> str | None:
+    """Why the analyses' E[MSE] values are not in one unit (``None`` when they are).
+
+    Examples
+    --------
+    >>> class A:
+    ...     def __init__(self, t): self.options = {"time_normalized": t, "relative": False}
+    >>> mixed_units([A(True), A(True)]) is None, mixed_units([A(True), A(False)])
+    (True, 'it mixes time-normalised (MSE x s) and raw (MSE) analyses')
+    """
+    a0 = analyses[0]
+    for key, what in UNIT_OPTIONS.items():
+        if any((a.options.get(key) or False) != (a0.options.get(key) or False) for a in analyses[1:]):
+            return f"it mixes {what} analyses"
+    return None
+
+
 def _figures(analyses: Sequence[Any], *, assets: Path | None, fmt: str, dpi: float) -> list[tuple[str, str]]:
     """``(kind, data URI)`` per report figure; for one analysis, files in ``assets`` are reused."""
     from .plots import make_figure
 
     out = []
+    mixed = mixed_units(analyses) if len(analyses) > 1 else None
     for kind in REPORT_FIGURES:
         if kind == "errors" and not all(all(k in a.examples for k in ("lowest", "median", "highest")) for a in analyses):
+            continue
+        if kind == "convergence" and mixed:
+            out.append((kind, f"error:the predicted E[MSE] lines cannot share one axis: {mixed}; analyse all with the same --time-normalize and --relative settings"))
             continue
         if assets is not None and len(analyses) == 1 and (assets / f"{kind}.{fmt}").is_file():
             out.append((kind, _data_uri((assets / f"{kind}.{fmt}").read_bytes(), fmt)))
@@ -170,6 +195,7 @@ def _summary_table(analyses: Sequence[Any]) -> str:
     conf = {a.expected_mse.confidence for a in analyses}
     ci = f"{conf.pop():.0%} interval" if len(conf) == 1 else "interval"
     head = ["algorithm", "N", "size", "E[MSE]", ci, "interval method", "RMSE", "s", "t (spp &times; s)"]
+    mixed = mixed_units(analyses) if many else None
     if many:
         head.append(f"E[MSE] / {_esc(analyses[0].name)}")
     head.append("skipped")
@@ -188,7 +214,9 @@ def _summary_table(analyses: Sequence[Any]) -> str:
             f"<td class='num'>{_num(a.rmse_sd)}</td>",
             f"<td class='num'>{_t(a)}</td>",
         ]
-        if many:
+        if many and mixed:
+            cells.append(f"<td class='num' title='{_esc(mixed)}'>&ndash;</td>")
+        elif many:
             cells.append(f"<td class='num'>{_num(e.value / e0 if e0 else float('nan'), '.3g')}</td>")
         cells.append(f"<td class='num'>{len(a.skipped)}</td>")
         rows.append("<tr>" + "".join(cells) + "</tr>")
@@ -208,6 +236,10 @@ def _summary_table(analyses: Sequence[Any]) -> str:
     if any(a.options.get("relative") for a in analyses):
         units.append("Errors are relative to the reference (see the error form under provenance).")
     unit_html = "".join(f"<p class='sub'>{u}</p>" for u in units)
+    if mixed:
+        unit_html += (f"<div class='note' id='mixed-units'>&#9888; The E[MSE] values are not in one unit: {_esc(mixed)}. "
+                      "No ratio to the first analysis is given and no convergence plot is drawn; "
+                      "analyse all with the same --time-normalize and --relative settings to compare them.</div>")
     return table + "<h3>Captions (paper form)</h3>" + caps + "".join(notes) + unit_html
 
 
@@ -241,7 +273,8 @@ _PROVENANCE = (
     ("n_inputs", "files found"),
     ("convention", "spectrum convention"),
     ("convention_description", "spectrum definition"),
-    ("color", "colour to scalar"),
+    ("color", "colour mode"),
+    ("quantity", "error computed on"),
     ("relative", "relative error"),
     ("error_form", "error form"),
     ("time_normalized", "time normalised"),
@@ -251,6 +284,11 @@ _PROVENANCE = (
     ("interval_method", "interval method"),
     ("layer", "layer"),
     ("channels", "channels"),
+    ("reference_layer", "reference layer"),
+    ("reference_channels", "reference channels"),
+    ("compression", "compression (renders)"),
+    ("pixel_type", "pixel type"),
+    ("lossy_storage", "lossily stored renders"),
     ("toolkit_version", "toolkit version"),
     ("date", "analysed"),
 )
@@ -267,6 +305,8 @@ def _provenance_html(analyses: Sequence[Any]) -> str:
                 continue
             if isinstance(v, (list, tuple)):
                 v = ", ".join(str(x) for x in v)
+            if isinstance(v, dict):
+                v = ", ".join(f"{k}: {x}" for k, x in v.items())
             items.append((label, v))
         dl = "".join(f"<dt>{_esc(k)}</dt><dd>{_esc(v)}</dd>" for k, v in items)
         out.append(f"<h3>{_esc(a.name)}</h3><dl class='provenance'>{dl}</dl>")

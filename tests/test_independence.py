@@ -26,12 +26,11 @@ def _toy(seed, n, size=16):
     return rs.astype(np.float32), reference(size, size) @ W
 
 
-def _check(renders, ref, *, centred=True):
+def _check(renders, ref):
     e = renders.astype(np.float64) - ref
     pairs = np.array([(i, i + 1) for i in range(len(e) - 1)])
-    sq = (e**2).reshape(len(e), -1).sum(axis=1) if centred else None
     return independence([pixel_digest(r) for r in renders], pairs, pair_sq_diffs(e, pairs), float(e.var(axis=0, ddof=1).sum()),
-                        files=[f"r{i:02d}.exr" for i in range(len(e))], sq_sums=sq)
+                        files=[f"r{i:02d}.exr" for i in range(len(e))])
 
 
 @pytest.mark.parametrize("source", ["skewed", "toy"])
@@ -49,29 +48,22 @@ def test_calibration_no_false_warnings_on_independent_sets(source):
     assert abs(np.mean(rhos)) < 0.01  # about 0 for independent renders
 
 
-def test_power_adjacent_repeats_not_bit_identical():
-    """Half of the renders repeat the previous one's seed, stored as half floats (so no digest matches)."""
-    hit = 0
-    for s in range(20):
-        rs = _skewed(np.random.default_rng(100 + s), 30, size=32)
-        rs[1::2] = rs[0::2].astype(np.float16).astype(np.float32)
-        res = _check(rs, np.ones((32, 32)))
-        assert not res.duplicates and res.rho > 0.25
-        hit += not res.independent
-    assert hit >= 19  # measured: 199/200 (docs/inputs.md)
-
-
-def test_centred_form_adds_power_on_random_repeats():
-    """Random repeats (chains of near-copies): the plain form alone (no sq_sums) misses many the centred form catches."""
-    both = plain = 0
+def test_power_random_repeats_and_conservative_se_on_fireflies():
+    """15 of 30 renders repeat a predecessor's seed at random places (near copies, so no digest matches)."""
+    hit, zs = 0, []
     for s in range(20):
         rng = np.random.default_rng(300 + s)
         rs = _skewed(rng, 30, size=32)
-        for i in rng.choice(np.arange(1, 30), size=8, replace=False):
-            rs[i] = rs[i - 1].astype(np.float16).astype(np.float32)
-        both += not _check(rs, np.ones((32, 32))).independent
-        plain += not _check(rs, np.ones((32, 32)), centred=False).independent
-    assert both >= plain + 5
+        for i in rng.choice(np.arange(1, 30), size=15, replace=False):
+            rs[i] = rs[i - 1] * np.float32(1 + 1e-6 * i)  # a near copy: no digest matches
+        res = _check(rs, np.ones((32, 32)))
+        assert not res.duplicates
+        hit += not res.independent
+    for s in range(20):
+        r = _check(_skewed(np.random.default_rng(500 + s), 30, size=32), np.ones((32, 32)))
+        zs.append(r.rho / r.rho_se)
+    assert hit >= 19  # measured 199/200 and 200/200 (docs/inputs.md)
+    assert np.std(zs) < 1.0  # the over-pairs se is conservative on fireflies
 
 
 def test_bit_identical_renders_named_and_rho_one():
@@ -94,7 +86,7 @@ def test_some_duplicates_named():
 
 def test_bias_cancels():
     rs, ref = _toy(3, 20)
-    a, b = _check(rs, ref, centred=False), _check(rs, ref * 0.7, centred=False)
+    a, b = _check(rs, ref), _check(rs, ref * 0.7)
     assert a.rho == pytest.approx(b.rho, abs=1e-9) and a.independent and b.independent
 
 
@@ -107,14 +99,14 @@ def test_rho_estimates_a_known_correlation():
     e = x
     pairs = np.array([(i, i + 1) for i in range(0, n, 2)])
     v = float(e.var(axis=0, ddof=1).sum())
-    res = independence([pixel_digest(r) for r in e], pairs, pair_sq_diffs(e, pairs), v, sq_sums=(e**2).reshape(n, -1).sum(1))
+    res = independence([pixel_digest(r) for r in e], pairs, pair_sq_diffs(e, pairs), v)
     assert res.rho == pytest.approx(rho, abs=4 * res.rho_se) and res.rho_se < 0.05 and not res.independent
 
 
 def test_mark_interval_and_validation():
     iv = Interval(1.0, 0.9, 1.1, 0.95, "bootstrap-t", 30)
-    ok = Independence(30, (), 0.0, 0.01, 0.0, 0.01, 29, True, "fine", "")
-    bad = Independence(30, (("a", "b"),), 1.0, 0.0, 1.0, 0.0, 29, False, "renders are not independent (same seed?)", "")
+    ok = Independence(30, (), 0.0, 0.01, 29, True, "fine", "")
+    bad = Independence(30, (("a", "b"),), 1.0, 0.0, 29, False, "renders are not independent (same seed?)", "")
     assert mark_interval(iv, ok) is iv
     m = mark_interval(iv, bad)
     assert not m.reliable and "same seed" in m.note and (m.low, m.high) == (0.9, 1.1)

@@ -109,6 +109,29 @@ def test_incomparable_analyses_say_why_instead_of_failing(toy):
     _assert_self_contained(text)
 
 
+def test_mixed_units_no_convergence_plot_and_no_ratio(toy):
+    """Issue 11 item 9: time-normalised and raw analyses share neither the convergence axis nor an E[MSE] ratio."""
+    d = toy["mcmc"].options["input_dir"]
+    raw = analyze(d, name="mcmc-raw", workers=1, time_normalize=False, examples=False)
+    timed = toy["mcmc"]
+    assert timed.options["time_normalized"] and not raw.options["time_normalized"]
+    text = render_report([timed, raw])
+    figs = re.findall(r"<figure[^>]*>(.*?)</figure>", text, flags=re.S)
+    conv = [f for f in figs if "Predicted convergence" in f][0]
+    assert "<img" not in conv and "not drawn" in conv and "time-normalised" in conv
+    table = re.search(r"<table id='summary'>.*?</table>", text, flags=re.S).group(0)
+    rows = re.findall(r"<tr>(.*?)</tr>", table, flags=re.S)[1:]
+    assert all(r.rstrip().split("<td")[-2].count("&ndash;") == 1 for r in rows)  # the ratio column, before "skipped"
+    assert "id='mixed-units'" in text and "not in one unit" in text
+    same = render_report([timed, toy["pt"]])  # both time-normalised: ratio and convergence drawn
+    assert "id='mixed-units'" not in same and "<img id='fig-convergence'" in same
+
+
+def test_provenance_lists_layout(toy):
+    text = render_report([toy["pt"]])
+    assert "error computed on" in text and "luminance" in text and "compression (renders)" in text
+
+
 # --------------------------------------------------------------------- browser
 
 
