@@ -109,6 +109,18 @@ def main() -> None:
                     hit += not res.independent
                     rhos.append(res.rho)
                 print(f"| {name} | {k} | {'near copy (not bit-identical)' if near else 'bit-identical'} | {hit}/{a.sets} | {hit / a.sets:.3f} | {np.mean(rhos):+.3f} |")
+    print("\n## Power: pairs of seeds (every second render repeats the one before, as a near copy)")
+    print("| source | detected | rate | mean rho |")
+    print("|---|---|---|---|")
+    for name in ("toy pt", "skewed synthetic", "Gaussian (control)"):
+        hit, rhos = 0, []
+        for s in range(a.sets):
+            rs, ref = sources[name](20_000 + s)
+            rs = [r if k % 2 == 0 else (rs[k - 1] * np.float32(1 + 1e-6)).astype(np.float32) for k, r in enumerate(rs)]
+            res = independence(*_stats(rs, ref))
+            hit += not res.independent
+            rhos.append(res.rho)
+        print(f"| {name} | {hit}/{a.sets} | {hit / a.sets:.3f} | {np.mean(rhos):+.3f} |")
     rs, ref = sources["toy pt"](99)
     same = [rs[0].copy() for _ in rs]
     res = independence(*_stats(same, ref))
