@@ -386,14 +386,16 @@ def _storage(items: Sequence[Item]) -> list[tuple[str, str]]:
     return out
 
 
-def _default_name(item: Item, header: dict[str, Any], spp: int | None) -> str:
+def _default_name(item: Item, header: dict[str, Any], spp: float | None) -> str:
     from ..io.metadata import renderer_name
 
     who = renderer_name(header)
     if who:
-        return f"{who} ({spp} spp)" if spp else who
-    parent = item.path.parent
-    return f"{parent.parent.name}/{parent.name}" if parent.parent.name else parent.name
+        return f"{who} ({spp:g} spp)" if spp else who
+    folder = item.path.parent
+    if folder.name == "renders" and (folder.parent / "reference.exr").is_file():  # the layout `ese render` writes
+        folder = folder.parent
+    return f"{folder.parent.name}/{folder.name}" if folder.parent.name else folder.name
 
 
 def resolve_layout(

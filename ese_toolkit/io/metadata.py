@@ -66,7 +66,7 @@ class RenderMeta:
     """
 
     time_s: float | None = None
-    spp: int | None = None
+    spp: int | float | None = None
     source: str = ""
     ignored: tuple[str, ...] = ()
 
@@ -95,28 +95,25 @@ def parse_seconds(v: Any) -> float:
     return x
 
 
-def parse_count(v: Any) -> int:
-    """A sample count: a positive whole number (or its decimal string; ``4.0`` is 4, ``4.5`` is refused).
+def parse_count(v: Any) -> int | float:
+    """Samples per pixel: a positive finite number, or its decimal string.
+
+    Whole values come back as ``int``; a fractional value is kept as the
+    measured average (LuxCore's PATHCPU overshoots its halt spp: 16.0574).
 
     Examples
     --------
-    >>> parse_count("16"), parse_count(4.0)
-    (16, 4)
+    >>> parse_count("16"), parse_count(4.0), parse_count(16.0574)
+    (16, 4, 16.0574)
     """
     if isinstance(v, bool):
         raise ValueError(f"not a sample count: {v!r}")
-    if isinstance(v, str):
-        if not re.fullmatch(r"\s*\d+\s*", v):
-            raise ValueError(f"not a sample count: {v!r}")
-        n = int(v)
-    else:
-        x = float(v)
-        if not math.isfinite(x) or x != int(x):
-            raise ValueError(f"not a whole sample count: {v!r}")
-        n = int(x)
-    if n < 1:
+    if isinstance(v, str) and not re.fullmatch(r"\s*\d+(?:\.\d+)?\s*", v):
+        raise ValueError(f"not a sample count: {v!r}")
+    x = float(v)  # ValueError/TypeError for non-numbers
+    if not math.isfinite(x) or x <= 0:
         raise ValueError(f"not a positive sample count: {v!r}")
-    return n
+    return int(x) if x == int(x) else x
 
 
 _TIMECODE = re.compile(r"(?:(\d{2,}):)?([0-5]\d):([0-5]\d)\.(\d{2})")
