@@ -63,6 +63,7 @@ import numpy as np
 
 __all__ = [
     "Independence",
+    "IndependenceWarning",
     "RULE",
     "pixel_digest",
     "pair_sq_diffs",
@@ -75,6 +76,10 @@ __all__ = [
 #: ``z`` (one-sided standard errors above 0). See docs/inputs.md for its
 #: measured false-warning rate and power.
 RULE: dict[str, float] = {"rho_min": 0.05, "z": 4.0}
+
+
+class IndependenceWarning(UserWarning):
+    """The renders are not independent; the message names the duplicate groups."""
 
 
 def pixel_digest(pixels: np.ndarray) -> str:
