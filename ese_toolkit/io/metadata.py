@@ -339,8 +339,12 @@ def renderer_name(header: Mapping[str, Any]) -> str | None:
     'Mitsuba 3 path'
     >>> renderer_name({"cycles.ViewLayer.samples": "4"})
     'Cycles'
+    >>> renderer_name({"cycles.ViewLayer.samples": "4", "Software": "Blender 5.0.1"})
+    'Blender Cycles'
     """
     renderer = next((name for key, name in _RENDERER_KEYS if any(k == key or (key.endswith(".") and k.startswith(key)) for k in header)), None)
+    if renderer == "Cycles" and str(header.get("Software", "")).startswith("Blender"):
+        renderer = "Blender Cycles"  # Blender's stamp writes Software = "Blender 5.0.1"
     integrator = next((str(header[k]) for k in _INTEGRATOR_KEYS if k in header and str(header[k]).strip()), None)
     if renderer == "toy":
         return f"toy {integrator}" if integrator else "toy"

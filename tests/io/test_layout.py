@@ -260,7 +260,7 @@ def test_blender_metadata_through_analyze(tmp_path):
         write_exr(d / f"r_{i}.exr", img, attributes={"RenderTime": f"00:0{i}.50", "cycles.ViewLayer.samples": "4"})
     a = ese.analyze(d, np.ones((8, 8, 3)), workers=1, examples=False, time_normalize=False)
     assert list(a.time_s) == [0.5, 1.5, 2.5] and list(a.spp) == [4, 4, 4]
-    assert a.name == "Cycles (4 spp)"
+    assert a.name == "Cycles (4 spp)"  # no Software key: Cycles alone
 
 
 def test_unparseable_time_is_one_warning_not_a_guess(tmp_path):
