@@ -387,14 +387,15 @@ def _storage(items: Sequence[Item]) -> list[tuple[str, str]]:
 
 
 def _default_name(item: Item, header: dict[str, Any], spp: float | None) -> str:
+    """``"<renderer> <integrator> (<spp> spp, <folder>)"`` from the metadata, else ``parent/child`` of the folder."""
     from ..io.metadata import renderer_name
 
-    who = renderer_name(header)
-    if who:
-        return f"{who} ({spp:g} spp)" if spp else who
     folder = item.path.parent
     if folder.name == "renders" and (folder.parent / "reference.exr").is_file():  # the layout `ese render` writes
         folder = folder.parent
+    who = renderer_name(header)
+    if who:
+        return f"{who} ({spp:g} spp, {folder.name})" if spp else f"{who} ({folder.name})"
     return f"{folder.parent.name}/{folder.name}" if folder.parent.name else folder.name
 
 

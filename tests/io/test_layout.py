@@ -260,7 +260,7 @@ def test_blender_metadata_through_analyze(tmp_path):
         write_exr(d / f"r_{i}.exr", img, attributes={"RenderTime": f"00:0{i}.50", "cycles.ViewLayer.samples": "4"})
     a = ese.analyze(d, np.ones((8, 8, 3)), workers=1, examples=False, time_normalize=False)
     assert list(a.time_s) == [0.5, 1.5, 2.5] and list(a.spp) == [4, 4, 4]
-    assert a.name == "Cycles (4 spp)"  # no Software key: Cycles alone
+    assert a.name == "Cycles (4 spp, spp4)"  # no Software key: Cycles alone
 
 
 def test_unparseable_time_is_one_warning_not_a_guess(tmp_path):
@@ -291,7 +291,7 @@ def test_default_name_parent_child(tmp_path):
 def test_default_name_from_mitsuba_header(tmp_path):
     rng = np.random.default_rng(16)
     d = _folder(tmp_path / "x" / "renders", _renders(rng, 3), attributes={"ese_variant": "scalar_rgb", "ese_integrator": "path", "ese_spp": 4})
-    assert ese.analyze(d, np.ones((8, 8, 3)), workers=1, examples=False).name == "Mitsuba 3 path (4 spp)"
+    assert ese.analyze(d, np.ones((8, 8, 3)), workers=1, examples=False).name == "Mitsuba 3 path (4 spp, renders)"
 
 
 def test_resolve_layout_arrays_luminance_needs_three_or_one():
