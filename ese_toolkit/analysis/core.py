@@ -49,7 +49,8 @@ from ..color import COLOR_MODES, LUMINANCE, RELATIVE_FORMS, error_image, to_scal
 from .._json import jsonable
 from .._progress import progress_callback
 from ..errors import EseError, InputError, ReadError
-from .read import Item, Skip, first_reasons, items_and_reference, load_item, probe_shape, read_reference, refuse_input_folder, resolve_layout, validate_pixels
+from .layout import resolve_layout
+from .read import Item, Skip, first_reasons, items_and_reference, load_item, probe_shape, read_reference, refuse_input_folder, validate_pixels
 from ..spectra import _full_from_streaming, _streaming_terms
 from ..stats import INTERVAL_METHODS, Interval, Moments, expected_mse_interval
 
@@ -747,7 +748,7 @@ def analyze(
     reference_layer, reference_channels
         What to read from the reference; default: the renders' choice, else
         the reference's only R,G,B layer (see
-        :func:`ese_toolkit.analysis.read.resolve_layout`).
+        :func:`ese_toolkit.analysis.layout.resolve_layout`).
     name
         Label for plots and tables; default: the renderer and integrator from
         the metadata, else ``parent/child`` of the renders' folder.
@@ -882,7 +883,7 @@ def analyze(
 
     interval_res = expected_mse_interval(mse_a, confidence=confidence, method=interval)
     q = "Y" if layout.quantity == "luminance" else layout.quantity if "," not in layout.quantity else f"({layout.quantity})"
-    error_desc = f"e_n = {q}(render_n) - {q}(reference)" + (" with Y the Rec. 709 luminance of R,G,B" if q == "Y" else "")
+    error_desc = f"e_n = {q}(render_n) - {q}(reference)" + (" with Y the Rec. 709 luminance of R,G,B" if layout.quantity == "luminance" else "")
     if rel:
         error_desc += f", relative: {RELATIVE_FORMS[rel][0]} with d the difference and r the reference"
     if time_normalize:

@@ -90,7 +90,7 @@ def analyze_cli(
     Example: ese analyze toy-renders --out toy-analysis
     """
     from ..analysis import SkipWarning, analyze
-    from ..analysis.read import LayoutWarning
+    from ..analysis.layout import LayoutWarning
     from ..errors import EseError
 
     new_out = not out.exists()

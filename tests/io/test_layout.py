@@ -8,7 +8,8 @@ import pytest
 from typer.testing import CliRunner
 
 import ese_toolkit as ese
-from ese_toolkit.analysis.read import Item, LayoutWarning, resolve_layout
+from ese_toolkit.analysis.layout import LayoutWarning, resolve_layout
+from ese_toolkit.analysis.read import Item
 from ese_toolkit.errors import InputError
 from ese_toolkit.io import read_image, read_layers, write_exr
 

@@ -1,0 +1,345 @@
+"""The layout of a run: which layer and channels are read from every render and from the reference.
+
+Resolved once, before any render is analysed, by :func:`resolve_layout`
+(called by :func:`ese_toolkit.analysis.analyze` and the gates' reader path),
+then passed explicitly to every read, so a render that differs is skipped
+with its reason instead of deciding the layout for the others. The rules are
+in ``docs/inputs.md``.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError, ReadError
+from .read import Item, first_reasons
+
+__all__ = ["Layout", "LayoutWarning", "resolve_layout"]
+
+
+class LayoutWarning(UserWarning):
+    """Something about how the renders are stored that affects the numbers (lossy compression, unparseable metadata)."""
+
+
+_RGB = ("R", "G", "B")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The layer and channels every file of a run is read with, resolved once by :func:`resolve_layout`.
+
+    Attributes
+    ----------
+    layer, channels
+        What is read from every render (``layer`` is a key of
+        :func:`ese_toolkit.io.read_layers`, ``""`` the unprefixed layer);
+        ``None`` for array input.
+    n_channels
+        Channels per render; a render with another count is skipped.
+    reference_layer, reference_channels
+        What is read from the reference (``None``: no file reference).
+    color
+        The colour mode the layout was checked for.
+    resolved_from
+        The file the renders' layout was taken from.
+    compression
+        ``((compression, number of renders), ...)`` over every render file.
+    pixel_type
+        How the first render stores its channels (``half``, ``float``).
+    lossy
+        Renders stored with a compression that loses information for their pixel type.
+    default_name
+        A label from the renderer's metadata, else ``parent/child`` of the renders' folder.
+    """
+
+    layer: str | None = None
+    channels: tuple[str, ...] | None = None
+    n_channels: int | None = None
+    reference_layer: str | None = None
+    reference_channels: tuple[str, ...] | None = None
+    color: str = "luminance"
+    resolved_from: str = ""
+    compression: tuple[tuple[str, int], ...] = ()
+    pixel_type: str = ""
+    lossy: int = 0
+    default_name: str | None = None
+    notes: tuple[str, ...] = field(default=(), compare=False)
+
+    @property
+    def render_args(self) -> dict[str, Any]:
+        """``layer=`` and ``channels=`` for :func:`load_item`."""
+        return {"layer": self.layer, "channels": self.channels}
+
+    @property
+    def reference_args(self) -> dict[str, Any]:
+        """``layer=`` and ``channels=`` for :func:`read_reference`."""
+        return {"layer": self.reference_layer, "channels": self.reference_channels}
+
+    @property
+    def quantity(self) -> str:
+        """What the error is computed on: ``luminance`` (of R,G,B only), a channel name, or the channel names.
+
+        Examples
+        --------
+        >>> Layout(channels=("R", "G", "B")).quantity, Layout(channels=("R",)).quantity
+        ('luminance', 'R')
+        >>> Layout(channels=("X", "Y", "Z"), color="rgb").quantity
+        'X,Y,Z'
+        """
+        ch, n = self.channels, self.n_channels
+        if self.color == "luminance":
+            if ch is None:
+                return "luminance" if n in (None, 3) else "the single channel"
+            return "luminance" if ch == _RGB else ",".join(ch)
+        if ch is None:
+            return "RGB" if n in (None, 3) else f"{n} channels"
+        return ",".join(ch)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Provenance: the layers, channels, quantity and storage of the run."""
+        return {
+            "layer": self.layer,
+            "channels": list(self.channels) if self.channels is not None else None,
+            "reference_layer": self.reference_layer,
+            "reference_channels": list(self.reference_channels) if self.reference_channels is not None else None,
+            "quantity": self.quantity,
+            "layout_from": self.resolved_from or None,
+            "compression": dict(self.compression) or None,
+            "pixel_type": self.pixel_type or None,
+            "lossy_storage": self.lossy,
+            "default_name": self.default_name,
+        }
+
+
+def _for_color(channels: tuple[str, ...], color: str, what: str) -> tuple[str, ...]:
+    """Check (and order) channels for the colour mode: luminance is of R,G,B only, or of one channel."""
+    if color != "luminance" or len(channels) == 1:
+        return channels
+    if set(channels) == set(_RGB) and len(channels) == 3:
+        return _RGB
+    raise InputError(
+        f"luminance is computed from R,G,B (or one channel); the {what} channels are {','.join(channels)}: "
+        "pass --color rgb to use every channel, or choose R,G,B or one channel with --channels"
+    )
+
+
+def _select(groups: dict[str, list[str]], layer: str | None, channels: Sequence[str] | None, what: str) -> tuple[str, tuple[str, ...]]:
+    from ..io.image import select_group
+
+    return select_group(groups, layer=layer, channels=channels, what=what)
+
+
+def _only_rgb(groups: dict[str, list[str]], what: str, why: str) -> tuple[str, tuple[str, ...]]:
+    """The reference's fallback: its unprefixed R,G,B, else its only layer with R,G,B."""
+    if "" in groups and set(_RGB) <= set(groups[""]):
+        return "", _RGB
+    rgb = [g for g, names in groups.items() if set(_RGB) <= set(names)]
+    if len(rgb) == 1:
+        return rgb[0], _RGB
+    raise InputError(f"unusable reference {what}: {why}; choose with --reference-layer/--reference-channels")
+
+
+def _reference_layout(reference: Any, *, layer, channels, reference_layer, reference_channels) -> tuple[str | None, tuple[str, ...] | None, int | None, bool]:
+    """(layer, channels, channel count, chosen by default) of the reference."""
+    from ..io import read_layers
+    from ..io.discovery import is_pathlike
+
+    if reference is None:
+        return None, None, None, False
+    if not is_pathlike(reference):
+        a = np.asarray(reference)
+        return None, None, (1 if a.ndim == 2 else int(a.shape[-1]) if a.ndim == 3 else None), False
+    p = Path(str(reference))
+    try:
+        groups, _ = read_layers(p)
+        if reference_layer is not None or reference_channels is not None:
+            key, ch = _select(groups, reference_layer, reference_channels, str(p))
+            return key, ch, len(ch), False
+        if layer is not None or channels is not None:
+            try:
+                key, ch = _select(groups, layer, channels, str(p))
+            except ReadError as exc:
+                key, ch = _only_rgb(groups, str(p), str(exc).replace(f"{p}: ", ""))
+            return key, ch, len(ch), False
+        key, ch = _select(groups, None, None, str(p))
+        return key, ch, len(ch), True
+    except ReadError as exc:
+        raise InputError(f"unusable reference {p}: {str(exc).replace(f'{p}: ', '')}") from None
+
+
+def _render_layout(items: Sequence[Item], *, layer, channels, follow: tuple[str, ...] | None) -> tuple[Item, str, tuple[str, ...]]:
+    """The first render whose layers give a layout, and that layout.
+
+    ``follow``: the reference's channels, which the renders take when the
+    caller chose none (a render without them does not set the layout).
+    """
+    from ..io import read_layers
+
+    reasons: dict[int, tuple[str, str]] = {}
+    for it in items:
+        try:
+            groups, _ = read_layers(it.path)
+            if layer is not None or channels is not None or follow is None:
+                key, ch = _select(groups, layer, channels, it.name)
+            else:
+                try:
+                    key, ch = _select(groups, None, None, it.name)
+                except ReadError:
+                    key, ch = "", ()
+                if set(ch) != set(follow) or len(ch) != len(follow):
+                    key, ch = _select(groups, None, follow, it.name)
+        except ReadError as exc:
+            reasons[it.index] = (it.name, str(exc).replace(f"{it.path}: ", "").replace(f"{it.name}: ", ""))
+            continue
+        return it, key, ch
+    want = f" the channels {','.join(follow)} of the reference" if follow and layer is None and channels is None else " the layer and channels asked for"
+    raise InputError(f"none of the {len(items)} renders has{want}" + first_reasons(reasons))
+
+
+def _storage(items: Sequence[Item]) -> list[tuple[str, str]]:
+    """(name, compression) of every render file, from the headers."""
+    from ..io import read_layers
+
+    out = []
+    for it in items:
+        try:
+            out.append((it.name, read_layers(it.path)[1]))
+        except ReadError:
+            continue
+    return out
+
+
+def _default_name(item: Item, header: dict[str, Any], spp: float | None) -> str:
+    """``"<renderer> <integrator> (<spp> spp, <folder>)"`` from the metadata, else ``parent/child`` of the folder."""
+    from ..io.metadata import renderer_name
+
+    folder = item.path.parent
+    if folder.name == "renders" and (folder.parent / "reference.exr").is_file():  # the layout `ese render` writes
+        folder = folder.parent
+    who = renderer_name(header)
+    if who:
+        return f"{who} ({spp:g} spp, {folder.name})" if spp else f"{who} ({folder.name})"
+    return f"{folder.parent.name}/{folder.name}" if folder.parent.name else folder.name
+
+
+def _inspect(items: Sequence[Item], first: Item, key: str, ch: tuple[str, ...]) -> tuple[str, dict[str, Any], Any, dict[str, int], dict[str, int], list[str]]:
+    """Pixel type, header and spp of the first render; compressions of all; lossy counts; the notes to warn with."""
+    from ..io import read_image
+    from ..io.exr import LOSSY_COMPRESSIONS
+    from ..io.metadata import render_metadata
+
+    notes: list[str] = []
+    try:
+        img = read_image(first.path, layer=key, channels=ch)
+        meta = render_metadata(first.path, img.attributes, layer=key)
+        pixel_type, header = img.pixel_type, img.attributes
+    except ReadError:
+        pixel_type, header, meta = "", {}, render_metadata(first.path)
+    if meta.ignored:
+        notes.append(f"{first.name}: ignored header values that do not parse: {'; '.join(meta.ignored)}")
+    counts: dict[str, int] = {}
+    for _, c in _storage(items):
+        counts[c] = counts.get(c, 0) + 1
+    types = set(pixel_type.split("+")) if pixel_type else {"half", "float"}
+    lossy = {c: k for c, k in counts.items() if LOSSY_COMPRESSIONS.get(c, frozenset()) & types}
+    if lossy:
+        notes.append(
+            f"{sum(lossy.values())} of {len(items)} renders are stored with lossy compression "
+            f"({', '.join(f'{c}: {k}' for c, k in lossy.items())}; {pixel_type or 'unknown'} pixels): "
+            "compression error adds to (or hides) the rendering error; store renders with ZIP, PIZ or no compression"
+        )
+    return pixel_type, header, meta.spp, counts, lossy, notes
+
+
+def resolve_layout(
+    items: Sequence[Item],
+    reference: Any = None,
+    *,
+    layer: str | None = None,
+    channels: Sequence[str] | None = None,
+    reference_layer: str | None = None,
+    reference_channels: Sequence[str] | None = None,
+    color: str = "luminance",
+    warn: bool = True,
+) -> Layout:
+    """Fix the layer and channels of a run once, before any render is analysed.
+
+    Rules (see ``docs/inputs.md``):
+
+    - The reference is read with ``reference_layer``/``reference_channels``;
+      by default with the renders' choice (``layer``/``channels``), and when
+      it does not have those, with its only R,G,B layer (unprefixed R,G,B
+      first). With no choice at all, its default layer.
+    - The renders are read with ``layer``/``channels`` as resolved on the
+      first render that has them; with no choice, with the reference's
+      channels (a render without them, such as a Y-only file among RGB, does
+      not set the layout), else the first readable render's default.
+    - Every file is then read with exactly that layer and those channels, so
+      a render that differs is skipped with its reason.
+    - In luminance mode the channels must be R,G,B (luminance) or one
+      channel; anything else (``R,G,B,A``, ``X,Y,Z``) is refused with one line
+      (``color="rgb"`` uses every channel).
+
+    Also counts the renders' compressions and, with ``warn``, emits one
+    :class:`LayoutWarning` when some are stored lossily (DWAA/DWAB for half
+    and float, B44 for half, PXR24 for float) and one when the first render's
+    time or spp header values do not parse.
+
+    Raises
+    ------
+    InputError
+        An unusable reference, no render with the asked channels, or channels
+        that do not fit the colour mode.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> lay = resolve_layout([Item(0, "a", array=np.zeros((2, 2, 3)))], np.zeros((2, 2, 3)))
+    >>> lay.n_channels, lay.quantity
+    (3, 'luminance')
+    """
+    channels = tuple(channels) if channels is not None else None
+    reference_channels = tuple(reference_channels) if reference_channels is not None else None
+    ref_key, ref_ch, ref_n, ref_default = _reference_layout(
+        reference, layer=layer, channels=channels, reference_layer=reference_layer, reference_channels=reference_channels
+    )
+    if ref_ch is not None:
+        ref_ch = _for_color(ref_ch, color, "reference's")
+    if not items or items[0].path is None:
+        first = next((np.asarray(it.array) for it in items if it.array is not None and np.ndim(it.array) in (2, 3)), None)
+        n = ref_n if ref_n is not None else (None if first is None else 1 if first.ndim == 2 else int(first.shape[2]))
+        if color == "luminance" and n not in (None, 1, 3):
+            raise InputError(f"luminance is computed from 3 channels (R,G,B) or one; the arrays have {n}: pass color='rgb' to use every channel")
+        return Layout(n_channels=n, color=color, resolved_from="reference" if ref_n is not None else "first array")
+    follow = ref_ch if (ref_default and not (color == "luminance" and ref_ch == ("Y",))) else None
+    first, key, ch = _render_layout(items, layer=layer, channels=channels, follow=follow)
+    ch = _for_color(ch, color, "renders'")
+    if color == "rgb" and ref_ch is not None and len(ref_ch) != len(ch):
+        raise InputError(
+            f"the reference has {len(ref_ch)} channels ({','.join(ref_ch)}), the renders {len(ch)} ({','.join(ch)}); "
+            "choose matching ones with --channels/--reference-channels"
+        )
+    pixel_type, header, spp, counts, lossy, notes = _inspect(items, first, key, ch)
+    if warn:
+        for note in notes:
+            warnings.warn(note, LayoutWarning, stacklevel=3)
+    return Layout(
+        layer=key,
+        channels=ch,
+        n_channels=len(ch),
+        reference_layer=ref_key,
+        reference_channels=ref_ch,
+        color=color,
+        resolved_from=first.name,
+        compression=tuple(sorted(counts.items())),
+        pixel_type=pixel_type,
+        lossy=sum(lossy.values()),
+        default_name=_default_name(first, header, spp),
+        notes=tuple(notes),
+    )
