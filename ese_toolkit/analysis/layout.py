@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import InputError, ReadError
 from .read import Item, first_reasons
 
-__all__ = ["Layout", "LayoutWarning", "resolve_layout"]
+__all__ = ["Layout", "LayoutWarning", "resolve_layout", "STORAGE_SAMPLE"]
 
 
 class LayoutWarning(UserWarning):
@@ -49,7 +49,8 @@ class Layout:
     resolved_from
         The file the renders' layout was taken from.
     compression
-        ``((compression, number of renders), ...)`` over every render file.
+        ``((compression, number of renders), ...)`` over the render files'
+        headers (all, or :data:`STORAGE_SAMPLE` evenly spaced).
     pixel_type
         How the first render stores its channels (``half``, ``float``).
     lossy
@@ -202,17 +203,24 @@ def _render_layout(items: Sequence[Item], *, layer, channels, follow: tuple[str,
     raise InputError(f"none of the {len(items)} renders has{want}" + first_reasons(reasons))
 
 
-def _storage(items: Sequence[Item]) -> list[tuple[str, str]]:
-    """(name, compression) of every render file, from the headers."""
+#: Most render headers read for the compression count (evenly spaced beyond it; about 1 ms each).
+STORAGE_SAMPLE = 512
+
+
+def _storage(items: Sequence[Item]) -> tuple[list[tuple[str, str]], int]:
+    """(name, compression) of the render files (all, or :data:`STORAGE_SAMPLE` evenly spaced), and how many were looked at."""
     from ..io import read_layers
 
+    files = [it for it in items if it.path is not None]
+    if len(files) > STORAGE_SAMPLE:
+        files = [files[i] for i in np.linspace(0, len(files) - 1, STORAGE_SAMPLE).round().astype(int)]
     out = []
-    for it in items:
+    for it in files:
         try:
             out.append((it.name, read_layers(it.path)[1]))
         except ReadError:
             continue
-    return out
+    return out, len(files)
 
 
 def _default_name(item: Item, header: dict[str, Any], spp: float | None) -> str:
@@ -244,13 +252,14 @@ def _inspect(items: Sequence[Item], first: Item, key: str, ch: tuple[str, ...]) 
     if meta.ignored:
         notes.append(f"{first.name}: ignored header values that do not parse: {'; '.join(meta.ignored)}")
     counts: dict[str, int] = {}
-    for _, c in _storage(items):
+    stored, looked = _storage(items)
+    for _, c in stored:
         counts[c] = counts.get(c, 0) + 1
     types = set(pixel_type.split("+")) if pixel_type else {"half", "float"}
     lossy = {c: k for c, k in counts.items() if LOSSY_COMPRESSIONS.get(c, frozenset()) & types}
     if lossy:
         notes.append(
-            f"{sum(lossy.values())} of {len(items)} renders are stored with lossy compression "
+            f"{sum(lossy.values())} of {looked}{'' if looked == len(items) else f' sampled (of {len(items)})'} renders are stored with lossy compression "
             f"({', '.join(f'{c}: {k}' for c, k in lossy.items())}; {pixel_type or 'unknown'} pixels): "
             "compression error adds to (or hides) the rendering error; store renders with ZIP, PIZ or no compression"
         )

@@ -300,3 +300,14 @@ def test_resolve_layout_arrays_luminance_needs_three_or_one():
     with pytest.raises(InputError, match="luminance"):
         resolve_layout(items, None)
     assert resolve_layout(items, None, color="rgb").n_channels == 4
+
+
+def test_storage_sample_beyond_the_cap(tmp_path, monkeypatch):
+    import ese_toolkit.analysis.layout as lay
+
+    rng = np.random.default_rng(17)
+    d = _folder(tmp_path / "r", _renders(rng, 6))
+    monkeypatch.setattr(lay, "STORAGE_SAMPLE", 3)
+    items = [Item(i, p.name, path=p) for i, p in enumerate(sorted(d.iterdir()))]
+    out = lay.resolve_layout(items, None)
+    assert out.compression == (("ZIP", 3),)
