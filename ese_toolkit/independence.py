@@ -70,7 +70,12 @@ __all__ = [
     "independence",
     "independence_from_analysis",
     "mark_interval",
+    "apply_independence",
+    "INCONCLUSIVE",
 ]
+
+#: What ``check`` and ``compare`` say when the renders are not independent.
+INCONCLUSIVE = "inconclusive: renders are not independent (same seed?)"
 
 #: The warning rule: ``rho_min`` (smallest correlation worth a warning) and
 #: ``z`` (one-sided standard errors above 0). See docs/inputs.md for its
@@ -320,3 +325,35 @@ def mark_interval(interval: Any, result: Independence) -> Any:
         return interval
     note = result.message if not interval.note else f"{interval.note}; {result.message}"
     return dataclasses.replace(interval, reliable=False, note=note)
+
+
+def apply_independence(analysis: Any, *, warn: bool = True) -> Independence | None:
+    """Check an analysis's renders, record the result and act on it; the one call ``analyze`` makes.
+
+    Stores :meth:`Independence.to_dict` in ``analysis.options["independence"]``
+    (``summary.json["independence"]``), marks ``analysis.expected_mse``
+    unreliable when the renders are not independent (:func:`mark_interval`),
+    and, with ``warn``, emits one :class:`IndependenceWarning` naming the
+    groups. Returns ``None`` (and changes nothing) for an analysis that does
+    not carry the streamed data (an older saved one).
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> from ese_toolkit.stats import Interval
+    >>> a = SimpleNamespace(digests=["x", "x"], pair_index=[[0, 1]], pair_sq_diff=[0.0], error_variance_sum=0.0,
+    ...                     files=["a.exr", "b.exr"], options={}, expected_mse=Interval(1.0, 1.0, 1.0, 0.95, "normal", 2))
+    >>> apply_independence(a, warn=False).independent, a.expected_mse.reliable, a.options["independence"]["duplicate_groups"]
+    (False, False, [['a.exr', 'b.exr']])
+    """
+    import warnings
+
+    try:
+        result = independence_from_analysis(analysis)
+    except ValueError:
+        return None
+    analysis.options["independence"] = result.to_dict()
+    analysis.expected_mse = mark_interval(analysis.expected_mse, result)
+    if warn and not result.independent:
+        warnings.warn(result.message, IndependenceWarning, stacklevel=2)
+    return result

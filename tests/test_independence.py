@@ -115,3 +115,22 @@ def test_mark_interval_and_validation():
         independence(["a", "b"], [[0, 1]], [1.0], -1.0)
     r = independence(["a"], np.zeros((0, 2)), [], 0.0)
     assert math.isnan(r.rho) and r.independent and r.to_dict()["rho"] is None
+
+
+def test_apply_independence_records_marks_and_warns():
+    from types import SimpleNamespace
+
+    from ese_toolkit.independence import INCONCLUSIVE, IndependenceWarning, apply_independence
+
+    rs = np.repeat(_skewed(np.random.default_rng(21), 1), 5, axis=0)
+    e = rs.astype(np.float64) - 1.0
+    pairs = np.array([(i, i + 1) for i in range(4)])
+    a = SimpleNamespace(digests=[pixel_digest(r) for r in rs], pair_index=pairs, pair_sq_diff=pair_sq_diffs(e, pairs),
+                        error_variance_sum=float(e.var(axis=0, ddof=1).sum()), files=[f"f{i}" for i in range(5)], options={},
+                        expected_mse=Interval(0.5, 0.5, 0.5, 0.95, "bootstrap-t", 5))
+    with pytest.warns(IndependenceWarning, match="f0 = f1"):
+        res = apply_independence(a)
+    assert not res.independent and not a.expected_mse.reliable and a.options["independence"]["independent"] is False
+    assert "same seed" in INCONCLUSIVE
+    old = SimpleNamespace(files=["a"], options={}, expected_mse=None)  # a saved analysis without the streamed data
+    assert apply_independence(old) is None and "independence" not in old.options
