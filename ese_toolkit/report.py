@@ -227,7 +227,10 @@ def _summary_table(analyses: Sequence[Any]) -> str:
     caps = "".join(f"<div class='caption mono'>{_esc(a.caption)}, N={a.n}</div>" for a in analyses)
     notes = []
     for a in analyses:
-        if not a.expected_mse.reliable:
+        ind = a.options.get("independence") or {}
+        if ind.get("independent") is False:
+            notes.append(f"<div class='note independence'>&#9888; {_esc(a.name)}: {_esc(ind.get('message'))}</div>")
+        if not a.expected_mse.reliable and ind.get("independent") is not False:
             notes.append(f"<div class='note'>&#9888; {_esc(a.name)}: the E[MSE] interval may not hold: {_esc(a.expected_mse.note)}</div>")
     units = []
     if any(a.options.get("time_normalized") for a in analyses):

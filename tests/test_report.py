@@ -127,6 +127,15 @@ def test_mixed_units_no_convergence_plot_and_no_ratio(toy):
     assert "id='mixed-units'" not in same and "<img id='fig-convergence'" in same
 
 
+def test_not_independent_is_said_once(toy):
+    import copy
+
+    a = copy.copy(toy["pt"])
+    a.options = {**a.options, "independence": {"independent": False, "message": "renders are not independent (same seed?): x = y"}}
+    text = render_report([a])
+    assert text.count("renders are not independent (same seed?): x = y") == 1 and "class='note independence'" in text
+
+
 def test_provenance_lists_layout(toy):
     text = render_report([toy["pt"]])
     assert "error computed on" in text and "luminance" in text and "compression (renders)" in text
