@@ -109,14 +109,16 @@ def test_output_folder_as_renders_is_refused(tmp_path):
     out = a.save(tmp_path / "out", plots=False, report=False)
     with pytest.raises(InputError, match="output folder of ese-toolkit.*original render folder.*ese compare"):
         ese.analyze(out, np.ones((8, 8, 3)))
-    with pytest.raises(InputError, match="output folder"):
-        ese.check(out, np.ones((8, 8, 3)))
     from ese_toolkit.cli.app import app
 
     write_exr(tmp_path / "ref.exr", np.ones((8, 8, 3)))
-    r = CliRunner().invoke(app, ["check", str(out), "--reference", str(tmp_path / "ref.exr")])
+    r = CliRunner().invoke(app, ["analyze", str(out), "--reference", str(tmp_path / "ref.exr"), "-o", str(tmp_path / "o2")])
     assert r.exit_code == 2 and "output folder" in r.output and "Traceback" not in r.output
     assert len([ln for ln in r.output.splitlines() if ln.startswith("ese: error")]) == 1
+    # an incomplete output folder (no radial.npz: not a saved analysis either) is refused by the gates' reader too
+    (out / "radial.npz").unlink()
+    with pytest.raises(InputError, match="output folder"):
+        ese.check(out, np.ones((8, 8, 3)))
 
 
 # ------------------------------------------------------------------ 6/7. reference layer, provenance
