@@ -28,6 +28,7 @@ __all__ = [
     "probe_shape",
     "first_reasons",
     "refuse_input_folder",
+    "refuse_output_folder",
 ]
 
 
@@ -59,7 +60,7 @@ def load_item(item: Item, *, layer: str | None, channels: Sequence[str] | None) 
         raise Skip(str(exc).replace(f"{item.path}: ", "")) from None
     except Exception as exc:  # a decoder failing in an unforeseen way is still a bad file
         raise Skip(f"unreadable ({type(exc).__name__}: {exc})") from None
-    meta = render_metadata(item.path, img.attributes)
+    meta = render_metadata(item.path, img.attributes, layer=img.layer)
     px = img.pixels
     if px.dtype not in (np.float32, np.float64):
         px = px.astype(np.float64)
@@ -83,6 +84,7 @@ def items_and_reference(renders: Any, reference: Any) -> tuple[list[Item], Any, 
     from ..io import discover_renders
     from ..io.discovery import is_pathlike
 
+    refuse_output_folder(renders)
     info: dict[str, Any] = {}
     if isinstance(renders, np.ndarray):
         arr = renders if renders.ndim >= 3 else renders[None]
@@ -161,3 +163,25 @@ def refuse_input_folder(out: Path, options: dict[str, Any], *, what: str = "outp
         d = options.get(key)
         if d and (o == Path(d).resolve() or Path(d).resolve() in o.parents):
             raise InputError(f"the {what} {out} is inside the input folder {d}; {hint} (inputs are never written to)")
+
+
+#: Files an ``ese analyze --out`` folder always holds (with ``summary.json``).
+_OUTPUT_MARKERS = ("summary.json", "options.json")
+
+
+def refuse_output_folder(renders: Any) -> None:
+    """Refuse an output folder of this toolkit given as renders (it holds ``summary.json``/``options.json``).
+
+    Its ``mean.exr``, ``std.exr``, ... are results, not renders: analysing
+    them gives nonsense numbers, so the run stops with one line.
+    """
+    from ..io.discovery import is_pathlike
+
+    if not is_pathlike(renders):
+        return
+    p = Path(str(renders))
+    if p.is_dir() and any((p / m).is_file() for m in _OUTPUT_MARKERS):
+        raise InputError(
+            f"{p} is an output folder of ese-toolkit (it holds {' and '.join(m for m in _OUTPUT_MARKERS if (p / m).is_file())}), "
+            "not renders: pass the original render folder, or give the saved analysis to `ese compare` or `ese plot`"
+        )
