@@ -295,9 +295,9 @@ def test_clamps_lower_the_mean_where_numpy_says_so():
         assert t < -2.5, (folder, t)  # one-sided t-test at 1% (23 df: -2.50)
 
 
-def test_cli_check_on_the_cycles_clamp_exits_1():
+def test_cli_check_on_the_cycles_clamp_exits_1(tmp_path):
     _needs(CYC / "clamped")
-    r = CliRunner().invoke(app, ["check", str(CYC / "clamped")])
+    r = CliRunner().invoke(app, ["check", str(CYC / "clamped"), "--out", str(tmp_path / "out")])
     assert r.exit_code == 1, r.output
     assert r.output.upper().startswith("BIASED")
 
