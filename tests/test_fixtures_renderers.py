@@ -106,7 +106,10 @@ def test_sets_have_the_render_layout_and_sidecars(folder):
     for p in paths:
         car = json.loads(p.with_suffix(".json").read_text())
         assert car["time_s"] > 0
-        assert spp <= car["spp"] <= spp * 1.02 or (folder.name == "tilepath_identical" and car["spp"] <= spp)
+        if folder.name == "tilepath_identical":
+            assert car["spp"] in (3.0, 4.0)  # TILEPATHCPU's sample statistic can lag the film
+        else:  # Cycles renders exactly N; LuxCore re-renders a seed that overshoots by > 1%
+            assert spp <= car["spp"] <= spp * (1.01 if folder.parent == LUX else 1.0)
         assert read_image(p).pixels.shape[:2] == (32, 32)
     seeds = [json.loads(p.with_suffix(".json").read_text())["seed"] for p in paths]
     assert len(set(seeds)) == n  # a distinct seed per render, even where the engine ignores it
@@ -152,8 +155,8 @@ def test_cycles_multilayer_is_multipart_and_reads_the_combined_pass():
     _needs(CYC / "spp4_multilayer", CYC / "spp4")
     multi, single = _renders(CYC / "spp4_multilayer"), _renders(CYC / "spp4")
     with OpenEXR.File(str(multi[0])) as f:
-        parts = {p.name(): sorted(p.channels) for p in f.parts}
-    assert parts == {"ViewLayer.Combined": ["ViewLayer.Combined"], "ViewLayer.Depth": ["ViewLayer.Depth.Z"]} or set(parts) == {"ViewLayer.Combined", "ViewLayer.Depth"}
+        parts = [p.name() for p in f.parts]
+    assert parts == ["ViewLayer.Combined", "ViewLayer.Depth"]  # multipart, one part per pass
     for m, s in zip(multi, single, strict=True):
         a, b = read_image(m), read_image(s)
         assert "ViewLayer.Combined" in a.layer
