@@ -335,8 +335,10 @@ def test_sidecars_give_spp_and_time():
             continue
         _needs(folder)
         a = _analyze(folder)
-        assert np.all(a.spp == spp), folder
         cars = [json.loads(p.with_suffix(".json").read_text()) for p in _renders(folder)]
+        real = np.array([c["spp"] for c in cars], dtype=float)  # LuxCore: 4.0xx, the real count
+        got = np.asarray(a.spp, dtype=float)
+        assert np.all((got == np.floor(real)) | np.isclose(got, real)), folder  # int or exact
         np.testing.assert_allclose(a.time_s, [c["time_s"] for c in cars])
 
 
