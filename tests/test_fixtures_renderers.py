@@ -330,7 +330,7 @@ def test_check_is_inconclusive_on_identical_renders():
 
 
 def test_sidecars_give_spp_and_time():
-    for folder, (n, spp, _) in SETS.items():
+    for folder in SETS:
         if folder.name == "tilepath_identical":
             continue
         _needs(folder)
