@@ -51,6 +51,7 @@ from .errors import InputError
 
 __all__ = [
     "BAND_PAIRS",
+    "ZERO_NOTE",
     "FIGURE_WIDTHS",
     "FIGURE_FORMATS",
     "BUDGETS",
@@ -189,6 +190,26 @@ def _positive(x: np.ndarray) -> np.ndarray:
     """Non-positive values become NaN (gaps on a log axis rather than warnings)."""
     x = np.asarray(x, dtype=float)
     return np.where(x > 0, x, np.nan)
+
+
+#: The note drawn where a log axis would have nothing to show.
+ZERO_NOTE = "all values are 0 (no error): nothing to show on a log scale"
+
+
+def _log_or_note(ax: Any, values: Any, *, axis: str = "y") -> bool:
+    """A log ``axis`` when some value is positive; else a linear one with :data:`ZERO_NOTE`.
+
+    Zero error is a valid result (a deterministic pass, an alpha channel):
+    it gets a figure that says so instead of matplotlib's "Data cannot be
+    log-scaled".
+    """
+    v = np.asarray(values, dtype=float)
+    if np.any(np.isfinite(v) & (v > 0)):
+        (ax.set_yscale if axis == "y" else ax.set_xscale)("log")
+        return True
+    (ax.set_ylim if axis == "y" else ax.set_xlim)(-1.0, 1.0)
+    ax.text(0.5, 0.5, ZERO_NOTE, transform=ax.transAxes, ha="center", va="center", fontsize=6.5, wrap=True, gid="zero-note")
+    return False
 
 
 def _band_pairs(analysis: Any) -> tuple[list[tuple[str, str]], str | None]:
@@ -337,7 +358,7 @@ def plot_ese(
         if middle is not None:
             ax.plot(f, _positive(a.band(middle)), color=c, linewidth=0.6, linestyle=":", label=f"_{a.name} {middle}")
         ax.plot(f, _positive(a.band("mean")), color=c, linewidth=2.0, label=a.caption, gid=f"mean:{a.name}")
-    ax.set_yscale("log")
+    _log_or_note(ax, np.concatenate([np.asarray(a.ese["power"], dtype=float) for a in items]))
     ax.set_xlabel("frequency (cycles per pixel)")
     ax.set_ylabel(_power_label(items[0]))
     ax.set_xlim(0, max(float(np.max(a.frequencies)) for a in items))
@@ -515,15 +536,14 @@ def plot_spectrum(analyses: Any, *, cmap: str = "viridis", width: str | float | 
     -------
     matplotlib.figure.Figure
     """
-    from matplotlib.colors import LogNorm
+    from matplotlib.colors import LogNorm, Normalize
 
     items = _as_list(analyses)
     _check_comparable(items)
     specs = [_centred_spectrum(a) for a in items]
     pos = np.concatenate([s[s > 0].ravel() for s in specs])
-    if pos.size == 0:
-        raise InputError("the mean power spectra are zero everywhere; nothing to show on a log scale")
-    norm = LogNorm(vmin=float(np.quantile(pos, 0.005)), vmax=float(pos.max()))
+    zero = pos.size == 0
+    norm = Normalize(0.0, 1.0) if zero else LogNorm(vmin=float(np.quantile(pos, 0.005)), vmax=float(pos.max()))
     n = len(items)
     w = _width(width, "column" if n == 1 else "double")
     aspect = max(s.shape[0] / s.shape[1] for s in specs)
@@ -531,7 +551,9 @@ def plot_spectrum(analyses: Any, *, cmap: str = "viridis", width: str | float | 
     axes = fig.subplots(1, n, squeeze=False)[0]
     im = None
     for ax, a, s in zip(axes, items, specs):
-        im = ax.imshow(np.where(s > 0, s, np.nan), cmap=cmap, norm=norm, origin="lower", extent=_centred_extent(*s.shape))
+        im = ax.imshow(s if zero else np.where(s > 0, s, np.nan), cmap=cmap, norm=norm, origin="lower", extent=_centred_extent(*s.shape))
+        if zero:
+            ax.text(0.5, 0.5, ZERO_NOTE, transform=ax.transAxes, ha="center", va="center", fontsize=6.5, color="w", wrap=True, gid="zero-note")
         ax.set_title(a.name)
         ax.set_xlabel("fx (cycles/pixel)")
         ax.set_ylabel("fy (cycles/pixel)" if ax is axes[0] else "")
@@ -581,7 +603,7 @@ def plot_mse(analyses: Any, *, ax: Any = None, width: str | float | None = None)
                    label=f"{a.name}: E[MSE] = {e.value:.3g} [{e.low:.3g}, {e.high:.3g}]" + ("" if e.reliable else " (unreliable)"))
     for b in items[0].options.get("borders") or ():
         ax.axvline(float(b), color="0.6", linestyle=":", linewidth=0.6)
-    ax.set_yscale("log")
+    _log_or_note(ax, np.concatenate([np.asarray(a.mse, dtype=float) for a in items]))
     ax.set_xlim(0, 100)
     ax.set_xlabel("renders, sorted by MSE (percentile)")
     ax.set_ylabel("MSE" + (r" $\times$ s" if _units(items[0]) else ""))
@@ -662,7 +684,7 @@ def plot_convergence(
         ax.plot(x, v, color=c, linewidth=1.4, label=a.name, gid=f"convergence:{a.name}")
         ax.plot([b], [v[0]], "o", color=c, markersize=3)
     ax.set_xscale("log")
-    ax.set_yscale("log")
+    _log_or_note(ax, [a.expected_mse.value for a in items])
     ax.set_xlabel(BUDGETS[kind])
     ax.set_ylabel("predicted expected MSE")
     ax.grid(True, which="major", linewidth=0.3, alpha=0.5)
