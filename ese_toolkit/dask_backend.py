@@ -23,6 +23,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
 from .errors import InputError, MissingDependencyError
+from .parallel import default_workers
 
 __all__ = ["map_chunks_dask", "connect"]
 
@@ -45,8 +46,6 @@ def connect(dask: Any, *, workers: int | None = None) -> tuple[Any, Callable[[],
     if not isinstance(dask, str) or not dask:
         raise InputError(f"dask must be 'local', a scheduler address like tcp://host:8786, or a distributed.Client; got {dask!r}")
     if dask == "local":
-        from .parallel import default_workers
-
         n = workers or default_workers()
         cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40)
         client = distributed.Client(cluster)

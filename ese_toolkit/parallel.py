@@ -7,12 +7,22 @@ results are merged in chunk order, so the result is the same whatever the
 worker count or completion order.
 
 Local processes come from a reusable pool (``forkserver``: the heavy imports
-are preloaded once, workers are forked from it, and the pool survives between
-passes and calls, like joblib's reusable executor). At most ``WINDOW`` tasks
-per worker are in flight: results are yielded in order, and a new task is
-submitted only when one is handed on, so memory stays bounded whatever the
-number of renders; decoding in the workers overlaps the merging in the main
-process.
+in :data:`PRELOAD` are imported once, workers are forked from it, and the
+pool survives between passes and calls, like joblib's reusable executor). At
+most ``WINDOW`` tasks per worker are in flight: results are yielded in order,
+and a new task is submitted only when one is handed on, so memory stays
+bounded whatever the number of renders; decoding in the workers overlaps the
+merging in the main process.
+
+A worker that dies (an out-of-memory kill, a decoder that segfaults or
+aborts) costs only the tasks it had: the pool is restarted and they run
+again. Each worker notes the item it is working on (:func:`mark`), so the
+caller's ``on_crash`` learns which item was being read when a worker died and
+with which signal, and can leave it out of the retry (the analysis skips a
+file that killed a worker twice with ``decoder crashed (signal N)``).
+
+Dask is a separate backend (:mod:`ese_toolkit.dask_backend`) with the same
+calling convention; the analysis picks one.
 """
 
 from __future__ import annotations
@@ -21,13 +31,31 @@ import atexit
 import contextlib
 import hashlib
 import os
+import shutil
 import signal
 import sys
+import tempfile
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
-__all__ = ["CHUNK", "MIN_CHUNK", "MAX_CHUNK", "WINDOW", "chunked", "chunk_bounds", "map_chunks", "default_workers", "shutdown"]
+from .errors import EseError
+
+__all__ = [
+    "CHUNK",
+    "MIN_CHUNK",
+    "MAX_CHUNK",
+    "WINDOW",
+    "PRELOAD",
+    "WORKER_SETUP",
+    "WorkerCrash",
+    "chunked",
+    "chunk_bounds",
+    "map_chunks",
+    "mark",
+    "default_workers",
+    "shutdown",
+]
 
 #: Mean renders per chunk (a unit of work, of merging and of caching).
 CHUNK = 12
@@ -38,8 +66,17 @@ MAX_CHUNK = 24
 #: Tasks in flight per worker.
 WINDOW = 2
 
-_PRELOAD = ["numpy", "scipy.fft", "OpenEXR", "ese_toolkit.analysis", "ese_toolkit.spectra", "ese_toolkit.io"]
+#: Modules the forkserver imports once (when it starts); every worker is
+#: forked with them loaded.
+PRELOAD: list[str] = ["numpy", "OpenEXR", "ese_toolkit.analysis", "ese_toolkit.spectra", "ese_toolkit.io"]
+#: ``"module:function"`` entries each new worker imports and calls at start
+#: (after the parent's ``sys.path`` is restored in it), e.g. to register a
+#: reader; changes take effect at the next pool start (after :func:`shutdown`).
+WORKER_SETUP: list[str] = []
+#: Pool restarts in a row without a crash that names an item, before giving up.
+_BLIND_RESTARTS = 3
 _POOL: dict[str, Any] = {}
+_BEACON: dict[str, int] = {}
 
 
 def default_workers() -> int:
@@ -100,10 +137,40 @@ def chunk_bounds(names: Sequence[str]) -> list[range]:
 # --------------------------------------------------------------------- workers
 
 
-def _worker_init() -> None:
+class WorkerCrash(EseError):
+    """Workers kept dying without naming an item (the message says how often)."""
+
+
+def _worker_init(beacon_dir: str | None = None, setup: Sequence[str] = ()) -> None:
+    import importlib
+
     # Ctrl-C goes to the whole process group: let the main process handle it
     # (cancel what is queued, keep what is done) instead of every worker.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for entry in setup:
+        mod, _, fn = entry.partition(":")
+        getattr(importlib.import_module(mod), fn)()
+    if beacon_dir is not None:
+        _BEACON["fd"] = os.open(os.path.join(beacon_dir, str(os.getpid())), os.O_CREAT | os.O_WRONLY, 0o600)
+
+
+def mark(token: int | None) -> None:
+    """Note, in a pool worker, the item it is working on (``None``: none); a no-op elsewhere.
+
+    If the worker dies, ``map_chunks`` hands the last token to ``on_crash``.
+    """
+    fd = _BEACON.get("fd")
+    if fd is not None:
+        os.pwrite(fd, ("" if token is None else str(int(token))).encode().ljust(24), 0)
+
+
+def _read_beacon(beacon_dir: str, pid: int) -> int | None:
+    try:
+        with open(os.path.join(beacon_dir, str(pid)), "rb") as f:
+            text = f.read().strip()
+        return int(text) if text else None
+    except (OSError, ValueError):
+        return None
 
 
 @contextlib.contextmanager
@@ -129,7 +196,10 @@ def _main_script_hidden() -> Iterator[None]:
 
 
 def _call(func: Callable[..., Any], chunk: Any, state: dict[str, Any]) -> Any:
-    return func(chunk, **state)
+    try:
+        return func(chunk, **state)
+    finally:
+        mark(None)
 
 
 def _pool(n: int) -> Any:
@@ -144,9 +214,10 @@ def _pool(n: int) -> Any:
     methods = mp.get_all_start_methods()
     ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
     if "forkserver" in methods:
-        ctx.set_forkserver_preload(_PRELOAD)
-    pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init)
-    _POOL.update(pool=pool, n=n)
+        ctx.set_forkserver_preload(list(PRELOAD))
+    beacons = tempfile.mkdtemp(prefix="ese-workers-")
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init, initargs=(beacons, tuple(WORKER_SETUP)))
+    _POOL.update(pool=pool, n=n, beacons=beacons, procs={})
     return pool
 
 
@@ -154,11 +225,36 @@ def shutdown() -> None:
     """Stop the reusable worker pool (it is restarted when needed)."""
     pool = _POOL.pop("pool", None)
     _POOL.pop("n", None)
+    _POOL.pop("procs", None)
+    beacons = _POOL.pop("beacons", None)
     if pool is not None:
         pool.shutdown(wait=True, cancel_futures=True)
+    if beacons is not None:
+        shutil.rmtree(beacons, ignore_errors=True)
 
 
 atexit.register(shutdown)
+
+
+def _crashes() -> list[tuple[int | None, int]]:
+    """``(token, signal)`` of each worker of the broken pool that died by itself."""
+    procs = _POOL.get("procs", {})
+    out = []
+    for pid, p in procs.items():
+        p.join(timeout=5)
+        code = p.exitcode
+        # The executor terminates the survivors of a break with SIGTERM.
+        if code is None or code == 0 or code == -signal.SIGTERM:
+            continue
+        out.append((_read_beacon(_POOL["beacons"], pid), -code if code < 0 else code))
+    return out
+
+
+def _submit(pool: Any, func: Callable[..., Any], task: Any, state: dict[str, Any]) -> Any:
+    with _main_script_hidden():  # workers start lazily, on submit
+        fut = pool.submit(_call, func, task, state)
+    _POOL.setdefault("procs", {}).update(getattr(pool, "_processes", None) or {})
+    return fut
 
 
 def map_chunks(
@@ -167,10 +263,10 @@ def map_chunks(
     *,
     state: dict[str, Any],
     workers: int | None = None,
-    dask: Any = None,
     progress: Callable[[int], None] | None = None,
     sizes: Sequence[int] | None = None,
     window: int = WINDOW,
+    on_crash: Callable[[list[Any], list[tuple[int | None, int]]], Sequence[Any]] | None = None,
 ) -> Iterator[Any]:
     """Yield ``func(chunk, **state)`` for each chunk, in chunk order.
 
@@ -182,18 +278,22 @@ def map_chunks(
         The work items; consumed lazily, at most ``window`` per worker ahead
         of what has been yielded.
     state
-        Keyword arguments shared by all chunks (the reference, the options).
-        Local workers get it with each task (it is small next to the renders
-        a chunk reads); Dask scatters it once to every worker.
+        Keyword arguments shared by all chunks (the reference, the options);
+        local workers get it with each task (it is small next to the renders
+        a chunk reads).
     workers
         Local processes; ``None``: all cores; 1: in this process.
-    dask
-        ``None``, ``"local"``, a scheduler address or a ``distributed.Client``
-        (see :mod:`ese_toolkit.dask_backend`).
     progress
         Called with ``sizes[i]`` (or 1) when chunk ``i`` is handed on.
     window
         Tasks in flight per worker.
+    on_crash
+        When a worker dies, the pool is restarted and the tasks in flight
+        run again as ``on_crash(tasks, crashes)`` returns them (same length
+        and order; ``crashes``: ``(token, signal)`` of each worker that died,
+        the token being what it last passed to :func:`mark`). ``None``: run
+        them as they were. After :data:`_BLIND_RESTARTS` restarts in a row whose crashes
+        name no item, :class:`WorkerCrash` is raised.
 
     Examples
     --------
@@ -201,11 +301,6 @@ def map_chunks(
     [49, 81]
     """
     n_workers = default_workers() if workers is None else int(workers)
-    if dask is not None:
-        from .dask_backend import map_chunks_dask
-
-        yield from map_chunks_dask(func, chunks, state=state, dask=dask, workers=workers, progress=progress, sizes=sizes, window=window)
-        return
     if not isinstance(chunks, Sequence):
         chunks = list(chunks) if n_workers <= 1 else chunks
     if n_workers <= 1 or (isinstance(chunks, Sequence) and len(chunks) <= 1):
@@ -217,9 +312,15 @@ def map_chunks(
         return
     if isinstance(chunks, Sequence):
         n_workers = min(n_workers, len(chunks))
+    yield from _map_pool(func, chunks, state=state, n_workers=n_workers, progress=progress, sizes=sizes, window=window, on_crash=on_crash)
+
+
+def _map_pool(func, chunks, *, state, n_workers, progress, sizes, window, on_crash) -> Iterator[Any]:
+    from concurrent.futures.process import BrokenProcessPool
+
     pool = _pool(n_workers)
     source = iter(chunks)
-    pending: deque = deque()
+    pending: deque = deque()  # (task, future)
 
     def top_up() -> None:
         while len(pending) < window * n_workers:
@@ -227,15 +328,28 @@ def map_chunks(
                 c = next(source)
             except StopIteration:
                 return
-            with _main_script_hidden():  # workers start lazily, on submit
-                pending.append(pool.submit(_call, func, c, state))
+            pending.append((c, _submit(pool, func, c, state)))
 
-    i = 0
-    ok = False
+    i, blind, ok = 0, 0, False
     try:
         top_up()
         while pending:
-            out = pending.popleft().result()
+            try:
+                out = pending[0][1].result()
+            except BrokenProcessPool:
+                crashes = _crashes()
+                blind = 0 if any(t is not None for t, _ in crashes) else blind + 1
+                if blind > _BLIND_RESTARTS:
+                    raise WorkerCrash(f"worker processes died {blind} times in a row (signals {sorted({s for _, s in crashes})}); giving up") from None
+                tasks = [t for t, _ in pending]
+                if on_crash is not None:
+                    tasks = list(on_crash(tasks, crashes))
+                shutdown()
+                pool = _pool(n_workers)
+                pending.clear()
+                pending.extend((t, _submit(pool, func, t, state)) for t in tasks)
+                continue
+            pending.popleft()
             top_up()
             if progress:
                 progress(sizes[i] if sizes else 1)
@@ -244,8 +358,8 @@ def map_chunks(
         ok = True
     finally:
         if not ok:
-            for f in pending:
+            for _, f in pending:
                 f.cancel()
-            if any(not f.done() for f in pending):
+            if any(not f.done() for _, f in pending):
                 # Interrupted: do not keep workers busy with abandoned work.
                 shutdown()

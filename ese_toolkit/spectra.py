@@ -45,6 +45,8 @@ __all__ = [
     "radial_average",
     "radial_frequencies",
     "radial_spectrum",
+    "streaming_terms",
+    "full_from_streaming",
 ]
 
 
@@ -136,11 +138,11 @@ def _half_annuli(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return half, np.broadcast_to(wts, (h, k)).ravel().copy(), counts
 
 
-def _streaming_terms(e: np.ndarray, convention: str) -> tuple[np.ndarray, np.ndarray]:
+def streaming_terms(e: np.ndarray, convention: str) -> tuple[np.ndarray, np.ndarray]:
     """``(P to accumulate, radial average)`` of one ``H x W x c`` error image, for the pipeline.
 
     ``normalized``: ``P`` is the ``H x (W//2+1)`` half of ``|fft2(e)|^2/(HW)``
-    (rebuild the full mean spectrum once with :func:`_full_from_streaming`);
+    (rebuild the full mean spectrum once with :func:`full_from_streaming`);
     the radial average bins the half with Hermitian weights. Equal to
     :func:`radial_average` of :func:`power_spectrum` up to rounding, at
     half the work per render.
@@ -155,8 +157,8 @@ def _streaming_terms(e: np.ndarray, convention: str) -> tuple[np.ndarray, np.nda
     return p, np.bincount(labels, weights=p.ravel() * wts, minlength=counts.size) / counts
 
 
-def _full_from_streaming(p: np.ndarray, width: int, convention: str) -> np.ndarray:
-    """The full spectrum from an accumulated :func:`_streaming_terms` ``P``."""
+def full_from_streaming(p: np.ndarray, width: int, convention: str) -> np.ndarray:
+    """The full spectrum from an accumulated :func:`streaming_terms` ``P``."""
     return _full_from_rfft(p, width) if convention == "normalized" else p
 
 

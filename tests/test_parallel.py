@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import ese_toolkit as ese
-from ese_toolkit.analysis import core as A
+from ese_toolkit.analysis import reduce as A
 from ese_toolkit import parallel as P
 from ese_toolkit import spectra as S
 from ese_toolkit.spectra import power_spectrum, radial_average
@@ -50,15 +50,15 @@ def test_chunk_bounds_depend_only_on_names():
 @pytest.mark.parametrize("c", [1, 3])
 def test_half_spectrum_path_equals_public_spectra(rng, shape, c):
     e = rng.normal(size=(*shape, c))
-    p_half, radial = S._streaming_terms(e, "normalized")
+    p_half, radial = S.streaming_terms(e, "normalized")
     full = power_spectrum(e)
-    np.testing.assert_allclose(S._full_from_streaming(p_half, shape[1], "normalized"), full, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(S.full_from_streaming(p_half, shape[1], "normalized"), full, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(radial, radial_average(full), rtol=1e-12, atol=1e-15)
 
 
 def test_shifted_moments_match_numpy(rng):
     xs = [(1e3 + rng.normal(0, 0.01, (5, 4, 3))).astype(np.float32) for _ in range(9)]
-    acc = A._Shifted()
+    acc = A.Shifted()
     for x in xs:
         acc.add(x)
     m = acc.moments()

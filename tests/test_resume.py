@@ -162,15 +162,15 @@ def test_cli_no_cache_writes_no_cache(tmp_path):
 def test_large_caches_are_compacted_into_a_prefix(tmp_path, monkeypatch):
     # Above the budget, chunk entries are folded into one prefix entry per pass,
     # so the cache does not grow with N; results stay bit-identical.
-    import ese_toolkit.analysis.core as an
+    import ese_toolkit.analysis.runner as an
 
-    monkeypatch.setattr(an, "_CACHE_BUDGET", 0)
+    monkeypatch.setattr(an, "CACHE_BUDGET", 0)
     d, c = tmp_path / "renders", tmp_path / "c"
     _write(d, _names(0, 120))
     first = ese.analyze(d, workers=1, cache_dir=c, examples=False)
     chunk_files = list((c / "chunks").glob("*.npz"))
     assert (c / "prefix-error.npz").is_file() and (c / "prefix-mean.npz").is_file()
-    assert len(chunk_files) <= 2 * an._GROUP  # per pass, only the last group keeps its own entries
+    assert len(chunk_files) <= 2 * an.GROUP  # per pass, only the last group keeps its own entries
     again = ese.analyze(d, workers=1, cache_dir=c, examples=False)
     _same(first, again)
     assert again.options["cache"]["reused"] == 120

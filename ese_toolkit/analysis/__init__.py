@@ -1,12 +1,16 @@
 """``analyze()``: from a reference and many short renders to every number of the method.
 
-The stages live in their own modules: :mod:`.read` (render items, the
-reference, skip reasons) and :mod:`.core` (the per-render kernel, the chunk
-reduction, the pass runner, the :class:`Analysis` result and :func:`analyze`).
+The stages live in their own modules, in the order a render meets them:
+:mod:`.read` (render items, the reference, skip reasons), :mod:`.kernel`
+(one render's error image and spectrum terms), :mod:`.reduce` (chunk
+results and their mergeable accumulators), :mod:`.runner` (a pass over all
+chunks, with its cache and crash recovery), :mod:`.result` (the
+:class:`Analysis` with save and load) and :mod:`.core` (:func:`analyze`).
 """
 
 from __future__ import annotations
 
-from .core import Analysis, SkipWarning, analyze, load
+from .core import SkipWarning, analyze
+from .result import Analysis, load
 
 __all__ = ["Analysis", "analyze", "load", "SkipWarning"]

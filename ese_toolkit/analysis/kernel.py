@@ -1,0 +1,101 @@
+"""The per-render kernel: from one render's pixels to its error image and spectrum terms.
+
+Everything here works on one render at a time and returns arrays; the chunk
+reduction (:mod:`.reduce`) folds the results into accumulators.
+
+- :func:`scalar_image`: the scalar channel(s) of a render (luminance
+  ``Y = 0.212671 R + 0.715160 G + 0.072169 B`` or RGB), in float64;
+- :func:`error_terms`: the error image ``e`` (absolute or relative), its
+  half power spectrum and radial average (:func:`ese_toolkit.spectra.streaming_terms`);
+- :func:`pixel_digest`: a hash of the decoded pixels (xxh3-128 when
+  ``xxhash`` is installed, else BLAKE2b-128), to spot duplicated renders.
+
+References
+----------
+.. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error of
+   Light Transport Algorithms. CGF 38(4), EGSR 2019.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+
+from ..color import LUMINANCE, RELATIVE_FORMS, to_scalar
+from ..spectra import streaming_terms
+
+__all__ = ["scalar_image", "error_terms", "pixel_digest", "DIGEST_METHOD"]
+
+try:  # xxh3 hashes at memory speed; BLAKE2b is the standard-library fallback
+    import xxhash as _xxhash
+except ImportError:  # pragma: no cover - xxhash is a dependency
+    _xxhash = None
+
+#: How :func:`pixel_digest` hashes (named in the outputs).
+DIGEST_METHOD = "xxh3_128" if _xxhash is not None else "blake2b-128"
+
+
+def scalar_image(px: np.ndarray, color: str) -> np.ndarray:
+    """The ``H x W x c`` float64 scalar image of ``px`` (:func:`ese_toolkit.color.to_scalar`).
+
+    Luminance is summed channel by channel into one float64 image, without a
+    float64 copy of all channels.
+
+    Examples
+    --------
+    >>> scalar_image(np.ones((2, 2, 3), np.float32), "luminance")[..., 0]
+    array([[1., 1.],
+           [1., 1.]])
+    """
+    if color == "luminance" and px.ndim == 3 and px.shape[-1] >= 3:
+        y = np.multiply(px[..., 0], LUMINANCE[0], dtype=np.float64)
+        y += np.multiply(px[..., 1], LUMINANCE[1], dtype=np.float64)
+        y += np.multiply(px[..., 2], LUMINANCE[2], dtype=np.float64)
+        return y[..., None]
+    return to_scalar(px, color)
+
+
+def error_terms(
+    px: np.ndarray,
+    ref_scalar: np.ndarray,
+    *,
+    color: str,
+    relative: str | None,
+    convention: str,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(e, P, radial)`` of one render: its error image, power to accumulate, radial average.
+
+    ``e = scalar(render) - scalar(reference)`` (or the relative form named by
+    ``relative``, a key of :data:`ese_toolkit.color.RELATIVE_FORMS`); ``P``
+    and ``radial`` as :func:`ese_toolkit.spectra.streaming_terms` defines them.
+    """
+    y = scalar_image(px, color)
+    e = np.subtract(y, ref_scalar, out=None if np.shares_memory(y, px) else y)
+    if relative:
+        e = RELATIVE_FORMS[relative][1](e, ref_scalar)
+    p, radial = streaming_terms(e, convention)
+    return e, p, radial
+
+
+def pixel_digest(px: np.ndarray) -> str:
+    """A 128-bit hex digest of the decoded pixel bytes (with their dtype and shape).
+
+    Two renders with the same digest decoded to the same pixels: a render
+    copied under two names, or a renderer run twice with the same seed.
+
+    Examples
+    --------
+    >>> a = np.zeros((4, 4, 3), np.float32)
+    >>> pixel_digest(a) == pixel_digest(a.copy()) != pixel_digest(a + 1)
+    True
+    """
+    a = np.ascontiguousarray(px)
+    head = f"{a.dtype.str}{a.shape}".encode()
+    if _xxhash is not None:
+        h = _xxhash.xxh3_128(head)
+        h.update(memoryview(a).cast("B"))
+        return h.hexdigest()
+    b = hashlib.blake2b(head, digest_size=16)
+    b.update(memoryview(a).cast("B"))
+    return b.hexdigest()

@@ -1,0 +1,323 @@
+"""The chunk reduction: accumulators, chunk results, their merge and their cache form.
+
+A chunk (consecutive renders, see :func:`ese_toolkit.parallel.chunk_bounds`)
+is reduced sequentially by :func:`mean_chunk` (pass 1 without a reference)
+or :func:`error_chunk` (the error pass) into a :class:`ChunkResult`: per-render
+rows plus mergeable float64 accumulators. Results merge by :func:`merge` in
+chunk order, so every backend gives the same bits.
+
+Accumulated per chunk:
+
+- ``pixels``: per-pixel moments of the renders (mean and M2, per channel);
+- ``error``: per-pixel moments of the scalar error image ``e`` (mean and
+  M2); ``mean_n e_n^2 = mean^2 + M2 / n`` gives SDpp, ``sum M2 / (n - 1)``
+  the summed per-pixel error variance;
+- ``power``: the sum of the (half) power spectra;
+- per render: MSE, radial average, time, spp, a digest of the decoded pixels;
+  per consecutive pair of used renders in the chunk, ``D_ab = sum (e_a - e_b)^2``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..parallel import mark
+from ..stats import Moments
+from .kernel import error_terms, pixel_digest
+from .read import Item, Skip, load_item, validate_pixels
+
+__all__ = [
+    "Chunk",
+    "ChunkResult",
+    "Sum",
+    "Shifted",
+    "merge",
+    "fold",
+    "to_arrays",
+    "from_arrays",
+    "mean_chunk",
+    "error_chunk",
+    "STAGES",
+    "run_task",
+    "accumulator_bytes",
+]
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Consecutive render items reduced as one unit of work."""
+
+    items: tuple[Item, ...]
+
+
+class Sum:
+    """Count and float64 sum of equally shaped arrays (merged by addition)."""
+
+    __slots__ = ("n", "total")
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.total: np.ndarray | None = None
+
+    def add(self, x: np.ndarray) -> None:
+        if self.total is None:
+            self.total = np.array(x, dtype=np.float64)
+        else:
+            self.total += x
+        self.n += 1
+
+    def merge(self, other: Sum) -> None:
+        if other.n == 0:
+            return
+        self.total = other.total.copy() if self.total is None else self.total + other.total
+        self.n += other.n
+
+    @property
+    def mean(self) -> np.ndarray:
+        return self.total / self.n
+
+
+class Shifted:
+    """Per-chunk moments as sums about the chunk's first sample, then :class:`~ese_toolkit.stats.Moments`.
+
+    ``d = x - K``; ``mean = K + sum(d) / n``; ``M2 = sum(d^2) - sum(d)^2 / n``.
+    Shifting by a sample keeps the subtraction benign (the shifted-data
+    algorithm, Chan, Golub and LeVeque 1983) at a third of Welford's
+    per-sample cost.
+
+    Examples
+    --------
+    >>> s = Shifted()
+    >>> for x in (1.0, 2.0, 4.0): s.add(np.array([x]))
+    >>> m = s.moments()
+    >>> round(float(m.mean[0]), 12), round(float(m.variance[0]), 12)
+    (2.333333333333, 2.333333333333)
+    """
+
+    __slots__ = ("n", "k", "s", "q", "tmp")
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.k = self.s = self.q = self.tmp = None
+
+    def add(self, x: np.ndarray) -> None:
+        if self.k is None:
+            self.k = np.array(x, dtype=np.float64)
+            self.s = np.zeros_like(self.k)
+            self.q = np.zeros_like(self.k)
+            self.tmp = np.empty_like(self.k)
+        else:
+            np.subtract(x, self.k, out=self.tmp)
+            self.s += self.tmp
+            np.multiply(self.tmp, self.tmp, out=self.tmp)
+            self.q += self.tmp
+        self.n += 1
+
+    def moments(self) -> Moments:
+        m = Moments()
+        if self.n:
+            m.n = self.n
+            m.mean = self.k + self.s / self.n
+            m.m2 = np.maximum(self.q - self.s * self.s / self.n, 0.0)
+        return m
+
+
+@dataclass
+class ChunkResult:
+    """What a chunk (or a merge of chunks) contributes: per-render rows and accumulators."""
+
+    index: list[int] = field(default_factory=list)
+    name: list[str] = field(default_factory=list)
+    mse: list[float] = field(default_factory=list)
+    radial: list[np.ndarray] = field(default_factory=list)
+    time_s: list[float] = field(default_factory=list)
+    spp: list[float] = field(default_factory=list)
+    digest: list[str] = field(default_factory=list)
+    pairs: list[tuple[int, int]] = field(default_factory=list)
+    pair_sq_diff: list[float] = field(default_factory=list)
+    skipped: list[tuple[int, str, str]] = field(default_factory=list)
+    pixels: Moments = field(default_factory=Moments)
+    error: Moments = field(default_factory=Moments)
+    power: Sum = field(default_factory=Sum)
+
+
+_LISTS = ("index", "name", "mse", "radial", "time_s", "spp", "digest", "pairs", "pair_sq_diff", "skipped")
+_MOMENTS = ("pixels", "error")
+
+
+def merge(acc: ChunkResult, r: ChunkResult) -> None:
+    """Fold ``r`` into ``acc`` (lists concatenated, accumulators merged)."""
+    for k in _LISTS:
+        getattr(acc, k).extend(getattr(r, k))
+    acc.pixels.merge(r.pixels)
+    acc.error.merge(r.error)
+    acc.power.merge(r.power)
+
+
+def fold(results: Iterable[ChunkResult]) -> ChunkResult:
+    """The merge of ``results`` in order."""
+    acc = ChunkResult()
+    for r in results:
+        merge(acc, r)
+    return acc
+
+
+def accumulator_bytes(r: ChunkResult) -> int:
+    """Bytes of the image-sized accumulators of one result (what a cache entry costs)."""
+    arrays = [r.pixels.mean, r.pixels.m2, r.error.mean, r.error.m2, r.power.total]
+    return sum(a.nbytes for a in arrays if isinstance(a, np.ndarray))
+
+
+def to_arrays(r: ChunkResult, chunk: Chunk) -> dict[str, np.ndarray]:
+    """A chunk result as plain arrays for the cache (positions relative to the chunk)."""
+    first = chunk.items[0].index
+    d: dict[str, np.ndarray] = {
+        "local": np.asarray([i - first for i in r.index], dtype=np.int64),
+        "mse": np.asarray(r.mse, dtype=np.float64),
+        "time_s": np.asarray(r.time_s, dtype=np.float64),
+        "spp": np.asarray(r.spp, dtype=np.float64),
+        "digest": np.asarray(r.digest, dtype=str),
+        "pairs_local": np.asarray(r.pairs, dtype=np.int64).reshape(-1, 2) - first,
+        "pair_sq_diff": np.asarray(r.pair_sq_diff, dtype=np.float64),
+        "skipped_local": np.asarray([i - first for i, _, _ in r.skipped], dtype=np.int64),
+        "skipped_reason": np.asarray([w for _, _, w in r.skipped], dtype=str),
+    }
+    if r.radial:
+        d["radial"] = np.vstack(r.radial)
+    d["power_n"] = np.asarray(r.power.n)
+    if r.power.n:
+        d["power_total"] = r.power.total
+    for key in _MOMENTS:
+        m = getattr(r, key)
+        d[f"{key}_n"] = np.asarray(m.n)
+        if m.n:
+            d[f"{key}_mean"], d[f"{key}_m2"] = m.mean, m.m2
+    return d
+
+
+def from_arrays(d: Mapping[str, np.ndarray] | None, chunk: Chunk) -> ChunkResult | None:
+    """The inverse of :func:`to_arrays`; ``None`` for a missing or damaged entry."""
+    if d is None:
+        return None
+    try:
+        r = _rows_from_arrays(d, chunk.items)
+        r.power.n = int(d["power_n"])
+        r.power.total = d["power_total"] if r.power.n else None
+        for key in _MOMENTS:
+            setattr(r, key, Moments.from_dict({"n": d[f"{key}_n"], "mean": d.get(f"{key}_mean"), "m2": d.get(f"{key}_m2")}))
+    except (KeyError, IndexError, ValueError, TypeError):
+        return None
+    rows = {len(r.mse), len(r.radial), len(r.time_s), len(r.spp), len(r.digest)}
+    if len(rows) != 1 or len(r.mse) not in (0, len(r.index)) or len(r.pairs) != len(r.pair_sq_diff):
+        return None
+    return r
+
+
+def _rows_from_arrays(d: Mapping[str, np.ndarray], items: tuple[Item, ...]) -> ChunkResult:
+    r = ChunkResult()
+    first = items[0].index
+    r.index = [items[int(i)].index for i in d["local"]]
+    r.name = [items[int(i)].name for i in d["local"]]
+    r.mse = [float(x) for x in d["mse"]]
+    r.radial = list(d["radial"]) if "radial" in d else []
+    r.time_s = [float(x) for x in d["time_s"]]
+    r.spp = [float(x) for x in d["spp"]]
+    r.digest = [str(x) for x in d["digest"]]
+    r.pairs = [(int(a) + first, int(b) + first) for a, b in np.asarray(d["pairs_local"]).reshape(-1, 2)]
+    r.pair_sq_diff = [float(x) for x in d["pair_sq_diff"]]
+    r.skipped = [(items[int(i)].index, items[int(i)].name, str(w)) for i, w in zip(d["skipped_local"], d["skipped_reason"])]
+    return r
+
+
+def _usable(it: Item, res: ChunkResult, crashed: Mapping[int, str], *, layer, channels, shape, n_channels):
+    """``(pixels, time, spp)`` of one item, or ``None`` after recording why it is skipped."""
+    if it.index in crashed:
+        res.skipped.append((it.index, it.name, crashed[it.index]))
+        return None
+    mark(it.index)
+    try:
+        px, t, spp = load_item(it, layer=layer, channels=channels)
+        validate_pixels(px, shape, n_channels)
+    except Skip as s:
+        res.skipped.append((it.index, it.name, str(s)))
+        return None
+    return px, t, spp
+
+
+def mean_chunk(chunk: Chunk, *, layer, channels, shape, n_channels, crashed: Mapping[int, str] | None = None) -> ChunkResult:
+    """Pass 1 (reference-less): accumulate the renders' pixel moments."""
+    res = ChunkResult()
+    pixels = Shifted()
+    for it in chunk.items:
+        got = _usable(it, res, crashed or {}, layer=layer, channels=channels, shape=shape, n_channels=n_channels)
+        if got is None:
+            continue
+        res.index.append(it.index)
+        res.name.append(it.name)
+        pixels.add(got[0])
+    res.pixels = pixels.moments()
+    return res
+
+
+def error_chunk(
+    chunk: Chunk,
+    *,
+    layer,
+    channels,
+    shape,
+    n_channels,
+    ref_scalar: np.ndarray,
+    color: str,
+    relative: str | None,
+    convention: str,
+    accumulate_pixels: bool,
+    crashed: Mapping[int, str] | None = None,
+) -> ChunkResult:
+    """The error pass: per-render rows; pixel, error and power accumulators."""
+    res = ChunkResult()
+    pixels, error = Shifted(), Shifted()
+    prev: tuple[int, np.ndarray] | None = None
+    for it in chunk.items:
+        got = _usable(it, res, crashed or {}, layer=layer, channels=channels, shape=shape, n_channels=n_channels)
+        if got is None:
+            continue
+        px, t, spp = got
+        e, p, radial = error_terms(px, ref_scalar, color=color, relative=relative, convention=convention)
+        if prev is not None:
+            d = np.subtract(prev[1], e, out=prev[1])
+            res.pairs.append((prev[0], it.index))
+            res.pair_sq_diff.append(float(np.square(d, out=d).sum()))
+        prev = (it.index, e)
+        res.index.append(it.index)
+        res.name.append(it.name)
+        res.mse.append(float(np.square(e).mean()))
+        res.radial.append(radial)
+        res.time_s.append(np.nan if t is None else float(t))
+        res.spp.append(np.nan if spp is None else float(spp))
+        res.digest.append(pixel_digest(px))
+        if accumulate_pixels:
+            pixels.add(px)
+        error.add(e)
+        res.power.add(p)
+    res.pixels = pixels.moments()
+    res.error = error.moments()
+    return res
+
+
+#: Pass name -> chunk reduction.
+STAGES: dict[str, Callable[..., ChunkResult]] = {"mean": mean_chunk, "error": error_chunk}
+
+
+def run_task(task: tuple[tuple[Chunk, ...], bool, Mapping[int, str]], *, stage: str, **state: Any) -> ChunkResult | list[ChunkResult]:
+    """One task: several chunks, reduced one by one; folded into one result when asked.
+
+    ``task`` is ``(chunks, fold, crashed)``; ``crashed`` maps the index of an
+    item that killed a worker twice to its skip reason.
+    """
+    chunks, folded, crashed = task
+    out = [STAGES[stage](c, crashed=crashed, **state) for c in chunks]
+    return fold(out) if folded else out

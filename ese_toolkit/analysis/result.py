@@ -1,0 +1,293 @@
+"""The :class:`Analysis` result: its numbers, its summary, and saving and loading it.
+
+References
+----------
+.. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error of
+   Light Transport Algorithms. CGF 38(4), EGSR 2019.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._json import jsonable
+from ..errors import EseError, InputError
+from ..stats import Interval
+from .read import refuse_input_folder
+
+__all__ = ["Analysis", "load"]
+
+
+@dataclass
+class Analysis:
+    """The result of :func:`analyze`: every number of the method for one render set.
+
+    Attributes are those of the toolkit's public interface: ``n``, ``width``,
+    ``height``, ``files`` (used renders, input order), ``skipped`` (``[(name,
+    reason)]``), ``mse`` (per render), ``expected_mse`` (an
+    :class:`~ese_toolkit.stats.Interval`), ``rmse``, ``rmse_sd``,
+    ``frequencies``, ``radial`` (``N x K``), ``ese`` (a DataFrame with
+    ``band, lo, hi, n, frequency, power``), ``mean_image``, ``std_image``,
+    ``sdpp_image``; plus ``power_image`` (mean 2D spectrum, DC at
+    ``[0, 0]`` for ``normalized``, centred for ``paper``), ``time_s`` and
+    ``spp`` per render (NaN where unknown), ``examples`` (error images of the
+    lowest-, median- and highest-MSE renders) and ``options`` (provenance).
+
+    For the independence assessment (:mod:`ese_toolkit.independence`):
+    ``digests`` (a hash of each used render's decoded pixels, in the order
+    of ``files``; ``options["digest_method"]`` names it), ``pair_index``
+    (``P x 2`` positions in ``files`` of consecutive used renders within a
+    chunk), ``pair_sq_diff`` (``D_ab = sum over pixels and channels of
+    (e_a - e_b)^2``, raw units, before time normalisation) and
+    ``error_variance_sum`` (sum over pixels and channels of the per-pixel
+    sample variance, N-1, of the error image, raw units), so that
+    ``rho_ab = 1 - D_ab / (2 error_variance_sum)`` is a pooled correlation of
+    two renders' errors.
+    """
+
+    n: int
+    width: int
+    height: int
+    files: list[str]
+    skipped: list[tuple[str, str]]
+    mse: np.ndarray
+    expected_mse: Interval
+    rmse: float
+    rmse_sd: float
+    frequencies: np.ndarray
+    radial: np.ndarray
+    ese: Any
+    mean_image: np.ndarray
+    std_image: np.ndarray
+    sdpp_image: np.ndarray
+    power_image: np.ndarray
+    time_s: np.ndarray
+    spp: np.ndarray
+    options: dict[str, Any]
+    examples: dict[str, np.ndarray] = field(default_factory=dict)
+    digests: list[str] = field(default_factory=list)
+    pair_index: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
+    pair_sq_diff: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    error_variance_sum: float = float("nan")
+
+    # Convenience -------------------------------------------------------------
+    @property
+    def name(self) -> str:
+        """A label for plots and tables (``options['name']``, else the input folder's name)."""
+        return str(self.options.get("name") or Path(str(self.options.get("input", "renders"))).name or "renders")
+
+    @property
+    def mean_time_s(self) -> float | None:
+        t = self.time_s[np.isfinite(self.time_s)] if self.time_s.size else self.time_s
+        return float(t.mean()) if t.size == self.n and self.n else None
+
+    @property
+    def mean_spp(self) -> float | None:
+        s = self.spp[np.isfinite(self.spp)] if self.spp.size else self.spp
+        return float(s.mean()) if s.size == self.n and self.n else None
+
+    @property
+    def caption(self) -> str:
+        """The paper's caption form: ``NAME (RMSE: x, s: y, t: SPPxSECs)``."""
+        t = ""
+        if self.mean_spp is not None or self.mean_time_s is not None:
+            spp = f"{self.mean_spp:g}" if self.mean_spp is not None else "?"
+            sec = f"{self.mean_time_s:.3g}s" if self.mean_time_s is not None else "?"
+            t = f", t: {spp}x{sec}"
+        return f"{self.name} (RMSE: {self.rmse:.3g}, s: {self.rmse_sd:.3g}{t})"
+
+    def band(self, label: str) -> np.ndarray:
+        """Power of one ensemble band (``"90-100"``, ``"mean"``), one value per frequency."""
+        rows = self.ese[self.ese["band"] == label]
+        if rows.empty:
+            raise InputError(f"no band {label!r}; the bands are {', '.join(dict.fromkeys(self.ese['band']))}")
+        return rows["power"].to_numpy()
+
+    def proxy_prediction(self, k: float | np.ndarray) -> Interval | list[Interval]:
+        """Expected MSE of the proxy with ``k`` times the budget: ``E / k`` (unbiased algorithms)."""
+        ks = np.atleast_1d(np.asarray(k, dtype=float))
+        out = [self.expected_mse.scaled(1.0 / kk) for kk in ks]
+        return out[0] if np.ndim(k) == 0 else out
+
+    def summary(self) -> dict[str, Any]:
+        """The content of ``summary.json``."""
+        o = self.options
+        d: dict[str, Any] = {
+            "n_renders": self.n,
+            "n_skipped": len(self.skipped),
+            "skipped": [{"file": f, "reason": r} for f, r in self.skipped],
+            "width": self.width,
+            "height": self.height,
+            "reference": o.get("reference"),
+            "convention": o.get("convention"),
+            "color": o.get("color"),
+            "relative": o.get("relative"),
+            "time_normalized": o.get("time_normalized"),
+            "expected_mse": self.expected_mse.to_dict(),
+            "rmse": self.rmse,
+            "rmse_sd": self.rmse_sd,
+        }
+        if self.mean_time_s is not None:
+            d["time_s"] = self.mean_time_s
+        if self.mean_spp is not None:
+            d["spp"] = self.mean_spp
+        d["caption"] = self.caption
+        d["estimators"] = {
+            "mse": "MSE_n = mean over pixels" + (" and RGB channels" if o.get("color") == "rgb" else "") + " of e_n^2",
+            "error": o.get("error_form"),
+            "expected_mse": "E[MSE] = mean_n MSE_n (Celarek et al. 2019, estimate C); interval: " + self.expected_mse.method,
+            "rmse": "sqrt(E[MSE])",
+            "rmse_sd": "s = std_n(sqrt(MSE_n)), N-1 denominator",
+            "sdpp": "SDpp = sqrt(mean_n e_n^2) per pixel, against the reference",
+            "std_image": "per-pixel sample standard deviation of the renders (N-1)",
+            "spectrum": o.get("convention_description"),
+            "ese": "renders sorted by MSE (stable); band a-b holds sorted indices floor(aN/100)..floor(bN/100)-1; curve = mean radial average",
+        }
+        d["borders"] = list(o.get("borders", ()))
+        d["provenance"] = {k: o.get(k) for k in ("input", "toolkit_version", "date", "layer", "channels", "interval_method", "time_scale", "name")}
+        return d
+
+    # Persistence -------------------------------------------------------------
+    def save(self, out_dir: str | PathLike, *, plots: bool = True, report: bool = True) -> Path:
+        """Write what ``ese analyze`` writes into ``out_dir``; returns the folder.
+
+        Files: ``summary.json``, ``renders.csv`` (file, mse, rmse, time_s,
+        spp), ``ese.csv`` (band, lo, hi, n, frequency, power), ``radial.npz``
+        (``frequency`` K, ``radial`` N x K, ``files`` N, ``mse`` N: the
+        per-render radial averages in input order), ``mean.exr``, ``std.exr``,
+        ``sdpp.exr``, ``spectrum.exr`` (mean 2D power, DC centred), the error
+        images ``error_lowest|median|highest.exr``, ``independence.npz``
+        (``digests``, ``pair_index``, ``pair_sq_diff``, ``error_variance_sum``),
+        plots and ``report.html``.
+        """
+        import pandas as pd
+
+        from ..io import write_exr
+
+        out = Path(out_dir)
+        refuse_input_folder(out, self.options)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").write_text(json.dumps(jsonable(self.summary()), indent=2) + "\n")
+        table = pd.DataFrame({"file": self.files, "mse": self.mse, "rmse": np.sqrt(self.mse)})
+        if np.isfinite(self.time_s).any():
+            table["time_s"] = self.time_s
+        if np.isfinite(self.spp).any():
+            table["spp"] = self.spp
+        table.to_csv(out / "renders.csv", index=False)
+        self.ese.to_csv(out / "ese.csv", index=False)
+        np.savez_compressed(
+            out / "radial.npz",
+            frequency=self.frequencies,
+            radial=self.radial,
+            files=np.array(self.files, dtype=str),
+            mse=self.mse,
+            convention=np.array(self.options.get("convention", "")),
+        )
+        write_exr(out / "mean.exr", self.mean_image)
+        write_exr(out / "std.exr", self.std_image)
+        write_exr(out / "sdpp.exr", self.sdpp_image)
+        spec = self.power_image if self.options.get("convention") == "paper" else np.fft.fftshift(self.power_image)
+        write_exr(out / "spectrum.exr", spec)
+        for k, img in self.examples.items():
+            write_exr(out / f"error_{k}.exr", img)
+        np.savez_compressed(
+            out / "independence.npz",
+            digests=np.array(self.digests, dtype=str),
+            pair_index=np.asarray(self.pair_index, dtype=np.int64).reshape(-1, 2),
+            pair_sq_diff=np.asarray(self.pair_sq_diff, dtype=np.float64),
+            error_variance_sum=np.float64(self.error_variance_sum),
+        )
+        (out / "options.json").write_text(json.dumps(jsonable(self.options), indent=2) + "\n")
+        if plots:
+            from ..plots import save_analysis_plots
+
+            save_analysis_plots(self, out)
+        if report:
+            from ..report import write_report
+
+            write_report([self], out / "report.html", assets=out)
+        return out
+
+
+def load(path: str | PathLike) -> Analysis:
+    """Read an analysis saved by :meth:`Analysis.save` (or ``ese analyze``).
+
+    Raises
+    ------
+    InputError
+        When ``path`` is not a saved analysis folder.
+    """
+    import pandas as pd
+
+    from ..io import read_image
+
+    d = Path(path)
+    if not (d / "summary.json").is_file() or not (d / "radial.npz").is_file():
+        raise InputError(f"{d} is not a saved analysis (no summary.json and radial.npz)")
+    try:
+        s = json.loads((d / "summary.json").read_text())
+        options = json.loads((d / "options.json").read_text()) if (d / "options.json").is_file() else {}
+        table = pd.read_csv(d / "renders.csv")
+        npz = np.load(d / "radial.npz")
+        ese_df = pd.read_csv(d / "ese.csv")
+        imgs = {k: read_image(d / f"{k}.exr").pixels.astype(np.float64) for k in ("mean", "std", "sdpp", "spectrum")}
+    except (OSError, ValueError, KeyError, EseError) as exc:
+        raise InputError(f"{d} holds a damaged analysis: {exc}") from None
+    em = s["expected_mse"]
+    spec = imgs["spectrum"][:, :, 0]
+    if s.get("convention") != "paper":
+        spec = np.fft.ifftshift(spec)
+    ex = {}
+    for k in ("lowest", "median", "highest"):
+        f = d / f"error_{k}.exr"
+        if f.is_file():
+            ex[k] = read_image(f).pixels.astype(np.float64)
+    n = int(s["n_renders"])
+    ind = _load_independence(d)
+    nan = np.full(n, np.nan)
+    return Analysis(
+        n=n,
+        width=int(s["width"]),
+        height=int(s["height"]),
+        files=[str(x) for x in table["file"]],
+        skipped=[(x["file"], x["reason"]) for x in s.get("skipped", [])],
+        mse=table["mse"].to_numpy(dtype=float),
+        expected_mse=Interval(**{k: (v if v is not None else float("nan")) for k, v in em.items()}),
+        rmse=float(s["rmse"]),
+        rmse_sd=float(s["rmse_sd"]),
+        frequencies=npz["frequency"],
+        radial=npz["radial"],
+        ese=ese_df,
+        mean_image=imgs["mean"],
+        std_image=imgs["std"],
+        sdpp_image=imgs["sdpp"],
+        power_image=spec,
+        time_s=table["time_s"].to_numpy(dtype=float) if "time_s" in table else nan,
+        spp=table["spp"].to_numpy(dtype=float) if "spp" in table else nan.copy(),
+        options={**options, "loaded_from": str(d)},
+        examples=ex,
+        **ind,
+    )
+
+
+def _load_independence(d: Path) -> dict[str, Any]:
+    """The independence arrays of a saved analysis (absent in older ones: empty)."""
+    f = d / "independence.npz"
+    if not f.is_file():
+        return {}
+    try:
+        z = np.load(f)
+        return {
+            "digests": [str(x) for x in z["digests"]],
+            "pair_index": z["pair_index"].astype(np.int64).reshape(-1, 2),
+            "pair_sq_diff": z["pair_sq_diff"].astype(np.float64),
+            "error_variance_sum": float(z["error_variance_sum"]),
+        }
+    except (OSError, ValueError, KeyError) as exc:
+        raise InputError(f"{d} holds a damaged analysis: {exc}") from None

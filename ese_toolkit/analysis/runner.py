@@ -1,0 +1,265 @@
+"""The pass runner: every chunk of one pass, from the cache or a backend, merged in a fixed order.
+
+The merge tree depends only on the chunks: chunk results fold into groups of
+:data:`GROUP` consecutive chunks, groups fold into the total, always in
+order. A Dask task reduces one group (or a run of uncached chunks of it) with
+the same code, so every backend (this process, local workers, Dask) gives
+the same bits. See ``docs/scale.md`` for the cache and its bounded size.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections import Counter
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import __version__
+from .._progress import progress_callback
+from .read import Item, refuse_input_folder
+from .reduce import STAGES, Chunk, ChunkResult, accumulator_bytes, from_arrays, merge, run_task, to_arrays
+
+__all__ = ["GROUP", "CHECKPOINT_S", "CACHE_BUDGET", "open_cache", "identities", "run_pass", "CrashLedger"]
+
+#: Chunks per group: a Dask task reduces a group and ships back one set of accumulators.
+GROUP = 4
+#: Seconds between compactions of the cache into its prefix entry.
+CHECKPOINT_S = 20.0
+#: Cache size (bytes) above which chunk entries are compacted into a prefix.
+#: Below it every chunk keeps its own entry, so a file inserted anywhere only
+#: costs its chunk; above it the cache holds one merged set of accumulators
+#: plus the chunks not yet folded in (4000 renders of 4 megapixels would
+#: otherwise need about 100 GB).
+CACHE_BUDGET = 1 << 30
+
+
+def open_cache(cache_dir: Any, fresh: bool, items: Sequence[Item], info: dict[str, Any]):
+    """The :class:`~ese_toolkit.cache.ChunkCache`, or ``None`` (no folder, or array input)."""
+    if cache_dir is None or items[0].path is None:
+        return None
+    from ..cache import ChunkCache
+
+    folder = Path(cache_dir)
+    refuse_input_folder(folder, info, what="cache folder", hint="choose another cache folder (or --out, or --no-cache)")
+    return ChunkCache(folder, fresh=fresh)
+
+
+def identities(items: Sequence[Item], cache: Any) -> list[Any] | None:
+    """``[name, image hash, sidecar hash]`` per item (what a cache key depends on)."""
+    if cache is None:
+        return None
+    from ..cache import file_hashes
+    from ..io.metadata import sidecar_path
+
+    paths = [it.path for it in items]
+    sides = [sidecar_path(p) for p in paths]
+    hashes, index = file_hashes([*paths, *sides], index=cache.read_index())
+    cache.remember(index)
+    n = len(paths)
+    return [[it.name, hashes[i], hashes[n + i]] for i, it in enumerate(items)]
+
+
+def _key_options(stage: str, state: dict[str, Any]) -> dict[str, Any]:
+    opts: dict[str, Any] = {"stage": stage, "toolkit": __version__}
+    for k, v in state.items():
+        if isinstance(v, np.ndarray):
+            a = np.ascontiguousarray(v)
+            opts[k] = [list(a.shape), str(a.dtype), hashlib.sha256(a.tobytes()).hexdigest()]
+        else:
+            opts[k] = list(v) if isinstance(v, tuple) else v
+    return opts
+
+
+def _prefix_chunk(chunks: Sequence[Chunk], m: int) -> Chunk:
+    """The first ``m`` chunks as one (the items a prefix entry covers)."""
+    return Chunk(tuple(it for c in chunks[:m] for it in c.items))
+
+
+class CrashLedger:
+    """Counts the worker deaths each item caused; an item that caused two is skipped.
+
+    Used as ``on_crash`` of :func:`ese_toolkit.parallel.map_chunks`: tasks
+    whose chunks hold such an item run again with it in their ``crashed``
+    map, reason ``decoder crashed (signal N)``.
+    """
+
+    def __init__(self) -> None:
+        self.deaths: Counter[int] = Counter()
+        self.reasons: dict[int, str] = {}
+
+    def __call__(self, tasks: list[Any], crashes: list[tuple[int | None, int]]) -> list[Any]:
+        for token, sig in crashes:
+            if token is None:
+                continue
+            self.deaths[token] += 1
+            if self.deaths[token] >= 2:
+                self.reasons[token] = f"decoder crashed (signal {sig})"
+        return [self.amend(t) for t in tasks]
+
+    def amend(self, task: tuple[tuple[Chunk, ...], bool, dict[int, str]]) -> tuple[tuple[Chunk, ...], bool, dict[int, str]]:
+        chunks, folded, crashed = task
+        mine = {it.index: self.reasons[it.index] for c in chunks for it in c.items if it.index in self.reasons}
+        return (chunks, folded, {**crashed, **mine}) if mine else task
+
+
+@dataclass
+class _Plan:
+    """Per group: ``(end, steps)``; a step is ``("cache" | "task", chunk indices, folded)``."""
+
+    groups: list[tuple[int, list[tuple[str, tuple[int, ...], bool]]]]
+    tasks: list[tuple[tuple[Chunk, ...], bool, dict[int, str]]]
+    sizes: list[int]
+
+
+def _plan(chunks: Sequence[Chunk], start: int, cached: list[bool], *, remote: bool, caching: bool) -> _Plan:
+    """Which chunks come from the cache and how the others are grouped into tasks."""
+    plan = _Plan([], [], [])
+    for g0 in range(start, len(chunks), GROUP):
+        group = range(g0, min(len(chunks), g0 + GROUP))
+        steps: list[tuple[str, tuple[int, ...], bool]] = []
+        run: list[int] = []
+
+        def flush() -> None:
+            if not run:
+                return
+            units = [tuple(run)] if remote else [(ci,) for ci in run]
+            for u in units:
+                folded = remote and not caching and len(u) == len(group)
+                steps.append(("task", u, folded))
+                plan.tasks.append((tuple(chunks[ci] for ci in u), folded, {}))
+                plan.sizes.append(sum(len(chunks[ci].items) for ci in u))
+            run.clear()
+
+        for ci in group:
+            if cached[ci]:
+                flush()
+                steps.append(("cache", (ci,), False))
+            else:
+                run.append(ci)
+        flush()
+        plan.groups.append((group.stop, steps))
+    return plan
+
+
+def _stored_prefix(cache: Any, stage: str, keys: list[str | None], chunks: Sequence[Chunk]) -> tuple[int, ChunkResult]:
+    """A stored prefix (whole groups, merged in order) that still matches the chunks."""
+    got = cache.load_prefix(stage) if cache is not None else None
+    if got is not None:
+        pkeys, arrays = got
+        m = len(pkeys)
+        if m and m % GROUP == 0 and pkeys == keys[:m]:
+            r = from_arrays(arrays, _prefix_chunk(chunks, m))
+            if r is not None:
+                return m, r
+    return 0, ChunkResult()
+
+
+def _outputs(tasks: list[Any], state: dict[str, Any], *, workers: int | None, dask: Any, advance: Any, sizes: list[int], ledger: CrashLedger) -> Iterator[Any]:
+    """Task results in order, from Dask or local processes."""
+    if dask is not None:
+        from ..dask_backend import map_chunks_dask
+
+        return map_chunks_dask(run_task, tasks, state=state, dask=dask, workers=workers, progress=advance, sizes=sizes)
+    from ..parallel import map_chunks
+
+    return map_chunks(run_task, tasks, state=state, workers=workers, progress=advance, sizes=sizes, on_crash=ledger)
+
+
+def run_pass(
+    stage: str,
+    chunks: Sequence[Chunk],
+    state: dict[str, Any],
+    *,
+    workers: int | None,
+    dask: Any,
+    cache: Any,
+    idents: list[Any] | None,
+    progress: Any,
+    description: str,
+    ledger: CrashLedger | None = None,
+) -> tuple[ChunkResult, dict[str, int]]:
+    """Reduce every chunk of one pass, from the cache where possible; merged in a fixed order.
+
+    Returns the merged result and ``{"reused": renders from the cache, "total": renders}``.
+    ``ledger`` carries the files that crashed workers from one pass to the next.
+    """
+    ledger = CrashLedger() if ledger is None else ledger
+    from ..cache import chunk_key
+
+    keys: list[str | None] = [None] * len(chunks)
+    if cache is not None:
+        opts = _key_options(stage, state)
+        keys = [chunk_key(opts, [idents[it.index] for it in c.items]) for c in chunks]
+    start, total = _stored_prefix(cache, stage, keys, chunks)
+    reused = sum(len(c.items) for c in chunks[:start])
+    cached = [k is not None and cache.has(k) for k in keys]
+    plan = _plan(chunks, start, cached, remote=dask is not None, caching=cache is not None)
+    plan.tasks = [ledger.amend(t) for t in plan.tasks]
+    advance, close = progress_callback(progress, sum(len(c.items) for c in chunks), description)
+    if advance and reused:
+        advance(reused)
+    outputs = _outputs(plan.tasks, {**state, "stage": stage}, workers=workers, dask=dask, advance=advance, sizes=plan.sizes, ledger=ledger)
+    run = _Merger(stage, chunks, state, cache, keys, advance)
+    run.reused = reused
+    try:
+        for done, steps in plan.groups:
+            merge(total, run.group(steps, outputs))
+            run.checkpoint(total, done)
+    finally:
+        outputs.close()
+        close()
+    return total, {"reused": run.reused, "total": sum(len(c.items) for c in chunks)}
+
+
+class _Merger:
+    """Merges one pass's groups in order, reading and writing the cache as it goes."""
+
+    def __init__(self, stage: str, chunks: Sequence[Chunk], state: dict[str, Any], cache: Any, keys: list[str | None], advance: Any) -> None:
+        self.stage, self.chunks, self.state, self.cache, self.keys, self.advance = stage, chunks, state, cache, keys, advance
+        self.reused = 0
+        self.last_checkpoint = time.monotonic()
+        # The prefix never takes the group of the last chunk: that is the
+        # chunk renders appended later change.
+        self.full_groups = (len(chunks) - 1) // GROUP * GROUP
+
+    def group(self, steps: list[tuple[str, tuple[int, ...], bool]], outputs: Iterator[Any]) -> ChunkResult:
+        acc = ChunkResult()
+        for kind, unit, folded in steps:
+            if kind == "cache":
+                merge(acc, self._cached(unit[0]))
+                continue
+            out = next(outputs)
+            for ci, r in zip(unit, [out] if folded else out):
+                if self.cache is not None:
+                    self.cache.save(self.keys[ci], to_arrays(r, self.chunks[ci]))
+                merge(acc, r)
+        return acc
+
+    def _cached(self, ci: int) -> ChunkResult:
+        chunk = self.chunks[ci]
+        r = from_arrays(self.cache.load(self.keys[ci]), chunk)
+        if r is None:  # damaged entry: compute it here
+            r = STAGES[self.stage](chunk, **self.state)
+            self.cache.save(self.keys[ci], to_arrays(r, chunk))
+        else:
+            self.reused += len(chunk.items)
+        if self.advance:
+            self.advance(len(chunk.items))
+        return r
+
+    def checkpoint(self, total: ChunkResult, done: int) -> None:
+        """Compact whole groups into the prefix entry now and then, and at the end, above the budget."""
+        if (
+            self.cache is not None
+            and done % GROUP == 0
+            and done <= self.full_groups
+            and accumulator_bytes(total) * len(self.chunks) > CACHE_BUDGET
+            and (done == self.full_groups or time.monotonic() - self.last_checkpoint > CHECKPOINT_S)
+        ):
+            self.cache.save_prefix(self.stage, self.keys[:done], to_arrays(total, _prefix_chunk(self.chunks, done)))
+            self.last_checkpoint = time.monotonic()
