@@ -1,4 +1,4 @@
-"""Build the C kernels of the toy integrator (everything else is in pyproject.toml)."""
+"""Build the C kernels of the toy integrator and of the analysis (everything else is in pyproject.toml)."""
 
 from setuptools import Extension, setup
 
@@ -9,6 +9,11 @@ setup(
             sources=["ese_toolkit/render/toy/_toy.c"],
             extra_compile_args=["-O3", "-std=c99"],
             libraries=["m"],
-        )
+        ),
+        Extension(
+            "ese_toolkit.analysis._kernels",
+            sources=["ese_toolkit/analysis/_kernels.c"],
+            extra_compile_args=["-O3", "-std=c99", "-ffp-contract=off"],
+        ),
     ]
 )

@@ -6,9 +6,13 @@ the number of workers. Each chunk is reduced sequentially, and the chunk
 results are merged in chunk order, so the result is the same whatever the
 worker count or completion order.
 
-Local processes come from a reusable pool (``forkserver``: the heavy imports
-in :data:`PRELOAD` are imported once, workers are forked from it, and the
-pool survives between passes and calls, like joblib's reusable executor). At
+Local processes come from a reusable pool that survives between passes and
+calls, like joblib's reusable executor. On Linux the workers are forked
+from the calling process (:data:`START_METHOD`): they start in milliseconds
+with everything it has imported. Elsewhere a ``forkserver`` (or ``spawn``)
+imports :data:`PRELOAD` once. Imports the caller wants done while the workers
+run (pandas for the tables, matplotlib for the figures) go through
+:func:`import_in_background`, which never overlaps a fork. At
 most ``WINDOW`` tasks per worker are in flight: results are yielded in order,
 and a new task is submitted only when one is handed on, so memory stays
 bounded whatever the number of renders; decoding in the workers overlaps the
@@ -35,6 +39,7 @@ import shutil
 import signal
 import sys
 import tempfile
+import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
@@ -47,6 +52,9 @@ __all__ = [
     "MAX_CHUNK",
     "WINDOW",
     "PRELOAD",
+    "START_METHOD",
+    "import_in_background",
+    "start",
     "WORKER_SETUP",
     "WorkerCrash",
     "chunked",
@@ -66,9 +74,22 @@ MAX_CHUNK = 24
 #: Tasks in flight per worker.
 WINDOW = 2
 
-#: Modules the forkserver imports once (when it starts); every worker is
-#: forked with them loaded.
-PRELOAD: list[str] = ["numpy", "OpenEXR", "ese_toolkit.analysis", "ese_toolkit.spectra", "ese_toolkit.io"]
+def _start_method() -> str:
+    import multiprocessing as mp
+
+    methods = mp.get_all_start_methods()
+    if sys.platform.startswith("linux") and "fork" in methods:
+        return "fork"
+    return "forkserver" if "forkserver" in methods else "spawn"
+
+
+#: How workers start: ``"fork"`` on Linux (cheap: the workers share what the
+#: caller imported), else ``"forkserver"`` or ``"spawn"``.
+START_METHOD = _start_method()
+#: Modules every worker has imported before its first task: a forkserver
+#: imports them once (workers fork from it with them loaded); forked workers
+#: import what the caller has not, as they start, while the caller prepares.
+PRELOAD: list[str] = ["numpy", "scipy.fft", "OpenEXR", "ese_toolkit.analysis", "ese_toolkit.spectra", "ese_toolkit.io"]
 #: ``"module:function"`` entries each new worker imports and calls at start
 #: (after the parent's ``sys.path`` is restored in it), e.g. to register a
 #: reader; changes take effect at the next pool start (after :func:`shutdown`).
@@ -77,6 +98,9 @@ WORKER_SETUP: list[str] = []
 _BLIND_RESTARTS = 3
 _POOL: dict[str, Any] = {}
 _BEACON: dict[str, int] = {}
+#: Held while modules are imported in the background, and while workers fork:
+#: a fork in the middle of an import would leave the child a held import lock.
+_FORK_LOCK = threading.Lock()
 
 
 def default_workers() -> int:
@@ -147,6 +171,8 @@ def _worker_init(beacon_dir: str | None = None, setup: Sequence[str] = ()) -> No
     # Ctrl-C goes to the whole process group: let the main process handle it
     # (cancel what is queued, keep what is done) instead of every worker.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for mod in PRELOAD:
+        importlib.import_module(mod)
     for entry in setup:
         mod, _, fn = entry.partition(":")
         getattr(importlib.import_module(mod), fn)()
@@ -197,7 +223,7 @@ def _main_script_hidden() -> Iterator[None]:
 
 def _call(func: Callable[..., Any], chunk: Any, state: dict[str, Any]) -> Any:
     try:
-        return func(chunk, **state)
+        return func(chunk, **state) if state else func(chunk)
     finally:
         mark(None)
 
@@ -208,17 +234,56 @@ def _pool(n: int) -> Any:
     from concurrent.futures import ProcessPoolExecutor
 
     pool = _POOL.get("pool")
-    if pool is not None and _POOL.get("n") == n and not getattr(pool, "_broken", False) and not getattr(pool, "_shutdown_thread", False):
+    # A running pool with at least n workers serves (fewer tasks in flight keep the rest idle).
+    if pool is not None and _POOL.get("n", 0) >= n and not getattr(pool, "_broken", False) and not getattr(pool, "_shutdown_thread", False):
         return pool
     shutdown()
-    methods = mp.get_all_start_methods()
-    ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
-    if "forkserver" in methods:
+    ctx = mp.get_context(START_METHOD)
+    if START_METHOD == "forkserver":
         ctx.set_forkserver_preload(list(PRELOAD))
     beacons = tempfile.mkdtemp(prefix="ese-workers-")
     pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init, initargs=(beacons, tuple(WORKER_SETUP)))
     _POOL.update(pool=pool, n=n, beacons=beacons, procs={})
+    if START_METHOD == "fork":
+        # Fork every worker now (the executor forks them all at its first
+        # submit), never while a background import runs.
+        with _FORK_LOCK:
+            _submit(pool, int, 0, {}).result()
     return pool
+
+
+def start(workers: int | None = None) -> None:
+    """Start the pool of ``workers`` processes now (``None``: all cores; 1: none).
+
+    :func:`map_chunks` starts it when needed; starting it early overlaps the
+    start with the caller's own work.
+    """
+    n = default_workers() if workers is None else int(workers)
+    if n > 1:
+        _pool(n)
+
+
+def import_in_background(*modules: str) -> threading.Thread:
+    """Import ``modules`` in a daemon thread (never while workers fork); returns the thread.
+
+    Examples
+    --------
+    >>> import_in_background("json").join()
+    """
+
+    def run() -> None:
+        import importlib
+
+        with _FORK_LOCK:
+            for m in modules:
+                try:
+                    importlib.import_module(m)
+                except ImportError:  # the foreground import will say so
+                    pass
+
+    t = threading.Thread(target=run, name="ese-imports", daemon=True)
+    t.start()
+    return t
 
 
 def shutdown() -> None:
@@ -344,8 +409,9 @@ def _map_pool(func, chunks, *, state, n_workers, progress, sizes, window, on_cra
                 tasks = [t for t, _ in pending]
                 if on_crash is not None:
                     tasks = list(on_crash(tasks, crashes))
+                n_pool = _POOL.get("n", n_workers)
                 shutdown()
-                pool = _pool(n_workers)
+                pool = _pool(n_pool)
                 pending.clear()
                 pending.extend((t, _submit(pool, func, t, state)) for t in tasks)
                 continue

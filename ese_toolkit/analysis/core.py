@@ -165,6 +165,7 @@ def analyze(
     (50, 0.25)
     """
     rel, confidence, borders, channels = _checked(convention, color, interval, confidence, borders, relative, workers, channels)
+    _warm_up(workers, dask)
     items, reference, info = items_and_reference(renders, reference)
     if len(items) < 2:
         raise InputError(f"need at least 2 renders; got {len(items)}")
@@ -239,6 +240,15 @@ def _checked(convention, color, interval, confidence, borders, relative, workers
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1):
         raise InputError(f"workers must be a positive integer or None; got {workers!r}")
     return rel, confidence, borders, (tuple(channels) if channels is not None else None)
+
+
+def _warm_up(workers: int | None, dask: Any) -> None:
+    """Fork the local workers now; import pandas and scipy.stats (for the tables and the interval) while they run."""
+    from ..parallel import import_in_background, start
+
+    if dask is None:
+        start(workers)
+    import_in_background("pandas", "scipy.stats")
 
 
 def _chunks(items: Sequence[Item]) -> list[Chunk]:

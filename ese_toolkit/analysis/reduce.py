@@ -27,7 +27,7 @@ import numpy as np
 
 from ..parallel import mark
 from ..stats import Moments
-from .kernel import error_terms, pixel_digest
+from .kernel import error_terms, pixel_digest, shifted_add
 from .read import Item, Skip, load_item, validate_pixels
 
 __all__ = [
@@ -111,10 +111,7 @@ class Shifted:
             self.q = np.zeros_like(self.k)
             self.tmp = np.empty_like(self.k)
         else:
-            np.subtract(x, self.k, out=self.tmp)
-            self.s += self.tmp
-            np.multiply(self.tmp, self.tmp, out=self.tmp)
-            self.q += self.tmp
+            shifted_add(x, self.k, self.s, self.q, self.tmp)
         self.n += 1
 
     def moments(self) -> Moments:
