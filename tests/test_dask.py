@@ -9,7 +9,7 @@ import ese_toolkit as ese
 from ese_toolkit.errors import MissingDependencyError
 from ese_toolkit.io import write_exr, write_sidecar
 
-KEYS = ("mse", "radial", "std_image", "mean_image", "sdpp_image", "power_image")
+KEYS = ("mse", "radial", "std_image", "mean_image", "sdpp_image", "power_image", "pair_index", "pair_sq_diff", "error_variance_sum")
 
 
 @pytest.fixture(scope="module")
@@ -47,6 +47,7 @@ def test_local_cluster_equals_single_process(folder, tmp_path):
     assert again.options["cache"]["reused"] == 50
     for k in KEYS:
         np.testing.assert_array_equal(getattr(again, k), getattr(on_dask, k))
+    assert again.digests == on_dask.digests
 
 
 def test_missing_extra_says_how_to_install(folder, monkeypatch):

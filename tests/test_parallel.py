@@ -85,7 +85,7 @@ def test_results_identical_for_any_worker_count(tmp_path):
     folder = _folder(tmp_path / "s", 40, (20, 24))
     runs = [ese.analyze(folder, workers=w, examples=False) for w in (1, 2, 3)]
     for r in runs[1:]:
-        for k in ("mse", "radial", "std_image", "mean_image", "sdpp_image", "power_image"):
+        for k in ("mse", "radial", "std_image", "mean_image", "sdpp_image", "power_image", "pair_index", "pair_sq_diff", "error_variance_sum", "digests"):
             np.testing.assert_array_equal(getattr(r, k), getattr(runs[0], k))
     # and equal (to rounding) to the straightforward computation
     ref = 0.5 * np.ones((20, 24, 3))

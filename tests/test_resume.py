@@ -14,7 +14,7 @@ import pytest
 import ese_toolkit as ese
 from ese_toolkit.io import write_exr, write_sidecar
 
-KEYS = ("mse", "radial", "std_image", "mean_image", "sdpp_image", "power_image", "time_s")
+KEYS = ("mse", "radial", "std_image", "mean_image", "sdpp_image", "power_image", "time_s", "pair_index", "pair_sq_diff", "error_variance_sum", "digests")
 
 
 def _write(folder, names, shape=(16, 20), seed=0):
