@@ -1,22 +1,33 @@
-"""Time ``ese.analyze`` against merely decoding the same EXRs, and measure its peak memory.
+"""End-to-end speed and memory of ``ese analyze``, as a user runs it, in one script.
 
-Run: ``python benchmarks/bench_analyze.py [--sizes 120,240] [--res 512] [--workers N]``.
+Run: ``python benchmarks/bench_analyze.py [--n 120] [--repeat 3] [--quick]``.
 
-Writes ``max(sizes)`` float32 RGB ZIP EXRs of ``res x res`` (a smooth
-reference plus Gaussian noise) and a reference into a temporary folder, then
-for each ``N`` in ``sizes``:
+Writes ``2 n`` float32 RGB ZIP EXRs of 512 x 512 (a smooth reference plus
+noise), a reference, and 32 renders of 1920 x 1080 into a temporary folder.
+Every timed command is a fresh process, timed by this script from its start
+to its exit (the wall time a user waits), the best of ``--repeat`` runs
+(the spread is printed: the machine may be shared). Rows:
 
-- ``decode``: the time to read every channel of the first ``N`` files with
-  OpenEXR in this one process (the I/O floor of a serial tool);
-- ``cold``: ``ese.analyze`` (default workers) in a fresh Python process, the
-  first call, which starts the worker pool (what ``ese analyze`` pays);
-- ``warm``: a second call in that process (the pool is reused);
-- ``peak MB``: the largest sum of the resident set sizes of that process and
-  all its descendants (sampled every 10 ms with psutil when available), and
-  the main process's own ``ru_maxrss``.
+- ``decode``: reading every channel of the ``n`` files in one process, with
+  OpenEXR, and with OpenImageIO on 1 and 2 threads (the I/O floor);
+- ``api fresh``: ``ese.analyze(files, reference)`` (default workers);
+  ``api warm``: a second call in that process; ``workers=1`` / ``2`` warm;
+- ``cli``: ``ese analyze FOLDER --out OUT --quiet``, defaults (figures,
+  report, cache), with ``--no-plots``, and the rerun with every chunk cached;
+- ``figures``: ``save_analysis_plots`` of the default set, in-process;
+- ``baseline``: ``benchmarks/baseline_script.py``, the plain one-process
+  numpy script a user would write;
+- ``authors``: ``benchmarks/authors_pipeline.py`` (the published pipeline's
+  work per file) against ``ese.analyze`` with the same settings
+  (no reference, paper convention), fresh process;
+- ``1920x1080``: N=32, api fresh against decode;
+- ``peak MB``: the largest summed proportional set size (PSS, so pages that
+  forked workers share are counted once) of the process tree of
+  ``ese.analyze`` at N = n and 2 n.
 
-Targets (2 cores): ``warm / decode <= 0.6``; peak memory at N=120 and N=240
-within 25 % of each other.
+Targets (issue 12, 2 cores): api fresh <= 1.0 decode; cli <= 1.5 decode;
+authors >= 10 api (same settings); api fresh <= 0.6 baseline; workers 1 -> 2
+>= 1.8x; peak(2n) / peak(n) <= 1.25.
 """
 
 from __future__ import annotations
@@ -25,139 +36,271 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
-__all__ = ["main", "write_set", "decode_time"]
+__all__ = ["main", "write_set"]
 
-_CHILD = r"""
-import json, resource, sys, threading, time
-paths = json.loads(sys.argv[1]); ref = sys.argv[2]; workers = json.loads(sys.argv[3])
-peak = [0]
-cpu = {}
-stop = threading.Event()
-try:
-    import psutil
-    me = psutil.Process()
-    def sample():
-        while not stop.is_set():
-            try:
-                procs = [me, *me.children(recursive=True)]
-                total = 0
-                for p in procs:
-                    try:
-                        total += p.memory_info().rss
-                        if p.pid != me.pid:
-                            t = p.cpu_times()
-                            cpu[p.pid] = t.user + t.system
-                    except psutil.Error:
-                        pass
-                peak[0] = max(peak[0], total)
-            except psutil.Error:
-                pass
-            stop.wait(0.01)
-    threading.Thread(target=sample, daemon=True).start()
-except ImportError:
-    psutil = None
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+
+_API = r"""
+import json, sys, time
+args = json.loads(sys.argv[1])
 import ese_toolkit as ese
+kw = dict(examples=False, **args["kw"])
 t0 = time.perf_counter()
-r = ese.analyze(paths, ref, workers=workers, examples=False)
-cold = time.perf_counter() - t0
-c0 = time.process_time() + sum(cpu.values())
+r = ese.analyze(args["files"], args["ref"], **kw)
+t1 = time.perf_counter()
+out = {"first": t1 - t0, "n": r.n, "emse": r.expected_mse.value}
+for w in args.get("again", []):
+    t = time.perf_counter()
+    ese.analyze(args["files"], args["ref"], **{**kw, "workers": w})
+    out[f"warm_{w}"] = time.perf_counter() - t
+if args.get("figures"):
+    from ese_toolkit.plots import save_analysis_plots
+    t = time.perf_counter()
+    r2 = ese.analyze(args["files"], args["ref"], **{**kw, "examples": True})
+    t = time.perf_counter()
+    save_analysis_plots(r2, args["figures"])
+    out["figures"] = time.perf_counter() - t
+print(json.dumps(out))
+"""
+
+_DECODE = r"""
+import json, sys, time
+files = json.loads(sys.argv[1]); how = sys.argv[2]
 t0 = time.perf_counter()
-r = ese.analyze(paths, ref, workers=workers, examples=False)
-warm = time.perf_counter() - t0
-time.sleep(0.05)
-stop.set()
-cpu_warm = time.process_time() + sum(cpu.values()) - c0
-print(json.dumps({"cold": cold, "warm": warm, "n": r.n, "emse": r.expected_mse.value,
-                  "peak_tree_mb": peak[0] / 2**20 if psutil else None, "cpu_warm": cpu_warm if psutil else None,
-                  "maxrss_self_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+if how == "openexr":
+    import OpenEXR
+    for p in files:
+        with OpenEXR.File(p, separate_channels=True) as f:
+            for part in f.parts:
+                for ch in part.channels.values():
+                    _ = ch.pixels
+else:
+    import OpenImageIO as oiio
+    oiio.attribute("threads", int(how[-1]))
+    oiio.attribute("exr_threads", int(how[-1]))
+    for p in files:
+        inp = oiio.ImageInput.open(p)
+        inp.read_image(0, 0, 0, inp.spec().nchannels, "float")
+        inp.close()
+print(json.dumps({"inner": time.perf_counter() - t0}))
 """
 
 
-def write_set(folder: Path, n: int, res: int, *, seed: int = 0) -> tuple[list[Path], Path]:
-    """``n`` renders and a reference (float32 RGB, ZIP) in ``folder``."""
+def write_set(folder: Path, n: int, width: int, height: int, *, seed: int = 0, prefix: str = "render") -> tuple[list[Path], Path]:
+    """``n`` renders and ``reference.exr`` (float32 RGB, ZIP) in ``folder``."""
     import numpy as np
 
     from ese_toolkit.io import write_exr
 
+    folder.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
-    y, x = np.mgrid[0:res, 0:res] / res
+    y, x = np.mgrid[0:height, 0:width] / max(width, height)
     base = 0.3 + 0.2 * np.sin(6 * x) * np.cos(4 * y)
-    ref = np.stack([base, 0.8 * base, 0.6 * base + 0.1 * x], axis=-1)
-    write_exr(folder / "reference.exr", ref)
+    ref = np.stack([base, 0.8 * base, 0.6 * base + 0.1 * x], axis=-1).astype(np.float32)
+    write_exr(folder.parent / f"{folder.name}-reference.exr", ref)
     paths = []
     for i in range(n):
-        p = folder / f"render_{i:04d}.exr"
-        write_exr(p, (ref + rng.normal(0.0, 0.05, ref.shape)).astype(np.float32))
+        p = folder / f"{prefix}_{i:04d}.exr"
+        noise = rng.gamma(0.5, 0.1, ref.shape).astype(np.float32) - np.float32(0.05)  # skewed noise
+        write_exr(p, ref + noise)
         paths.append(p)
-    return paths, folder / "reference.exr"
+    return paths, folder.parent / f"{folder.name}-reference.exr"
 
 
-def decode_time(paths: list[Path]) -> float:
-    """CPU seconds to decode every channel of ``paths`` with OpenEXR in this process.
+class _TreeSampler:
+    """Peak summed PSS (else RSS) of a process and its descendants, sampled every 20 ms."""
 
-    CPU time, not wall time, so that other load on the machine does not
-    flatter the ratio (single-threaded decoding: the two are equal on an idle machine).
-    """
-    import OpenEXR
+    def __init__(self, pid: int) -> None:
+        import psutil
 
-    t0 = time.process_time()
-    for p in paths:
-        with OpenEXR.File(str(p), separate_channels=True) as f:
-            for part in f.parts:
-                for ch in part.channels.values():
-                    _ = ch.pixels
-    return time.process_time() - t0
+        self.root = psutil.Process(pid)
+        self.peak = 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        import psutil
+
+        while not self.stop.is_set():
+            total = 0
+            try:
+                procs = [self.root, *self.root.children(recursive=True)]
+            except psutil.Error:
+                break
+            for p in procs:
+                try:
+                    m = p.memory_full_info()
+                    total += getattr(m, "pss", m.rss)
+                except psutil.Error:
+                    pass
+            self.peak = max(self.peak, total)
+            self.stop.wait(0.02)
+
+    def done(self) -> float:
+        self.stop.set()
+        self.thread.join()
+        return self.peak / 2**20
 
 
-def _analyze_in_child(paths: list[Path], ref: Path, workers: int | None) -> dict:
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")])}
-    out = subprocess.run(
-        [sys.executable, "-c", _CHILD, json.dumps([str(p) for p in paths]), str(ref), json.dumps(workers)],
-        capture_output=True, text=True, env=env, check=True,
-    )
-    return json.loads(out.stdout.strip().splitlines()[-1])
+def _env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+
+
+def _timed(cmd: list[str], *, memory: bool = False) -> tuple[float, dict, float | None]:
+    """(wall seconds from start to exit, the JSON it printed last or {}, peak MB or None)."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    sampler = _TreeSampler(proc.pid) if memory else None
+    out, err = proc.communicate()
+    wall = time.perf_counter() - t0
+    peak = sampler.done() if sampler else None
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd[:3])} failed ({proc.returncode}):\n{err[-2000:]}")
+    lines = [ln for ln in out.strip().splitlines() if ln.startswith("{")]
+    return wall, (json.loads(lines[-1]) if lines else {}), peak
+
+
+def _best(fn, repeat: int) -> tuple[float, float, dict]:
+    """(best wall, worst wall, the output of the best run) over ``repeat`` runs."""
+    runs = [fn() for _ in range(repeat)]
+    runs.sort(key=lambda r: r[0])
+    return runs[0][0], runs[-1][0], runs[0][1]
+
+
+def _api(files, ref, kw=None, again=(), figures=None):
+    args = {"files": [str(p) for p in files], "ref": None if ref is None else str(ref), "kw": kw or {}, "again": list(again), "figures": figures}
+    return [sys.executable, "-c", _API, json.dumps(args)]
+
+
+def _table(rows: list[tuple[str, float, float, float]]) -> None:
+    print(f"{'what':<58} {'seconds':>8} {'spread':>13} {'/ decode':>9}")
+    for what, best, worst, ratio in rows:
+        print(f"{what:<58} {best:>8.2f} {f'{best:.2f}-{worst:.2f}':>13} {ratio:>9.2f}")
+
+
+def _load() -> str:
+    try:
+        return "load average " + ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        return "load average n/a"
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", default="120,240", help="Render counts, comma-separated.")
-    ap.add_argument("--res", type=int, default=512, help="Image width and height.")
-    ap.add_argument("--workers", type=int, default=None, help="Workers for analyze (default: all cores).")
+    ap.add_argument("--n", type=int, default=120, help="Renders of 512 x 512 (the memory row also uses 2 n).")
+    ap.add_argument("--repeat", type=int, default=3, help="Runs per timed row (the best is reported).")
+    ap.add_argument("--quick", action="store_true", help="Skip the 1920x1080, authors and memory rows.")
     args = ap.parse_args(argv)
-    sizes = [int(s) for s in args.sizes.split(",")]
-    from ese_toolkit.parallel import default_workers
+    from ese_toolkit.parallel import START_METHOD, default_workers
 
-    print(f"# {platform.platform()}, python {platform.python_version()}, {os.cpu_count()} CPUs, {default_workers()} usable; workers={args.workers or default_workers()}")
-    with tempfile.TemporaryDirectory(prefix="ese-bench-") as tmp:
-        t0 = time.perf_counter()
-        paths, ref = write_set(Path(tmp), max(sizes), args.res)
-        mb = sum(p.stat().st_size for p in paths) / 2**20
-        print(f"# wrote {len(paths)} {args.res}x{args.res} RGB float ZIP EXRs ({mb:.0f} MB) in {time.perf_counter() - t0:.1f} s")
-        decode_time(paths[:10])  # warm the page cache and the imports
-        rows = []
-        for n in sizes:
-            sub = paths[:n]
-            dec = decode_time(sub)
-            r = _analyze_in_child(sub, ref, args.workers)
-            rows.append((n, dec, r))
-        print()
-        print(f"{'N':>5} {'decode s':>9} {'cold s':>8} {'warm s':>8} {'cold/dec':>9} {'warm/dec':>9} {'CPU s (warm)':>13} {'CPU/dec':>8} {'peak MB (tree)':>15} {'maxrss main MB':>15}")
-        for n, dec, r in rows:
-            tree = f"{r['peak_tree_mb']:.0f}" if r["peak_tree_mb"] is not None else "n/a"
-            c = r.get("cpu_warm")
-            cs = f"{c:>13.2f} {c / dec:>8.2f}" if c else f"{'n/a':>13} {'n/a':>8}"
-            print(f"{n:>5} {dec:>9.2f} {r['cold']:>8.2f} {r['warm']:>8.2f} {r['cold'] / dec:>9.2f} {r['warm'] / dec:>9.2f} {cs} {tree:>15} {r['maxrss_self_mb']:>15.0f}")
-        print("\ndecode: OpenEXR, one process, CPU s; cold: first analyze in a fresh process (starts the pool);")
-        print("warm: second call (pool reused); CPU: all processes of the warm call (/ cores = ideal wall time)")
-        if len(rows) >= 2 and all(r["peak_tree_mb"] for _, _, r in rows):
-            a, b = rows[0][2]["peak_tree_mb"], rows[-1][2]["peak_tree_mb"]
-            print(f"\npeak memory N={rows[-1][0]} / N={rows[0][0]}: {b / a:.2f} (target: within 1 +- 0.25)")
+    print(f"# {platform.platform()}, python {platform.python_version()}, {os.cpu_count()} CPUs ({default_workers()} usable), start method {START_METHOD}")
+    print(f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {_load()} at start")
+    tmp = Path(tempfile.mkdtemp(prefix="ese-bench-"))
+    try:
+        _run(tmp, args)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(f"# {_load()} at the end")
+
+
+def _run(tmp: Path, args: argparse.Namespace) -> None:
+    n, rep = args.n, args.repeat
+    t0 = time.perf_counter()
+    paths, ref = write_set(tmp / "renders", 2 * n, 512, 512)
+    files = paths[:n]
+    folder = tmp / "set"  # the first n renders as a folder, for the CLI
+    folder.mkdir()
+    for p in files:
+        os.link(p, folder / p.name)
+    print(f"# wrote {2 * n} 512x512 RGB float ZIP EXRs ({sum(p.stat().st_size for p in paths) / 2**20:.0f} MB) in {time.perf_counter() - t0:.1f} s")
+    flist = json.dumps([str(p) for p in files])
+    dec = {how: _best(lambda h=how: _timed([sys.executable, "-c", _DECODE, flist, h]), rep) for how in ("openexr", "oiio1", "oiio2")}
+    d = dec["openexr"][0]
+    rows = [
+        (f"decode only, one process, OpenEXR (N={n})", dec["openexr"][0], dec["openexr"][1], 1.0),
+        ("decode only, OpenImageIO, 1 thread", dec["oiio1"][0], dec["oiio1"][1], dec["oiio1"][0] / d),
+        ("decode only, OpenImageIO, 2 threads", dec["oiio2"][0], dec["oiio2"][1], dec["oiio2"][0] / d),
+    ]
+    fresh = _best(lambda: _timed(_api(files, ref, again=(None, 1, 2))), rep)
+    warm = {k: min(fresh[2][k], fresh[2][k]) for k in ("warm_None", "warm_1", "warm_2")}
+    rows += [
+        ("ese.analyze, fresh process (start to exit)", fresh[0], fresh[1], fresh[0] / d),
+        ("  the same, second call in that process (pool warm)", warm["warm_None"], warm["warm_None"], warm["warm_None"] / d),
+        ("  workers=1, warm", warm["warm_1"], warm["warm_1"], warm["warm_1"] / d),
+        ("  workers=2, warm", warm["warm_2"], warm["warm_2"], warm["warm_2"] / d),
+    ]
+    ese = [sys.executable, "-m", "ese_toolkit.cli"]
+
+    def cli(extra, fresh_out=True):
+        out = tmp / "out"
+        if fresh_out:
+            shutil.rmtree(out, ignore_errors=True)
+        return _timed([*ese, "analyze", str(folder), "-r", str(ref), "--out", str(out), "--quiet", *extra])
+
+    c_full = _best(lambda: cli([]), rep)
+    c_cached = _best(lambda: cli([], fresh_out=False), rep)  # the last full run left a complete cache
+    c_noplots = _best(lambda: cli(["--no-plots"]), rep)
+    figs = _best(lambda: _timed(_api(files[:24], ref, figures=str(tmp / "figs"))), rep)[2]["figures"]
+    base = _best(lambda: _timed([sys.executable, str(HERE / "baseline_script.py"), str(ref), *map(str, files)]), rep)
+    rows += [
+        ("ese analyze --out (defaults: figures, report, cache)", c_full[0], c_full[1], c_full[0] / d),
+        ("ese analyze --out --no-plots", c_noplots[0], c_noplots[1], c_noplots[0] / d),
+        ("ese analyze --out, rerun, every chunk cached", c_cached[0], c_cached[1], c_cached[0] / d),
+        ("baseline_script.py (one-process numpy)", base[0], base[1], base[0] / d),
+    ]
+    print()
+    _table(rows)
+    print(f"\nfigures (save_analysis_plots, default set, in-process): {figs:.2f} s (target <= 0.4)")
+    targets = [
+        ("api fresh / decode <= 1.0", fresh[0] / d, fresh[0] / d <= 1.0),
+        ("cli / decode <= 1.5", c_full[0] / d, c_full[0] / d <= 1.5),
+        ("api fresh / baseline <= 0.6", fresh[0] / base[0], fresh[0] / base[0] <= 0.6),
+        ("workers 1 -> 2 speed-up >= 1.8", warm["warm_1"] / warm["warm_2"], warm["warm_1"] / warm["warm_2"] >= 1.8),
+    ]
+    if not args.quick:
+        targets += _heavy(tmp, paths, ref, n, rep, d)
+    print()
+    for what, value, ok in targets:
+        print(f"{'met    ' if ok else 'NOT met'}  {what:<44} {value:.2f}")
+
+
+def _heavy(tmp: Path, paths: list[Path], ref: Path, n: int, rep: int, d: float) -> list[tuple[str, float, bool]]:
+    """The authors' pipeline, 1920x1080 and memory rows; returns their targets."""
+    files = paths[:n]
+    authors = _best(lambda: _timed([sys.executable, str(HERE / "authors_pipeline.py"), *map(str, files)]), max(1, rep - 1))
+    same = _best(lambda: _timed(_api(files, None, kw={"convention": "paper"})), rep)
+    big, big_ref = write_set(tmp / "hd", 32, 1920, 1080, seed=1)
+    hd_dec = _best(lambda: _timed([sys.executable, "-c", _DECODE, json.dumps([str(p) for p in big]), "openexr"]), rep)
+    hd_api = _best(lambda: _timed(_api(big, big_ref)), rep)
+    mem = {}
+    for m in (n, 2 * n):
+        mem[m] = min(_timed(_api(paths[:m], ref), memory=True)[2] for _ in range(max(1, rep - 1)))
+    print()
+    _table([
+        (f"authors' pipeline (N={n}, no reference, paper convention)", authors[0], authors[1], authors[0] / d),
+        ("ese.analyze, the same settings, fresh process", same[0], same[1], same[0] / d),
+    ])
+    print()
+    print(f"{'1920x1080, N=32':<58} {'seconds':>8} {'spread':>13} {'/ decode':>9}")
+    print(f"{'  decode only, OpenEXR':<58} {hd_dec[0]:>8.2f} {f'{hd_dec[0]:.2f}-{hd_dec[1]:.2f}':>13} {1.0:>9.2f}")
+    print(f"{'  ese.analyze, fresh process':<58} {hd_api[0]:>8.2f} {f'{hd_api[0]:.2f}-{hd_api[1]:.2f}':>13} {hd_api[0] / hd_dec[0]:>9.2f}")
+    print()
+    for m, mb in mem.items():
+        print(f"peak PSS of the process tree, ese.analyze N={m}: {mb:.0f} MB")
+    return [
+        ("authors / ese.analyze (same settings) >= 10", authors[0] / same[0], authors[0] / same[0] >= 10),
+        (f"peak memory N={2 * n} / N={n} <= 1.25", mem[2 * n] / mem[n], mem[2 * n] / mem[n] <= 1.25),
+    ]
 
 
 if __name__ == "__main__":

@@ -66,8 +66,17 @@ def atomic_write_bytes(path: str | PathLike, data: bytes) -> None:
         raise
 
 
+def _hasher() -> Any:
+    """xxh3-128 (memory speed) when ``xxhash`` is installed, else SHA-1."""
+    try:
+        import xxhash
+    except ImportError:  # pragma: no cover - xxhash is a dependency
+        return hashlib.sha1(usedforsecurity=False)
+    return xxhash.xxh3_128()
+
+
 def _hash_file(path: Path) -> str:
-    h = hashlib.sha1(usedforsecurity=False)
+    h = _hasher()
     try:
         with open(path, "rb") as f:
             while block := f.read(_BLOCK):
@@ -86,7 +95,7 @@ def _stat_sig(path: Path) -> list[int] | None:
 
 
 def file_hashes(paths: Sequence[Path], *, index: dict[str, Any] | None = None, threads: int | None = None) -> tuple[list[str], dict[str, Any]]:
-    """Content hashes of ``paths`` (SHA-1), reusing ``index`` entries whose stat still matches.
+    """Content hashes of ``paths`` (xxh3-128), reusing ``index`` entries whose stat still matches.
 
     Returns the hashes and the updated index (``abs path -> [size, mtime_ns,
     ctime_ns, inode, hash]``). A missing file hashes to ``"missing"``.
@@ -97,7 +106,7 @@ def file_hashes(paths: Sequence[Path], *, index: dict[str, Any] | None = None, t
     >>> p = pathlib.Path(tempfile.mkdtemp()) / "a.bin"
     >>> _ = p.write_bytes(b"abc")
     >>> h, idx = file_hashes([p])
-    >>> h == file_hashes([p], index=idx)[0] == ["a9993e364706816aba3e25717850c26c9cd0d89d"]
+    >>> h == file_hashes([p], index=idx)[0] == ["06b05ab6733a618578af5f94892f3950"]
     True
     """
     index = dict(index or {})

@@ -246,9 +246,10 @@ def _pool(n: int) -> Any:
     _POOL.update(pool=pool, n=n, beacons=beacons, procs={})
     if START_METHOD == "fork":
         # Fork every worker now (the executor forks them all at its first
-        # submit), never while a background import runs.
+        # submit), never while a background import runs; they import
+        # PRELOAD while the caller goes on.
         with _FORK_LOCK:
-            _submit(pool, int, 0, {}).result()
+            _submit(pool, int, 0, {})
     return pool
 
 
