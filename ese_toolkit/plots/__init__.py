@@ -1,0 +1,80 @@
+"""Figures of analyses in the paper's style (matplotlib, loaded lazily; no display needed).
+
+Every function takes :class:`~ese_toolkit.analysis.Analysis` results (fresh
+from :func:`~ese_toolkit.analysis.analyze` or read back with
+:func:`~ese_toolkit.analysis.load`) and returns a
+:class:`matplotlib.figure.Figure`. Figures are built with the object API
+(``matplotlib.figure.Figure``, no pyplot state), so they work headless, in
+threads and in notebooks alike, and :func:`save_figure` writes them as PDF,
+SVG or PNG.
+
+Sizes fit a paper: :data:`FIGURE_WIDTHS` ``"column"`` (3.4 in, one column of
+a two-column paper) and ``"double"`` (7 in, the full text width), with fonts
+sized for print.
+
+The figures:
+
+- :func:`plot_ese`: the Error Spectrum Ensemble; linear frequency, log power,
+  the band pairs 0-10/90-100, 10-20/80-90, 20-50/50-80 filled, the mean as a
+  thick line, the paper's caption ``NAME (RMSE: x, s: y, t: SPPxSECs)`` in the
+  legend and ``N=...`` on the plot. Several analyses share one axis.
+- :func:`plot_sdpp` / :func:`plot_sdpp_grid`: the standard deviation per pixel
+  with a colour bar, on a fixed or shared scale.
+- :func:`plot_errors`: the lowest-, median- and highest-MSE error images on one
+  symmetric diverging scale.
+- :func:`plot_spectrum`: the mean 2D error power spectrum, log scale, DC centred.
+- :func:`plot_mse`: the sorted per-render MSE with ``E[MSE]`` and its interval.
+- :func:`plot_convergence`: the proxy's predicted ``E[MSE]`` against budget
+  (``E / k`` at ``k`` times the budget), log-log, several algorithms.
+- :func:`plot_error_expectation`: the poster's toy integration figure.
+
+The package is split by figure kind: :mod:`.ese`, :mod:`.images` (SDpp,
+error images, 2D spectrum), :mod:`.mse`, :mod:`.prediction` (proxy
+prediction against budget, the poster's error expectation), with the shared
+style in :mod:`.style` and writing in :mod:`.save`. Zero error (a
+deterministic pass, an alpha channel) draws every figure with
+:data:`ZERO_NOTE` instead of a log axis.
+
+References
+----------
+.. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error of
+   Light Transport Algorithms. Computer Graphics Forum 38(4), EGSR 2019
+   (the ESE plot's style and the proxy prediction).
+"""
+
+from __future__ import annotations
+
+from .ese import plot_ese
+from .images import plot_errors, plot_sdpp, plot_sdpp_grid, plot_spectrum
+from .mse import plot_mse
+from .prediction import plot_convergence, plot_error_expectation
+from .save import ANALYSIS_PLOTS, DEFAULT_DPI, PLOT_KINDS, make_figure, save_analysis_plots, save_figure
+from .style import BAND_PAIRS, BUDGETS, FIGURE_FORMATS, FIGURE_WIDTHS, ZERO_NOTE, as_list, new_figure
+
+#: Old private spellings some modules still import (use :func:`new_figure` and :func:`as_list`).
+_figure = new_figure
+_as_list = as_list
+
+__all__ = [
+    "BAND_PAIRS",
+    "ZERO_NOTE",
+    "FIGURE_WIDTHS",
+    "FIGURE_FORMATS",
+    "BUDGETS",
+    "PLOT_KINDS",
+    "ANALYSIS_PLOTS",
+    "DEFAULT_DPI",
+    "plot_ese",
+    "plot_sdpp",
+    "plot_sdpp_grid",
+    "plot_errors",
+    "plot_spectrum",
+    "plot_mse",
+    "plot_convergence",
+    "plot_error_expectation",
+    "make_figure",
+    "save_figure",
+    "save_analysis_plots",
+    "new_figure",
+    "as_list",
+]

@@ -1,0 +1,170 @@
+"""Budget figures: the proxy prediction E[MSE]/k against budget, and the poster's error-expectation figure."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .._validate import check_choice
+from ..errors import InputError
+from .style import BUDGETS, COLORS, as_list, color_of, figure_width, log_or_note, new_figure, place_legend, plot_height, positive, styled
+
+__all__ = ["plot_convergence", "plot_error_expectation"]
+
+
+def _time_scale(analysis: Any) -> float:
+    return float(analysis.options.get("time_scale") or 1.0) if analysis.options.get("time_normalized") else 1.0
+
+
+def _resolve_budget(analyses: Sequence[Any], budget: str) -> str:
+    check_choice("budget", budget, BUDGETS)
+    if budget == "auto":
+        if all(a.mean_time_s is not None for a in analyses):
+            return "seconds"
+        if all(a.mean_spp is not None for a in analyses):
+            return "samples"
+        return "renders"
+    for a in analyses:
+        if budget == "seconds" and a.mean_time_s is None:
+            raise InputError(f"budget 'seconds' needs every render's time; {a.name!r} lacks it (use --budget samples or renders)")
+        if budget == "samples" and a.mean_spp is None:
+            raise InputError(f"budget 'samples' needs every render's spp; {a.name!r} lacks it (use --budget seconds or renders)")
+    return budget
+
+
+def _base_budget(analysis: Any, budget: str) -> float:
+    return {"seconds": analysis.mean_time_s, "samples": analysis.mean_spp}.get(budget) or 1.0
+
+
+@styled
+def plot_convergence(
+    analyses: Any,
+    *,
+    budget: str = "auto",
+    k_max: float = 1000.0,
+    ax: Any = None,
+    width: str | float | None = None,
+) -> Any:
+    """Predicted expected MSE against budget, from the proxy, log-log.
+
+    The proxy with ``k`` times one short render's budget ``b`` has expected
+    MSE ``E / k`` for an unbiased algorithm (:meth:`Analysis.proxy_prediction`),
+    so each analysis is a line of slope -1 through ``(b, E)`` with its
+    confidence band ``[low / k, high / k]``. With ``budget="seconds"`` the
+    lines of several algorithms answer the equal-time question the paper
+    replaces (which algorithm is better after T seconds), without equal-time
+    renders. Time-normalised analyses are converted back to plain MSE. The
+    prediction is only as good as the 1/k rate: biased or merely consistent
+    algorithms (MCMC with a finite-budget normalisation) converge slower.
+
+    Parameters
+    ----------
+    analyses
+        One or more analyses.
+    budget
+        ``"samples"`` (``k * spp``), ``"seconds"`` (``k * t``), ``"renders"``
+        (``k``) or ``"auto"`` (see :data:`BUDGETS`).
+    k_max
+        Largest budget multiple drawn, relative to the largest base budget.
+    ax
+        Axes to draw into; default: a new figure.
+    width
+        Figure width for a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    References
+    ----------
+    .. [1] A. Celarek et al. Quantifying the Error of Light Transport
+       Algorithms. CGF 38(4), EGSR 2019, section 3 (the proxy algorithm).
+    """
+    items = as_list(analyses)
+    kind = _resolve_budget(items, budget)
+    try:
+        k_top = float(k_max)
+    except (TypeError, ValueError):
+        raise InputError(f"k_max must be a number > 1; got {k_max!r}") from None
+    if not (math.isfinite(k_top) and k_top > 1):
+        raise InputError(f"k_max must be a number > 1; got {k_max!r}")
+    own = ax is None
+    if own:
+        w = figure_width(width, "column")
+        fig = new_figure(w, plot_height(w, len(items) + 1))
+        ax = fig.add_subplot()
+    bases = [_base_budget(a, kind) for a in items]
+    x_max = max(bases) * k_top
+    for i, (a, b) in enumerate(zip(items, bases)):
+        c = color_of(i)
+        x = np.geomspace(b, x_max, 64)
+        pred = a.proxy_prediction(x / b)
+        ts = _time_scale(a)
+        v = np.array([p.value for p in pred]) / ts
+        lo = np.array([p.low for p in pred]) / ts
+        hi = np.array([p.high for p in pred]) / ts
+        ax.fill_between(x, lo, hi, color=c, alpha=0.2, linewidth=0)
+        ax.plot(x, v, color=c, linewidth=1.4, label=a.name, gid=f"convergence:{a.name}")
+        ax.plot([b], [v[0]], "o", color=c, markersize=3)
+    ax.set_xscale("log")
+    log_or_note(ax, [a.expected_mse.value for a in items])
+    ax.set_xlabel(BUDGETS[kind])
+    ax.set_ylabel("predicted expected MSE")
+    ax.grid(True, which="major", linewidth=0.3, alpha=0.5)
+    conf = items[0].expected_mse.confidence
+    place_legend(ax, own, title=f"proxy prediction E[MSE] / k, {conf:.0%} band; dot: one short render")
+    return ax.figure
+
+
+@styled
+def plot_error_expectation(table: Any, *, ax: Any = None, title: str | None = None, width: str | float | None = None) -> Any:
+    """The poster's "Error expectation" figure from :func:`ese_toolkit.experiments.error_expectation`.
+
+    Three curves on log-log axes: the closed form ``Var / N`` (A), the
+    traditional squared error of one ``N``-sample run (B, unstable), and the
+    proxy's estimate (C, which follows A).
+
+    Parameters
+    ----------
+    table
+        A DataFrame with columns ``N``, ``closed_form``, ``traditional``, ``proxy``.
+    ax
+        Axes to draw into; default: a new figure.
+    title
+        Axes title.
+    width
+        Figure width for a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    References
+    ----------
+    .. [1] A. Celarek. Quantifying the Convergence of Light-Transport
+       Algorithms (poster), "Contribution: Error expectation".
+    """
+    cols = ("N", "closed_form", "traditional", "proxy")
+    missing = [c for c in cols if c not in getattr(table, "columns", ())]
+    if missing:
+        raise InputError(f"expected a table with columns {', '.join(cols)}; missing {', '.join(missing)}")
+    if ax is None:
+        w = figure_width(width, "column")
+        fig = new_figure(w, w * 0.72)
+        ax = fig.add_subplot()
+    n = table["N"].to_numpy(dtype=float)
+    ax.plot(n, positive(table["traditional"].to_numpy(dtype=float)), color="0.55", linewidth=0.7, label="B: MSE of one N-sample run", gid="traditional")
+    ax.plot(n, positive(table["proxy"].to_numpy(dtype=float)), color=COLORS[1], linewidth=1.3, label="C: proxy estimate mean((f - I)^2) / N", gid="proxy")
+    ax.plot(n, table["closed_form"].to_numpy(dtype=float), color="k", linewidth=1.0, linestyle="--", label="A: closed form Var / N", gid="closed_form")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("samples N")
+    ax.set_ylabel("MSE")
+    ax.grid(True, which="major", linewidth=0.3, alpha=0.5)
+    if title:
+        ax.set_title(title)
+    ax.legend(loc="lower left")
+    return ax.figure

@@ -1,0 +1,154 @@
+"""Figures by kind (``ese plot --kind``), writing them, and the standard set of an analysis."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+from .._validate import check_choice
+from ..errors import InputError
+from .ese import plot_ese
+from .images import plot_errors, plot_sdpp_grid, plot_spectrum
+from .mse import plot_mse
+from .prediction import plot_convergence
+from .style import FIGURE_FORMATS, as_list
+
+__all__ = ["PLOT_KINDS", "ANALYSIS_PLOTS", "DEFAULT_DPI", "make_figure", "save_figure", "save_analysis_plots"]
+
+#: Resolution of PNG figures written by default (dots per inch; a column-wide
+#: figure is then about 510 pixels wide, sharp on screen and in the report).
+DEFAULT_DPI = 150
+
+def _kind_ese(items, **kw):
+    return plot_ese(items, title=kw.get("title"), width=kw.get("width"))
+
+
+def _kind_sdpp(items, **kw):
+    return plot_sdpp_grid(items, vmax=kw.get("vmax"), width=kw.get("width"))
+
+
+def _kind_errors(items, **kw):
+    return plot_errors(items, width=kw.get("width"))
+
+
+def _kind_spectrum(items, **kw):
+    return plot_spectrum(items, width=kw.get("width"))
+
+
+def _kind_mse(items, **kw):
+    return plot_mse(items, width=kw.get("width"))
+
+
+def _kind_convergence(items, **kw):
+    return plot_convergence(items, budget=kw.get("budget") or "auto", width=kw.get("width"))
+
+
+#: Figure kinds by name (``ese plot --kind``): ``name -> (function(analyses, **options), description)``.
+PLOT_KINDS: dict[str, tuple[Callable[..., Any], str]] = {
+    "ese": (_kind_ese, "Error Spectrum Ensemble: band pairs filled, mean thick, all analyses on one axis"),
+    "sdpp": (_kind_sdpp, "standard deviation per pixel, side by side on a shared colour scale"),
+    "errors": (_kind_errors, "lowest-, median- and highest-MSE error images, symmetric diverging scale"),
+    "spectrum": (_kind_spectrum, "mean 2D error power spectrum, log scale, DC centred"),
+    "mse": (_kind_mse, "sorted per-render MSE with E[MSE] and its interval"),
+    "convergence": (_kind_convergence, "proxy prediction E[MSE]/k against budget, log-log"),
+}
+
+
+def make_figure(kind: str, analyses: Any, *, title: str | None = None, vmax: float | None = None,
+                budget: str = "auto", width: str | float | None = None) -> Any:
+    """One figure of :data:`PLOT_KINDS` for one or more analyses.
+
+    Parameters
+    ----------
+    kind
+        A key of :data:`PLOT_KINDS`.
+    analyses
+        One or more analyses.
+    title
+        ESE plot title.
+    vmax
+        Fixed top of the SDpp colour scale.
+    budget
+        Budget axis of the convergence plot.
+    width
+        ``"column"``, ``"double"`` or inches; default: per kind.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    check_choice("kind", kind, PLOT_KINDS)
+    return PLOT_KINDS[kind][0](as_list(analyses), title=title, vmax=vmax, budget=budget, width=width)
+
+
+def save_figure(fig: Any, path: str | PathLike, *, dpi: float = DEFAULT_DPI) -> Path:
+    """Write a figure as PDF, SVG or PNG (by suffix), without time stamps; returns the path.
+
+    Raises
+    ------
+    InputError
+        When the suffix is not ``.pdf``, ``.svg`` or ``.png``.
+    """
+    p = Path(path)
+    fmt = p.suffix.lower().lstrip(".")
+    if fmt not in FIGURE_FORMATS:
+        raise InputError(f"figure file must end in {', '.join('.' + f for f in FIGURE_FORMATS)}; got {p.name!r}")
+    meta = {"png": {"Software": "ese-toolkit"}, "pdf": {"Creator": "ese-toolkit", "CreationDate": None}, "svg": {"Date": None}}[fmt]
+    p.parent.mkdir(parents=True, exist_ok=True)
+    import matplotlib
+
+    with matplotlib.rc_context({"svg.hashsalt": "ese-toolkit"}):
+        fig.savefig(p, format=fmt, dpi=dpi, metadata=meta)
+    return p
+
+
+#: Files :func:`save_analysis_plots` writes (stem -> kind); the report embeds them.
+ANALYSIS_PLOTS = ("ese", "sdpp", "errors", "spectrum", "mse", "convergence")
+
+
+def save_analysis_plots(
+    analysis: Any,
+    out_dir: str | PathLike,
+    *,
+    formats: Sequence[str] = ("png",),
+    dpi: float = DEFAULT_DPI,
+    kinds: Sequence[str] = ANALYSIS_PLOTS,
+) -> list[Path]:
+    """Write the standard figures of one analysis; returns the paths written.
+
+    ``OUT/<kind>.<format>`` for each kind of :data:`ANALYSIS_PLOTS` (``errors``
+    only when the analysis holds example error images) and each format.
+
+    Parameters
+    ----------
+    analysis
+        One analysis.
+    out_dir
+        Output folder (created).
+    formats
+        Any of ``"png"``, ``"pdf"``, ``"svg"``.
+    dpi
+        Resolution of PNG files.
+    kinds
+        Which figures.
+
+    Returns
+    -------
+    list of pathlib.Path
+    """
+    (a,) = as_list(analysis)[:1]
+    fmts = [check_choice("format", f.lower().lstrip("."), FIGURE_FORMATS) for f in formats]
+    for k in kinds:
+        check_choice("kind", k, PLOT_KINDS)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths: list[Path] = []
+    for k in kinds:
+        if k == "errors" and not all(x in a.examples for x in ("lowest", "median", "highest")):
+            continue
+        fig = make_figure(k, [a])
+        for f in fmts:
+            paths.append(save_figure(fig, out / f"{k}.{f}", dpi=dpi))
+    return paths
