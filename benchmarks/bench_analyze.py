@@ -96,8 +96,12 @@ print(json.dumps({"inner": time.perf_counter() - t0}))
 
 
 def write_set(folder: Path, n: int, width: int, height: int, *, seed: int = 0, prefix: str = "render") -> tuple[list[Path], Path]:
-    """``n`` renders and ``reference.exr`` (float32 RGB, ZIP) in ``folder``."""
+    """``n`` renders in ``folder`` and ``<folder>-reference.exr`` (float32 RGB, ZIP); kept when already there."""
     import numpy as np
+
+    done = folder / f".complete-{n}-{width}x{height}"
+    if done.is_file():
+        return sorted(folder.glob(f"{prefix}_*.exr"))[:n], folder.parent / f"{folder.name}-reference.exr"
 
     from ese_toolkit.io import write_exr
 
@@ -113,6 +117,7 @@ def write_set(folder: Path, n: int, width: int, height: int, *, seed: int = 0, p
         noise = rng.gamma(0.5, 0.1, ref.shape).astype(np.float32) - np.float32(0.05)  # skewed noise
         write_exr(p, ref + noise)
         paths.append(p)
+    done.touch()
     return paths, folder.parent / f"{folder.name}-reference.exr"
 
 
@@ -182,10 +187,14 @@ def _api(files, ref, kw=None, again=(), figures=None):
     return [sys.executable, "-c", _API, json.dumps(args)]
 
 
+def _row(what: str, best: float, worst: float, ratio: float) -> None:
+    print(f"{what:<58} {best:>8.2f} {f'{best:.2f}-{worst:.2f}':>13} {ratio:>9.2f}", flush=True)
+
+
 def _table(rows: list[tuple[str, float, float, float]]) -> None:
     print(f"{'what':<58} {'seconds':>8} {'spread':>13} {'/ decode':>9}")
-    for what, best, worst, ratio in rows:
-        print(f"{what:<58} {best:>8.2f} {f'{best:.2f}-{worst:.2f}':>13} {ratio:>9.2f}")
+    for r in rows:
+        _row(*r)
 
 
 def _load() -> str:
@@ -200,16 +209,19 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--n", type=int, default=120, help="Renders of 512 x 512 (the memory row also uses 2 n).")
     ap.add_argument("--repeat", type=int, default=3, help="Runs per timed row (the best is reported).")
     ap.add_argument("--quick", action="store_true", help="Skip the 1920x1080, authors and memory rows.")
+    ap.add_argument("--data", type=Path, default=None, help="Keep the generated renders in this folder and reuse them next time.")
     args = ap.parse_args(argv)
     from ese_toolkit.parallel import START_METHOD, default_workers
 
     print(f"# {platform.platform()}, python {platform.python_version()}, {os.cpu_count()} CPUs ({default_workers()} usable), start method {START_METHOD}")
     print(f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {_load()} at start")
-    tmp = Path(tempfile.mkdtemp(prefix="ese-bench-"))
+    tmp = args.data or Path(tempfile.mkdtemp(prefix="ese-bench-"))
+    tmp.mkdir(parents=True, exist_ok=True)
     try:
         _run(tmp, args)
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if args.data is None:
+            shutil.rmtree(tmp, ignore_errors=True)
     print(f"# {_load()} at the end")
 
 
@@ -219,26 +231,25 @@ def _run(tmp: Path, args: argparse.Namespace) -> None:
     paths, ref = write_set(tmp / "renders", 2 * n, 512, 512)
     files = paths[:n]
     folder = tmp / "set"  # the first n renders as a folder, for the CLI
+    shutil.rmtree(folder, ignore_errors=True)
     folder.mkdir()
     for p in files:
         os.link(p, folder / p.name)
     print(f"# wrote {2 * n} 512x512 RGB float ZIP EXRs ({sum(p.stat().st_size for p in paths) / 2**20:.0f} MB) in {time.perf_counter() - t0:.1f} s")
     flist = json.dumps([str(p) for p in files])
+    print()
+    print(f"{'what':<58} {'seconds':>8} {'spread':>13} {'/ decode':>9}")
     dec = {how: _best(lambda h=how: _timed([sys.executable, "-c", _DECODE, flist, h]), rep) for how in ("openexr", "oiio1", "oiio2")}
     d = dec["openexr"][0]
-    rows = [
-        (f"decode only, one process, OpenEXR (N={n})", dec["openexr"][0], dec["openexr"][1], 1.0),
-        ("decode only, OpenImageIO, 1 thread", dec["oiio1"][0], dec["oiio1"][1], dec["oiio1"][0] / d),
-        ("decode only, OpenImageIO, 2 threads", dec["oiio2"][0], dec["oiio2"][1], dec["oiio2"][0] / d),
-    ]
+    _row(f"decode only, one process, OpenEXR (N={n})", dec["openexr"][0], dec["openexr"][1], 1.0)
+    _row("decode only, OpenImageIO, 1 thread", dec["oiio1"][0], dec["oiio1"][1], dec["oiio1"][0] / d)
+    _row("decode only, OpenImageIO, 2 threads", dec["oiio2"][0], dec["oiio2"][1], dec["oiio2"][0] / d)
     fresh = _best(lambda: _timed(_api(files, ref, again=(None, 1, 2))), rep)
-    warm = {k: min(fresh[2][k], fresh[2][k]) for k in ("warm_None", "warm_1", "warm_2")}
-    rows += [
-        ("ese.analyze, fresh process (start to exit)", fresh[0], fresh[1], fresh[0] / d),
-        ("  the same, second call in that process (pool warm)", warm["warm_None"], warm["warm_None"], warm["warm_None"] / d),
-        ("  workers=1, warm", warm["warm_1"], warm["warm_1"], warm["warm_1"] / d),
-        ("  workers=2, warm", warm["warm_2"], warm["warm_2"], warm["warm_2"] / d),
-    ]
+    warm = {k: fresh[2][k] for k in ("warm_None", "warm_1", "warm_2")}
+    _row("ese.analyze, fresh process (start to exit)", fresh[0], fresh[1], fresh[0] / d)
+    _row("  the same, second call in that process (pool warm)", warm["warm_None"], warm["warm_None"], warm["warm_None"] / d)
+    _row("  workers=1, warm", warm["warm_1"], warm["warm_1"], warm["warm_1"] / d)
+    _row("  workers=2, warm", warm["warm_2"], warm["warm_2"], warm["warm_2"] / d)
     ese = [sys.executable, "-m", "ese_toolkit.cli"]
 
     def cli(extra, fresh_out=True):
@@ -248,18 +259,14 @@ def _run(tmp: Path, args: argparse.Namespace) -> None:
         return _timed([*ese, "analyze", str(folder), "-r", str(ref), "--out", str(out), "--quiet", *extra])
 
     c_full = _best(lambda: cli([]), rep)
+    _row("ese analyze --out (defaults: figures, report, cache)", c_full[0], c_full[1], c_full[0] / d)
     c_cached = _best(lambda: cli([], fresh_out=False), rep)  # the last full run left a complete cache
+    _row("ese analyze --out, rerun, every chunk cached", c_cached[0], c_cached[1], c_cached[0] / d)
     c_noplots = _best(lambda: cli(["--no-plots"]), rep)
-    figs = _best(lambda: _timed(_api(files[:24], ref, figures=str(tmp / "figs"))), rep)[2]["figures"]
+    _row("ese analyze --out --no-plots", c_noplots[0], c_noplots[1], c_noplots[0] / d)
     base = _best(lambda: _timed([sys.executable, str(HERE / "baseline_script.py"), str(ref), *map(str, files)]), rep)
-    rows += [
-        ("ese analyze --out (defaults: figures, report, cache)", c_full[0], c_full[1], c_full[0] / d),
-        ("ese analyze --out --no-plots", c_noplots[0], c_noplots[1], c_noplots[0] / d),
-        ("ese analyze --out, rerun, every chunk cached", c_cached[0], c_cached[1], c_cached[0] / d),
-        ("baseline_script.py (one-process numpy)", base[0], base[1], base[0] / d),
-    ]
-    print()
-    _table(rows)
+    _row("baseline_script.py (one-process numpy)", base[0], base[1], base[0] / d)
+    figs = _best(lambda: _timed(_api(files[:24], ref, figures=str(tmp / "figs"))), rep)[2]["figures"]
     print(f"\nfigures (save_analysis_plots, default set, in-process): {figs:.2f} s (target <= 0.4)")
     targets = [
         ("api fresh / decode <= 1.0", fresh[0] / d, fresh[0] / d <= 1.0),
@@ -279,17 +286,18 @@ def _heavy(tmp: Path, paths: list[Path], ref: Path, n: int, rep: int, d: float) 
     files = paths[:n]
     authors = _best(lambda: _timed([sys.executable, str(HERE / "authors_pipeline.py"), *map(str, files)]), max(1, rep - 1))
     same = _best(lambda: _timed(_api(files, None, kw={"convention": "paper"})), rep)
+    print("# the authors' pipeline and 1920x1080 ...", flush=True)
     big, big_ref = write_set(tmp / "hd", 32, 1920, 1080, seed=1)
     hd_dec = _best(lambda: _timed([sys.executable, "-c", _DECODE, json.dumps([str(p) for p in big]), "openexr"]), rep)
     hd_api = _best(lambda: _timed(_api(big, big_ref)), rep)
-    mem = {}
-    for m in (n, 2 * n):
-        mem[m] = min(_timed(_api(paths[:m], ref), memory=True)[2] for _ in range(max(1, rep - 1)))
     print()
     _table([
         (f"authors' pipeline (N={n}, no reference, paper convention)", authors[0], authors[1], authors[0] / d),
         ("ese.analyze, the same settings, fresh process", same[0], same[1], same[0] / d),
     ])
+    mem = {}
+    for m in (n, 2 * n):
+        mem[m] = min(_timed(_api(paths[:m], ref), memory=True)[2] for _ in range(max(1, rep - 1)))
     print()
     print(f"{'1920x1080, N=32':<58} {'seconds':>8} {'spread':>13} {'/ decode':>9}")
     print(f"{'  decode only, OpenEXR':<58} {hd_dec[0]:>8.2f} {f'{hd_dec[0]:.2f}-{hd_dec[1]:.2f}':>13} {1.0:>9.2f}")

@@ -48,3 +48,27 @@ def test_shifted_add_fused_equals_numpy(dtype):
     np.testing.assert_array_equal(out[0][1], out[1][1])
     d = np.stack(xs[1:]).astype(np.float64) - xs[0]
     np.testing.assert_allclose(out[0][1], (d * d).sum(axis=0), rtol=1e-13)
+
+
+def test_in_place_merge_equals_moments_merge():
+    from ese_toolkit.analysis.reduce import Shifted, merge_moments
+    from ese_toolkit.stats import Moments
+
+    rng = np.random.default_rng(13)
+    parts = []
+    for n in (5, 1, 7, 3):
+        s = Shifted()
+        for _ in range(n):
+            s.add(rng.lognormal(0, 1.5, (6, 8, 3)))
+        parts.append(s.moments())
+    before = [(p.mean.copy(), p.m2.copy()) for p in parts]
+    a, b = Moments(), Moments()
+    for p in parts:
+        a.merge(p)
+        merge_moments(b, p)
+    assert a.n == b.n == 16
+    np.testing.assert_array_equal(a.mean, b.mean)
+    np.testing.assert_array_equal(a.m2, b.m2)
+    for p, (m, q) in zip(parts, before):  # the merged-in moments are left unchanged
+        np.testing.assert_array_equal(p.mean, m)
+        np.testing.assert_array_equal(p.m2, q)

@@ -36,6 +36,7 @@ __all__ = [
     "Sum",
     "Shifted",
     "merge",
+    "merge_moments",
     "fold",
     "to_arrays",
     "from_arrays",
@@ -73,7 +74,10 @@ class Sum:
     def merge(self, other: Sum) -> None:
         if other.n == 0:
             return
-        self.total = other.total.copy() if self.total is None else self.total + other.total
+        if self.total is None:
+            self.total = other.total.copy()
+        else:
+            self.total += other.total
         self.n += other.n
 
     @property
@@ -146,12 +150,36 @@ _LISTS = ("index", "name", "mse", "radial", "time_s", "spp", "digest", "pairs", 
 _MOMENTS = ("pixels", "error")
 
 
+def merge_moments(a: Moments, b: Moments) -> None:
+    """Chan et al.'s pairwise merge of ``b`` into ``a``, in place (``b`` unchanged).
+
+    The same operations, in the same order, as
+    :meth:`ese_toolkit.stats.Moments.merge` (so the same bits), with two
+    temporaries instead of six: the main process merges every chunk.
+    """
+    if b.n == 0:
+        return
+    if a.n == 0:
+        a.n, a.mean, a.m2 = b.n, b.mean.copy(), b.m2.copy()
+        return
+    na, nb = a.n, b.n
+    n = na + nb
+    delta = b.mean - a.mean
+    a.m2 += b.m2
+    d2 = np.multiply(delta, delta)
+    d2 *= na * nb / n
+    a.m2 += d2
+    np.multiply(delta, nb / n, out=delta)
+    a.mean += delta
+    a.n = n
+
+
 def merge(acc: ChunkResult, r: ChunkResult) -> None:
     """Fold ``r`` into ``acc`` (lists concatenated, accumulators merged)."""
     for k in _LISTS:
         getattr(acc, k).extend(getattr(r, k))
-    acc.pixels.merge(r.pixels)
-    acc.error.merge(r.error)
+    merge_moments(acc.pixels, r.pixels)
+    merge_moments(acc.error, r.error)
     acc.power.merge(r.power)
 
 
