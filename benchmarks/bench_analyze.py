@@ -161,18 +161,31 @@ def _env() -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
 
 
+def _cpu_children() -> float:
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def _timed(cmd: list[str], *, memory: bool = False) -> tuple[float, dict, float | None]:
-    """(wall seconds from start to exit, the JSON it printed last or {}, peak MB or None)."""
+    """(wall seconds from start to exit, the JSON it printed last or {}, peak MB or None).
+
+    The JSON gets ``"cpu"``: the CPU seconds of the whole process tree (its
+    workers are waited for, so their time is included).
+    """
+    c0 = _cpu_children()
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
     sampler = _TreeSampler(proc.pid) if memory else None
     out, err = proc.communicate()
     wall = time.perf_counter() - t0
+    cpu = _cpu_children() - c0
     peak = sampler.done() if sampler else None
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd[:3])} failed ({proc.returncode}):\n{err[-2000:]}")
     lines = [ln for ln in out.strip().splitlines() if ln.startswith("{")]
-    return wall, (json.loads(lines[-1]) if lines else {}), peak
+    return wall, {**(json.loads(lines[-1]) if lines else {}), "cpu": cpu}, peak
 
 
 def _best(fn, repeat: int) -> tuple[float, float, dict]:
@@ -187,12 +200,16 @@ def _api(files, ref, kw=None, again=(), figures=None):
     return [sys.executable, "-c", _API, json.dumps(args)]
 
 
-def _row(what: str, best: float, worst: float, ratio: float) -> None:
-    print(f"{what:<58} {best:>8.2f} {f'{best:.2f}-{worst:.2f}':>13} {ratio:>9.2f}", flush=True)
+_HEAD = f"{'what':<58} {'seconds':>8} {'spread':>13} {'/ decode':>9} {'CPU s':>7} {'CPU/dec':>8}"
 
 
-def _table(rows: list[tuple[str, float, float, float]]) -> None:
-    print(f"{'what':<58} {'seconds':>8} {'spread':>13} {'/ decode':>9}")
+def _row(what: str, best: float, worst: float, ratio: float, cpu: float | None = None, cpu_dec: float | None = None) -> None:
+    c = f" {cpu:>7.2f} {cpu / cpu_dec:>8.2f}" if cpu is not None and cpu_dec else ""
+    print(f"{what:<58} {best:>8.2f} {f'{best:.2f}-{worst:.2f}':>13} {ratio:>9.2f}{c}", flush=True)
+
+
+def _table(rows: list[tuple]) -> None:
+    print(_HEAD)
     for r in rows:
         _row(*r)
 
@@ -238,15 +255,17 @@ def _run(tmp: Path, args: argparse.Namespace) -> None:
     print(f"# wrote {2 * n} 512x512 RGB float ZIP EXRs ({sum(p.stat().st_size for p in paths) / 2**20:.0f} MB) in {time.perf_counter() - t0:.1f} s")
     flist = json.dumps([str(p) for p in files])
     print()
-    print(f"{'what':<58} {'seconds':>8} {'spread':>13} {'/ decode':>9}")
+    print(_HEAD)
     dec = {how: _best(lambda h=how: _timed([sys.executable, "-c", _DECODE, flist, h]), rep) for how in ("openexr", "oiio1", "oiio2")}
     d = dec["openexr"][0]
-    _row(f"decode only, one process, OpenEXR (N={n})", dec["openexr"][0], dec["openexr"][1], 1.0)
-    _row("decode only, OpenImageIO, 1 thread", dec["oiio1"][0], dec["oiio1"][1], dec["oiio1"][0] / d)
-    _row("decode only, OpenImageIO, 2 threads", dec["oiio2"][0], dec["oiio2"][1], dec["oiio2"][0] / d)
+    cd = dec["openexr"][2]["cpu"]
+    _row(f"decode only, one process, OpenEXR (N={n})", dec["openexr"][0], dec["openexr"][1], 1.0, cd, cd)
+    _row("decode only, OpenImageIO, 1 thread", dec["oiio1"][0], dec["oiio1"][1], dec["oiio1"][0] / d, dec["oiio1"][2]["cpu"], cd)
+    _row("decode only, OpenImageIO, 2 threads", dec["oiio2"][0], dec["oiio2"][1], dec["oiio2"][0] / d, dec["oiio2"][2]["cpu"], cd)
     fresh = _best(lambda: _timed(_api(files, ref, again=(None, 1, 2))), rep)
     warm = {k: fresh[2][k] for k in ("warm_None", "warm_1", "warm_2")}
-    _row("ese.analyze, fresh process (start to exit)", fresh[0], fresh[1], fresh[0] / d)
+    fresh_only = _best(lambda: _timed(_api(files, ref)), rep)
+    _row("ese.analyze, fresh process (start to exit)", fresh_only[0], fresh_only[1], fresh_only[0] / d, fresh_only[2]["cpu"], cd)
     _row("  the same, second call in that process (pool warm)", warm["warm_None"], warm["warm_None"], warm["warm_None"] / d)
     _row("  workers=1, warm", warm["warm_1"], warm["warm_1"], warm["warm_1"] / d)
     _row("  workers=2, warm", warm["warm_2"], warm["warm_2"], warm["warm_2"] / d)
@@ -259,29 +278,29 @@ def _run(tmp: Path, args: argparse.Namespace) -> None:
         return _timed([*ese, "analyze", str(folder), "-r", str(ref), "--out", str(out), "--quiet", *extra])
 
     c_full = _best(lambda: cli([]), rep)
-    _row("ese analyze --out (defaults: figures, report, cache)", c_full[0], c_full[1], c_full[0] / d)
+    _row("ese analyze --out (defaults: figures, report, cache)", c_full[0], c_full[1], c_full[0] / d, c_full[2]["cpu"], cd)
     c_cached = _best(lambda: cli([], fresh_out=False), rep)  # the last full run left a complete cache
-    _row("ese analyze --out, rerun, every chunk cached", c_cached[0], c_cached[1], c_cached[0] / d)
+    _row("ese analyze --out, rerun, every chunk cached", c_cached[0], c_cached[1], c_cached[0] / d, c_cached[2]["cpu"], cd)
     c_noplots = _best(lambda: cli(["--no-plots"]), rep)
-    _row("ese analyze --out --no-plots", c_noplots[0], c_noplots[1], c_noplots[0] / d)
+    _row("ese analyze --out --no-plots", c_noplots[0], c_noplots[1], c_noplots[0] / d, c_noplots[2]["cpu"], cd)
     base = _best(lambda: _timed([sys.executable, str(HERE / "baseline_script.py"), str(ref), *map(str, files)]), rep)
-    _row("baseline_script.py (one-process numpy)", base[0], base[1], base[0] / d)
+    _row("baseline_script.py (one-process numpy)", base[0], base[1], base[0] / d, base[2]["cpu"], cd)
     figs = _best(lambda: _timed(_api(files[:24], ref, figures=str(tmp / "figs"))), rep)[2]["figures"]
-    print(f"\nfigures (save_analysis_plots, default set, in-process): {figs:.2f} s (target <= 0.4)")
+    print(f"\nfigures (save_analysis_plots, default set, in-process): {figs:.2f} s (target <= 0.4)", flush=True)
     targets = [
-        ("api fresh / decode <= 1.0", fresh[0] / d, fresh[0] / d <= 1.0),
+        ("api fresh / decode <= 1.0", fresh_only[0] / d, fresh_only[0] / d <= 1.0),
         ("cli / decode <= 1.5", c_full[0] / d, c_full[0] / d <= 1.5),
-        ("api fresh / baseline <= 0.6", fresh[0] / base[0], fresh[0] / base[0] <= 0.6),
+        ("api fresh / baseline <= 0.6", fresh_only[0] / base[0], fresh_only[0] / base[0] <= 0.6),
         ("workers 1 -> 2 speed-up >= 1.8", warm["warm_1"] / warm["warm_2"], warm["warm_1"] / warm["warm_2"] >= 1.8),
     ]
     if not args.quick:
-        targets += _heavy(tmp, paths, ref, n, rep, d)
+        targets += _heavy(tmp, paths, ref, n, rep, d, cd)
     print()
     for what, value, ok in targets:
         print(f"{'met    ' if ok else 'NOT met'}  {what:<44} {value:.2f}")
 
 
-def _heavy(tmp: Path, paths: list[Path], ref: Path, n: int, rep: int, d: float) -> list[tuple[str, float, bool]]:
+def _heavy(tmp: Path, paths: list[Path], ref: Path, n: int, rep: int, d: float, cd: float) -> list[tuple[str, float, bool]]:
     """The authors' pipeline, 1920x1080 and memory rows; returns their targets."""
     files = paths[:n]
     authors = _best(lambda: _timed([sys.executable, str(HERE / "authors_pipeline.py"), *map(str, files)]), max(1, rep - 1))
@@ -292,16 +311,16 @@ def _heavy(tmp: Path, paths: list[Path], ref: Path, n: int, rep: int, d: float) 
     hd_api = _best(lambda: _timed(_api(big, big_ref)), rep)
     print()
     _table([
-        (f"authors' pipeline (N={n}, no reference, paper convention)", authors[0], authors[1], authors[0] / d),
-        ("ese.analyze, the same settings, fresh process", same[0], same[1], same[0] / d),
+        (f"authors' pipeline (N={n}, no reference, paper convention)", authors[0], authors[1], authors[0] / d, authors[2]["cpu"], cd),
+        ("ese.analyze, the same settings, fresh process", same[0], same[1], same[0] / d, same[2]["cpu"], cd),
     ])
     mem = {}
     for m in (n, 2 * n):
         mem[m] = min(_timed(_api(paths[:m], ref), memory=True)[2] for _ in range(max(1, rep - 1)))
     print()
-    print(f"{'1920x1080, N=32':<58} {'seconds':>8} {'spread':>13} {'/ decode':>9}")
-    print(f"{'  decode only, OpenEXR':<58} {hd_dec[0]:>8.2f} {f'{hd_dec[0]:.2f}-{hd_dec[1]:.2f}':>13} {1.0:>9.2f}")
-    print(f"{'  ese.analyze, fresh process':<58} {hd_api[0]:>8.2f} {f'{hd_api[0]:.2f}-{hd_api[1]:.2f}':>13} {hd_api[0] / hd_dec[0]:>9.2f}")
+    print(f"{'1920x1080, N=32':<58} {'seconds':>8} {'spread':>13} {'/ decode':>9} {'CPU s':>7} {'CPU/dec':>8}")
+    _row("  decode only, OpenEXR", hd_dec[0], hd_dec[1], 1.0, hd_dec[2]["cpu"], hd_dec[2]["cpu"])
+    _row("  ese.analyze, fresh process", hd_api[0], hd_api[1], hd_api[0] / hd_dec[0], hd_api[2]["cpu"], hd_dec[2]["cpu"])
     print()
     for m, mb in mem.items():
         print(f"peak PSS of the process tree, ese.analyze N={m}: {mb:.0f} MB")
