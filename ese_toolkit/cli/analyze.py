@@ -91,12 +91,18 @@ def analyze_cli(
     """
     from ..analysis import SkipWarning, analyze
     from ..analysis.layout import LayoutWarning
+    from ..independence import IndependenceWarning
     from ..errors import EseError
+    from ..parallel import import_in_background, start
+
+    if dask is None:
+        start(workers)  # fork the workers first, then import what the outputs need while they run
+    import_in_background("pandas", *(("matplotlib.figure", "matplotlib.backends.backend_agg", "ese_toolkit.plots") if plots else ()), "ese_toolkit.report")
 
     new_out = not out.exists()
     with warnings.catch_warnings(record=True) as caught, _drop_new_cache_on_error(out, new_out, EseError):
-        warnings.simplefilter("always", SkipWarning)
-        warnings.simplefilter("always", LayoutWarning)
+        for category in (SkipWarning, LayoutWarning, IndependenceWarning):
+            warnings.simplefilter("always", category)
         result = analyze(
             renders,
             reference,
@@ -119,7 +125,7 @@ def analyze_cli(
             fresh=fresh,
         )
     for w in caught:
-        if issubclass(w.category, (SkipWarning, LayoutWarning)):
+        if issubclass(w.category, (SkipWarning, LayoutWarning, IndependenceWarning)):
             echo_err(f"ese: warning: {w.message}")
     c = result.options.get("cache")
     if c and not quiet:
