@@ -6,10 +6,6 @@ The scene is the same small room in both (glass ball, glossy metal cube, area
 light), 32 x 32, 4096-spp references; ``fixtures/README.md`` says how each set
 was made. Expected numbers are computed here with plain numpy from the files,
 independently of the toolkit's analysis code.
-
-Tests marked ``xfail(strict=False)`` assert behaviour that lands with issue 11's
-renderer work (metadata registry, independence check) or issue 10's calibrated
-``check``; they start passing then and can be un-marked.
 """
 
 from __future__ import annotations
@@ -47,7 +43,6 @@ SETS = {  # folder: (renders, spp per render, sampler)
     CYC / "clamped": (24, 4, "TABULATED_SOBOL"),
     CYC / "centre_spp4": (24, 4, "TABULATED_SOBOL"),
 }
-ISSUE10 = "issue 10: check on main calls LuxCore's unbiased 4-spp set biased (8 of 797 pixels); passes with the calibrated check"
 
 
 def _id(folder: Path) -> str:
@@ -265,7 +260,7 @@ BIASED = [LUX / "clamped", CYC / "clamped"]
 
 @pytest.mark.parametrize(
     "folder",
-    [pytest.param(f, marks=pytest.mark.xfail(strict=False, reason=ISSUE10)) if f == LUX / "spp4" else f for f in UNBIASED],
+    UNBIASED,
     ids=_id,
 )
 def test_check_passes_unbiased_sets(folder):
@@ -316,14 +311,15 @@ def test_tilepath_renders_are_pixel_identical_despite_distinct_seeds():
     assert stack[0].std() > 0  # a real image, not a blank
 
 
-@pytest.mark.xfail(strict=False, reason="issue 11: independence check (duplicate renders) not on main yet")
 def test_check_is_inconclusive_on_identical_renders():
     _needs(LUX / "tilepath_identical")
     folder = LUX / "tilepath_identical"
     r = check(folder / "renders", folder / "reference.exr")
     assert r.verdict == "inconclusive" and not r.passed
     a = _analyze(folder)
-    assert a.options.get("independence", {}).get("duplicates")
+    ind = a.options["independence"]
+    assert not ind["independent"] and ind["n_duplicates"] == a.n - 1
+    assert not a.expected_mse.reliable  # no confident interval from copies
 
 
 # --------------------------------------------------------------------------- metadata
@@ -347,7 +343,6 @@ def _blender_seconds(text: str) -> float:
     return sum(v * 60**i for i, v in enumerate(reversed(parts)))
 
 
-@pytest.mark.xfail(strict=False, reason="issue 11: renderer metadata registry (Blender RenderTime, cycles.<layer>.samples) not on main yet")
 def test_blender_header_metadata_without_sidecars(tmp_path):
     """With the sidecars removed, spp and time come from Blender's own attributes."""
     src = CYC / "centre_spp4"

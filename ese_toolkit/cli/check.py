@@ -63,6 +63,8 @@ def check_cli(
     color: str = typer.Option("luminance", "--color", help="'luminance' (one test per pixel) or 'rgb' (one per pixel and channel)."),
     layer: Optional[str] = typer.Option(None, "--layer", help="EXR layer or part to read."),
     channels: Optional[str] = typer.Option(None, "--channels", help="Channels within the layer, e.g. 'R,G,B'."),
+    reference_layer: Optional[str] = typer.Option(None, "--reference-layer", help="Layer of the reference. Default: the renders' --layer, else the reference's only R,G,B layer."),
+    reference_channels: Optional[str] = typer.Option(None, "--reference-channels", help="Channels of the reference. Default: the renders' channels."),
     out: Path = typer.Option(Path("ese-check"), "--out", "-o", help="Output folder for the p-value map, the plot and verdict.json (created; never inside the input)."),
     json_path: Optional[Path] = typer.Option(None, "--json", help="Also write the JSON verdict to this file."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the verdict line."),
@@ -89,6 +91,8 @@ def check_cli(
         max_value=max_value,
         layer=layer,
         channels=parse_channels(channels),
+        reference_layer=reference_layer,
+        reference_channels=parse_channels(reference_channels),
         color=color,
         progress=not quiet and sys.stderr.isatty(),
     )

@@ -59,6 +59,8 @@ def check(
     inconclusive_reasons: Sequence[str] = (),
     layer: str | None = None,
     channels: Sequence[str] | None = None,
+    reference_layer: str | None = None,
+    reference_channels: Sequence[str] | None = None,
     color: str = "luminance",
     save_dir: str | PathLike | None = None,
     progress: Any = False,
@@ -132,10 +134,16 @@ def check(
         Upper bound on a pixel value for the constant-region bound below the
         reference (default: the largest value seen in renders and reference).
     inconclusive_reasons
-        Reasons from outside (e.g. "renders are not independent") that make
-        an otherwise unbiased verdict inconclusive.
+        Reasons from outside that make an otherwise unbiased verdict
+        inconclusive. Renders that are not independent (duplicate pixels or
+        correlated errors, :mod:`ese_toolkit.independence`) make every verdict
+        inconclusive: the tests assume independent renders.
     layer, channels, color
         What to read; ``"luminance"`` (one test per element) or ``"rgb"``.
+        Resolved once per run (:func:`ese_toolkit.analysis.layout.resolve_layout`).
+    reference_layer, reference_channels
+        What to read from the reference; default: the renders' choice, else
+        its only R,G,B layer.
     save_dir
         When given and the verdict is not unbiased, write the p-value maps,
         the plot and the JSON verdict there (prefixed, never overwriting).
@@ -185,15 +193,29 @@ def check(
         if src is None:
             return _bare_analysis(renders, alpha=alpha, correction=correction, test=chosen)
         renders, reference = src
-    s = read_renders(renders, reference, levels=levels, progress=progress, **opts)
+    s = read_renders(renders, reference, levels=levels, progress=progress, find_reference=reference_runs is None,
+                     reference_layer=reference_layer, reference_channels=reference_channels, **opts)
     r = read_reference_set(s, reference, reference_std, reference_n, reference_runs, chosen, levels=levels, **opts)
+    blocking = tuple(_diagnostics(s))
     img_share = IMAGE_SHARE if image_test else 0.0
     results, covered = _test_levels(s, r, levels, alpha=alpha * (1 - img_share), correction=correction, screen=screen, max_value=max_value)
     img = _image(s, r, alpha * img_share, screen) if image_test else None
-    result = _verdict(s, r, results, covered, img, alpha=alpha, correction=correction, test=chosen, reasons=inconclusive_reasons, screen=screen)
+    result = _verdict(s, r, results, covered, img, alpha=alpha, correction=correction, test=chosen, reasons=(*blocking, *inconclusive_reasons), blocking=bool(blocking), screen=screen)
     if save_dir is not None and not result.passed:
         save_failure(result, save_dir, f"check-{s.label}")
     return result
+
+
+def _diagnostics(s: RenderSet) -> list[str]:
+    """Independence (an inconclusive reason when violated) and self-convergence (a message) from the read pass."""
+    from ..independence import independence
+    from ..rates import bias_message
+
+    pm = s.moments
+    ind = independence(pm.digests, pm.pair_index, pm.pair_sq_diff, float(np.sum(pm.variance)), files=pm.names)
+    if pm.self_convergence is not None:
+        s.messages.append(bias_message(pm.self_convergence))
+    return [] if ind.independent else [ind.message]
 
 
 def _options(tile, test, reference, reference_std, reference_n, reference_runs):
@@ -336,14 +358,15 @@ def _level_line(lv: LevelResult) -> str:
     )
 
 
-def _verdict(s, r, results, covered, img, *, alpha, correction, test, reasons, screen) -> CheckResult:
+def _verdict(s, r, results, covered, img, *, alpha, correction, test, reasons, screen, blocking=False) -> CheckResult:
+    # ``blocking``: the tests' assumptions fail (renders not independent): no verdict but inconclusive.
     fams = [(lv.p_value, lv.alpha) for lv in results]
     if img is not None and img.testable:
         fams.append((img.p_value, alpha * IMAGE_SHARE))
     biased = any(p < a for p, a in fams)
     p_global = min(1.0, min(p * alpha / a for p, a in fams)) if fams else 1.0
     why, need = _reasons(s, results, covered, img, reasons)
-    verdict = "biased" if biased else ("inconclusive" if why else "unbiased")
+    verdict = "inconclusive" if blocking else "biased" if biased else ("inconclusive" if why else "unbiased")
     lv = _primary(results, biased)
     failing = sum(x.failing for x in results)
     n_judged = sum(x.n_tested + x.n_constant for x in results)

@@ -40,15 +40,33 @@ class RenderSet:
         return self.moments.shape
 
 
-def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progress: Any, layer, channels, color) -> RenderSet:
-    """Stream the renders once into moments (with skewness) at every size in ``levels``."""
-    from ..analysis.read import read_reference
+def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progress: Any, layer, channels, color,
+                 reference_layer=None, reference_channels=None, find_reference: bool = True) -> RenderSet:
+    """Stream the renders once into moments (with skewness) at every size in ``levels``.
 
-    ref_px = shape0 = None
-    if reference is not None:
-        ref_px, _ = read_reference(reference, layer=layer, channels=channels)
+    The layer and channels are resolved once for the run
+    (:func:`ese_toolkit.analysis.layout.resolve_layout`); the reference (given,
+    or found beside the renders when ``find_reference``) is read first so the
+    same pass measures the renders' self-convergence against it.
+    """
+    from ..analysis.layout import resolve_layout
+    from ..analysis.read import items_and_reference, read_reference
+
+    items, found, _ = items_and_reference(renders, reference if (reference is not None or find_reference) else None)
+    if not find_reference:
+        found = reference
+    lay = resolve_layout(items, found, layer=layer, channels=channels, reference_layer=reference_layer,
+                         reference_channels=reference_channels, color=color, warn=False)
+    ref_px = shape0 = ref_s = None
+    if found is not None:
+        ref_px, _ = read_reference(found, **lay.reference_args)
         shape0 = ref_px.shape[:2]
-    pm = pixel_moments(renders, shape=shape0, color=color, tile=1, also_tiles=levels, skewness=True, layer=layer, channels=channels, progress=progress)
+        try:
+            ref_s = to_scalar(ref_px, color)
+        except ValueError:
+            ref_s = None  # reported by read_reference_set
+    pm = pixel_moments(renders, shape=shape0, color=color, tile=1, also_tiles=levels, skewness=True, layer=lay.layer,
+                       channels=lay.channels, progress=progress, reference=ref_s)
     return RenderSet(pm, input_label(renders), ref_px, [f"skipped {nm}: {why}" for nm, why in pm.skipped])
 
 

@@ -126,6 +126,15 @@ class PixelMoments:
     by_tile: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
     min_value: float = float("nan")
     max_value: float = float("nan")
+    digests: tuple[str, ...] = ()
+    pair_sq_diff: np.ndarray | None = None
+    self_convergence: Any = None
+
+    @property
+    def pair_index(self) -> np.ndarray:
+        """``P x 2`` positions of the consecutive renders whose :attr:`pair_sq_diff` was measured."""
+        i = np.arange(len(self.digests) - 1)
+        return np.stack([i, i + 1], axis=1)
 
     def at_tile(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """``(mean, variance, skewness)`` at tile size ``k`` (one of those accumulated)."""
@@ -147,6 +156,7 @@ def pixel_moments(
     layer: str | None = None,
     channels: Sequence[str] | None = None,
     progress: Any = False,
+    reference: np.ndarray | None = None,
 ) -> PixelMoments:
     """Stream a render set once into per-pixel moments (renders are never all in memory).
 
@@ -171,6 +181,10 @@ def pixel_moments(
         What to read from each file.
     progress
         Show a progress bar.
+    reference
+        The reference in the colour mode (``H x W x c``), when known: the
+        renders' self-convergence against it is measured in the same pass
+        (:class:`ese_toolkit.rates.SelfConvergenceAccumulator`).
 
     Raises
     ------
@@ -199,6 +213,7 @@ def pixel_moments(
     skipped: dict[int, tuple[str, str]] = {}
     n_ch = None
     lo, hi = np.inf, -np.inf
+    diag = _Diagnostics(reference)
     advance, close = progress_callback(progress, len(items), "reading renders")
     try:
         for it in items:
@@ -221,6 +236,7 @@ def pixel_moments(
                     acc.add(tile_means(y, kk))
                 m = y.mean(axis=(0, 1))
                 lo, hi = min(lo, float(y.min())), max(hi, float(y.max()))
+                diag.add(px, y)
                 img.add(m)
                 means.append(m)
                 names.append(it.name)
@@ -250,7 +266,43 @@ def pixel_moments(
         by_tile={kk: (a.mean, a.variance, a.skewness if skewness else None) for kk, a in accs.items() if kk != k},
         min_value=lo,
         max_value=hi,
+        **diag.fields(),
     )
+
+
+class _Diagnostics:
+    """What the read loop measures beside the moments: digests and consecutive-pair
+    squared differences (:mod:`ese_toolkit.independence`) and the self-convergence
+    against the reference (:mod:`ese_toolkit.rates`)."""
+
+    def __init__(self, reference: np.ndarray | None) -> None:
+        from ..rates import SelfConvergenceAccumulator
+
+        self.digests: list[str] = []
+        self.d2: list[float] = []
+        self.prev: np.ndarray | None = None
+        self.selfconv = None if reference is None else SelfConvergenceAccumulator(np.asarray(reference, dtype=np.float64))
+
+    def add(self, px: np.ndarray, y: np.ndarray) -> None:
+        from ..independence import pixel_digest
+
+        self.digests.append(pixel_digest(px))
+        if self.prev is not None:
+            d = y - self.prev
+            self.d2.append(float(np.vdot(d, d)))
+        self.prev = y
+        if self.selfconv is not None and y.shape == self.selfconv.reference.shape:
+            self.selfconv.add(y)
+
+    def fields(self) -> dict[str, Any]:
+        from ..rates import MIN_RENDERS_SELF
+
+        sc = self.selfconv
+        return {
+            "digests": tuple(self.digests),
+            "pair_sq_diff": np.asarray(self.d2, dtype=np.float64),
+            "self_convergence": sc.result() if sc is not None and sc.n >= MIN_RENDERS_SELF else None,
+        }
 
 
 def t_test(mean, var, n, ref, ref_var=None, ref_n=None):
