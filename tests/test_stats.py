@@ -84,7 +84,95 @@ def test_small_n_and_dominated_sums_are_flagged(rng):
     assert not iv.reliable and "N=5" in iv.note
     x = np.r_[np.ones(30), 500.0]
     iv = expected_mse_interval(x)
-    assert not iv.reliable and "heavy-tailed" in iv.note
+    assert iv.heavy_tail_observed and "holds" in iv.note and iv.max_share == pytest.approx(500 / 530)
+    d = iv.to_dict()
+    assert {"heavy_tail_observed", "max_share", "log_spread", "renders_needed", "reliable", "note"} <= set(d)
+
+
+def test_skewed_values_need_more_renders(rng):
+    iv = expected_mse_interval(rng.lognormal(0.0, 1.5, 40))
+    assert not iv.reliable and iv.renders_needed > 40 and "add renders" in iv.note
+    iv = expected_mse_interval(rng.gamma(4.0, 1.0, 40))
+    assert iv.reliable and iv.renders_needed == 10
+
+
+def test_log_spread_and_renders_needed():
+    from ese_toolkit.stats import log_spread, renders_needed
+
+    r = np.random.default_rng(3)
+    for sigma in (0.3, 1.0, 2.0):
+        assert log_spread(r.lognormal(0.0, sigma, 20000)) == pytest.approx(sigma, rel=0.05)
+    assert log_spread(np.r_[np.zeros(10), np.ones(10)]) == np.inf
+    assert np.isnan(log_spread(np.ones(3)))
+    assert renders_needed(0.5) == 10 and renders_needed(0.5, method="normal") == 30
+    assert renders_needed(1.0) < renders_needed(1.25) < renders_needed(1.5) <= 10**6
+    assert renders_needed(np.inf) == 10**6
+
+
+def _trials(gen, n, trials, seed):
+    """Coverage hit, reliable flag and the old tail note over seeded trials."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for t in range(trials):
+        x, mu = gen(rng, n)
+        iv = mean_interval(x, seed=t)
+        out.append((iv.low <= mu <= iv.high, iv.reliable, iv.heavy_tail_observed))
+    return np.array(out, dtype=bool)
+
+
+def test_reliable_flag_coverage_is_not_inverted():
+    # lognormal(0, 1.5) at N=20: the old rule (reliable = no render above 25%
+    # of the sum) covered 0.67 when "reliable" and 0.98 when not.
+    a = _trials(lambda r, n: (r.lognormal(0.0, 1.5, n), float(np.exp(1.125))), 20, 200, seed=11)
+    cov, rel, tail = a[:, 0], a[:, 1], a[:, 2]
+    assert cov[~tail].mean() < cov[tail].mean() - 0.15  # the observation (kept, renamed) still means "tail in the sample"
+    assert rel.mean() <= 0.1  # such values at N=20 are (almost) never called reliable
+    # pooled over light and heavy cases, the reliable intervals hold their coverage and the unreliable do not
+    gens = [
+        lambda r, n: (r.gamma(4.0, 1.0, n), 4.0),
+        lambda r, n: (r.lognormal(0.0, 0.5, n), float(np.exp(0.125))),
+        lambda r, n: (r.lognormal(0.0, 1.5, n), float(np.exp(1.125))),
+        lambda r, n: (r.lognormal(0.0, 2.0, n), float(np.exp(2.0))),
+    ]
+    pooled = np.vstack([_trials(g, 20, 150, seed=20 + i) for i, g in enumerate(gens)])
+    cov, rel = pooled[:, 0], pooled[:, 1]
+    assert rel.sum() >= 250 and (~rel).sum() >= 250
+    assert cov[rel].mean() >= 0.90  # measured 0.94; binomial SE 0.013
+    assert cov[~rel].mean() < cov[rel].mean() - 0.05
+
+
+def test_bootstrap_t_beats_normal_on_lognormal_mse():
+    # 300 seeded trials at N=20 on lognormal(0, 1): the t interval undercovers far more
+    gen = lambda r, n: (r.lognormal(0.0, 1.0, n), float(np.exp(0.5)))  # noqa: E731
+    rng = np.random.default_rng(5)
+    hits = {"bootstrap-t": 0, "normal": 0}
+    for t in range(300):
+        x, mu = gen(rng, 20)
+        for m in hits:
+            iv = mean_interval(x, method=m, seed=t)
+            hits[m] += iv.low <= mu <= iv.high
+    assert hits["bootstrap-t"] / 300 >= 0.87
+    assert hits["bootstrap-t"] - hits["normal"] >= 9  # at least 3 points of coverage
+
+
+@pytest.mark.parametrize("method", list(INTERVAL_METHODS))
+@pytest.mark.parametrize("x", [[1.0, 2.0], [1.0, 1.0, 5.0], [0.0, 0.0, 0.0, 3.0]])
+def test_small_n_is_never_zero_width(method, x):
+    iv = mean_interval(np.array(x), method=method)
+    assert iv.low < iv.value < iv.high, iv
+    assert iv.low >= 0
+    assert not iv.reliable
+
+
+def test_equal_values_give_a_point_and_lower_bound_clamps_at_zero(rng):
+    iv = mean_interval(np.full(12, 3.0))
+    assert iv.low == iv.high == 3.0
+    x = np.r_[np.full(25, 0.01), 40.0]
+    for method in INTERVAL_METHODS:
+        iv = expected_mse_interval(x, method=method)
+        assert iv.low >= 0.0
+    # not clamped at min(x): the old clamp kept every bound >= 0.01
+    assert expected_mse_interval(x, method="normal").low == 0.0
 
 
 @pytest.mark.parametrize("bad", [[1.0], [1.0, np.nan], [-1.0, 2.0]])
