@@ -1,4 +1,4 @@
-"""``ese compare``: the regression gate (exit 1 when the candidate is worse or biased)."""
+"""``ese compare``: the regression gate (exit 1 when the candidate is worse or biased, 3 when inconclusive)."""
 
 from __future__ import annotations
 
@@ -17,17 +17,22 @@ _HELP = """Compare a candidate renderer's runs against a baseline's (the CI regr
 
 BASELINE and CANDIDATE are each a folder of renders (analysed here) or a
 folder written by `ese analyze --out` (so a baseline is analysed once and
-reused). The ratio of expected MSEs, candidate/baseline, gets a bootstrap
-confidence interval, and a one-sided permutation test asks whether the
-candidate is worse. In equal-time mode (automatic when both sets know their
+reused). The ratio of expected MSEs, candidate/baseline, gets a studentized
+bootstrap interval and one-sided test (each set resampled on its own, so
+sets whose MSE distributions differ in shape are compared correctly). When a
+set's MSE values are too skewed for its number of renders to trust the
+verdict, the gate says "inconclusive" and how many renders would settle it.
+In equal-time mode (automatic when both sets know their
 render times) the metric is E[MSE] x mean time, the inverse efficiency. The
 Error Spectrum Ensemble bands are compared band by band in low, mid and high
 frequencies to say where the change is. With a reference the candidate is
-also checked for bias.
+also checked for bias (on its renders, re-read for a saved analysis); the
+ratio test and the bias check then run at alpha/2 each.
 
 \b
-Verdicts: pass, regression, improvement.
-Exit codes: 0 pass or improvement, 1 regression or biased candidate, 2 bad input.
+Verdicts: pass, regression, improvement, inconclusive.
+Exit codes: 0 pass or improvement, 1 regression or biased candidate,
+3 inconclusive (0 with --inconclusive pass), 2 bad input.
 
 Example: ese compare baseline-analysis candidate-renders --reference ref.exr --json verdict.json
 """
@@ -39,9 +44,10 @@ def compare_cli(
     baseline: str = typer.Argument(..., help="Baseline: a render folder or a saved analysis folder (summary.json + radial.npz)."),
     candidate: str = typer.Argument(..., help="Candidate: a render folder or a saved analysis folder."),
     reference: Optional[Path] = typer.Option(None, "--reference", "-r", help="Reference image: analyses render folders against it and checks the candidate for bias. Default: reference.exr beside renders/, else none (MSE then is variance around each set's mean)."),
-    alpha: float = typer.Option(0.01, "--alpha", help="Level of the one-sided test (and of the bias check): the false-alarm rate for an unchanged renderer."),
+    alpha: float = typer.Option(0.01, "--alpha", help="False-alarm level of the whole gate for an unchanged renderer (the ratio test and the bias check each get alpha/2)."),
     equal_time: Optional[bool] = typer.Option(None, "--equal-time/--equal-samples", help="Compare E[MSE] x mean render time (equal time) or E[MSE] (equal samples). Default: equal time when both sets know every render's time."),
     confidence: float = typer.Option(0.95, "--confidence", help="Coverage of the ratio's and the bands' intervals."),
+    inconclusive: str = typer.Option("fail", "--inconclusive", help="'fail' (default: exit 3) or 'pass' (exit 0) when the gate cannot reach a calibrated verdict."),
     seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap and permutation resampling (results are reproducible)."),
     color: str = typer.Option("luminance", "--color", help="'luminance' or 'rgb' (for render folders)."),
     layer: Optional[str] = typer.Option(None, "--layer", help="EXR layer or part to read."),
@@ -65,13 +71,16 @@ def compare_cli(
         layer=layer,
         channels=parse_channels(channels),
         workers=workers,
+        inconclusive=inconclusive,
         save_dir=save_dir,
     )
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)
         json_path.write_text(json.dumps(result.to_dict(), indent=2, ensure_ascii=False) + "\n")
-    biased = result.bias is not None and not result.bias.passed
-    typer.echo(f"{result.verdict.upper()}{' + BIASED CANDIDATE' if biased else ''}: {result.messages[0]}")
+    head = result.verdict.upper() + (" + BIASED CANDIDATE" if result.biased else "")
+    if result.is_inconclusive and result.verdict != "inconclusive":
+        head += " + INCONCLUSIVE BIAS CHECK"
+    typer.echo(f"{head}: {result.messages[0]}")
     if not quiet:
         typer.echo(f"  {result.metric}: baseline {result.baseline:.6g} ({result.n_baseline} renders), candidate {result.candidate:.6g} ({result.n_candidate} renders)")
         for m in result.messages[1:]:
@@ -80,5 +89,7 @@ def compare_cli(
         typer.echo("  mean power ratio by frequency: " + ", ".join(f"{r.range} {r.ratio:.3g} [{r.low:.3g}, {r.high:.3g}]" for r in mean.itertuples()))
         if json_path is not None:
             typer.echo(f"  wrote {json_path}")
-    if result.failed:
+    if result.verdict == "regression" or result.biased:
         raise typer.Exit(1)
+    if result.failed:
+        raise typer.Exit(3)

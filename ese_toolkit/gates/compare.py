@@ -2,11 +2,15 @@
 
 The ratio ``E[MSE]_candidate / E[MSE]_baseline`` (or of ``E[MSE] x mean
 time``, the inverse efficiency, in equal-time mode) with a studentized
-bootstrap interval on the log ratio over the two independent sets
-(:func:`~ese_toolkit.gates.ratio.mse_ratio_test`), a one-sided test of
-"candidate worse", the Error Spectrum Ensemble bands compared band by band in
-three frequency ranges, and a bias check of the candidate
-(:func:`~ese_toolkit.gates.check.check`) when a reference is known.
+bootstrap test and interval on the log ratio, each set resampled on its own
+(:func:`~ese_toolkit.gates.ratio.mse_ratio_test`); a tail diagnostic of
+each side that turns an untrustworthy verdict into "inconclusive"
+(:func:`~ese_toolkit.gates.ratio.ratio_verdict`); the Error Spectrum
+Ensemble bands compared band by band (:func:`~ese_toolkit.gates.bands.bands_table`);
+and a bias check of the candidate (:func:`~ese_toolkit.gates.check.check`)
+when a reference and the candidate's renders are at hand. The ratio test
+and the bias check each run at ``alpha / 2`` (Bonferroni), so the whole
+gate's false-alarm rate is at most ``alpha`` up to their own calibration.
 
 References
 ----------
@@ -17,7 +21,6 @@ References
 from __future__ import annotations
 
 import json
-import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -28,24 +31,19 @@ from typing import Any
 import numpy as np
 
 from .._json import jsonable
-from .._validate import check_borders, check_choice, check_probability
+from .._validate import check_choice, check_probability
 from ..color import COLOR_MODES
 from ..errors import EseError, InputError
+from .bands import FREQUENCY_RANGES, bands_table
 from .check import check
 from .plots import figure
-from .ratio import N_BOOT, mse_ratio_test
+from .ratio import N_BOOT, RatioTest, SideTail, mse_ratio_test, ratio_verdict
 from .result import CheckResult, input_label, save_failure
 
-__all__ = ["FREQUENCY_RANGES", "CompareResult", "compare"]
+__all__ = ["FREQUENCY_RANGES", "INCONCLUSIVE_POLICIES", "CompareResult", "compare"]
 
-
-#: Frequency range name -> (lo, hi) in cycles per pixel: thirds of the Nyquist
-#: range 0..0.5; ``high`` includes the diagonal corner frequencies above 0.5.
-FREQUENCY_RANGES: dict[str, tuple[float, float]] = {
-    "low": (0.0, 1.0 / 6.0),
-    "mid": (1.0 / 6.0, 1.0 / 3.0),
-    "high": (1.0 / 3.0, math.inf),
-}
+#: What an inconclusive gate does: ``"fail"`` (the default) or ``"pass"``.
+INCONCLUSIVE_POLICIES = ("fail", "pass")
 
 
 @dataclass(frozen=True, eq=False)
@@ -55,10 +53,17 @@ class CompareResult:
     ``ratio``, ``low``, ``high``: ``E_candidate / E_baseline`` with its
     ``confidence`` interval (``E`` = expected MSE, or expected MSE x mean
     render time when ``equal_time``); ``p_value``: one-sided p of "candidate
-    worse"; ``verdict``: ``"regression"`` (``p_value < alpha``),
-    ``"improvement"`` (``p_better < alpha``) or ``"pass"``; ``bands``: the
+    worse"; ``verdict``: ``"regression"`` (``p_value < alpha_ratio``),
+    ``"improvement"`` (``p_better < alpha_ratio``), ``"pass"``, or
+    ``"inconclusive"`` when a side's per-render values are too skewed for
+    its N to trust that verdict (the reason and the renders needed are in
+    ``messages``); ``baseline_tail``, ``candidate_tail``: the diagnostics
+    (:class:`~ese_toolkit.gates.ratio.SideTail`); ``bands``: the
     band-by-band table; ``bias``: the candidate's :class:`CheckResult` or
-    ``None``; ``failed``: what the exit code acts on (regression or biased).
+    ``None``; ``alpha_ratio``, ``alpha_bias``: the levels of the two parts
+    (``alpha / 2`` each when the bias check runs); ``failed``: what the exit
+    code acts on (regression, biased candidate, or inconclusive unless
+    ``inconclusive == "pass"``).
     """
 
     ratio: float
@@ -81,11 +86,28 @@ class CompareResult:
     metric: str
     baseline_mse: np.ndarray | None = None
     candidate_mse: np.ndarray | None = None
+    alpha_ratio: float | None = None
+    alpha_bias: float | None = None
+    inconclusive: str = "fail"
+    baseline_tail: SideTail | None = None
+    candidate_tail: SideTail | None = None
+
+    @property
+    def biased(self) -> bool:
+        """The bias check ran and called the candidate biased."""
+        return self.bias is not None and _bias_verdict(self.bias) == "biased"
+
+    @property
+    def is_inconclusive(self) -> bool:
+        """The ratio verdict, or the bias check, is inconclusive."""
+        return self.verdict == "inconclusive" or (self.bias is not None and _bias_verdict(self.bias) == "inconclusive")
 
     @property
     def failed(self) -> bool:
-        """True for a regression or a biased candidate (the CI exit code 1)."""
-        return self.verdict == "regression" or (self.bias is not None and not self.bias.passed)
+        """True for a regression, a biased candidate, or (by policy) an inconclusive gate."""
+        if self.verdict == "regression" or self.biased:
+            return True
+        return self.is_inconclusive and self.inconclusive == "fail"
 
     def worse_bands(self) -> list[str]:
         """``"band/range"`` labels whose interval lies wholly above 1."""
@@ -98,10 +120,13 @@ class CompareResult:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON verdict."""
+        side = lambda v, n, t: {"value": v, "n": n, **({} if t is None else {"tail": t.to_dict()})}  # noqa: E731
         return jsonable(
             {
                 "verdict": self.verdict,
                 "gate": "fail" if self.failed else "pass",
+                "biased": self.biased,
+                "inconclusive": self.inconclusive,
                 "metric": self.metric,
                 "equal_time": self.equal_time,
                 "ratio": self.ratio,
@@ -111,9 +136,11 @@ class CompareResult:
                 "p_value": self.p_value,
                 "p_better": self.p_better,
                 "alpha": self.alpha,
+                "alpha_ratio": self.alpha_ratio,
+                "alpha_bias": self.alpha_bias,
                 "test": "one-sided: candidate worse (ratio > 1); " + self.method,
-                "baseline": {"value": self.baseline, "n": self.n_baseline},
-                "candidate": {"value": self.candidate, "n": self.n_candidate},
+                "baseline": side(self.baseline, self.n_baseline, self.baseline_tail),
+                "candidate": side(self.candidate, self.n_candidate, self.candidate_tail),
                 "worse_bands": self.worse_bands(),
                 "better_bands": self.better_bands(),
                 "bands": self.bands.to_dict(orient="records"),
@@ -130,9 +157,14 @@ class CompareResult:
         paths["verdict"].write_text(json.dumps(self.to_dict(), indent=2, ensure_ascii=False) + "\n")
         self.bands.to_csv(paths["bands"], index=False)
         _plot_compare(self, paths["plot"])
-        if self.bias is not None and not self.bias.passed:
+        if self.bias is not None and _bias_verdict(self.bias) != "unbiased":
             paths.update({f"bias_{k}": v for k, v in self.bias.save(out, prefix=f"{prefix}bias_").items()})
         return paths
+
+
+def _bias_verdict(bias: CheckResult) -> str:
+    v = getattr(bias, "verdict", None)
+    return v if isinstance(v, str) else ("unbiased" if bias.passed else "biased")
 
 
 def _is_saved(x: Any) -> bool:
@@ -164,77 +196,77 @@ def _as_analysis(x: Any, reference: Any, *, role: str, color, layer, channels, w
     return an, renders, scale
 
 
-def _band_values(radial: np.ndarray, freqs: np.ndarray) -> np.ndarray:
-    """N x 3: mean radial power in the low, mid and high ranges of :data:`FREQUENCY_RANGES`."""
-    cols = []
-    for lo, hi in FREQUENCY_RANGES.values():
-        sel = (freqs >= lo) & (freqs < hi)
-        cols.append(radial[:, sel].mean(axis=1) if sel.any() else np.full(radial.shape[0], np.nan))
-    return np.stack(cols, axis=1)
+def _check_pair(an_b, an_c, messages: list[str]) -> None:
+    if (an_b.width, an_b.height) != (an_c.width, an_c.height):
+        raise InputError(f"baseline is {an_b.width}x{an_b.height} but candidate is {an_c.width}x{an_c.height}")
+    for key in ("convention", "color", "relative"):
+        vb, vc = an_b.options.get(key), an_c.options.get(key)
+        if vb != vc:
+            raise InputError(f"baseline and candidate were analysed with different {key}: {vb!r} vs {vc!r}")
+    rl_b = an_b.options.get("reference") == "mean of the renders"
+    rl_c = an_c.options.get("reference") == "mean of the renders"
+    if rl_b != rl_c:
+        messages.append("one set's MSE is against a reference, the other's against the mean of its own renders: the ratio mixes MSE with variance")
+    elif rl_b:
+        messages.append("no reference: each set's MSE is against the mean of its own renders (variance only; bias is invisible)")
 
 
-def _band_boot(mse: np.ndarray, v: np.ndarray, borders, rng: np.random.Generator, b: int) -> tuple[np.ndarray, np.ndarray]:
-    """Band x range values (point, and ``b`` bootstrap replicates re-sorting each resample by MSE)."""
-    from ..ensemble import _floor_pct, band_edges, band_indices
+def _equal_time(equal_time: bool | None, tb: np.ndarray, tc: np.ndarray, nb: int, nc: int, messages: list[str]) -> bool:
+    known_b = tb.size == nb and bool(np.all(np.isfinite(tb)) and np.all(tb > 0))
+    known_c = tc.size == nc and bool(np.all(np.isfinite(tc)) and np.all(tc > 0))
+    which = " and ".join(nm for nm, k in (("baseline", known_b), ("candidate", known_c)) if not k)
+    if equal_time is None:
+        if known_b and known_c:
+            messages.append(f"equal-time comparison (automatic: both sets know their render times): metric E[MSE] x mean time; mean times {tb.mean():.4g} s vs {tc.mean():.4g} s")
+            return True
+        messages.append(f"equal-sample comparison: render times unknown for the {which} (equal-time needs both)")
+        return False
+    if equal_time:
+        if not (known_b and known_c):
+            raise InputError(f"equal_time needs every render's time; unknown for the {which}")
+        messages.append(f"equal-time comparison: metric E[MSE] x mean time; mean times {tb.mean():.4g} s vs {tc.mean():.4g} s")
+        return True
+    messages.append("equal-sample comparison (equal_time off): metric E[MSE]")
+    return False
 
-    n = mse.size
-    edges = [(_floor_pct(lo, n), _floor_pct(hi, n)) for lo, hi in band_edges(borders)]
-    point = np.array([v[i].mean(axis=0) if i.size else np.full(v.shape[1], np.nan) for i in band_indices(mse, borders=borders)] + [v.mean(axis=0)])
-    reps = np.empty((b, len(edges) + 1, v.shape[1]))
-    step = max(1, 1_000_000 // (n * v.shape[1]))
-    for s in range(0, b, step):
-        e = min(b, s + step)
-        idx = rng.integers(0, n, size=(e - s, n))
-        order = np.argsort(mse[idx], axis=1, kind="stable")
-        sv = v[np.take_along_axis(idx, order, axis=1)]  # (r, n, 3)
-        for j, (a0, a1) in enumerate(edges):
-            reps[s:e, j] = sv[:, a0:a1].mean(axis=1) if a1 > a0 else np.nan
-        reps[s:e, -1] = sv.mean(axis=1)
-    return point, reps
+
+def _saved_renders(an) -> tuple[Any, str]:
+    """The renders an Analysis was made from, re-found on disk from its options, or ``(None, why)``."""
+    folder = an.options.get("renders_dir")
+    if not folder:
+        return None, "the candidate's analysis does not name a renders folder (made from arrays or a list of paths)"
+    paths = [Path(folder) / f for f in an.files]
+    missing = [p for p in paths if not p.is_file()]
+    if missing:
+        return None, f"{len(missing)} of the candidate's {len(paths)} renders are no longer in {folder} (e.g. {missing[0].name})"
+    return paths, ""
 
 
-def _bands_table(an_b, an_c, scale_b: float, scale_c: float, tmul_b: float, tmul_c: float, *, confidence: float, seed: int, n_boot: int):
-    import pandas as pd
+def _bias_source(candidate: Any, an_c, cand_renders: bool, reference: Any, messages: list[str]) -> tuple[Any, Any] | None:
+    """(renders, reference) for the bias check, or None with the reason in ``messages``."""
+    from ..io.discovery import discover_renders, is_pathlike
 
-    from ..ensemble import band_edges, band_label
-
-    fb, fc = np.asarray(an_b.frequencies), np.asarray(an_c.frequencies)
-    if fb.shape != fc.shape or not np.allclose(fb, fc):
-        raise InputError("baseline and candidate have different spectrum frequencies (image size or convention differ)")
-    borders = tuple(an_b.options.get("borders") or (10, 20, 50, 80, 90))
-    borders = check_borders(borders)
-    vb = _band_values(np.asarray(an_b.radial) / scale_b * tmul_b, fb)
-    vc = _band_values(np.asarray(an_c.radial) / scale_c * tmul_c, fc)
-    rng = np.random.default_rng(seed + 1)
-    pb, rb = _band_boot(np.asarray(an_b.mse), vb, borders, rng, n_boot)
-    pc, rc = _band_boot(np.asarray(an_c.mse), vc, borders, rng, n_boot)
-    a = (1 - confidence) / 2
-    labels = [band_label(lo, hi) for lo, hi in band_edges(borders)] + ["mean"]
-    rows = []
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lr = np.log(rc) - np.log(rb)
-        for j, lab in enumerate(labels):
-            for r, (name, (flo, fhi)) in enumerate(FREQUENCY_RANGES.items()):
-                x = lr[:, j, r]
-                x = x[np.isfinite(x)]
-                ratio = pc[j, r] / pb[j, r] if pb[j, r] > 0 else np.nan
-                lo, hi = (np.exp(np.quantile(x, [a, 1 - a])) if x.size > 10 else (np.nan, np.nan))
-                rows.append(
-                    {
-                        "band": lab,
-                        "range": name,
-                        "f_lo": flo,
-                        "f_hi": fhi if math.isfinite(fhi) else float(fb.max()),
-                        "baseline": pb[j, r],
-                        "candidate": pc[j, r],
-                        "ratio": ratio,
-                        "low": float(lo),
-                        "high": float(hi),
-                        "worse": bool(lo > 1),
-                        "better": bool(hi < 1),
-                    }
-                )
-    return pd.DataFrame(rows)
+    ref = reference
+    if ref is None and cand_renders and is_pathlike(candidate):
+        try:
+            ref = discover_renders(candidate).reference
+        except EseError:
+            ref = None
+    if ref is None:
+        label = an_c.options.get("reference")
+        if label and label not in ("mean of the renders", "array") and Path(str(label)).is_file():
+            ref = label
+    if ref is None:
+        messages.append("no reference known: the candidate was not checked for bias")
+        return None
+    if cand_renders:
+        return candidate, ref
+    src, why = _saved_renders(an_c)
+    if src is None:
+        messages.append(f"the candidate was not checked for bias: {why}")
+        return None
+    messages.append(f"bias check on the candidate's renders re-read from {an_c.options.get('renders_dir')}")
+    return src, ref
 
 
 def compare(
@@ -251,33 +283,39 @@ def compare(
     channels: Sequence[str] | None = None,
     workers: int | None = None,
     n_boot: int = N_BOOT,
+    inconclusive: str = "fail",
     save_dir: str | PathLike | None = None,
 ) -> CompareResult:
     """Is the candidate renderer worse than the baseline? (the regression gate).
 
-    Each side is a render folder (analysed here against ``reference``), a
-    folder saved by ``ese analyze --out`` (read with
-    :func:`ese_toolkit.analysis.load`, so a baseline is analysed once and
-    reused) or an :class:`~ese_toolkit.analysis.Analysis`.
+    Each side is a render folder (or anything :func:`ese_toolkit.analysis.analyze`
+    reads, e.g. an N x H x W array), a folder saved by ``ese analyze --out``
+    (read with :func:`ese_toolkit.analysis.load`, so a baseline is analysed
+    once and reused) or an :class:`~ese_toolkit.analysis.Analysis`.
 
     - The metric ``E`` is the expected MSE ``mean_n MSE_n``; in equal-time
       mode ``E[MSE] x mean render time`` (the inverse efficiency, so a
       renderer that is twice as noisy but four times as fast passes).
-    - :func:`mse_ratio_test` gives ``E_c / E_b`` with a ``confidence``
-      interval and the one-sided p-value of "candidate worse".
-    - Verdict: ``"regression"`` when that p-value is below ``alpha``,
-      ``"improvement"`` when the reverse one-sided p-value is, else ``"pass"``.
-      The default ``alpha = 0.01`` keeps false alarms to one CI run in a
-      hundred for an unchanged renderer.
-    - The ESE bands (renders sorted by MSE, percentile bands [1]_) are
-      compared band by band in three frequency ranges
-      (:data:`FREQUENCY_RANGES`): the ratio of mean radial power with a
-      percentile-bootstrap interval that re-sorts each resample; a
-      band/range is ``worse`` when its interval lies above 1. These are
-      descriptive (uncorrected), they say where the change is, not whether
-      it counts.
-    - With a reference (given, or found beside the candidate's renders) the
-      candidate is also checked for bias with :func:`check` at ``alpha``.
+    - :func:`~ese_toolkit.gates.ratio.mse_ratio_test` gives ``E_c / E_b``
+      with a ``confidence`` interval and one-sided p-values (bootstrap-t of
+      the log ratio, each set resampled on its own, valid when the two MSE
+      distributions differ in shape).
+    - Verdict (:func:`~ese_toolkit.gates.ratio.ratio_verdict`) at
+      ``alpha_ratio``: ``"regression"``, ``"improvement"``, ``"pass"``, or
+      ``"inconclusive"`` when a side's MSE values are too skewed for its
+      number of renders to trust that verdict, with how many renders would
+      settle it.
+    - The ESE bands [1]_ compared band by band in three frequency ranges
+      (:data:`FREQUENCY_RANGES`); descriptive, they say where a change is.
+    - With a reference (given, found beside the candidate's renders, or
+      named by its saved analysis) the candidate's renders are checked for
+      bias with :func:`check` at ``alpha_bias``. A saved or in-memory
+      candidate's renders are re-read from the folder its analysis names
+      (``options["renders_dir"]``); when they are gone the check is skipped
+      and the messages say why.
+    - Levels: with the bias check, ``alpha_ratio = alpha_bias = alpha / 2``
+      (the whole gate's false alarms at most ``alpha``); without it
+      ``alpha_ratio = alpha``.
 
     Parameters
     ----------
@@ -289,7 +327,7 @@ def compare(
         else the mean of its renders (then MSE is variance only and bias is
         invisible; the messages say so).
     alpha
-        Level of the one-sided test (and of the bias check).
+        False-alarm level of the whole gate for an unchanged, unbiased renderer.
     equal_time
         Compare ``E[MSE] x mean time``. ``None``: when both sets know every
         render's time.
@@ -301,6 +339,9 @@ def compare(
         Passed to :func:`ese_toolkit.analysis.analyze` for render folders.
     n_boot
         Bootstrap replicates.
+    inconclusive
+        ``"fail"`` (default): an inconclusive gate fails (``failed``);
+        ``"pass"``: it passes.
     save_dir
         When given and the gate fails, write the JSON verdict, the band
         table and a plot there (names prefixed with the candidate's name and
@@ -323,12 +364,13 @@ def compare(
     >>> base = analyze(ref + rng.normal(0, 0.1, (30, 16, 16)), ref, workers=1, examples=False)
     >>> cand = analyze(ref + rng.normal(0, 0.2, (30, 16, 16)), ref, workers=1, examples=False)
     >>> r = compare(base, cand, n_boot=1000)
-    >>> r.verdict, round(r.ratio, 1)
-    ('regression', 4.0)
+    >>> r.verdict, round(r.ratio, 1), r.failed
+    ('regression', 4.0, True)
     """
     alpha = check_probability("alpha", alpha)
     confidence = check_probability("confidence", confidence)
     check_choice("color", color, COLOR_MODES)
+    check_choice("inconclusive", inconclusive, INCONCLUSIVE_POLICIES)
     if equal_time is not None and not isinstance(equal_time, (bool, np.bool_)):
         raise InputError(f"equal_time must be True, False or None; got {equal_time!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
@@ -338,108 +380,52 @@ def compare(
     opts = {"color": color, "layer": layer, "channels": channels, "workers": workers, "messages": messages}
     an_b, _, scale_b = _as_analysis(baseline, reference, role="baseline", **opts)
     an_c, cand_renders, scale_c = _as_analysis(candidate, reference, role="candidate", **opts)
-    if (an_b.width, an_b.height) != (an_c.width, an_c.height):
-        raise InputError(f"baseline is {an_b.width}x{an_b.height} but candidate is {an_c.width}x{an_c.height}")
-    for key in ("convention", "color", "relative"):
-        vb, vc = an_b.options.get(key), an_c.options.get(key)
-        if vb != vc:
-            raise InputError(f"baseline and candidate were analysed with different {key}: {vb!r} vs {vc!r}")
-    rl_b = an_b.options.get("reference") == "mean of the renders"
-    rl_c = an_c.options.get("reference") == "mean of the renders"
-    if rl_b != rl_c:
-        messages.append("one set's MSE is against a reference, the other's against the mean of its own renders: the ratio mixes MSE with variance")
-    elif rl_b:
-        messages.append("no reference: each set's MSE is against the mean of its own renders (variance only; bias is invisible)")
-
+    _check_pair(an_b, an_c, messages)
     mb = np.asarray(an_b.mse) / scale_b
     mc = np.asarray(an_c.mse) / scale_c
     tb, tc = np.asarray(an_b.time_s, dtype=float), np.asarray(an_c.time_s, dtype=float)
-    known_b = tb.size == mb.size and bool(np.all(np.isfinite(tb)) and np.all(tb > 0))
-    known_c = tc.size == mc.size and bool(np.all(np.isfinite(tc)) and np.all(tc > 0))
-    if equal_time is None:
-        equal_time = known_b and known_c
-        if equal_time:
-            messages.append(f"equal-time comparison (automatic: both sets know their render times): metric E[MSE] x mean time; mean times {tb.mean():.4g} s vs {tc.mean():.4g} s")
-        else:
-            which = " and ".join(nm for nm, k in (("baseline", known_b), ("candidate", known_c)) if not k)
-            messages.append(f"equal-sample comparison: render times unknown for the {which} (equal-time needs both)")
-    elif equal_time:
-        if not (known_b and known_c):
-            which = " and ".join(nm for nm, k in (("baseline", known_b), ("candidate", known_c)) if not k)
-            raise InputError(f"equal_time needs every render's time; unknown for the {which}")
-        messages.append(f"equal-time comparison: metric E[MSE] x mean time; mean times {tb.mean():.4g} s vs {tc.mean():.4g} s")
-    else:
-        messages.append("equal-sample comparison (equal_time off): metric E[MSE]")
-    equal_time = bool(equal_time)
+    equal_time = _equal_time(equal_time, tb, tc, mb.size, mc.size, messages)
+    source = _bias_source(candidate, an_c, cand_renders, reference, messages)
+    a_ratio = alpha / 2 if source is not None else alpha
     rt = mse_ratio_test(mb, mc, baseline_time=tb if equal_time else None, candidate_time=tc if equal_time else None, confidence=confidence, seed=seed, n_boot=n_boot)
-    if rt.p_worse < alpha:
-        verdict = "regression"
-    elif rt.p_better < alpha:
-        verdict = "improvement"
-    else:
-        verdict = "pass"
-    bands = _bands_table(
-        an_b, an_c, scale_b, scale_c, tb.mean() if equal_time else 1.0, tc.mean() if equal_time else 1.0, confidence=confidence, seed=seed, n_boot=n_boot
-    )
+    verdict, why = ratio_verdict(rt, a_ratio)
+    mul_b, mul_c = (tb.mean(), tc.mean()) if equal_time else (1.0, 1.0)
+    bands = bands_table(an_b, an_c, scale_b, scale_c, mul_b, mul_c, confidence=confidence, seed=seed, n_boot=n_boot)
     metric = "E[MSE] x mean time" if equal_time else "E[MSE]"
-    messages.insert(
-        0,
-        f"{verdict}: {metric} ratio candidate/baseline = {rt.ratio:.4g}, {confidence:.0%} interval [{rt.low:.4g}, {rt.high:.4g}], "
-        f"one-sided p(worse) = {rt.p_worse:.3g} at alpha = {alpha:g}",
-    )
-    worse = [f"{r.band}/{r.range}" for r in bands.itertuples() if r.worse and r.band != "mean"]
-    if worse:
-        messages.append("worse in (percentile band/frequency range): " + ", ".join(worse))
-    for nm, n in (("baseline", rt.n_baseline), ("candidate", rt.n_candidate)):
-        if n < 20:
-            messages.append(f"the {nm} has only {n} renders: the bootstrap interval is rough below ~20")
-
-    # Bias of the candidate ---------------------------------------------------------
+    _summary_messages(messages, rt, verdict, why, bands, metric=metric, confidence=confidence, a_ratio=a_ratio)
     bias = None
-    ref = reference
-    if ref is None and cand_renders:
-        from ..io.discovery import discover_renders, is_pathlike
-
-        if is_pathlike(candidate):
-            try:
-                ref = discover_renders(candidate).reference
-            except EseError:
-                ref = None
-    if ref is None and not cand_renders:
-        label = an_c.options.get("reference")
-        if label and label not in ("mean of the renders", "array") and Path(str(label)).is_file():
-            ref = label
-    if ref is not None:
-        src = candidate if cand_renders else an_c
-        bias = check(src, ref, alpha=alpha, color=color, layer=layer, channels=channels)
-        messages.append(("candidate unbiased" if bias.passed else "candidate BIASED") + f" against the reference (bias check: p = {bias.p_value:.3g}, {bias.failing} pixels fail)")
-    else:
-        messages.append("no reference known: the candidate was not checked for bias")
+    if source is not None:
+        bias = check(source[0], source[1], alpha=alpha / 2, color=color, layer=layer, channels=channels)
+        bv = _bias_verdict(bias)
+        word = {"unbiased": "candidate unbiased", "biased": "candidate BIASED"}.get(bv, f"candidate bias check {bv.upper()}")
+        messages.append(f"{word} against the reference (bias check at alpha/2 = {alpha / 2:g}: p = {bias.p_value:.3g}, {bias.failing} pixels fail)")
     result = CompareResult(
-        ratio=rt.ratio,
-        low=rt.low,
-        high=rt.high,
-        p_value=rt.p_worse,
-        verdict=verdict,
-        bands=bands,
-        bias=bias,
-        messages=tuple(messages),
-        p_better=rt.p_better,
-        alpha=alpha,
-        confidence=confidence,
-        equal_time=equal_time,
-        method=rt.method,
-        baseline=rt.baseline,
-        candidate=rt.candidate,
-        n_baseline=rt.n_baseline,
-        n_candidate=rt.n_candidate,
-        metric=metric,
-        baseline_mse=mb * (tb.mean() if equal_time else 1.0),
-        candidate_mse=mc * (tc.mean() if equal_time else 1.0),
+        ratio=rt.ratio, low=rt.low, high=rt.high, p_value=rt.p_worse, verdict=verdict, bands=bands, bias=bias,
+        messages=tuple(messages), p_better=rt.p_better, alpha=alpha, confidence=confidence, equal_time=equal_time,
+        method=rt.method, baseline=rt.baseline, candidate=rt.candidate, n_baseline=rt.n_baseline, n_candidate=rt.n_candidate,
+        metric=metric, baseline_mse=mb * mul_b, candidate_mse=mc * mul_c, alpha_ratio=a_ratio,
+        alpha_bias=alpha / 2 if bias is not None else None, inconclusive=inconclusive,
+        baseline_tail=rt.baseline_tail, candidate_tail=rt.candidate_tail,
     )
     if save_dir is not None and result.failed:
         save_failure(result, save_dir, f"compare-{input_label(candidate) if not hasattr(candidate, 'name') else input_label(candidate.name)}")
     return result
+
+
+def _summary_messages(messages: list[str], rt: RatioTest, verdict: str, why: str, bands, *, metric: str, confidence: float, a_ratio: float) -> None:
+    messages.insert(
+        0,
+        f"{verdict}: {metric} ratio candidate/baseline = {rt.ratio:.4g}, {confidence:.0%} interval [{rt.low:.4g}, {rt.high:.4g}], "
+        f"one-sided p(worse) = {rt.p_worse:.3g} at alpha = {a_ratio:g}" + (f"; {why}" if why else ""),
+    )
+    worse = [f"{r.band}/{r.range}" for r in bands.itertuples() if r.worse and r.band != "mean"]
+    if worse:
+        messages.append("worse in (percentile band/frequency range): " + ", ".join(worse))
+    for nm, t in (("baseline", rt.baseline_tail), ("candidate", rt.candidate_tail)):
+        if t is not None and t.heavy_tail_observed:
+            messages.append(f"heavy tail observed in the {nm}: one render holds {t.max_share:.0%} of its total MSE, so its mean rests on that render")
+        if t is not None and t.n < 20:
+            messages.append(f"the {nm} has only {t.n} renders: the bootstrap interval is rough below ~20")
 
 
 def _plot_compare(result: CompareResult, path: Path) -> None:

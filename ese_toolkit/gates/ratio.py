@@ -4,7 +4,9 @@ References
 ----------
 .. [1] B. Efron, R. Tibshirani. An Introduction to the Bootstrap, ch. 12
    (bootstrap-t) and ch. 16 (bootstrap hypothesis tests). Chapman & Hall, 1993.
-.. [2] E. Chung, J. P. Romano. Exact and asymptotically robust permutation
+.. [2] P. Hall, S. R. Wilson. Two guidelines for bootstrap hypothesis
+   testing. Biometrics 47(2), 1991 (resample the pivot, centred at the estimate).
+.. [3] E. Chung, J. P. Romano. Exact and asymptotically robust permutation
    tests. Annals of Statistics 41(2), 2013.
 """
 
@@ -17,8 +19,53 @@ import numpy as np
 
 from .._validate import check_positive_int, check_probability
 from ..errors import InputError
+from ..stats import HEAVY_SHARE, log_spread, renders_needed
 
-__all__ = ["N_BOOT", "RatioTest", "mse_ratio_test"]
+__all__ = ["N_BOOT", "RATIO_METHOD", "VERDICTS", "RatioTest", "SideTail", "mse_ratio_test", "side_tail", "ratio_verdict"]
+
+#: Bootstrap replicates of :func:`mse_ratio_test` by default.
+N_BOOT = 4000
+#: The name of the test, as written into results.
+RATIO_METHOD = "studentized bootstrap (bootstrap-t) of the log ratio, each set resampled independently"
+
+
+@dataclass(frozen=True)
+class SideTail:
+    """How far one side's per-render values can be trusted (:func:`side_tail`).
+
+    ``log_spread``: :func:`ese_toolkit.stats.log_spread`; ``renders_needed``:
+    :func:`ese_toolkit.stats.renders_needed` at it (one-SE upper bound);
+    ``max_share``: the largest value's share of the sum; ``heavy_tail_observed``:
+    ``max_share > HEAVY_SHARE`` (one render carries the mean); ``reliable``:
+    ``n >= renders_needed``.
+    """
+
+    n: int
+    log_spread: float
+    renders_needed: int
+    max_share: float
+    heavy_tail_observed: bool
+    reliable: bool
+
+    def to_dict(self) -> dict[str, object]:
+        return {k: getattr(self, k) for k in ("n", "log_spread", "renders_needed", "max_share", "heavy_tail_observed", "reliable")}
+
+
+def side_tail(values: np.ndarray) -> SideTail:
+    """The tail diagnostics of one set of per-render values (MSE, or MSE x time).
+
+    Examples
+    --------
+    >>> side_tail(np.random.default_rng(0).gamma(20, 0.05, 40)).reliable
+    True
+    """
+    x = np.asarray(values, dtype=np.float64).ravel()
+    spread = log_spread(x)
+    need = renders_needed(spread, n=x.size)
+    total = float(x.sum())
+    share = float(x.max() / total) if total > 0 else math.nan
+    heavy = bool(x.size >= 8 and total > 0 and share > HEAVY_SHARE)
+    return SideTail(int(x.size), spread, int(need), share, heavy, bool(x.size >= need))
 
 
 @dataclass(frozen=True)
@@ -26,7 +73,8 @@ class RatioTest:
     """Ratio of expected MSEs (candidate / baseline), its interval and one-sided p-values.
 
     ``p_worse`` tests "the candidate's expected MSE is not higher" (small:
-    regression); ``p_better`` the reverse.
+    regression); ``p_better`` the reverse. ``baseline_tail``,
+    ``candidate_tail``: :class:`SideTail` of each side's values.
     """
 
     ratio: float
@@ -41,9 +89,8 @@ class RatioTest:
     baseline: float
     candidate: float
     equal_time: bool
-
-
-N_BOOT = 4000
+    baseline_tail: SideTail | None = None
+    candidate_tail: SideTail | None = None
 
 
 def _log_stats(m: np.ndarray, t: np.ndarray | None, axis: int = -1) -> tuple[np.ndarray, np.ndarray]:
@@ -74,24 +121,22 @@ def _boot_log(m: np.ndarray, t: np.ndarray | None, rng: np.random.Generator, b: 
     return th, va
 
 
-def _permutation_t(mb, mc, tb, tc, rng: np.random.Generator, b: int) -> np.ndarray:
-    """Studentized log-ratio statistics of ``b`` random relabellings of the pooled renders."""
-    nb = mb.size
-    pool_m = np.concatenate([mb, mc])
-    pool_t = None if tb is None else np.concatenate([tb, tc])
-    n = pool_m.size
-    out = np.empty(b)
-    step = max(1, 1_000_000 // n)
-    for s in range(0, b, step):
-        e = min(b, s + step)
-        perm = np.argsort(rng.random((e - s, n)), axis=1)
-        m = pool_m[perm]
-        t = None if pool_t is None else pool_t[perm]
-        t1, v1 = _log_stats(m[:, :nb], None if t is None else t[:, :nb])
-        t2, v2 = _log_stats(m[:, nb:], None if t is None else t[:, nb:])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            out[s:e] = (t2 - t1) / np.sqrt(v1 + v2)
-    return out[np.isfinite(out)]
+def _check_side(name: str, x: np.ndarray) -> np.ndarray:
+    if x.size < 2:
+        raise InputError(f"the {name} needs at least 2 renders; got {x.size}")
+    if not np.all(np.isfinite(x)) or np.any(x < 0):
+        raise InputError(f"the {name}'s MSE values must be finite and non-negative")
+    return x
+
+
+def _times(tb, tc, mb: np.ndarray, mc: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    if tb is None or tc is None:
+        return None, None
+    tb = np.asarray(tb, dtype=np.float64).ravel()
+    tc = np.asarray(tc, dtype=np.float64).ravel()
+    if tb.shape != mb.shape or tc.shape != mc.shape or not (np.all(tb > 0) and np.all(tc > 0)):
+        raise InputError("render times must be positive, one per render")
+    return tb, tc
 
 
 def mse_ratio_test(
@@ -109,23 +154,22 @@ def mse_ratio_test(
     ``E`` is ``mean_n MSE_n`` (or ``mean_n MSE_n x mean_n t_n`` when times
     are given: the inverse efficiency of an equal-time comparison). With
     ``theta = log E_c - log E_b`` and its delta-method standard error ``se``,
-    each set is resampled independently ``n_boot`` times; ``T* = (theta* -
-    theta) / se*``. The interval is ``[theta - q_hi se, theta - q_lo se]``
-    (exponentiated) [1]_. The one-sided p-value of "candidate worse" comes
-    from a studentized permutation test: the renders of both sets are pooled
-    and relabelled at random ``n_boot`` times, and ``p = (1 + #{T_perm >=
-    theta / se}) / (n_boot + 1)``. For an unchanged renderer (both sets from
-    one distribution) the labels are exchangeable and the test is exact at
-    any N, however heavy-tailed the MSE values; studentizing keeps it
-    asymptotically valid when only the means are equal [2]_ (a bootstrap-t
-    p-value, by contrast, rejects too often on firefly-prone MSE at N = 20).
+    each set is resampled independently ``n_boot`` times and
+    ``T* = (theta* - theta) / se*`` (each side's resample variance floored
+    at its observed one over N, so that resamples repeating one value keep a
+    finite ``T*`` instead of being dropped). The interval is ``[theta - q_hi
+    se, theta - q_lo se]`` exponentiated [1]_; the one-sided p-value of
+    "candidate worse" (H0: ``theta <= 0``) is ``(1 + #{T* >= theta / se}) /
+    (n_boot + 1)``, the bootstrap of the pivot centred at the estimate [2]_,
+    and ``p_better`` the mirror image.
 
-    References
-    ----------
-    .. [1] B. Efron, R. Tibshirani. An Introduction to the Bootstrap,
-       ch. 12 and 16. Chapman & Hall, 1993.
-    .. [2] E. Chung, J. P. Romano. Exact and asymptotically robust
-       permutation tests. Annals of Statistics 41(2), 2013.
+    Resampling each side on its own keeps the test valid when the two MSE
+    distributions differ in shape (a heavy-tailed side against a light one
+    at equal means), where a permutation test of exchangeability is not
+    (studentizing makes it only asymptotically valid [3]_; measured: 24%
+    wrong verdicts at N = 40, alpha 0.05). On very skewed values any test of
+    the mean is off at small N; :class:`SideTail` of each side says when
+    (used by :func:`ese_toolkit.gates.compare` for "inconclusive").
 
     Examples
     --------
@@ -136,24 +180,15 @@ def mse_ratio_test(
     """
     confidence = check_probability("confidence", confidence)
     n_boot = check_positive_int("n_boot", n_boot, minimum=100)
-    mb = np.asarray(baseline_mse, dtype=np.float64).ravel()
-    mc = np.asarray(candidate_mse, dtype=np.float64).ravel()
-    for nm, x in (("baseline", mb), ("candidate", mc)):
-        if x.size < 2:
-            raise InputError(f"the {nm} needs at least 2 renders; got {x.size}")
-        if not np.all(np.isfinite(x)) or np.any(x < 0):
-            raise InputError(f"the {nm}'s MSE values must be finite and non-negative")
-    equal_time = baseline_time is not None and candidate_time is not None
-    tb = tc = None
-    if equal_time:
-        tb = np.asarray(baseline_time, dtype=np.float64).ravel()
-        tc = np.asarray(candidate_time, dtype=np.float64).ravel()
-        if tb.shape != mb.shape or tc.shape != mc.shape or not (np.all(tb > 0) and np.all(tc > 0)):
-            raise InputError("render times must be positive, one per render")
+    mb = _check_side("baseline", np.asarray(baseline_mse, dtype=np.float64).ravel())
+    mc = _check_side("candidate", np.asarray(candidate_mse, dtype=np.float64).ravel())
+    tb, tc = _times(baseline_time, candidate_time, mb, mc)
+    equal_time = tb is not None
     eb = float(mb.mean() * (tb.mean() if equal_time else 1.0))
     ec = float(mc.mean() * (tc.mean() if equal_time else 1.0))
-    method = f"interval: studentized bootstrap of the log ratio; p-value: studentized permutation test; B={n_boot}, seed={seed}"
-    args = (int(mb.size), int(mc.size), eb, ec, equal_time)
+    method = f"{RATIO_METHOD}; B={n_boot}, seed={seed}"
+    tails = (side_tail(mb * tb.mean() if equal_time else mb), side_tail(mc * tc.mean() if equal_time else mc))
+    args = (int(mb.size), int(mc.size), eb, ec, equal_time, *tails)
     if eb == 0 or ec == 0:
         if eb == ec:
             return RatioTest(1.0, 1.0, 1.0, confidence, 1.0, 1.0, method + " (both zero)", *args)
@@ -172,14 +207,59 @@ def mse_ratio_test(
     rng = np.random.default_rng(seed)
     bb, bvb = _boot_log(mb, tb, rng, n_boot)
     bc, bvc = _boot_log(mc, tc, rng, n_boot)
-    bse = np.sqrt(bvb + bvc)
-    ok = bse > 0
-    tstar = (bc[ok] - bb[ok] - theta) / bse[ok]
+    bse = np.sqrt(np.maximum(bvb, float(vb) / mb.size) + np.maximum(bvc, float(vc) / mc.size))
+    tstar = (bc - bb - theta) / bse
+    tstar = tstar[np.isfinite(tstar)]
     a = (1 - confidence) / 2
     qlo, qhi = np.quantile(tstar, [a, 1 - a])
-    tperm = _permutation_t(mb, mc, tb, tc, rng, n_boot)
     tobs = theta / se
-    b = tperm.size
-    pw = (1 + np.count_nonzero(tperm >= tobs - 1e-12)) / (b + 1)
-    pb = (1 + np.count_nonzero(tperm <= tobs + 1e-12)) / (b + 1)
+    b = tstar.size
+    pw = (1 + np.count_nonzero(tstar >= tobs)) / (b + 1)
+    pb = (1 + np.count_nonzero(tstar <= tobs)) / (b + 1)
     return RatioTest(ratio, math.exp(theta - qhi * se), math.exp(theta - qlo * se), confidence, float(pw), float(pb), method, *args)
+
+
+#: The verdicts of the regression gate.
+VERDICTS = ("pass", "regression", "improvement", "inconclusive")
+
+
+def _add_renders(role: str, t: SideTail) -> str:
+    return (
+        f"the {role}'s per-render values are too skewed for {t.n} renders (log-spread {t.log_spread:.2f}): "
+        f"about {t.renders_needed} renders are needed for a calibrated verdict; add renders"
+    )
+
+
+def ratio_verdict(test: RatioTest, alpha: float) -> tuple[str, str]:
+    """The verdict of :func:`mse_ratio_test` at level ``alpha``, and why.
+
+    ``"regression"`` when ``p_worse < alpha``, ``"improvement"`` when
+    ``p_better < alpha``, else ``"pass"``; a verdict that a missed tail
+    could have produced is ``"inconclusive"`` instead. A side whose values
+    are too skewed for its N (``not SideTail.reliable``) has most likely
+    missed part of its right tail, so its mean is low: a baseline like that
+    makes a regression untrustworthy, a candidate like that makes a pass or
+    an improvement untrustworthy (it could hide the fireflies a change
+    added). The reverse verdicts stay, since a missed tail only works
+    against them.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(1)
+    >>> light = rng.gamma(50, 0.02, 40)
+    >>> ratio_verdict(mse_ratio_test(light, rng.lognormal(-1.28, 1.6, 40)), 0.05)[0]
+    'inconclusive'
+    """
+    alpha = check_probability("alpha", alpha)
+    if test.p_worse < alpha:
+        verdict = "regression"
+    elif test.p_better < alpha:
+        verdict = "improvement"
+    else:
+        verdict = "pass"
+    b, c = test.baseline_tail, test.candidate_tail
+    if verdict == "regression" and b is not None and not b.reliable:
+        return "inconclusive", _add_renders("baseline", b) + " (its mean is likely low, which alone can look like a regression)"
+    if verdict != "regression" and c is not None and not c.reliable:
+        return "inconclusive", _add_renders("candidate", c) + f" (its mean is likely low, which alone can look like a {verdict})"
+    return verdict, ""
