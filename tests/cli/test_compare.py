@@ -90,3 +90,49 @@ def test_bad_input_exit_2_one_line(tmp_path):
         assert r.exit_code == 2, (args, r.output)
         lines = [ln for ln in r.output.splitlines() if ln.strip()]
         assert len(lines) == 1 and lines[0].startswith("ese: error: "), r.output
+
+
+def _heavy_folder(root, *, n=24, seed=0, tau=0.8):
+    """Renders whose per-render noise scale is log-normal: MSE values far too skewed for N=24."""
+    r = np.random.default_rng(seed)
+    (root / "renders").mkdir(parents=True)
+    ref = np.full((16, 16, 3), 0.5)
+    write_exr(root / "reference.exr", ref)
+    for i in range(n):
+        s = 0.1 * math.exp(tau * r.normal() - tau * tau)
+        write_exr(root / "renders" / f"r_{i:03d}.exr", ref + r.normal(0, s, ref.shape))
+    return root
+
+
+def test_inconclusive_exit_3_or_0_by_policy(tmp_path):
+    a = _folder(tmp_path / "a", sigma=0.1, seed=1, n=24)
+    b = _heavy_folder(tmp_path / "b", seed=2)
+    r = _run("compare", a, b, "--json", tmp_path / "v.json", "--workers", 1)
+    assert r.exit_code == 3, r.output
+    assert r.output.startswith("INCONCLUSIVE") and "add renders" in r.output
+    v = json.loads((tmp_path / "v.json").read_text())
+    assert v["verdict"] == "inconclusive" and v["gate"] == "fail" and v["inconclusive"] == "fail"
+    assert v["candidate"]["tail"]["reliable"] is False and v["candidate"]["tail"]["renders_needed"] > 24
+    assert v["alpha_ratio"] == v["alpha_bias"] == 0.005
+    r = _run("compare", a, b, "--inconclusive", "pass", "--workers", 1, "-q")
+    assert r.exit_code == 0 and r.output.startswith("INCONCLUSIVE"), r.output
+    r = _run("compare", a, b, "--inconclusive", "maybe", "--workers", 1)
+    assert r.exit_code == 2 and r.output.startswith("ese: error: "), r.output
+
+
+def test_saved_candidate_is_bias_checked_on_its_renders(tmp_path):
+    a = _folder(tmp_path / "a", sigma=0.1, seed=1)
+    saved = tmp_path / "a-analysis"
+    assert _run("analyze", a, "--out", saved, "--workers", 1, "--no-plots", "-q").exit_code == 0
+    r = _run("compare", a, saved, "--json", tmp_path / "v.json", "--workers", 1)
+    assert r.exit_code == 0, r.output
+    v = json.loads((tmp_path / "v.json").read_text())
+    assert v["verdict"] == "pass" and v["ratio"] == 1.0 and v["bias"]["verdict"] == "unbiased"
+    assert "re-read" in r.output
+    # renders gone: the bias check is skipped and says why
+    for p in (a / "renders").glob("*.exr"):
+        p.rename(p.with_suffix(".moved"))
+    r = _run("compare", saved, saved, "--json", tmp_path / "v2.json", "--workers", 1)
+    assert r.exit_code == 0, r.output
+    v = json.loads((tmp_path / "v2.json").read_text())
+    assert v["bias"] is None and v["alpha_ratio"] == 0.01 and "no longer in" in r.output

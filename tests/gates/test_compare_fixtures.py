@@ -1,0 +1,25 @@
+"""The committed Mitsuba Cornell-box fixtures pass `compare` against themselves (folder vs folder, folder vs saved analysis)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ese_toolkit.analysis import analyze
+from ese_toolkit.gates import compare
+
+FIXTURES = Path(__file__).resolve().parents[2] / "fixtures"
+
+
+@pytest.mark.parametrize("name", ["cbox_path", "cbox_ptracer", "cbox_path_spp8"])
+def test_fixture_passes_compare_against_itself(name, tmp_path):
+    folder = FIXTURES / name
+    an = analyze(folder, workers=1, examples=False)
+    an.save(tmp_path / "saved", plots=False, report=False)
+    for other in (folder, tmp_path / "saved", an):
+        r = compare(folder, other, workers=1, n_boot=1000)
+        assert r.verdict == "pass" and not r.failed, (name, other, r.messages)
+        assert r.ratio == pytest.approx(1.0, rel=1e-6)
+        # the bias check ran on the renders (re-read for the saved and in-memory analyses) at alpha/2
+        assert r.bias is not None and r.bias.passed and r.alpha_bias == r.alpha_ratio == 0.005, r.messages
