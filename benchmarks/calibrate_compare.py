@@ -81,6 +81,69 @@ def ratio_table(*, trials: int = 400, n_boot: int = 1000, seed: int = 0) -> list
     return rows
 
 
+def _gate_trials(make_pair: Callable[[int], tuple], reference, trials: int, alpha: float, n_boot: int) -> dict[str, float]:
+    """The whole gate (``compare`` with its bias check) on ``trials`` pairs of unchanged, unbiased sets."""
+    from ese_toolkit.gates import compare
+
+    c: Counter[str] = Counter()
+    for t in range(trials):
+        base, cand = make_pair(t)
+        r = compare(base, cand, reference=reference, alpha=alpha, n_boot=n_boot, workers=1, seed=t)
+        c["regression"] += r.verdict == "regression"
+        c["improvement"] += r.verdict == "improvement"
+        c["inconclusive"] += r.is_inconclusive
+        c["biased"] += r.biased
+        c["gate fails (inconclusive = fail)"] += r.failed
+        c["gate fails (inconclusive = pass)"] += r.verdict == "regression" or r.biased
+    return {k: c[k] / trials for k in ("regression", "improvement", "biased", "inconclusive", "gate fails (inconclusive = fail)", "gate fails (inconclusive = pass)")}
+
+
+def _toy_pair(n: int, size: int, spp: int, algorithm: str = "pt") -> Callable[[int], tuple]:
+    from ese_toolkit.render.toy import render
+
+    def make(t: int) -> tuple[np.ndarray, np.ndarray]:
+        seeds = 1_000_003 * (t + 1)
+        sets = [np.stack([render(algorithm, width=size, height=size, spp=spp, seed=seeds + 2 * k + side) for k in range(n)]) for side in (0, 1)]
+        return sets[0], sets[1]
+
+    return make
+
+
+def _mitsuba_renders(data: Path, runs: int) -> Path:
+    from ese_toolkit.render.mitsuba import render_mitsuba
+
+    ref = Path(__file__).resolve().parents[1] / "fixtures" / "cbox_path_spp1" / "reference.exr"
+    d = data / "mitsuba_spp1"
+    have = len(list((d / "renders").glob("*.exr"))) if (d / "renders").is_dir() else 0
+    if have < runs:
+        render_mitsuba(d, runs=runs, spp=1, max_depth=8, width=32, height=32, seed=500_000, reference=ref,
+                       variant="scalar_rgb", workers=1, progress=False, overwrite=True)
+    return d
+
+
+def _mitsuba_pair(folder: Path, n: int) -> Callable[[int], tuple]:
+    paths = sorted((folder / "renders").glob("*.exr"))
+
+    def make(t: int) -> tuple[list[Path], list[Path]]:
+        return paths[2 * t * n : (2 * t + 1) * n], paths[(2 * t + 1) * n : (2 * t + 2) * n]
+
+    return make
+
+
+def gate_table(*, trials: int = 100, n_boot: int = 1000, data: Path = Path("/work/data/compare_calibration")) -> list[dict[str, object]]:
+    """Whole-gate false alarms at alpha 0.01 on unchanged, unbiased renderers (toy pt; Mitsuba 1 spp)."""
+    from ese_toolkit.render.toy import reference
+
+    rows = []
+    for size, spp, n in ((32, 4, 40),):
+        res = _gate_trials(_toy_pair(n, size, spp), reference(size, size), trials, 0.01, n_boot)
+        rows.append({"case": f"toy pt vs pt, {size}x{size}, {n} x {spp} spp, exact reference", "trials": trials, **res})
+    folder = _mitsuba_renders(data, 2 * 32 * max(trials, 100))  # rendered once for the full run
+    res = _gate_trials(_mitsuba_pair(folder, 32), folder / "reference.exr", trials, 0.01, n_boot)
+    rows.append({"case": "Mitsuba cbox path vs path, 32x32, 32 x 1 spp, 16384-spp reference", "trials": trials, **res})
+    return rows
+
+
 def _print(rows: list[dict[str, object]], title: str) -> None:
     print(f"\n{title}\n")
     keys = list(rows[0])
@@ -98,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.time()
     if a.only in (None, "ratio"):
         _print(ratio_table(trials=60 if a.quick else 400), "ratio test (mse_ratio_test + ratio_verdict), seeded trials")
+    if a.only in (None, "gate"):
+        _print(gate_table(trials=5 if a.quick else 100), "whole gate (compare: ratio test and bias check at alpha/2 each), alpha 0.01")
     print(f"\n({time.time() - t0:.0f} s)")
     return 0
 

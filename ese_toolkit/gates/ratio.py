@@ -21,7 +21,7 @@ from .._validate import check_positive_int, check_probability
 from ..errors import InputError
 from ..stats import HEAVY_SHARE, log_spread, renders_needed
 
-__all__ = ["N_BOOT", "RATIO_METHOD", "VERDICTS", "RatioTest", "SideTail", "mse_ratio_test", "side_tail", "ratio_verdict"]
+__all__ = ["N_BOOT", "RATIO_METHOD", "COMPARE_VERDICTS", "RatioTest", "SideTail", "mse_ratio_test", "side_tail", "ratio_verdict"]
 
 #: Bootstrap replicates of :func:`mse_ratio_test` by default.
 N_BOOT = 4000
@@ -34,7 +34,11 @@ class SideTail:
     """How far one side's per-render values can be trusted (:func:`side_tail`).
 
     ``log_spread``: :func:`ese_toolkit.stats.log_spread`; ``renders_needed``:
-    :func:`ese_toolkit.stats.renders_needed` at it (one-SE upper bound);
+    :func:`ese_toolkit.stats.renders_needed` at its point estimate (not at
+    the one-SE upper bound the intervals use: real renderers' MSE has a
+    log-spread of 0.4-0.7, measured on Mitsuba's Cornell box at 1 spp and the
+    toy path tracer, and the upper bound called about one unchanged CI run
+    in five inconclusive there);
     ``max_share``: the largest value's share of the sum; ``heavy_tail_observed``:
     ``max_share > HEAVY_SHARE`` (one render carries the mean); ``reliable``:
     ``n >= renders_needed``.
@@ -61,7 +65,7 @@ def side_tail(values: np.ndarray) -> SideTail:
     """
     x = np.asarray(values, dtype=np.float64).ravel()
     spread = log_spread(x)
-    need = renders_needed(spread, n=x.size)
+    need = renders_needed(spread)
     total = float(x.sum())
     share = float(x.max() / total) if total > 0 else math.nan
     heavy = bool(x.size >= 8 and total > 0 and share > HEAVY_SHARE)
@@ -220,7 +224,7 @@ def mse_ratio_test(
 
 
 #: The verdicts of the regression gate.
-VERDICTS = ("pass", "regression", "improvement", "inconclusive")
+COMPARE_VERDICTS = ("pass", "regression", "improvement", "inconclusive")
 
 
 def _add_renders(role: str, t: SideTail) -> str:
