@@ -21,12 +21,17 @@ from .._validate import check_positive_int, check_probability
 from ..errors import InputError
 from ..stats import HEAVY_SHARE, log_spread, renders_needed
 
-__all__ = ["N_BOOT", "RATIO_METHOD", "COMPARE_VERDICTS", "RatioTest", "SideTail", "mse_ratio_test", "side_tail", "ratio_verdict"]
+__all__ = ["N_BOOT", "RATIO_METHOD", "SHAPE_ALPHA", "COMPARE_VERDICTS", "RatioTest", "SideTail", "mse_ratio_test", "side_tail", "shape_test", "ratio_verdict"]
 
 #: Bootstrap replicates of :func:`mse_ratio_test` by default.
 N_BOOT = 4000
 #: The name of the test, as written into results.
-RATIO_METHOD = "studentized bootstrap (bootstrap-t) of the log ratio, each set resampled independently"
+RATIO_METHOD = (
+    "interval: studentized bootstrap (bootstrap-t) of the log ratio, each set resampled independently; "
+    "p-value: the larger of that bootstrap-t's and a studentized permutation test's (valid when either is)"
+)
+#: Below this :func:`shape_test` p-value the two sets' shapes count as different (see :func:`ratio_verdict`).
+SHAPE_ALPHA = 0.05
 
 
 @dataclass(frozen=True)
@@ -77,8 +82,11 @@ class RatioTest:
     """Ratio of expected MSEs (candidate / baseline), its interval and one-sided p-values.
 
     ``p_worse`` tests "the candidate's expected MSE is not higher" (small:
-    regression); ``p_better`` the reverse. ``baseline_tail``,
-    ``candidate_tail``: :class:`SideTail` of each side's values.
+    regression); ``p_better`` the reverse; each is the larger of the
+    bootstrap-t and the studentized permutation p-values
+    (``p_worse_bootstrap``, ``p_worse_permutation``). ``baseline_tail``,
+    ``candidate_tail``: :class:`SideTail` of each side's values;
+    ``shape_p``: :func:`shape_test`.
     """
 
     ratio: float
@@ -95,6 +103,9 @@ class RatioTest:
     equal_time: bool
     baseline_tail: SideTail | None = None
     candidate_tail: SideTail | None = None
+    shape_p: float = math.nan
+    p_worse_bootstrap: float = math.nan
+    p_worse_permutation: float = math.nan
 
 
 def _log_stats(m: np.ndarray, t: np.ndarray | None, axis: int = -1) -> tuple[np.ndarray, np.ndarray]:
@@ -125,6 +136,57 @@ def _boot_log(m: np.ndarray, t: np.ndarray | None, rng: np.random.Generator, b: 
     return th, va
 
 
+def _permutation_t(mb, mc, tb, tc, rng: np.random.Generator, b: int) -> np.ndarray:
+    """Studentized log-ratio statistics of ``b`` random relabellings of the pooled renders."""
+    nb = mb.size
+    pool_m = np.concatenate([mb, mc])
+    pool_t = None if tb is None else np.concatenate([tb, tc])
+    n = pool_m.size
+    out = np.empty(b)
+    step = max(1, 1_000_000 // n)
+    for s in range(0, b, step):
+        e = min(b, s + step)
+        perm = np.argsort(rng.random((e - s, n)), axis=1)
+        m = pool_m[perm]
+        t = None if pool_t is None else pool_t[perm]
+        t1, v1 = _log_stats(m[:, :nb], None if t is None else t[:, :nb])
+        t2, v2 = _log_stats(m[:, nb:], None if t is None else t[:, nb:])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out[s:e] = (t2 - t1) / np.sqrt(v1 + v2)
+    return out[np.isfinite(out)]
+
+
+def shape_test(baseline: np.ndarray, candidate: np.ndarray) -> float:
+    """p-value of "both sets' values have the same shape" (up to scale).
+
+    The two-sample Kolmogorov-Smirnov test on each set divided by its median
+    (rank-based, so the same on a log scale): a change of scale only (a
+    renderer twice as noisy everywhere) leaves it uniform; a change of tail
+    (fireflies, a heavier per-render spread) rejects.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> shape_test(rng.gamma(20, 1, 40), 3 * rng.gamma(20, 1, 40)) > 0.05
+    True
+    >>> shape_test(rng.gamma(20, 1, 40), rng.lognormal(0, 1.6, 40)) < 0.01
+    True
+    """
+    from scipy import stats
+
+    b = np.asarray(baseline, dtype=np.float64).ravel()
+    c = np.asarray(candidate, dtype=np.float64).ravel()
+    mb, mc = np.median(b), np.median(c)
+    if mb <= 0 or mc <= 0:
+        return math.nan
+    return float(stats.ks_2samp(b / mb, c / mc).pvalue)
+
+
+def _pvalues(tstar: np.ndarray, tobs: float) -> tuple[float, float]:
+    b = tstar.size
+    return float((1 + np.count_nonzero(tstar >= tobs - 1e-12)) / (b + 1)), float((1 + np.count_nonzero(tstar <= tobs + 1e-12)) / (b + 1))
+
+
 def _check_side(name: str, x: np.ndarray) -> np.ndarray:
     if x.size < 2:
         raise InputError(f"the {name} needs at least 2 renders; got {x.size}")
@@ -153,27 +215,34 @@ def mse_ratio_test(
     seed: int = 0,
     n_boot: int = N_BOOT,
 ) -> RatioTest:
-    r"""Studentized bootstrap of ``log(E_c / E_b)`` over two independent render sets.
+    r"""The ratio ``E_c / E_b`` of two independent render sets' expected MSEs: interval and one-sided tests.
 
     ``E`` is ``mean_n MSE_n`` (or ``mean_n MSE_n x mean_n t_n`` when times
     are given: the inverse efficiency of an equal-time comparison). With
-    ``theta = log E_c - log E_b`` and its delta-method standard error ``se``,
-    each set is resampled independently ``n_boot`` times and
-    ``T* = (theta* - theta) / se*`` (each side's resample variance floored
-    at its observed one over N, so that resamples repeating one value keep a
-    finite ``T*`` instead of being dropped). The interval is ``[theta - q_hi
-    se, theta - q_lo se]`` exponentiated [1]_; the one-sided p-value of
-    "candidate worse" (H0: ``theta <= 0``) is ``(1 + #{T* >= theta / se}) /
-    (n_boot + 1)``, the bootstrap of the pivot centred at the estimate [2]_,
-    and ``p_better`` the mirror image.
+    ``theta = log E_c - log E_b`` and its delta-method standard error ``se``:
 
-    Resampling each side on its own keeps the test valid when the two MSE
-    distributions differ in shape (a heavy-tailed side against a light one
-    at equal means), where a permutation test of exchangeability is not
-    (studentizing makes it only asymptotically valid [3]_; measured: 24%
-    wrong verdicts at N = 40, alpha 0.05). On very skewed values any test of
-    the mean is off at small N; :class:`SideTail` of each side says when
-    (used by :func:`ese_toolkit.gates.compare` for "inconclusive").
+    - Interval: each set is resampled independently ``n_boot`` times and
+      ``T* = (theta* - theta) / se*`` (each side's resample variance floored
+      at its observed one over N, so that resamples repeating one value keep
+      a finite ``T*``); ``[theta - q_hi se, theta - q_lo se]`` exponentiated
+      [1]_.
+    - p-values of "candidate worse" (H0: ``theta <= 0``) and the mirror
+      image, from two studentized tests of ``theta / se``: the bootstrap-t
+      above (the pivot's bootstrap distribution, centred at the estimate
+      [2]_), valid when the two MSE distributions differ in shape; and a
+      permutation test (the pooled renders relabelled ``n_boot`` times),
+      exact for an unchanged renderer at any N however heavy-tailed its MSE,
+      but not when only the means agree [3]_ (measured: 24% wrong verdicts
+      at N = 40, alpha 0.05, heavy against light tails). The reported
+      p-value is the larger of the two, so it is valid whenever either test
+      is: exact for an unchanged renderer, asymptotically valid for
+      different shapes. (The bootstrap-t alone rejects 3-6 times too often
+      at alpha = 0.005 on skewed MSE at N = 32-40, e.g. the toy path tracer
+      against itself.)
+
+    On very skewed values any test of the mean is off at small N;
+    :class:`SideTail` of each side and :func:`shape_test` say when
+    (:func:`ratio_verdict` turns such verdicts into "inconclusive").
 
     Examples
     --------
@@ -217,11 +286,12 @@ def mse_ratio_test(
     a = (1 - confidence) / 2
     qlo, qhi = np.quantile(tstar, [a, 1 - a])
     tobs = theta / se
-    b = tstar.size
-    pw = (1 + np.count_nonzero(tstar >= tobs)) / (b + 1)
-    pb = (1 + np.count_nonzero(tstar <= tobs)) / (b + 1)
-    return RatioTest(ratio, math.exp(theta - qhi * se), math.exp(theta - qlo * se), confidence, float(pw), float(pb), method, *args)
-
+    pw_boot, pb_boot = _pvalues(tstar, tobs)
+    pw_perm, pb_perm = _pvalues(_permutation_t(mb, mc, tb, tc, rng, n_boot), tobs)
+    return RatioTest(
+        ratio, math.exp(theta - qhi * se), math.exp(theta - qlo * se), confidence, max(pw_boot, pw_perm), max(pb_boot, pb_perm), method, *args,
+        shape_p=shape_test(mb, mc), p_worse_bootstrap=pw_boot, p_worse_permutation=pw_perm,
+    )
 
 #: The verdicts of the regression gate.
 COMPARE_VERDICTS = ("pass", "regression", "improvement", "inconclusive")
@@ -238,14 +308,16 @@ def ratio_verdict(test: RatioTest, alpha: float) -> tuple[str, str]:
     """The verdict of :func:`mse_ratio_test` at level ``alpha``, and why.
 
     ``"regression"`` when ``p_worse < alpha``, ``"improvement"`` when
-    ``p_better < alpha``, else ``"pass"``; a verdict that a missed tail
-    could have produced is ``"inconclusive"`` instead. A side whose values
-    are too skewed for its N (``not SideTail.reliable``) has most likely
-    missed part of its right tail, so its mean is low: a baseline like that
-    makes a regression untrustworthy, a candidate like that makes a pass or
-    an improvement untrustworthy (it could hide the fireflies a change
-    added). The reverse verdicts stay, since a missed tail only works
-    against them.
+    ``p_better < alpha``, else ``"pass"``. When the two sets' shapes differ
+    (``shape_p < SHAPE_ALPHA``) the p-value rests on the bootstrap-t, and a
+    verdict that a missed tail could have produced is ``"inconclusive"``
+    instead: a side whose values are too skewed for its N (``not
+    SideTail.reliable``) has most likely missed part of its right tail, so
+    its mean is low. A baseline like that makes a regression untrustworthy;
+    a candidate like that makes a pass or an improvement untrustworthy (it
+    could hide the fireflies a change added). The reverse verdicts stay,
+    since a missed tail only works against them. Sets of the same shape are
+    judged by the permutation test, which is exact for them.
 
     Examples
     --------
@@ -261,9 +333,12 @@ def ratio_verdict(test: RatioTest, alpha: float) -> tuple[str, str]:
         verdict = "improvement"
     else:
         verdict = "pass"
+    if not test.shape_p < SHAPE_ALPHA:
+        return verdict, ""
     b, c = test.baseline_tail, test.candidate_tail
+    shapes = f"the two sets' MSE distributions differ in shape (KS p = {test.shape_p:.2g}) and "
     if verdict == "regression" and b is not None and not b.reliable:
-        return "inconclusive", _add_renders("baseline", b) + " (its mean is likely low, which alone can look like a regression)"
+        return "inconclusive", shapes + _add_renders("baseline", b) + " (its mean is likely low, which alone can look like a regression)"
     if verdict != "regression" and c is not None and not c.reliable:
-        return "inconclusive", _add_renders("candidate", c) + f" (its mean is likely low, which alone can look like a {verdict})"
+        return "inconclusive", shapes + _add_renders("candidate", c) + f" (its mean is likely low, which alone can look like a {verdict})"
     return verdict, ""
