@@ -167,8 +167,11 @@ def _check_verdict(paths: list[Path], reference: Path) -> str:
     return v if isinstance(v, str) else ("unbiased" if r.passed else "biased")
 
 
-def evaluate(dirs: dict[str, Path], reference: Path, out: Path) -> dict[str, object]:
-    """All gates on every set; writes the 64-spp images beside the renders' cache and returns the counts."""
+def evaluate(dirs: dict[str, Path], reference: Path, out: Path, *, previous: dict[str, object] | None = None) -> dict[str, object]:
+    """All gates on every set; writes the 64-spp images beside the renders' cache and returns the counts.
+
+    With ``previous`` (an earlier run's results) only ``ese check`` is rerun.
+    """
     from ese_toolkit.io import read_image, write_exr
 
     exe = _idiff_exe()
@@ -193,6 +196,12 @@ def evaluate(dirs: dict[str, Path], reference: Path, out: Path) -> dict[str, obj
             if not f.is_file():
                 write_exr(f, _mean_image(s).astype(np.float32))
             images[name].append(f)
+    if previous is not None:
+        res = dict(previous)
+        rows = {k: v for k, v in res["rows"].items() if not k.startswith("ese check")}
+        res.update(_ese_rows(tune, evals, conds, reference))
+        res["rows"] = {**rows, **res.pop("ese_rows")}
+        return res
     px = {k: [read_image(f).pixels.astype(np.float64) for f in v] for k, v in images.items()}
     crit = np.array([idiff_critical(x, ref, 1.0) for x in px["tune"]])
     idiff_tuned = float(np.quantile(crit, 0.99))
@@ -206,11 +215,19 @@ def evaluate(dirs: dict[str, Path], reference: Path, out: Path) -> dict[str, obj
     rows[f"idiff, tuned (--fail {idiff_tuned:.3g} --failpercent 1)"] = {k: sum(idiff_fails(exe, f, reference, fail=idiff_tuned, failpercent=1.0) for f in v) for k, v in images.items()}
     rows[f"FLIP mean error > {flip_tuned:.4g} (tuned)"] = {k: int(np.sum(v > flip_tuned)) for k, v in flips.items()}
     rows["Mitsuba 3 rule (z-test, Šidák, >= 99.75% of pixels)"] = {k: sum(mitsuba_rule(x, _SPP * _PER_RUN, ref, ref_var) for x in v) for k, v in px.items()}
-    verdicts = {k: [_check_verdict(s, reference) for s in sets] for k, sets in (("tune", tune), ("unbiased", evals), *((k, v) for k, v in conds.items() if k != "unbiased"))}
-    rows["ese check (defaults), 16 x 4 spp"] = {k: sum(v_ != "unbiased" for v_ in v) for k, v in verdicts.items()}
-    res["ese_check_verdicts"] = {k: {u: v.count(u) for u in set(v)} for k, v in verdicts.items()}
-    res["rows"] = rows
+    ese = _ese_rows(tune, evals, conds, reference)
+    res["ese_check_verdicts"] = ese["ese_check_verdicts"]
+    res["rows"] = {**rows, **ese["ese_rows"]}
     return res
+
+
+def _ese_rows(tune, evals, conds, reference: Path) -> dict[str, object]:
+    verdicts = {k: [_check_verdict(s, reference) for s in sets] for k, sets in (("tune", tune), ("unbiased", evals), *((k, v) for k, v in conds.items() if k != "unbiased"))}
+    rows = {
+        "ese check (defaults), 16 x 4 spp: biased": {k: sum(v_ == "biased" for v_ in v) for k, v in verdicts.items()},
+        "ese check (defaults), 16 x 4 spp: not unbiased (biased or inconclusive)": {k: sum(v_ != "unbiased" for v_ in v) for k, v in verdicts.items()},
+    }
+    return {"ese_rows": rows, "ese_check_verdicts": {k: {u: v.count(u) for u in sorted(set(v))} for k, v in verdicts.items()}}
 
 
 def _table(res: dict[str, object]) -> str:
@@ -230,13 +247,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="a smoke run with few sets")
     p.add_argument("--render-only", action="store_true")
     p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--only-ese", action="store_true", help="rerun only ese check, keeping the other gates' counts from results.json")
     a = p.parse_args(argv)
     data = a.data / ("quick" if a.quick else "full")
     t0 = time.time()
     dirs = render_all(data, quick=a.quick, workers=a.workers)
     if a.render_only:
         return 0
-    res = evaluate(dirs, data / "reference" / "reference.exr", data / "images64")
+    prev = json.loads((data / "results.json").read_text()) if a.only_ese and (data / "results.json").is_file() else None
+    res = evaluate(dirs, data / "reference" / "reference.exr", data / "images64", previous=prev)
     (data / "results.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
     import platform
 
