@@ -142,8 +142,8 @@ def test_reliable_flag_coverage_is_not_inverted():
 
 
 def test_bootstrap_t_beats_normal_on_lognormal_mse():
-    # 300 seeded trials at N=20 on lognormal(0, 1): the t interval undercovers far more
-    gen = lambda r, n: (r.lognormal(0.0, 1.0, n), float(np.exp(0.5)))  # noqa: E731
+    # 300 seeded trials at N=20 on lognormal(0, 1.25): the t interval undercovers far more (measured 0.91 vs 0.82)
+    gen = lambda r, n: (r.lognormal(0.0, 1.25, n), float(np.exp(1.25**2 / 2)))  # noqa: E731
     rng = np.random.default_rng(5)
     hits = {"bootstrap-t": 0, "normal": 0}
     for t in range(300):
@@ -152,7 +152,7 @@ def test_bootstrap_t_beats_normal_on_lognormal_mse():
             iv = mean_interval(x, method=m, seed=t)
             hits[m] += iv.low <= mu <= iv.high
     assert hits["bootstrap-t"] / 300 >= 0.87
-    assert hits["bootstrap-t"] - hits["normal"] >= 9  # at least 3 points of coverage
+    assert hits["bootstrap-t"] - hits["normal"] >= 15  # at least 5 points of coverage
 
 
 @pytest.mark.parametrize("method", list(INTERVAL_METHODS))
