@@ -63,7 +63,7 @@ def _one(gen_b: Callable, gen_c: Callable, n_b: int, n_c: int, truth: float, alp
     return out
 
 
-def ratio_table(*, trials: int = 400, n_boot: int = 1000, seed: int = 0) -> list[dict[str, object]]:
+def ratio_table(*, trials: int = 1000, n_boot: int = 1000, seed: int = 0) -> list[dict[str, object]]:
     """Rows: case, N, alpha, true ratio, verdict rates and the 95% interval's coverage."""
     cases = [
         ("heavy baseline vs light candidate, equal E[MSE]", heavy_mse, light_mse, 40, 1.0, 0.05),
@@ -91,11 +91,13 @@ def _gate_trials(make_pair: Callable[[int], tuple], reference, trials: int, alph
         r = compare(base, cand, reference=reference, alpha=alpha, n_boot=n_boot, workers=1, seed=t)
         c["regression"] += r.verdict == "regression"
         c["improvement"] += r.verdict == "improvement"
-        c["inconclusive"] += r.is_inconclusive
+        c["ratio inconclusive"] += r.verdict == "inconclusive"
+        c["bias check inconclusive"] += r.bias is not None and r.bias.verdict == "inconclusive"
         c["biased"] += r.biased
         c["gate fails (inconclusive = fail)"] += r.failed
         c["gate fails (inconclusive = pass)"] += r.verdict == "regression" or r.biased
-    return {k: c[k] / trials for k in ("regression", "improvement", "biased", "inconclusive", "gate fails (inconclusive = fail)", "gate fails (inconclusive = pass)")}
+    keys = ("regression", "improvement", "ratio inconclusive", "biased", "bias check inconclusive", "gate fails (inconclusive = fail)", "gate fails (inconclusive = pass)")
+    return {k: c[k] / trials for k in keys}
 
 
 def _toy_pair(n: int, size: int, spp: int, algorithm: str = "pt") -> Callable[[int], tuple]:
@@ -160,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     t0 = time.time()
     if a.only in (None, "ratio"):
-        _print(ratio_table(trials=60 if a.quick else 400), "ratio test (mse_ratio_test + ratio_verdict), seeded trials")
+        _print(ratio_table(trials=60 if a.quick else 1000), "ratio test (mse_ratio_test + ratio_verdict), seeded trials")
     if a.only in (None, "gate"):
         _print(gate_table(trials=5 if a.quick else 100), "whole gate (compare: ratio test and bias check at alpha/2 each), alpha 0.01")
     print(f"\n({time.time() - t0:.0f} s)")
