@@ -92,8 +92,8 @@ def test_bad_input_exit_2_one_line(tmp_path):
         assert len(lines) == 1 and lines[0].startswith("ese: error: "), r.output
 
 
-def _heavy_folder(root, *, n=24, seed=0, tau=0.8):
-    """Renders whose per-render noise scale is log-normal: MSE values far too skewed for N=24."""
+def _heavy_folder(root, *, n=40, seed=0, tau=1.0):
+    """Renders whose per-render noise scale is log-normal: MSE values far too skewed for N=40."""
     r = np.random.default_rng(seed)
     (root / "renders").mkdir(parents=True)
     ref = np.full((16, 16, 3), 0.5)
@@ -105,14 +105,14 @@ def _heavy_folder(root, *, n=24, seed=0, tau=0.8):
 
 
 def test_inconclusive_exit_3_or_0_by_policy(tmp_path):
-    a = _folder(tmp_path / "a", sigma=0.1, seed=1, n=24)
-    b = _heavy_folder(tmp_path / "b", seed=2)
+    a = _folder(tmp_path / "a", sigma=0.1, seed=1, n=40)
+    b = _heavy_folder(tmp_path / "b", seed=4)
     r = _run("compare", a, b, "--json", tmp_path / "v.json", "--workers", 1)
     assert r.exit_code == 3, r.output
     assert r.output.startswith("INCONCLUSIVE") and "add renders" in r.output
     v = json.loads((tmp_path / "v.json").read_text())
     assert v["verdict"] == "inconclusive" and v["gate"] == "fail" and v["inconclusive"] == "fail"
-    assert v["candidate"]["tail"]["reliable"] is False and v["candidate"]["tail"]["renders_needed"] > 24
+    assert v["candidate"]["tail"]["reliable"] is False and v["candidate"]["tail"]["renders_needed"] > 40
     assert v["alpha_ratio"] == v["alpha_bias"] == 0.005
     r = _run("compare", a, b, "--inconclusive", "pass", "--workers", 1, "-q")
     assert r.exit_code == 0 and r.output.startswith("INCONCLUSIVE"), r.output
