@@ -31,7 +31,7 @@ RATIO_METHOD = (
     "p-value: the larger of that bootstrap-t's and a studentized permutation test's (valid when either is)"
 )
 #: Below this :func:`shape_test` p-value the two sets' shapes count as different (see :func:`ratio_verdict`).
-SHAPE_ALPHA = 0.05
+SHAPE_ALPHA = 0.01
 
 
 @dataclass(frozen=True)
