@@ -4,7 +4,9 @@ References
 ----------
 .. [1] B. Efron, R. Tibshirani. An Introduction to the Bootstrap, ch. 12
    (bootstrap-t) and ch. 16 (bootstrap hypothesis tests). Chapman & Hall, 1993.
-.. [2] E. Chung, J. P. Romano. Exact and asymptotically robust permutation
+.. [2] P. Hall, S. R. Wilson. Two guidelines for bootstrap hypothesis
+   testing. Biometrics 47(2), 1991 (resample the pivot, centred at the estimate).
+.. [3] E. Chung, J. P. Romano. Exact and asymptotically robust permutation
    tests. Annals of Statistics 41(2), 2013.
 """
 
@@ -17,8 +19,62 @@ import numpy as np
 
 from .._validate import check_positive_int, check_probability
 from ..errors import InputError
+from ..stats import HEAVY_SHARE, log_spread, renders_needed
 
-__all__ = ["N_BOOT", "RatioTest", "mse_ratio_test"]
+__all__ = ["N_BOOT", "RATIO_METHOD", "SHAPE_ALPHA", "COMPARE_VERDICTS", "RatioTest", "SideTail", "mse_ratio_test", "side_tail", "shape_test", "ratio_verdict"]
+
+#: Bootstrap replicates of :func:`mse_ratio_test` by default.
+N_BOOT = 4000
+#: The name of the test, as written into results.
+RATIO_METHOD = (
+    "interval: studentized bootstrap (bootstrap-t) of the log ratio, each set resampled independently; "
+    "p-value: the larger of that bootstrap-t's and a studentized permutation test's (valid when either is)"
+)
+#: Below this :func:`shape_test` p-value the two sets' shapes count as different (see :func:`ratio_verdict`).
+SHAPE_ALPHA = 0.01
+
+
+@dataclass(frozen=True)
+class SideTail:
+    """How far one side's per-render values can be trusted (:func:`side_tail`).
+
+    ``log_spread``: :func:`ese_toolkit.stats.log_spread`; ``renders_needed``:
+    :func:`ese_toolkit.stats.renders_needed` at its point estimate (not at
+    the one-SE upper bound the intervals use: real renderers' MSE has a
+    log-spread of 0.4-0.7, measured on Mitsuba's Cornell box at 1 spp and the
+    toy path tracer, and the upper bound called about one unchanged CI run
+    in five inconclusive there);
+    ``max_share``: the largest value's share of the sum; ``heavy_tail_observed``:
+    ``max_share > HEAVY_SHARE`` (one render carries the mean); ``reliable``:
+    ``n >= renders_needed``.
+    """
+
+    n: int
+    log_spread: float
+    renders_needed: int
+    max_share: float
+    heavy_tail_observed: bool
+    reliable: bool
+
+    def to_dict(self) -> dict[str, object]:
+        return {k: getattr(self, k) for k in ("n", "log_spread", "renders_needed", "max_share", "heavy_tail_observed", "reliable")}
+
+
+def side_tail(values: np.ndarray) -> SideTail:
+    """The tail diagnostics of one set of per-render values (MSE, or MSE x time).
+
+    Examples
+    --------
+    >>> side_tail(np.random.default_rng(0).gamma(20, 0.05, 40)).reliable
+    True
+    """
+    x = np.asarray(values, dtype=np.float64).ravel()
+    spread = log_spread(x)
+    need = renders_needed(spread)
+    total = float(x.sum())
+    share = float(x.max() / total) if total > 0 else math.nan
+    heavy = bool(x.size >= 8 and total > 0 and share > HEAVY_SHARE)
+    return SideTail(int(x.size), spread, int(need), share, heavy, bool(x.size >= need))
 
 
 @dataclass(frozen=True)
@@ -26,7 +82,11 @@ class RatioTest:
     """Ratio of expected MSEs (candidate / baseline), its interval and one-sided p-values.
 
     ``p_worse`` tests "the candidate's expected MSE is not higher" (small:
-    regression); ``p_better`` the reverse.
+    regression); ``p_better`` the reverse; each is the larger of the
+    bootstrap-t and the studentized permutation p-values
+    (``p_worse_bootstrap``, ``p_worse_permutation``). ``baseline_tail``,
+    ``candidate_tail``: :class:`SideTail` of each side's values;
+    ``shape_p``: :func:`shape_test`.
     """
 
     ratio: float
@@ -41,9 +101,11 @@ class RatioTest:
     baseline: float
     candidate: float
     equal_time: bool
-
-
-N_BOOT = 4000
+    baseline_tail: SideTail | None = None
+    candidate_tail: SideTail | None = None
+    shape_p: float = math.nan
+    p_worse_bootstrap: float = math.nan
+    p_worse_permutation: float = math.nan
 
 
 def _log_stats(m: np.ndarray, t: np.ndarray | None, axis: int = -1) -> tuple[np.ndarray, np.ndarray]:
@@ -94,6 +156,55 @@ def _permutation_t(mb, mc, tb, tc, rng: np.random.Generator, b: int) -> np.ndarr
     return out[np.isfinite(out)]
 
 
+def shape_test(baseline: np.ndarray, candidate: np.ndarray) -> float:
+    """p-value of "both sets' values have the same shape" (up to scale).
+
+    The two-sample Kolmogorov-Smirnov test on each set divided by its median
+    (rank-based, so the same on a log scale): a change of scale only (a
+    renderer twice as noisy everywhere) leaves it uniform; a change of tail
+    (fireflies, a heavier per-render spread) rejects.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> shape_test(rng.gamma(20, 1, 40), 3 * rng.gamma(20, 1, 40)) > 0.05
+    True
+    >>> shape_test(rng.gamma(20, 1, 40), rng.lognormal(0, 1.6, 40)) < 0.01
+    True
+    """
+    from scipy import stats
+
+    b = np.asarray(baseline, dtype=np.float64).ravel()
+    c = np.asarray(candidate, dtype=np.float64).ravel()
+    mb, mc = np.median(b), np.median(c)
+    if mb <= 0 or mc <= 0:
+        return math.nan
+    return float(stats.ks_2samp(b / mb, c / mc).pvalue)
+
+
+def _pvalues(tstar: np.ndarray, tobs: float) -> tuple[float, float]:
+    b = tstar.size
+    return float((1 + np.count_nonzero(tstar >= tobs - 1e-12)) / (b + 1)), float((1 + np.count_nonzero(tstar <= tobs + 1e-12)) / (b + 1))
+
+
+def _check_side(name: str, x: np.ndarray) -> np.ndarray:
+    if x.size < 2:
+        raise InputError(f"the {name} needs at least 2 renders; got {x.size}")
+    if not np.all(np.isfinite(x)) or np.any(x < 0):
+        raise InputError(f"the {name}'s MSE values must be finite and non-negative")
+    return x
+
+
+def _times(tb, tc, mb: np.ndarray, mc: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+    if tb is None or tc is None:
+        return None, None
+    tb = np.asarray(tb, dtype=np.float64).ravel()
+    tc = np.asarray(tc, dtype=np.float64).ravel()
+    if tb.shape != mb.shape or tc.shape != mc.shape or not (np.all(tb > 0) and np.all(tc > 0)):
+        raise InputError("render times must be positive, one per render")
+    return tb, tc
+
+
 def mse_ratio_test(
     baseline_mse: np.ndarray,
     candidate_mse: np.ndarray,
@@ -104,28 +215,34 @@ def mse_ratio_test(
     seed: int = 0,
     n_boot: int = N_BOOT,
 ) -> RatioTest:
-    r"""Studentized bootstrap of ``log(E_c / E_b)`` over two independent render sets.
+    r"""The ratio ``E_c / E_b`` of two independent render sets' expected MSEs: interval and one-sided tests.
 
     ``E`` is ``mean_n MSE_n`` (or ``mean_n MSE_n x mean_n t_n`` when times
     are given: the inverse efficiency of an equal-time comparison). With
-    ``theta = log E_c - log E_b`` and its delta-method standard error ``se``,
-    each set is resampled independently ``n_boot`` times; ``T* = (theta* -
-    theta) / se*``. The interval is ``[theta - q_hi se, theta - q_lo se]``
-    (exponentiated) [1]_. The one-sided p-value of "candidate worse" comes
-    from a studentized permutation test: the renders of both sets are pooled
-    and relabelled at random ``n_boot`` times, and ``p = (1 + #{T_perm >=
-    theta / se}) / (n_boot + 1)``. For an unchanged renderer (both sets from
-    one distribution) the labels are exchangeable and the test is exact at
-    any N, however heavy-tailed the MSE values; studentizing keeps it
-    asymptotically valid when only the means are equal [2]_ (a bootstrap-t
-    p-value, by contrast, rejects too often on firefly-prone MSE at N = 20).
+    ``theta = log E_c - log E_b`` and its delta-method standard error ``se``:
 
-    References
-    ----------
-    .. [1] B. Efron, R. Tibshirani. An Introduction to the Bootstrap,
-       ch. 12 and 16. Chapman & Hall, 1993.
-    .. [2] E. Chung, J. P. Romano. Exact and asymptotically robust
-       permutation tests. Annals of Statistics 41(2), 2013.
+    - Interval: each set is resampled independently ``n_boot`` times and
+      ``T* = (theta* - theta) / se*`` (each side's resample variance floored
+      at its observed one over N, so that resamples repeating one value keep
+      a finite ``T*``); ``[theta - q_hi se, theta - q_lo se]`` exponentiated
+      [1]_.
+    - p-values of "candidate worse" (H0: ``theta <= 0``) and the mirror
+      image, from two studentized tests of ``theta / se``: the bootstrap-t
+      above (the pivot's bootstrap distribution, centred at the estimate
+      [2]_), valid when the two MSE distributions differ in shape; and a
+      permutation test (the pooled renders relabelled ``n_boot`` times),
+      exact for an unchanged renderer at any N however heavy-tailed its MSE,
+      but not when only the means agree [3]_ (measured: 24% wrong verdicts
+      at N = 40, alpha 0.05, heavy against light tails). The reported
+      p-value is the larger of the two, so it is valid whenever either test
+      is: exact for an unchanged renderer, asymptotically valid for
+      different shapes. (The bootstrap-t alone rejects 3-6 times too often
+      at alpha = 0.005 on skewed MSE at N = 32-40, e.g. the toy path tracer
+      against itself.)
+
+    On very skewed values any test of the mean is off at small N;
+    :class:`SideTail` of each side and :func:`shape_test` say when
+    (:func:`ratio_verdict` turns such verdicts into "inconclusive").
 
     Examples
     --------
@@ -136,24 +253,15 @@ def mse_ratio_test(
     """
     confidence = check_probability("confidence", confidence)
     n_boot = check_positive_int("n_boot", n_boot, minimum=100)
-    mb = np.asarray(baseline_mse, dtype=np.float64).ravel()
-    mc = np.asarray(candidate_mse, dtype=np.float64).ravel()
-    for nm, x in (("baseline", mb), ("candidate", mc)):
-        if x.size < 2:
-            raise InputError(f"the {nm} needs at least 2 renders; got {x.size}")
-        if not np.all(np.isfinite(x)) or np.any(x < 0):
-            raise InputError(f"the {nm}'s MSE values must be finite and non-negative")
-    equal_time = baseline_time is not None and candidate_time is not None
-    tb = tc = None
-    if equal_time:
-        tb = np.asarray(baseline_time, dtype=np.float64).ravel()
-        tc = np.asarray(candidate_time, dtype=np.float64).ravel()
-        if tb.shape != mb.shape or tc.shape != mc.shape or not (np.all(tb > 0) and np.all(tc > 0)):
-            raise InputError("render times must be positive, one per render")
+    mb = _check_side("baseline", np.asarray(baseline_mse, dtype=np.float64).ravel())
+    mc = _check_side("candidate", np.asarray(candidate_mse, dtype=np.float64).ravel())
+    tb, tc = _times(baseline_time, candidate_time, mb, mc)
+    equal_time = tb is not None
     eb = float(mb.mean() * (tb.mean() if equal_time else 1.0))
     ec = float(mc.mean() * (tc.mean() if equal_time else 1.0))
-    method = f"interval: studentized bootstrap of the log ratio; p-value: studentized permutation test; B={n_boot}, seed={seed}"
-    args = (int(mb.size), int(mc.size), eb, ec, equal_time)
+    method = f"{RATIO_METHOD}; B={n_boot}, seed={seed}"
+    tails = (side_tail(mb * tb.mean() if equal_time else mb), side_tail(mc * tc.mean() if equal_time else mc))
+    args = (int(mb.size), int(mc.size), eb, ec, equal_time, *tails)
     if eb == 0 or ec == 0:
         if eb == ec:
             return RatioTest(1.0, 1.0, 1.0, confidence, 1.0, 1.0, method + " (both zero)", *args)
@@ -172,14 +280,65 @@ def mse_ratio_test(
     rng = np.random.default_rng(seed)
     bb, bvb = _boot_log(mb, tb, rng, n_boot)
     bc, bvc = _boot_log(mc, tc, rng, n_boot)
-    bse = np.sqrt(bvb + bvc)
-    ok = bse > 0
-    tstar = (bc[ok] - bb[ok] - theta) / bse[ok]
+    bse = np.sqrt(np.maximum(bvb, float(vb) / mb.size) + np.maximum(bvc, float(vc) / mc.size))
+    tstar = (bc - bb - theta) / bse
+    tstar = tstar[np.isfinite(tstar)]
     a = (1 - confidence) / 2
     qlo, qhi = np.quantile(tstar, [a, 1 - a])
-    tperm = _permutation_t(mb, mc, tb, tc, rng, n_boot)
     tobs = theta / se
-    b = tperm.size
-    pw = (1 + np.count_nonzero(tperm >= tobs - 1e-12)) / (b + 1)
-    pb = (1 + np.count_nonzero(tperm <= tobs + 1e-12)) / (b + 1)
-    return RatioTest(ratio, math.exp(theta - qhi * se), math.exp(theta - qlo * se), confidence, float(pw), float(pb), method, *args)
+    pw_boot, pb_boot = _pvalues(tstar, tobs)
+    pw_perm, pb_perm = _pvalues(_permutation_t(mb, mc, tb, tc, rng, n_boot), tobs)
+    return RatioTest(
+        ratio, math.exp(theta - qhi * se), math.exp(theta - qlo * se), confidence, max(pw_boot, pw_perm), max(pb_boot, pb_perm), method, *args,
+        shape_p=shape_test(mb, mc), p_worse_bootstrap=pw_boot, p_worse_permutation=pw_perm,
+    )
+
+#: The verdicts of the regression gate.
+COMPARE_VERDICTS = ("pass", "regression", "improvement", "inconclusive")
+
+
+def _add_renders(role: str, t: SideTail) -> str:
+    return (
+        f"the {role}'s per-render values are too skewed for {t.n} renders (log-spread {t.log_spread:.2f}): "
+        f"about {t.renders_needed} renders are needed for a calibrated verdict; add renders"
+    )
+
+
+def ratio_verdict(test: RatioTest, alpha: float) -> tuple[str, str]:
+    """The verdict of :func:`mse_ratio_test` at level ``alpha``, and why.
+
+    ``"regression"`` when ``p_worse < alpha``, ``"improvement"`` when
+    ``p_better < alpha``, else ``"pass"``. When the two sets' shapes differ
+    (``shape_p < SHAPE_ALPHA``) the p-value rests on the bootstrap-t, and a
+    verdict that a missed tail could have produced is ``"inconclusive"``
+    instead: a side whose values are too skewed for its N (``not
+    SideTail.reliable``) has most likely missed part of its right tail, so
+    its mean is low. A baseline like that makes a regression untrustworthy;
+    a candidate like that makes a pass or an improvement untrustworthy (it
+    could hide the fireflies a change added). The reverse verdicts stay,
+    since a missed tail only works against them. Sets of the same shape are
+    judged by the permutation test, which is exact for them.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(1)
+    >>> light = rng.gamma(50, 0.02, 40)
+    >>> ratio_verdict(mse_ratio_test(light, rng.lognormal(-1.28, 1.6, 40)), 0.05)[0]
+    'inconclusive'
+    """
+    alpha = check_probability("alpha", alpha)
+    if test.p_worse < alpha:
+        verdict = "regression"
+    elif test.p_better < alpha:
+        verdict = "improvement"
+    else:
+        verdict = "pass"
+    if not test.shape_p < SHAPE_ALPHA:
+        return verdict, ""
+    b, c = test.baseline_tail, test.candidate_tail
+    shapes = f"the two sets' MSE distributions differ in shape (KS p = {test.shape_p:.2g}) and "
+    if verdict == "regression" and b is not None and not b.reliable:
+        return "inconclusive", shapes + _add_renders("baseline", b) + " (its mean is likely low, which alone can look like a regression)"
+    if verdict != "regression" and c is not None and not c.reliable:
+        return "inconclusive", shapes + _add_renders("candidate", c) + f" (its mean is likely low, which alone can look like a {verdict})"
+    return verdict, ""
