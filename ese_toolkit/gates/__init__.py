@@ -21,10 +21,10 @@ References
 from __future__ import annotations
 
 from .check import check
-from .compare import FREQUENCY_RANGES, CompareResult, compare
+from .compare import FREQUENCY_RANGES, INCONCLUSIVE_POLICIES, CompareResult, compare
 from .corrections import CORRECTIONS, correct
 from .pixel import TESTS, PixelMoments, pixel_moments, tile_means
-from .ratio import RatioTest, mse_ratio_test
+from .ratio import COMPARE_VERDICTS, RatioTest, SideTail, mse_ratio_test, ratio_verdict, shape_test, side_tail
 from .result import VERDICTS, CheckResult, LevelResult
 
 __all__ = [
@@ -43,4 +43,10 @@ __all__ = [
     "check",
     "mse_ratio_test",
     "compare",
+    "COMPARE_VERDICTS",
+    "INCONCLUSIVE_POLICIES",
+    "SideTail",
+    "ratio_verdict",
+    "shape_test",
+    "side_tail",
 ]

@@ -173,9 +173,11 @@ def _is_saved(x: Any) -> bool:
     return is_pathlike(x) and (Path(str(x)) / "summary.json").is_file() and (Path(str(x)) / "radial.npz").is_file()
 
 
-def _as_analysis(x: Any, reference: Any, *, role: str, color, layer, channels, workers, messages: list[str]):
+def _as_analysis(x: Any, reference: Any, *, role: str, color, layer, channels, reference_layer, reference_channels, workers, messages: list[str]):
     """An Analysis with raw (not time-normalised) MSE and radial, and whether renders are at hand."""
     from ..analysis import Analysis, SkipWarning, analyze, load
+    from ..analysis.layout import LayoutWarning
+    from ..independence import IndependenceWarning
 
     if isinstance(x, Analysis):
         an, renders = x, False
@@ -183,17 +185,28 @@ def _as_analysis(x: Any, reference: Any, *, role: str, color, layer, channels, w
         an, renders = load(x), False
     else:
         with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", SkipWarning)
+            for category in (SkipWarning, LayoutWarning, IndependenceWarning):
+                warnings.simplefilter("always", category)
             try:
-                an = analyze(x, reference, time_normalize=False, color=color, layer=layer, channels=channels, workers=workers, examples=False)
+                an = analyze(x, reference, time_normalize=False, color=color, layer=layer, channels=channels, reference_layer=reference_layer,
+                             reference_channels=reference_channels, workers=workers, examples=False)
             except InputError as exc:
                 raise InputError(f"{role}: {exc}") from None
         for w in caught:
-            if issubclass(w.category, SkipWarning):
+            if issubclass(w.category, (SkipWarning, LayoutWarning, IndependenceWarning)):
                 messages.append(f"{role}: {w.message}")
         renders = True
     scale = float(an.options.get("time_scale") or 1.0) if an.options.get("time_normalized") else 1.0
     return an, renders, scale
+
+
+def _dependence(an_b, an_c) -> str:
+    """Why the ratio cannot be trusted when a side's renders are not independent (:mod:`ese_toolkit.independence`), else ``""``."""
+    for role, an in (("baseline", an_b), ("candidate", an_c)):
+        ind = an.options.get("independence") or {}
+        if ind.get("independent") is False:
+            return f"the {role}'s {ind.get('message', 'renders are not independent (same seed?)')}"
+    return ""
 
 
 def _check_pair(an_b, an_c, messages: list[str]) -> None:
@@ -281,6 +294,8 @@ def compare(
     color: str = "luminance",
     layer: str | None = None,
     channels: Sequence[str] | None = None,
+    reference_layer: str | None = None,
+    reference_channels: Sequence[str] | None = None,
     workers: int | None = None,
     n_boot: int = N_BOOT,
     inconclusive: str = "fail",
@@ -337,6 +352,10 @@ def compare(
         Bootstrap seed (results are reproducible).
     color, layer, channels, workers
         Passed to :func:`ese_toolkit.analysis.analyze` for render folders.
+    reference_layer, reference_channels
+        What to read from the reference; default: the renders' choice, else
+        its only R,G,B layer. Renders that are not independent (same seed)
+        make the verdict inconclusive.
     n_boot
         Bootstrap replicates.
     inconclusive
@@ -377,7 +396,8 @@ def compare(
         raise InputError(f"seed must be an integer; got {seed!r}")
     channels = tuple(channels) if channels is not None else None
     messages: list[str] = []
-    opts = {"color": color, "layer": layer, "channels": channels, "workers": workers, "messages": messages}
+    ref_opts = {"reference_layer": reference_layer, "reference_channels": tuple(reference_channels) if reference_channels is not None else None}
+    opts = {"color": color, "layer": layer, "channels": channels, "workers": workers, "messages": messages, **ref_opts}
     an_b, _, scale_b = _as_analysis(baseline, reference, role="baseline", **opts)
     an_c, cand_renders, scale_c = _as_analysis(candidate, reference, role="candidate", **opts)
     _check_pair(an_b, an_c, messages)
@@ -389,13 +409,16 @@ def compare(
     a_ratio = alpha / 2 if source is not None else alpha
     rt = mse_ratio_test(mb, mc, baseline_time=tb if equal_time else None, candidate_time=tc if equal_time else None, confidence=confidence, seed=seed, n_boot=n_boot)
     verdict, why = ratio_verdict(rt, a_ratio)
+    dependent = _dependence(an_b, an_c)
+    if dependent:
+        verdict, why = "inconclusive", dependent
     mul_b, mul_c = (tb.mean(), tc.mean()) if equal_time else (1.0, 1.0)
     bands = bands_table(an_b, an_c, scale_b, scale_c, mul_b, mul_c, confidence=confidence, seed=seed, n_boot=n_boot)
     metric = "E[MSE] x mean time" if equal_time else "E[MSE]"
     _summary_messages(messages, rt, verdict, why, bands, metric=metric, confidence=confidence, a_ratio=a_ratio)
     bias = None
     if source is not None:
-        bias = check(source[0], source[1], alpha=alpha / 2, color=color, layer=layer, channels=channels)
+        bias = check(source[0], source[1], alpha=alpha / 2, color=color, layer=layer, channels=channels, **ref_opts)
         bv = _bias_verdict(bias)
         word = {"unbiased": "candidate unbiased", "biased": "candidate BIASED"}.get(bv, f"candidate bias check {bv.upper()}")
         messages.append(f"{word} against the reference (bias check at alpha/2 = {alpha / 2:g}: p = {bias.p_value:.3g}, {bias.failing} pixels fail)")

@@ -43,3 +43,19 @@ def test_self_convergence_verdict_is_in_the_messages():
     assert len(ok) == 1 and "consistent with 1/k" in ok[0]
     low = [m for m in check(0.8 * x, ref).messages if m.startswith("self-convergence")]
     assert len(low) == 1 and "levels off" in low[0]
+
+
+def test_compare_is_inconclusive_when_a_side_repeats_renders():
+    from ese_toolkit.analysis import analyze
+    from ese_toolkit.gates import compare
+
+    x, ref = _exponential(24, 4)
+    y, _ = _exponential(24, 5)
+    y[12:] = y[:12]  # the candidate's second batch reused the first batch's seeds
+    base = analyze(x, ref, workers=1, examples=False, warn=False)
+    cand = analyze(y, ref, workers=1, examples=False, warn=False)
+    r = compare(base, cand, n_boot=500)
+    assert r.verdict == "inconclusive" and r.failed
+    assert "candidate" in r.messages[0] and "not independent" in r.messages[0]
+    ok = compare(base, analyze(_exponential(24, 6)[0], ref, workers=1, examples=False, warn=False), n_boot=500)
+    assert ok.verdict != "inconclusive"
