@@ -13,6 +13,7 @@ Importing the module changes nothing.
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 from pathlib import Path
@@ -28,6 +29,7 @@ def install() -> None:
     def crashing(path, **kw):
         p = Path(path)
         if "abort" in p.name:
+            faulthandler.disable()  # pytest's dump of the worker's stack is noise here
             os.abort()
         if "killonce" in p.name:
             marks = p.parent.parent / "killed"
