@@ -69,11 +69,12 @@ def cbox(out: Path) -> Path:
     from matplotlib.figure import Figure
 
     from ese_toolkit.analysis import analyze
-    from ese_toolkit.plots import _STYLE, plot_ese, plot_sdpp, save_figure
+    from ese_toolkit.plots import plot_ese, plot_sdpp, save_figure
+    from ese_toolkit.plots.style import STYLE
 
     res = [analyze(ROOT / "fixtures" / f"cbox_{k}", name=k) for k in ("path", "ptracer")]
     vmax = max(float(np.quantile(a.sdpp_image, 0.995)) for a in res)  # one SDpp scale
-    with matplotlib.rc_context(_STYLE):
+    with matplotlib.rc_context(STYLE):
         fig = Figure(figsize=(WIDTH_IN * 1.5, WIDTH_IN * 0.62), layout="constrained")
         left, right = fig.subfigures(1, 2, width_ratios=[1.9, 1])
         plot_ese(res, ax=left.add_subplot(), title="Mitsuba 3 Cornell box, 48x48, 32 runs at 1 spp")

@@ -326,9 +326,9 @@ def render_report(
 ) -> str:
     """The report as one HTML string (see :func:`write_report`)."""
     from . import __version__
-    from .plots import _as_list
+    from .plots import as_list
 
-    items = _as_list(analyses)
+    items = as_list(analyses)
     check_choice("figure_format", figure_format, FIGURE_EMBEDS)
     names = ", ".join(a.name for a in items)
     head = title or (f"Error Spectrum Ensemble: {names}")

@@ -51,9 +51,6 @@ from .prediction import plot_convergence, plot_error_expectation
 from .save import ANALYSIS_PLOTS, DEFAULT_DPI, PLOT_KINDS, make_figure, save_analysis_plots, save_figure
 from .style import BAND_PAIRS, BUDGETS, FIGURE_FORMATS, FIGURE_WIDTHS, ZERO_NOTE, as_list, new_figure
 
-#: Old private spellings some modules still import (use :func:`new_figure` and :func:`as_list`).
-_figure = new_figure
-_as_list = as_list
 
 __all__ = [
     "BAND_PAIRS",
