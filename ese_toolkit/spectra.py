@@ -30,6 +30,7 @@ References
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
@@ -39,6 +40,7 @@ import numpy as np
 from ._validate import check_choice
 
 __all__ = [
+    "FREQUENCY_RANGES",
     "CONVENTIONS",
     "Convention",
     "power_spectrum",
@@ -48,6 +50,17 @@ __all__ = [
     "streaming_terms",
     "full_from_streaming",
 ]
+
+
+#: Frequency range name -> (lo, hi) in cycles per pixel: thirds of the Nyquist
+#: range 0..0.5; ``high`` includes the diagonal corner frequencies above 0.5.
+#: The CI gates compare the ensemble bands in these ranges and the convergence
+#: rates are fitted per range.
+FREQUENCY_RANGES: dict[str, tuple[float, float]] = {
+    "low": (0.0, 1.0 / 6.0),
+    "mid": (1.0 / 6.0, 1.0 / 3.0),
+    "high": (1.0 / 3.0, math.inf),
+}
 
 
 def _as_stack(e: np.ndarray) -> np.ndarray:

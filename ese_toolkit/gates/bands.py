@@ -14,17 +14,11 @@ import numpy as np
 
 from .._validate import check_borders
 from ..errors import InputError
+from ..spectra import FREQUENCY_RANGES
 
 __all__ = ["FREQUENCY_RANGES", "bands_table"]
 
 
-#: Frequency range name -> (lo, hi) in cycles per pixel: thirds of the Nyquist
-#: range 0..0.5; ``high`` includes the diagonal corner frequencies above 0.5.
-FREQUENCY_RANGES: dict[str, tuple[float, float]] = {
-    "low": (0.0, 1.0 / 6.0),
-    "mid": (1.0 / 6.0, 1.0 / 3.0),
-    "high": (1.0 / 3.0, math.inf),
-}
 
 
 def _band_values(radial: np.ndarray, freqs: np.ndarray) -> np.ndarray:

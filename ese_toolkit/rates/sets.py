@@ -7,7 +7,6 @@ MSE (not time-normalised), the per-render mean radial power in the
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from os import PathLike
@@ -17,16 +16,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..spectra import FREQUENCY_RANGES as FREQUENCY_BANDS  # the per-band rates use the gates' ranges
 
 __all__ = ["FREQUENCY_BANDS", "BUDGET_AXES", "RenderSet", "read_set", "band_powers", "choose_budget"]
 
-#: Frequency bands (cycles per pixel) of the per-band rates: the low, mid and
-#: high thirds of Nyquist (0.5), the ranges of the CI gates' spectral test.
-FREQUENCY_BANDS: dict[str, tuple[float, float]] = {
-    "low": (0.0, 1.0 / 6.0),
-    "mid": (1.0 / 6.0, 1.0 / 3.0),
-    "high": (1.0 / 3.0, math.inf),
-}
 #: Budget axes -> what they measure.
 BUDGET_AXES: dict[str, str] = {"spp": "samples per pixel (mean over the renders)", "time": "render time in seconds (mean over the renders)"}
 
