@@ -412,31 +412,9 @@ def render_mitsuba(
     """
     check_choice("integrator", integrator, INTEGRATORS)
     check_choice("rfilter", rfilter, RFILTERS)
-    runs = check_positive_int("runs", runs)
-    spp = check_positive_int("spp", spp)
-    if isinstance(max_depth, bool) or not isinstance(max_depth, (int, np.integer)) or (max_depth < 1 and max_depth != -1):
-        raise InputError(f"max_depth must be an integer >= 1, or -1 for unlimited; got {max_depth!r}")
-    seed = check_positive_int("seed", seed, minimum=0)
-    if width is not None:
-        width = check_positive_int("width", width)
-    if height is not None:
-        height = check_positive_int("height", height)
-    if reference_spp is None:
-        reference_spp = max(4096, 256 * spp)
-    reference_spp = check_positive_int("reference_spp", reference_spp)
-    if workers is not None:
-        workers = check_positive_int("workers", workers)
-    scene_text = str(scene)
-    if scene_text != "cbox":
-        sp = Path(scene_text)
-        if not sp.is_file():
-            raise InputError(f"scene must be 'cbox' or a Mitsuba XML file; {scene_text!r} does not exist")
-        scene_text = str(sp.resolve())
-    ref_path = None
-    if reference is not None:
-        ref_path = Path(reference)
-        if not ref_path.is_file():
-            raise InputError(f"no such reference file: {ref_path}")
+    runs, spp, seed, reference_spp = _check_counts(runs, spp, max_depth, seed, reference_spp)
+    width, height, workers = (None if v is None else check_positive_int(k, v) for k, v in (("width", width), ("height", height), ("workers", workers)))
+    scene_text, ref_path = _scene_and_reference(scene, reference)
 
     mi = _import_mitsuba()
     if variant is None:
@@ -485,28 +463,10 @@ def render_mitsuba(
         "reference_spp": None if ref_path is not None else reference_spp,
     }
     with _pool(n_workers, variant, spec) as pool, progress_bar(progress) as bar:
-        size = (height, width) if width and height else None
-        task = bar.add_task(f"{integrator} x{runs} @ {spp} spp", total=runs)
-        stride = top = None
-        times = [0.0] * runs
-        for k, (img, dt) in _bounded_map(pool, _render_job, _run_jobs(seed, runs, spp, size), 4 * n_workers):
-            if size is None:  # an XML scene of unknown size: learn it from the first render
-                size = img.shape[:2]
-            if img.shape[:2] != size:
-                raise InputError(f"render {k} is {img.shape[1]} x {img.shape[0]}, expected {size[1]} x {size[0]}")
-            if ref_pixels is not None and ref_pixels.shape[:2] != img.shape[:2]:
-                raise InputError(
-                    f"the reference {ref_path} is {ref_pixels.shape[1]} x {ref_pixels.shape[0]}; "
-                    f"the renders are {img.shape[1]} x {img.shape[0]}"
-                )
-            path = renders_dir / f"{integrator}_{k:04d}.exr"
-            _write(path, img, {"ese_time_s": float(dt), "ese_spp": spp, "ese_seed": seed + k,
-                               "ese_integrator": integrator, "ese_variant": variant})
-            from ..io import write_sidecar
-
-            write_sidecar(path, time_s=dt, spp=spp)
-            times[k] = dt
-            bar.advance(task)
+        size, times = _render_runs(
+            pool, bar, renders_dir, integrator=integrator, variant=variant, seed=seed, runs=runs, spp=spp,
+            size=(height, width) if width and height else None, n_workers=n_workers, ref_pixels=ref_pixels, ref_path=ref_path,
+        )
         h, w = size
         stride = _seed_stride(w, h)
         top = _seed_top(w, h, stride)
@@ -516,31 +476,94 @@ def render_mitsuba(
         meta["mitsuba_seeds"] = [(seed + k) * stride for k in range(runs)]
         meta["mean_time_s"] = float(np.mean(times))
 
-        if ref_path is not None:
-            if ref_path.suffix.lower() == ".exr":
-                dest = out / "reference.exr"
-                if not (dest.exists() and dest.samefile(ref_path)):
-                    shutil.copyfile(ref_path, dest)
-            else:
-                _write(out / "reference.exr", ref_pixels, {"ese_source": str(ref_path)})
-        else:
-            rtask = bar.add_task(f"reference @ {reference_spp} spp", total=n_chunks)
-            jobs = [((top - c) * stride, min(chunk_spp, reference_spp - c * chunk_spp)) for c in range(n_chunks)]
-            mean = np.zeros((h, w, 3), dtype=np.float64)
-            done_spp = 0
-            t_ref = 0.0
-            for c, (img, dt) in _bounded_map(pool, _render, jobs, 2 * n_workers):
-                s_c = jobs[c][1]
-                done_spp += s_c
-                mean += (img.astype(np.float64) - mean) * (s_c / done_spp)
-                t_ref += dt
-                bar.advance(rtask)
-            _write(out / "reference.exr", mean.astype(np.float32),
-                   {"ese_spp": reference_spp, "ese_time_s": t_ref, "ese_integrator": integrator, "ese_variant": variant})
-            meta["reference_time_s"] = t_ref
-            meta["reference_mitsuba_seeds"] = [j[0] for j in jobs]
+        meta.update(_reference_stage(
+            pool, bar, out, ref_path=ref_path, ref_pixels=ref_pixels, reference_spp=reference_spp, n_chunks=n_chunks,
+            chunk_spp=chunk_spp, top=top, stride=stride, size=(h, w), n_workers=n_workers, integrator=integrator, variant=variant,
+        ))
     (out / "mitsuba.json").write_text(json.dumps(meta, indent=2) + "\n")
     return out
+
+
+
+def _check_counts(runs: int, spp: int, max_depth: int, seed: int, reference_spp: int | None) -> tuple[int, int, int, int]:
+    """The run count, spp, seed and reference spp (default ``max(4096, 256 spp)``), checked."""
+    runs = check_positive_int("runs", runs)
+    spp = check_positive_int("spp", spp)
+    if isinstance(max_depth, bool) or not isinstance(max_depth, (int, np.integer)) or (max_depth < 1 and max_depth != -1):
+        raise InputError(f"max_depth must be an integer >= 1, or -1 for unlimited; got {max_depth!r}")
+    seed = check_positive_int("seed", seed, minimum=0)
+    reference_spp = check_positive_int("reference_spp", max(4096, 256 * spp) if reference_spp is None else reference_spp)
+    return runs, spp, seed, reference_spp
+
+
+def _scene_and_reference(scene: str | PathLike, reference: str | PathLike | None) -> tuple[str, Path | None]:
+    """``"cbox"`` or the resolved XML path, and the given reference's path (both must exist)."""
+    scene_text = str(scene)
+    if scene_text != "cbox":
+        sp = Path(scene_text)
+        if not sp.is_file():
+            raise InputError(f"scene must be 'cbox' or a Mitsuba XML file; {scene_text!r} does not exist")
+        scene_text = str(sp.resolve())
+    ref_path = None
+    if reference is not None:
+        ref_path = Path(reference)
+        if not ref_path.is_file():
+            raise InputError(f"no such reference file: {ref_path}")
+    return scene_text, ref_path
+
+
+def _render_runs(pool, bar, renders_dir: Path, *, integrator: str, variant: str, seed: int, runs: int, spp: int,
+                 size: tuple[int, int] | None, n_workers: int, ref_pixels: np.ndarray | None, ref_path: Path | None) -> tuple[tuple[int, int], list[float]]:
+    """Render the ``runs`` short renders in the pool and write each with its sidecar; returns the film size and the times."""
+    from ..io import write_sidecar
+
+    task = bar.add_task(f"{integrator} x{runs} @ {spp} spp", total=runs)
+    times = [0.0] * runs
+    for k, (img, dt) in _bounded_map(pool, _render_job, _run_jobs(seed, runs, spp, size), 4 * n_workers):
+        if size is None:  # an XML scene of unknown size: learn it from the first render
+            size = img.shape[:2]
+        if img.shape[:2] != size:
+            raise InputError(f"render {k} is {img.shape[1]} x {img.shape[0]}, expected {size[1]} x {size[0]}")
+        if ref_pixels is not None and ref_pixels.shape[:2] != img.shape[:2]:
+            raise InputError(
+                f"the reference {ref_path} is {ref_pixels.shape[1]} x {ref_pixels.shape[0]}; "
+                f"the renders are {img.shape[1]} x {img.shape[0]}"
+            )
+        path = renders_dir / f"{integrator}_{k:04d}.exr"
+        _write(path, img, {"ese_time_s": float(dt), "ese_spp": spp, "ese_seed": seed + k,
+                           "ese_integrator": integrator, "ese_variant": variant})
+        write_sidecar(path, time_s=dt, spp=spp)
+        times[k] = dt
+        bar.advance(task)
+    return size, times
+
+
+def _reference_stage(pool, bar, out: Path, *, ref_path: Path | None, ref_pixels: np.ndarray | None, reference_spp: int, n_chunks: int,
+                     chunk_spp: int, top: int, stride: int, size: tuple[int, int], n_workers: int, integrator: str, variant: str) -> dict[str, Any]:
+    """Copy the given reference, or render it in chunks with distinct seeds and average them; returns what ``mitsuba.json`` records."""
+    if ref_path is not None:
+        if ref_path.suffix.lower() == ".exr":
+            dest = out / "reference.exr"
+            if not (dest.exists() and dest.samefile(ref_path)):
+                shutil.copyfile(ref_path, dest)
+        else:
+            _write(out / "reference.exr", ref_pixels, {"ese_source": str(ref_path)})
+        return {}
+    h, w = size
+    rtask = bar.add_task(f"reference @ {reference_spp} spp", total=n_chunks)
+    jobs = [((top - c) * stride, min(chunk_spp, reference_spp - c * chunk_spp)) for c in range(n_chunks)]
+    mean = np.zeros((h, w, 3), dtype=np.float64)
+    done_spp = 0
+    t_ref = 0.0
+    for c, (img, dt) in _bounded_map(pool, _render, jobs, 2 * n_workers):
+        s_c = jobs[c][1]
+        done_spp += s_c
+        mean += (img.astype(np.float64) - mean) * (s_c / done_spp)
+        t_ref += dt
+        bar.advance(rtask)
+    _write(out / "reference.exr", mean.astype(np.float32),
+           {"ese_spp": reference_spp, "ese_time_s": t_ref, "ese_integrator": integrator, "ese_variant": variant})
+    return {"reference_time_s": t_ref, "reference_mitsuba_seeds": [j[0] for j in jobs]}
 
 
 def _run_jobs(seed: int, runs: int, spp: int, size: tuple[int, int] | None) -> list[tuple[int, int, int, int]]:
