@@ -371,6 +371,8 @@ def _verdict(s, r, results, covered, img, *, alpha, correction, test, reasons, s
     failing = sum(x.failing for x in results)
     n_judged = sum(x.n_tested + x.n_constant for x in results)
     head = f"{verdict}: {failing} elements fail over {len(results)} tile level(s) ({correction} within each level)"
+    if blocking:  # the counts mean nothing when the renders are copies of each other
+        head = f"inconclusive: the renders are not independent, so no test can be trusted (as if independent: {failing} elements fail over {len(results)} tile level(s))"
     if img is not None:
         head += f"; whole-image mean {img.relative_bias:+.3%} vs reference, p = {img.p_value:.3g}" + ("" if img.testable else " (too skewed to trust)")
     messages = [head] + [f"inconclusive: {x}" for x in why] + [_level_line(x) for x in results] + s.messages
