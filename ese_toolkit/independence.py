@@ -61,11 +61,20 @@ from typing import Any
 
 import numpy as np
 
+try:  # xxh3 hashes at memory speed; BLAKE2b is the standard-library fallback
+    import xxhash as _xxhash
+except ImportError:  # pragma: no cover - xxhash is a dependency
+    _xxhash = None
+
+#: How :func:`pixel_digest` hashes (named in the outputs).
+DIGEST_METHOD = "xxh3_128" if _xxhash is not None else "blake2b-128"
+
 __all__ = [
     "Independence",
     "IndependenceWarning",
     "RULE",
     "pixel_digest",
+    "DIGEST_METHOD",
     "pair_sq_diffs",
     "independence",
     "independence_from_analysis",
@@ -87,20 +96,27 @@ class IndependenceWarning(UserWarning):
     """The renders are not independent; the message names the duplicate groups."""
 
 
-def pixel_digest(pixels: np.ndarray) -> str:
-    """A hash of decoded pixels (dtype, shape and bytes): equal digests mean bit-identical renders.
+def pixel_digest(px: np.ndarray) -> str:
+    """A 128-bit hex digest of the decoded pixel bytes (with their dtype and shape).
+
+    Two renders with the same digest decoded to the same pixels: a render
+    copied under two names, or a renderer run twice with the same seed.
 
     Examples
     --------
-    >>> a = np.zeros((2, 2, 3), np.float32)
-    >>> pixel_digest(a) == pixel_digest(a.copy()), pixel_digest(a) == pixel_digest(a + 1)
-    (True, False)
+    >>> a = np.zeros((4, 4, 3), np.float32)
+    >>> pixel_digest(a) == pixel_digest(a.copy()) != pixel_digest(a + 1)
+    True
     """
-    a = np.ascontiguousarray(pixels)
-    h = hashlib.blake2b(digest_size=16)
-    h.update(f"{a.dtype.str}{a.shape}".encode())
-    h.update(a.view(np.uint8).reshape(-1) if a.size else b"")
-    return h.hexdigest()
+    a = np.ascontiguousarray(px)
+    head = f"{a.dtype.str}{a.shape}".encode()
+    if _xxhash is not None:
+        h = _xxhash.xxh3_128(head)
+        h.update(memoryview(a).cast("B"))
+        return h.hexdigest()
+    b = hashlib.blake2b(head, digest_size=16)
+    b.update(memoryview(a).cast("B"))
+    return b.hexdigest()
 
 
 def pair_sq_diffs(errors: np.ndarray, pairs: np.ndarray) -> np.ndarray:

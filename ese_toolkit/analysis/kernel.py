@@ -24,19 +24,14 @@ References
 
 from __future__ import annotations
 
-import hashlib
 
 import numpy as np
 
 from ..color import LUMINANCE, RELATIVE_FORMS, to_scalar
+from ..independence import DIGEST_METHOD, pixel_digest  # one digest for the analysis and the gates
 from ..spectra import streaming_terms
 
 __all__ = ["scalar_image", "luminance_error", "error_terms", "shifted_add", "pixel_digest", "DIGEST_METHOD", "FUSED"]
-
-try:  # xxh3 hashes at memory speed; BLAKE2b is the standard-library fallback
-    import xxhash as _xxhash
-except ImportError:  # pragma: no cover - xxhash is a dependency
-    _xxhash = None
 
 try:
     from . import _kernels
@@ -46,8 +41,6 @@ except ImportError:  # pragma: no cover - built with the package
 #: Whether the fused C kernels are in use (else the numpy fallbacks, same bits).
 FUSED = _kernels is not None
 
-#: How :func:`pixel_digest` hashes (named in the outputs).
-DIGEST_METHOD = "xxh3_128" if _xxhash is not None else "blake2b-128"
 
 
 def scalar_image(px: np.ndarray, color: str) -> np.ndarray:
@@ -138,26 +131,3 @@ def error_terms(
         e = RELATIVE_FORMS[relative][1](e, ref_scalar)
     p, radial = streaming_terms(e, convention)
     return e, p, radial
-
-
-def pixel_digest(px: np.ndarray) -> str:
-    """A 128-bit hex digest of the decoded pixel bytes (with their dtype and shape).
-
-    Two renders with the same digest decoded to the same pixels: a render
-    copied under two names, or a renderer run twice with the same seed.
-
-    Examples
-    --------
-    >>> a = np.zeros((4, 4, 3), np.float32)
-    >>> pixel_digest(a) == pixel_digest(a.copy()) != pixel_digest(a + 1)
-    True
-    """
-    a = np.ascontiguousarray(px)
-    head = f"{a.dtype.str}{a.shape}".encode()
-    if _xxhash is not None:
-        h = _xxhash.xxh3_128(head)
-        h.update(memoryview(a).cast("B"))
-        return h.hexdigest()
-    b = hashlib.blake2b(head, digest_size=16)
-    b.update(memoryview(a).cast("B"))
-    return b.hexdigest()

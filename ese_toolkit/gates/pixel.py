@@ -276,17 +276,17 @@ class _Diagnostics:
     against the reference (:mod:`ese_toolkit.rates`)."""
 
     def __init__(self, reference: np.ndarray | None) -> None:
+        from ..independence import pixel_digest
         from ..rates import SelfConvergenceAccumulator
 
+        self.digest = pixel_digest
         self.digests: list[str] = []
         self.d2: list[float] = []
         self.prev: np.ndarray | None = None
         self.selfconv = None if reference is None else SelfConvergenceAccumulator(np.asarray(reference, dtype=np.float64))
 
     def add(self, px: np.ndarray, y: np.ndarray) -> None:
-        from ..independence import pixel_digest
-
-        self.digests.append(pixel_digest(px))
+        self.digests.append(self.digest(px))
         if self.prev is not None:
             d = y - self.prev
             self.d2.append(float(np.vdot(d, d)))
