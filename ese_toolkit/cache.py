@@ -5,8 +5,7 @@ chunks (:func:`ese_toolkit.parallel.chunk_bounds`) and stores each chunk's
 result — its per-render rows and its mergeable float64 accumulators — in one
 file named by a key: the hash of the options that shape the result (the
 reference's identity, convention, colour, relative form, layer, channels,
-image shape, the pass) and of the identities of the chunk's files (name,
-content hash of the image and of its sidecar). So
+image shape, the pass) and of the identities of the chunk's files. So
 
 - a killed run loses at most the chunks that were in flight;
 - the cache stays small: every few seconds the chunks merged so far (in
@@ -21,12 +20,22 @@ content hash of the image and of its sidecar). So
 - merging cached and fresh chunk results in chunk order gives exactly the
   bits of a run without the cache.
 
-Content hashes are remembered in ``index.json`` against each file's size,
-``mtime_ns``, ``ctime_ns`` and inode, as git's index does: a file is hashed
-again only when one of them changed (``verify=True`` re-hashes everything).
-Every file is written to a temporary name and moved into place with
-:func:`os.replace`, so a crash never leaves a half-written entry. Cache files
-are plain ``.npz`` archives read without pickle.
+A file's identity is its name and the xxh3-128 hash of its bytes (and of
+its metadata sidecar's). The hash is computed by the pool worker that decodes
+the file, from the bytes it reads anyway (the decoder then reads them from
+the page cache), and remembered in ``index.json`` against the file's size,
+``mtime_ns``, ``ctime_ns`` and inode, as git's index does: a rerun finds
+its keys from the index without reading any file, and a file is hashed again
+only when one of them changed. A file modified within :data:`RACY_S`
+seconds of the run is not remembered (git's "racily clean" rule: a rewrite
+within one timestamp tick could keep the signature). A worker given a chunk
+whose key the index could not tell hashes its files first and, when the
+entry exists (a touched but unchanged file), maps it instead of decoding.
+
+Entries are flat array files (:mod:`ese_toolkit.arrayfile`) that pool
+workers write themselves and the main process maps without copying; every
+file is written to a temporary name and moved into place with
+:func:`os.replace`, so a crash never leaves a half-written entry. No pickle.
 """
 
 from __future__ import annotations
@@ -35,19 +44,22 @@ import hashlib
 import json
 import os
 import tempfile
+import time
 from collections.abc import Iterable, Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from os import PathLike
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["FORMAT", "ChunkCache", "file_hashes", "chunk_key", "atomic_write_bytes"]
+from .arrayfile import read_arrays, write_arrays
+
+__all__ = ["FORMAT", "RACY_S", "ChunkCache", "hash_file", "stat_signature", "known_hashes", "chunk_key", "atomic_write_bytes"]
 
 #: Bumped whenever what a cache entry holds changes.
-FORMAT = 2
-_BLOCK = 1 << 20
+FORMAT = 3
+#: Files modified less than this many seconds before the run are not cached.
+RACY_S = 2.0
 
 
 def atomic_write_bytes(path: str | PathLike, data: bytes) -> None:
@@ -66,67 +78,59 @@ def atomic_write_bytes(path: str | PathLike, data: bytes) -> None:
         raise
 
 
-def _hasher() -> Any:
-    """xxh3-128 (memory speed) when ``xxhash`` is installed, else SHA-1."""
+def hash_file(path: str | PathLike | None) -> str:
+    """xxh3-128 hex digest of a file's bytes; ``"absent"`` when it does not exist (or ``path`` is ``None``).
+
+    Examples
+    --------
+    >>> hash_file("/no/such/file")
+    'absent'
+    """
+    if path is None:
+        return "absent"
     try:
         import xxhash
+
+        h = xxhash.xxh3_128()
     except ImportError:  # pragma: no cover - xxhash is a dependency
-        return hashlib.sha1(usedforsecurity=False)
-    return xxhash.xxh3_128()
-
-
-def _hash_file(path: Path) -> str:
-    h = _hasher()
+        h = hashlib.sha1(usedforsecurity=False)
     try:
         with open(path, "rb") as f:
-            while block := f.read(_BLOCK):
+            while block := f.read(1 << 22):
                 h.update(block)
     except OSError:
-        return "missing"
+        return "absent"
     return h.hexdigest()
 
 
-def _stat_sig(path: Path) -> list[int] | None:
+def stat_signature(path: str | PathLike | None, *, now: float | None = None) -> list[int] | None:
+    """``[size, mtime_ns, ctime_ns, inode]``, or ``None`` when missing or modified within :data:`RACY_S` s of ``now``."""
+    if path is None:
+        return None
     try:
-        st = path.stat()
+        st = os.stat(path)
     except OSError:
+        return None
+    t = time.time() if now is None else now
+    if max(st.st_mtime_ns, st.st_ctime_ns) > (t - RACY_S) * 1e9:
         return None
     return [st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino]
 
 
-def file_hashes(paths: Sequence[Path], *, index: dict[str, Any] | None = None, threads: int | None = None) -> tuple[list[str], dict[str, Any]]:
-    """Content hashes of ``paths`` (xxh3-128), reusing ``index`` entries whose stat still matches.
+def known_hashes(paths: Sequence[str | PathLike | None], index: Mapping[str, Any], *, now: float | None = None) -> list[str | None]:
+    """The content hash of each path that ``index`` remembers with its current stat signature, else ``None``.
 
-    Returns the hashes and the updated index (``abs path -> [size, mtime_ns,
-    ctime_ns, inode, hash]``). A missing file hashes to ``"missing"``.
-
-    Examples
-    --------
-    >>> import tempfile, pathlib
-    >>> p = pathlib.Path(tempfile.mkdtemp()) / "a.bin"
-    >>> _ = p.write_bytes(b"abc")
-    >>> h, idx = file_hashes([p])
-    >>> h == file_hashes([p], index=idx)[0] == ["06b05ab6733a618578af5f94892f3950"]
-    True
+    A missing file (or ``None``) is ``"absent"`` (known without reading).
     """
-    index = dict(index or {})
-    keys = [str(Path(p).absolute()) for p in paths]
-    sigs = [_stat_sig(Path(p)) for p in paths]
-    out: list[str | None] = [None] * len(paths)
-    todo = []
-    for i, (k, s) in enumerate(zip(keys, sigs)):
-        e = index.get(k)
-        if s is not None and e is not None and list(e[:4]) == s:
-            out[i] = e[4]
-        else:
-            todo.append(i)
-    if todo:
-        with ThreadPoolExecutor(max_workers=threads or min(8, os.cpu_count() or 1)) as ex:
-            for i, h in zip(todo, ex.map(lambda j: _hash_file(Path(paths[j])), todo)):
-                out[i] = h
-                if sigs[i] is not None and h != "missing":
-                    index[keys[i]] = [*sigs[i], h]
-    return [str(h) for h in out], index
+    out: list[str | None] = []
+    for p in paths:
+        if p is None or not os.path.exists(p):
+            out.append("absent")
+            continue
+        sig = stat_signature(p, now=now)
+        e = index.get(str(Path(p).absolute()))
+        out.append(e[4] if sig is not None and e is not None and list(e[:4]) == sig else None)
+    return out
 
 
 def chunk_key(options: Mapping[str, Any], identities: Iterable[Any]) -> str:
@@ -150,87 +154,46 @@ class ChunkCache:
         self.folder = Path(folder)
         self.fresh = bool(fresh)
         self.used: set[str] = set()
-        #: Content hashes to write with the first entry (see :meth:`remember`).
-        self.pending_index: dict[str, Any] | None = None
 
     def _ensure(self) -> None:
         (self.folder / "chunks").mkdir(parents=True, exist_ok=True)
-        if self.pending_index is not None:
-            files, self.pending_index = self.pending_index, None
-            self.write_index(files)
 
-    def remember(self, files: Mapping[str, Any]) -> None:
-        """Keep the file index; it is written with the first entry (or by :meth:`flush`)."""
-        self.pending_index = dict(files)
-
-    def flush(self) -> None:
-        """Write what is pending, if the cache folder exists or something was stored."""
-        if self.pending_index is not None and self.folder.is_dir():
-            self._ensure()
+    def path_for(self, key: str) -> Path:
+        """Where the entry of ``key`` lives (the folder is created; workers write there)."""
+        self._ensure()
+        return self._path(key)
 
     def _path(self, key: str) -> Path:
-        return self.folder / "chunks" / f"{key}.npz"
+        return self.folder / "chunks" / f"{key}.arr"
+
+    def holds_entries(self) -> bool:
+        """Whether anything could be reused (an entry or a prefix is stored, and not ``fresh``)."""
+        if self.fresh:
+            return False
+        chunks = self.folder / "chunks"
+        return any(self.folder.glob("prefix-*.arr")) or (chunks.is_dir() and any(chunks.glob("*.arr")))
 
     def has(self, key: str) -> bool:
         return not self.fresh and self._path(key).is_file()
 
     def load(self, key: str) -> dict[str, np.ndarray] | None:
-        """The arrays stored under ``key``, or ``None`` (missing or damaged)."""
+        """The arrays stored under ``key`` (memory-mapped, read-only), or ``None`` (missing or damaged)."""
         if self.fresh:
             return None
         try:
-            with np.load(self._path(key), allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-        except Exception:  # truncated, not a zip, a bad member: recompute it
+            data = read_arrays(self._path(key))
+        except (OSError, ValueError):  # truncated, not an array file: recompute it
             return None
         self.used.add(key)
         return data
 
     def save(self, key: str, arrays: Mapping[str, np.ndarray]) -> None:
         """Store ``arrays`` under ``key`` atomically."""
-        import io
-
-        buf = io.BytesIO()
-        np.savez(buf, **arrays)
-        self._ensure()
-        atomic_write_bytes(self._path(key), buf.getvalue())
+        write_arrays(self.path_for(key), arrays)
         self.used.add(key)
 
-    def _prefix_path(self, stage: str) -> Path:
-        return self.folder / f"prefix-{stage}.npz"
-
-    def load_prefix(self, stage: str) -> tuple[list[str], dict[str, np.ndarray]] | None:
-        """The stored prefix of ``stage``: the keys of the chunks it merges, and its arrays."""
-        if self.fresh:
-            return None
-        try:
-            with np.load(self._prefix_path(stage), allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-            keys = [str(k) for k in data.pop("prefix_keys")]
-        except Exception:  # missing or damaged: start from the chunk files
-            return None
-        return keys, data
-
-    def save_prefix(self, stage: str, keys: Sequence[str], arrays: Mapping[str, np.ndarray]) -> None:
-        """Store the merged result of the chunks ``keys`` (in order), then drop their chunk files.
-
-        This compaction keeps the cache at one merged set of accumulators plus
-        the few chunks not yet folded in, whatever the number of renders.
-        """
-        import io
-
-        buf = io.BytesIO()
-        np.savez(buf, prefix_keys=np.asarray(list(keys), dtype=str), **arrays)
-        self._ensure()
-        atomic_write_bytes(self._prefix_path(stage), buf.getvalue())
-        for k in keys:
-            self.used.discard(k)
-            try:
-                self._path(k).unlink()
-            except OSError:
-                pass
-
     def read_index(self) -> dict[str, Any]:
+        """``abs path -> [size, mtime_ns, ctime_ns, inode, hash]`` as last written (``{}`` if none)."""
         if self.fresh:
             return {}
         try:
@@ -240,21 +203,53 @@ class ChunkCache:
         return d.get("files", {}) if isinstance(d, dict) and d.get("format") == FORMAT else {}
 
     def write_index(self, files: Mapping[str, Any]) -> None:
-        (self.folder).mkdir(parents=True, exist_ok=True)
+        self.folder.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(self.folder / "index.json", (json.dumps({"format": FORMAT, "files": files}) + "\n").encode())
+
+    def _prefix_path(self, stage: str) -> Path:
+        return self.folder / f"prefix-{stage}.arr"
+
+    def load_prefix(self, stage: str) -> tuple[list[str], dict[str, np.ndarray]] | None:
+        """The stored prefix of ``stage``: the keys of the chunks it merges, and its arrays."""
+        if self.fresh:
+            return None
+        try:
+            data = dict(read_arrays(self._prefix_path(stage)))
+            keys = [str(k) for k in data.pop("prefix_keys")]
+        except (OSError, ValueError, KeyError):  # missing or damaged: start from the chunk files
+            return None
+        return keys, data
+
+    def save_prefix(self, stage: str, keys: Sequence[str], arrays: Mapping[str, np.ndarray]) -> None:
+        """Store the merged result of the chunks ``keys`` (in order), then drop their chunk files.
+
+        This compaction keeps the cache at one merged set of accumulators plus
+        the few chunks not yet folded in, whatever the number of renders.
+        """
+        self._ensure()
+        write_arrays(self._prefix_path(stage), {"prefix_keys": np.asarray(list(keys), dtype=str), **arrays})
+        for k in keys:
+            self.used.discard(k)
+            try:
+                self._path(k).unlink()
+            except OSError:
+                pass
 
     def prune(self) -> int:
         """Delete the entries this run did not use; returns how many."""
         gone = 0
         if not (self.folder / "chunks").is_dir():
             return 0
-        for p in (self.folder / "chunks").glob("*.npz"):
-            if p.stem not in self.used:
+        for p in [*(self.folder / "chunks").glob("*.arr"), *(self.folder / "chunks").glob("*.npz")]:
+            if p.suffix != ".arr" or p.stem not in self.used:
                 try:
                     p.unlink()
                     gone += 1
                 except OSError:
                     pass
+        for p in self.folder.glob("prefix-*.npz"):  # left by format 2
+            if p.is_file():
+                p.unlink()
         for p in (self.folder / "chunks").glob(".*.tmp"):  # left by a killed run
             try:
                 p.unlink()

@@ -96,27 +96,32 @@ class IndependenceWarning(UserWarning):
     """The renders are not independent; the message names the duplicate groups."""
 
 
-def pixel_digest(px: np.ndarray) -> str:
-    """A 128-bit hex digest of the decoded pixel bytes (with their dtype and shape).
+def pixel_digest(px: np.ndarray | Sequence[np.ndarray]) -> str:
+    """A 128-bit hex digest of the decoded pixels, channel by channel (with their dtype and shape).
 
-    Two renders with the same digest decoded to the same pixels: a render
-    copied under two names, or a renderer run twice with the same seed.
+    ``px`` is an ``H x W (x C)`` array or the ``C`` planes of one (as OpenEXR
+    decodes them); both forms of the same pixels give the same digest. Two
+    renders with the same digest decoded to the same pixels: a render copied
+    under two names, or a renderer run twice with the same seed.
 
     Examples
     --------
     >>> a = np.zeros((4, 4, 3), np.float32)
     >>> pixel_digest(a) == pixel_digest(a.copy()) != pixel_digest(a + 1)
     True
+    >>> pixel_digest(a) == pixel_digest(tuple(a[:, :, c].copy() for c in range(3)))
+    True
     """
-    a = np.ascontiguousarray(px)
-    head = f"{a.dtype.str}{a.shape}".encode()
-    if _xxhash is not None:
-        h = _xxhash.xxh3_128(head)
-        h.update(memoryview(a).cast("B"))
-        return h.hexdigest()
-    b = hashlib.blake2b(head, digest_size=16)
-    b.update(memoryview(a).cast("B"))
-    return b.hexdigest()
+    if isinstance(px, np.ndarray):
+        a = px if px.ndim == 3 else px.reshape(px.shape[0], -1, 1)
+        planes = [np.ascontiguousarray(a[:, :, c]) for c in range(a.shape[2])]
+    else:
+        planes = [np.ascontiguousarray(p) for p in px]
+    head = f"{planes[0].dtype.str}{planes[0].shape + (len(planes),)}".encode()
+    h = _xxhash.xxh3_128(head) if _xxhash is not None else hashlib.blake2b(head, digest_size=16)
+    for p in planes:
+        h.update(memoryview(p).cast("B"))
+    return h.hexdigest()
 
 
 def pair_sq_diffs(errors: np.ndarray, pairs: np.ndarray) -> np.ndarray:

@@ -61,6 +61,7 @@ __all__ = [
     "chunk_bounds",
     "map_chunks",
     "mark",
+    "in_worker",
     "default_workers",
     "shutdown",
 ]
@@ -89,7 +90,7 @@ START_METHOD = _start_method()
 #: Modules every worker has imported before its first task: a forkserver
 #: imports them once (workers fork from it with them loaded); forked workers
 #: import what the caller has not, as they start, while the caller prepares.
-PRELOAD: list[str] = ["numpy", "scipy.fft", "OpenEXR", "ese_toolkit.analysis", "ese_toolkit.spectra", "ese_toolkit.io"]
+PRELOAD: list[str] = ["numpy", "OpenEXR", "ese_toolkit.analysis", "ese_toolkit.spectra", "ese_toolkit.io"]
 #: ``"module:function"`` entries each new worker imports and calls at start
 #: (after the parent's ``sys.path`` is restored in it), e.g. to register a
 #: reader; changes take effect at the next pool start (after :func:`shutdown`).
@@ -188,6 +189,11 @@ def mark(token: int | None) -> None:
     fd = _BEACON.get("fd")
     if fd is not None:
         os.pwrite(fd, ("" if token is None else str(int(token))).encode().ljust(24), 0)
+
+
+def in_worker() -> bool:
+    """Whether this process is a worker of the local pool."""
+    return "fd" in _BEACON
 
 
 def _read_beacon(beacon_dir: str, pid: int) -> int | None:

@@ -49,6 +49,7 @@ __all__ = [
     "radial_spectrum",
     "streaming_terms",
     "full_from_streaming",
+    "half_annuli",
 ]
 
 
@@ -73,15 +74,18 @@ def _as_stack(e: np.ndarray) -> np.ndarray:
 
 
 def _half_power(e: np.ndarray) -> np.ndarray:
-    """``|rfft2(e)|^2`` averaged over channels: the ``H x (W//2+1)`` half, unnormalised."""
-    from scipy import fft
+    """``|rfft2(e)|^2`` averaged over channels: the ``H x (W//2+1)`` half, unnormalised.
 
+    numpy's pocketfft, a real FFT along rows then a complex one along
+    columns in place (what ``rfft2`` computes, without its copies; and no
+    scipy import in the workers).
+    """
+    f = np.fft.rfft(e, axis=1)
+    f = np.fft.fft(f, axis=0, out=f)
     if e.shape[2] == 1:
-        f = fft.rfft2(e[:, :, 0], workers=1)
-        p = np.square(f.real)
-        p += np.square(f.imag)
+        p = np.square(f.real[:, :, 0])
+        p += np.square(f.imag[:, :, 0])
         return p
-    f = fft.rfft2(e, axes=(0, 1), workers=1)
     return np.mean(np.square(f.real) + np.square(f.imag), axis=2)
 
 
@@ -137,7 +141,7 @@ def _annuli(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @lru_cache(maxsize=8)
-def _half_annuli(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def half_annuli(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Annulus labels and Hermitian weights of the ``H x (W//2+1)`` half spectrum.
 
     Column ``c`` of the half stands for itself and, for ``1 <= c <= W - W//2 - 1``,
@@ -166,7 +170,7 @@ def streaming_terms(e: np.ndarray, convention: str) -> tuple[np.ndarray, np.ndar
     h, w = e.shape[:2]
     p = _half_power(e)
     p /= h * w
-    labels, wts, counts = _half_annuli(h, w)
+    labels, wts, counts = half_annuli(h, w)
     return p, np.bincount(labels, weights=p.ravel() * wts, minlength=counts.size) / counts
 
 

@@ -86,7 +86,7 @@ def test_added_changed_and_option_changes(tmp_path):
     assert r.options["cache"]["reused"] == 0
     _same(r, ese.analyze(d, ref, workers=1, color="rgb", examples=False))
     # only entries of the last run are kept
-    assert len(list((c / "chunks").glob("*.npz"))) == len(__import__("ese_toolkit.parallel", fromlist=["x"]).chunk_bounds(r.files))
+    assert len(list((c / "chunks").glob("*.arr"))) == len(__import__("ese_toolkit.parallel", fromlist=["x"]).chunk_bounds(r.files))
 
 
 def test_damaged_entry_is_recomputed(tmp_path):
@@ -95,7 +95,7 @@ def test_damaged_entry_is_recomputed(tmp_path):
     ref = np.full((16, 20, 3), 0.5)
     c = tmp_path / "c"
     a = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
-    victim = sorted((c / "chunks").glob("*.npz"))[0]
+    victim = sorted((c / "chunks").glob("*.arr"))[0]
     victim.write_bytes(victim.read_bytes()[:100])
     b = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
     assert b.options["cache"]["reused"] < 20
@@ -125,11 +125,11 @@ def test_killed_run_resumes_without_recomputing(tmp_path):
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     chunks = out / ".ese-cache" / "chunks"
     t0 = time.monotonic()
-    while time.monotonic() - t0 < 60 and proc.poll() is None and len(list(chunks.glob("*.npz"))) < 2:
+    while time.monotonic() - t0 < 60 and proc.poll() is None and len(list(chunks.glob("*.arr"))) < 2:
         time.sleep(0.005)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    done = len(list(chunks.glob("*.npz")))
+    done = len(list(chunks.glob("*.arr")))
     assert done >= 1
     assert not (out / "summary.json").exists()  # it really was killed part-way
     cmd, env = _cli(d, "--out", out, "--workers", 2, "--no-plots")
@@ -168,8 +168,8 @@ def test_large_caches_are_compacted_into_a_prefix(tmp_path, monkeypatch):
     d, c = tmp_path / "renders", tmp_path / "c"
     _write(d, _names(0, 120))
     first = ese.analyze(d, workers=1, cache_dir=c, examples=False)
-    chunk_files = list((c / "chunks").glob("*.npz"))
-    assert (c / "prefix-error.npz").is_file() and (c / "prefix-mean.npz").is_file()
+    chunk_files = list((c / "chunks").glob("*.arr"))
+    assert (c / "prefix-error.arr").is_file() and (c / "prefix-mean.arr").is_file()
     assert len(chunk_files) <= 2 * an.GROUP  # per pass, only the last group keeps its own entries
     again = ese.analyze(d, workers=1, cache_dir=c, examples=False)
     _same(first, again)

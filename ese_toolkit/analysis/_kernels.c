@@ -7,6 +7,7 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <stdint.h>
 
 /* out[i] = ((x[i*c] * w0 + x[i*c+1] * w1) + x[i*c+2] * w2) - ref[i] */
 #define LUMA_LOOP(T)                                                           \
@@ -110,9 +111,427 @@ done:
     return result;
 }
 
+/* ------------------------------------------------------------------ planes
+ * The per-render pass on separate channel planes (as OpenEXR decodes them):
+ * every plane is n contiguous values, float32 (itemsize 4) or float64 (8). */
+
+#define MAX_PLANES 64
+
+typedef struct {
+    Py_buffer b[MAX_PLANES];
+    int n;
+} Planes;
+
+static void planes_release(Planes *p)
+{
+    for (int i = 0; i < p->n; i++)
+        PyBuffer_Release(&p->b[i]);
+    p->n = 0;
+}
+
+/* Fill `p` from a tuple of buffers of n values each; 0 on success. */
+static int planes_get(PyObject *seq, int itemsize, Py_ssize_t n, Planes *p)
+{
+    p->n = 0;
+    if (!PyTuple_Check(seq) || PyTuple_GET_SIZE(seq) < 1 || PyTuple_GET_SIZE(seq) > MAX_PLANES) {
+        PyErr_SetString(PyExc_ValueError, "planes: a tuple of 1 to 64 buffers");
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < PyTuple_GET_SIZE(seq); i++) {
+        if (PyObject_GetBuffer(PyTuple_GET_ITEM(seq, i), &p->b[p->n], PyBUF_C_CONTIGUOUS) < 0) {
+            planes_release(p);
+            return -1;
+        }
+        p->n++;
+        if (p->b[i].len != n * itemsize) {
+            planes_release(p);
+            PyErr_SetString(PyExc_ValueError, "planes: buffer sizes do not match");
+            return -1;
+        }
+    }
+    return 0;
+}
+
+#define PLANE(T, p, c, i) (((const T *)(p)->b[(c)].buf)[(i)])
+
+PyDoc_STRVAR(all_finite_doc,
+             "all_finite(planes, itemsize)\n--\n\n"
+             "True when no value of any plane (a tuple of equally long float32 or float64\n"
+             "buffers) is NaN or infinite.");
+
+/* Non-finite values have every exponent bit set: OR the test over blocks
+ * (vectorisable integer work), stop at the first block that has one. */
+#define FINITE_LOOP(T, U, MASK)                                                \
+    do {                                                                       \
+        for (int c = 0; c < pl.n && ok; c++) {                                 \
+            const U *x = (const U *)pl.b[c].buf;                               \
+            Py_ssize_t m = pl.b[c].len / (Py_ssize_t)sizeof(T);                \
+            for (Py_ssize_t i = 0; i < m && ok; i += 4096) {                   \
+                int bad = 0;                                                   \
+                Py_ssize_t e = i + 4096 < m ? i + 4096 : m;                    \
+                for (Py_ssize_t j = i; j < e; j++)                             \
+                    bad |= (x[j] & (MASK)) == (MASK);                          \
+                if (bad) ok = 0;                                               \
+            }                                                                  \
+        }                                                                      \
+    } while (0)
+
+static PyObject *py_all_finite(PyObject *self, PyObject *args)
+{
+    PyObject *seq;
+    int itemsize;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "Oi", &seq, &itemsize))
+        return NULL;
+    if (itemsize != 4 && itemsize != 8) {
+        PyErr_SetString(PyExc_ValueError, "all_finite: itemsize must be 4 or 8");
+        return NULL;
+    }
+    if (!PyTuple_Check(seq) || PyTuple_GET_SIZE(seq) < 1) {
+        PyErr_SetString(PyExc_ValueError, "all_finite: a tuple of buffers");
+        return NULL;
+    }
+    Py_buffer b0;
+    if (PyObject_GetBuffer(PyTuple_GET_ITEM(seq, 0), &b0, PyBUF_C_CONTIGUOUS) < 0)
+        return NULL;
+    Py_ssize_t n = b0.len / itemsize;
+    PyBuffer_Release(&b0);
+    Planes pl;
+    if (planes_get(seq, itemsize, n, &pl) < 0)
+        return NULL;
+    int ok = 1;
+    Py_BEGIN_ALLOW_THREADS
+    if (itemsize == 4)
+        FINITE_LOOP(float, uint32_t, 0x7f800000u);
+    else
+        FINITE_LOOP(double, uint64_t, 0x7ff0000000000000ull);
+    Py_END_ALLOW_THREADS
+    planes_release(&pl);
+    return PyBool_FromLong(ok);
+}
+
+/* The shifted-data update of interleaved accumulators (n pixels x C channels)
+ * from planar values: d = x - k; s += d; q += d * d (first: k = x, s = q = 0). */
+#define PIXELS_LOOP(T)                                                         \
+    do {                                                                       \
+        for (Py_ssize_t i = 0; i < n; i++) {                                   \
+            for (int c = 0; c < C; c++) {                                      \
+                double x = (double)PLANE(T, &pl, c, i);                        \
+                Py_ssize_t j = i * C + c;                                      \
+                if (first) { pk[j] = x; ps[j] = 0.0; pq[j] = 0.0; }           \
+                else { double d = x - pk[j]; ps[j] += d; pq[j] += d * d; }     \
+            }                                                                  \
+        }                                                                      \
+    } while (0)
+
+PyDoc_STRVAR(pixels_update_doc,
+             "pixels_update(planes, itemsize, k, s, q, first)\n--\n\n"
+             "Shifted-data moments of the planes' values into interleaved float64\n"
+             "k, s, q (n x C): d = x - k; s += d; q += d * d; first: k = x, s = q = 0.");
+
+static PyObject *py_pixels_update(PyObject *self, PyObject *args)
+{
+    PyObject *seq;
+    int itemsize, first;
+    Py_buffer kb, sb, qb;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "Oiw*w*w*p", &seq, &itemsize, &kb, &sb, &qb, &first))
+        return NULL;
+    PyObject *result = NULL;
+    Planes pl = {.n = 0};
+    int C = PyTuple_Check(seq) ? (int)PyTuple_GET_SIZE(seq) : 0;
+    Py_ssize_t n = C ? kb.len / (Py_ssize_t)sizeof(double) / C : 0;
+    if ((itemsize != 4 && itemsize != 8) || C < 1 || sb.len != kb.len || qb.len != kb.len || n * C * (Py_ssize_t)sizeof(double) != kb.len) {
+        PyErr_SetString(PyExc_ValueError, "pixels_update: buffer sizes do not match");
+        goto done;
+    }
+    if (planes_get(seq, itemsize, n, &pl) < 0)
+        goto done;
+    {
+        double *pk = (double *)kb.buf, *ps = (double *)sb.buf, *pq = (double *)qb.buf;
+        Py_BEGIN_ALLOW_THREADS
+        if (itemsize == 4)
+            PIXELS_LOOP(float);
+        else
+            PIXELS_LOOP(double);
+        Py_END_ALLOW_THREADS
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    planes_release(&pl);
+    PyBuffer_Release(&kb);
+    PyBuffer_Release(&sb);
+    PyBuffer_Release(&qb);
+    return result;
+}
+
+/* One render, luminance mode, in one pass over memory:
+ *   e = ((x0 w0 + x1 w1) + x2 w2) - ref        (written to out)
+ *   sum e^2, sum (prev - e)^2                  (row sums, then summed)
+ *   error moments  (ek, es, eq) of e           (shifted data; first: k = e)
+ *   pixel moments  (pk, ps, pq) of the planes  (when pk is given) */
+#define RENDER_LOOP(T)                                                         \
+    do {                                                                       \
+        for (Py_ssize_t r = 0; r < n / width; r++) {                           \
+            double row_e2 = 0.0, row_d2 = 0.0;                                 \
+            for (Py_ssize_t i = r * width; i < (r + 1) * width; i++) {         \
+                double y = (double)PLANE(T, &pl, 0, i) * w0;                   \
+                y += (double)PLANE(T, &pl, 1, i) * w1;                         \
+                y += (double)PLANE(T, &pl, 2, i) * w2;                         \
+                double e = y - ref[i];                                         \
+                out[i] = e;                                                    \
+                row_e2 += e * e;                                               \
+                if (prev) { double d = prev[i] - e; row_d2 += d * d; }         \
+                if (efirst) { ek[i] = e; es[i] = 0.0; eq[i] = 0.0; }          \
+                else { double d = e - ek[i]; es[i] += d; eq[i] += d * d; }     \
+                if (pk) {                                                      \
+                    for (int c = 0; c < C; c++) {                              \
+                        double x = (double)PLANE(T, &pl, c, i);                \
+                        Py_ssize_t j = i * C + c;                              \
+                        if (pfirst) { pk[j] = x; ps[j] = 0.0; pq[j] = 0.0; }  \
+                        else { double d = x - pk[j]; ps[j] += d; pq[j] += d * d; } \
+                    }                                                          \
+                }                                                              \
+            }                                                                  \
+            sum_e2 += row_e2;                                                  \
+            sum_d2 += row_d2;                                                  \
+        }                                                                      \
+    } while (0)
+
+PyDoc_STRVAR(render_update_doc,
+             "render_update(planes, itemsize, width, ref, w0, w1, w2, out, prev, ek, es, eq, efirst,\n"
+             "              pk, ps, pq, pfirst)\n--\n\n"
+             "One render in luminance mode, one pass: out = Y - ref (Y = (x0 w0 + x1 w1) + x2 w2 of\n"
+             "the first three planes); shifted-data moments of out into ek, es, eq; of every plane\n"
+             "into interleaved pk, ps, pq when pk is not None. prev: the previous render's out, or\n"
+             "None. Returns (sum of out^2, sum of (prev - out)^2), each summed by rows of `width`.");
+
+static PyObject *py_render_update(PyObject *self, PyObject *args)
+{
+    PyObject *seq, *prev_o, *pk_o, *ps_o, *pq_o;
+    int itemsize, efirst, pfirst;
+    Py_ssize_t width;
+    double w0, w1, w2;
+    Py_buffer rb, ob, ekb, esb, eqb, prevb = {0}, pkb = {0}, psb = {0}, pqb = {0};
+    (void)self;
+    if (!PyArg_ParseTuple(args, "Oiny*dddw*Ow*w*w*pOOOp", &seq, &itemsize, &width, &rb, &w0, &w1, &w2, &ob, &prev_o,
+                          &ekb, &esb, &eqb, &efirst, &pk_o, &ps_o, &pq_o, &pfirst))
+        return NULL;
+    PyObject *result = NULL;
+    Planes pl = {.n = 0};
+    int have_prev = 0, have_pk = 0;
+    Py_ssize_t n = ob.len / (Py_ssize_t)sizeof(double);
+    int C = PyTuple_Check(seq) ? (int)PyTuple_GET_SIZE(seq) : 0;
+    if ((itemsize != 4 && itemsize != 8) || C < 3 || width < 1 || n % width || rb.len != ob.len || ekb.len != ob.len
+        || esb.len != ob.len || eqb.len != ob.len) {
+        PyErr_SetString(PyExc_ValueError, "render_update: buffer sizes do not match");
+        goto done;
+    }
+    if (prev_o != Py_None) {
+        if (PyObject_GetBuffer(prev_o, &prevb, PyBUF_C_CONTIGUOUS) < 0)
+            goto done;
+        have_prev = 1;
+        if (prevb.len != ob.len) {
+            PyErr_SetString(PyExc_ValueError, "render_update: prev has the wrong size");
+            goto done;
+        }
+    }
+    if (pk_o != Py_None) {
+        if (PyObject_GetBuffer(pk_o, &pkb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
+            goto done;
+        have_pk = 1;
+        if (PyObject_GetBuffer(ps_o, &psb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
+            goto done;
+        have_pk = 2;
+        if (PyObject_GetBuffer(pq_o, &pqb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
+            goto done;
+        have_pk = 3;
+        Py_ssize_t want = n * C * (Py_ssize_t)sizeof(double);
+        if (pkb.len != want || psb.len != want || pqb.len != want) {
+            PyErr_SetString(PyExc_ValueError, "render_update: pixel accumulators have the wrong size");
+            goto done;
+        }
+    }
+    if (planes_get(seq, itemsize, n, &pl) < 0)
+        goto done;
+    {
+        const double *ref = (const double *)rb.buf, *prev = have_prev ? (const double *)prevb.buf : NULL;
+        double *out = (double *)ob.buf, *ek = (double *)ekb.buf, *es = (double *)esb.buf, *eq = (double *)eqb.buf;
+        double *pk = have_pk ? (double *)pkb.buf : NULL, *ps = have_pk ? (double *)psb.buf : NULL;
+        double *pq = have_pk ? (double *)pqb.buf : NULL;
+        double sum_e2 = 0.0, sum_d2 = 0.0;
+        Py_BEGIN_ALLOW_THREADS
+        if (itemsize == 4)
+            RENDER_LOOP(float);
+        else
+            RENDER_LOOP(double);
+        Py_END_ALLOW_THREADS
+        result = Py_BuildValue("dd", sum_e2, sum_d2);
+    }
+done:
+    planes_release(&pl);
+    if (have_prev)
+        PyBuffer_Release(&prevb);
+    if (have_pk >= 1)
+        PyBuffer_Release(&pkb);
+    if (have_pk >= 2)
+        PyBuffer_Release(&psb);
+    if (have_pk >= 3)
+        PyBuffer_Release(&pqb);
+    PyBuffer_Release(&rb);
+    PyBuffer_Release(&ob);
+    PyBuffer_Release(&ekb);
+    PyBuffer_Release(&esb);
+    PyBuffer_Release(&eqb);
+    return result;
+}
+
+PyDoc_STRVAR(power_update_doc,
+             "power_update(f, hw, acc, first, labels, wts, radial)\n--\n\n"
+             "p = (re^2 + im^2) / hw of the complex128 values f (m values); acc = p (first)\n"
+             "or acc += p; radial[labels[i]] += p[i] * wts[i] in order (numpy's bincount).");
+
+static PyObject *py_power_update(PyObject *self, PyObject *args)
+{
+    Py_buffer fb, ab, lb, wb, rb;
+    double hw;
+    int first;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*dw*py*y*w*", &fb, &hw, &ab, &first, &lb, &wb, &rb))
+        return NULL;
+    PyObject *result = NULL;
+    Py_ssize_t m = ab.len / (Py_ssize_t)sizeof(double);
+    Py_ssize_t nb = rb.len / (Py_ssize_t)sizeof(double);
+    if (fb.len != 2 * ab.len || lb.len != m * (Py_ssize_t)sizeof(long long) || wb.len != ab.len) {
+        PyErr_SetString(PyExc_ValueError, "power_update: buffer sizes do not match");
+        goto done;
+    }
+    {
+        const double *f = (const double *)fb.buf, *w = (const double *)wb.buf;
+        const long long *lab = (const long long *)lb.buf;
+        double *acc = (double *)ab.buf, *rad = (double *)rb.buf;
+        int bad = 0;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < m; i++) {
+            double re = f[2 * i], im = f[2 * i + 1];
+            double p = re * re + im * im;
+            p /= hw;
+            if (first) acc[i] = p; else acc[i] += p;
+            long long k = lab[i];
+            if (k < 0 || k >= nb) { bad = 1; break; }
+            rad[k] += p * w[i];
+        }
+        Py_END_ALLOW_THREADS
+        if (bad) {
+            PyErr_SetString(PyExc_ValueError, "power_update: a label is out of range");
+            goto done;
+        }
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    PyBuffer_Release(&fb);
+    PyBuffer_Release(&ab);
+    PyBuffer_Release(&lb);
+    PyBuffer_Release(&wb);
+    PyBuffer_Release(&rb);
+    return result;
+}
+
+PyDoc_STRVAR(merge_moments_doc,
+             "merge_moments(ma, m2a, mb, m2b, c1, c2)\n--\n\n"
+             "Chan et al.'s merge in place, per value: delta = mb - ma; m2a += m2b;\n"
+             "m2a += (delta * delta) * c1; ma += delta * c2 (c1 = na nb / n, c2 = nb / n).");
+
+static PyObject *py_merge_moments(PyObject *self, PyObject *args)
+{
+    Py_buffer mab, m2ab, mbb, m2bb;
+    double c1, c2;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "w*w*y*y*dd", &mab, &m2ab, &mbb, &m2bb, &c1, &c2))
+        return NULL;
+    PyObject *result = NULL;
+    if (m2ab.len != mab.len || mbb.len != mab.len || m2bb.len != mab.len) {
+        PyErr_SetString(PyExc_ValueError, "merge_moments: buffer sizes do not match");
+        goto done;
+    }
+    {
+        Py_ssize_t n = mab.len / (Py_ssize_t)sizeof(double);
+        double *ma = (double *)mab.buf, *m2a = (double *)m2ab.buf;
+        const double *mb = (const double *)mbb.buf, *m2b = (const double *)m2bb.buf;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < n; i++) {
+            double delta = mb[i] - ma[i];
+            double m2 = m2a[i] + m2b[i];
+            double d2 = delta * delta;
+            d2 *= c1;
+            m2a[i] = m2 + d2;
+            ma[i] += delta * c2;
+        }
+        Py_END_ALLOW_THREADS
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    PyBuffer_Release(&mab);
+    PyBuffer_Release(&m2ab);
+    PyBuffer_Release(&mbb);
+    PyBuffer_Release(&m2bb);
+    return result;
+}
+
+PyDoc_STRVAR(shifted_moments_doc,
+             "shifted_moments(k, s, q, n, mean, m2)\n--\n\n"
+             "mean = k + s / n; m2 = max(q - (s * s) / n, 0) per value (float64 buffers).");
+
+static PyObject *py_shifted_moments(PyObject *self, PyObject *args)
+{
+    Py_buffer kb, sb, qb, mb, m2b;
+    double n;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*y*y*dw*w*", &kb, &sb, &qb, &n, &mb, &m2b))
+        return NULL;
+    PyObject *result = NULL;
+    if (sb.len != kb.len || qb.len != kb.len || mb.len != kb.len || m2b.len != kb.len) {
+        PyErr_SetString(PyExc_ValueError, "shifted_moments: buffer sizes do not match");
+        goto done;
+    }
+    {
+        Py_ssize_t m = kb.len / (Py_ssize_t)sizeof(double);
+        const double *k = (const double *)kb.buf, *sv = (const double *)sb.buf, *q = (const double *)qb.buf;
+        double *mean = (double *)mb.buf, *m2 = (double *)m2b.buf;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < m; i++) {
+            double si = sv[i];
+            mean[i] = k[i] + si / n;
+            double t = si * si;
+            t /= n;
+            double v = q[i] - t;
+            m2[i] = v < 0.0 ? 0.0 : v;
+        }
+        Py_END_ALLOW_THREADS
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    PyBuffer_Release(&kb);
+    PyBuffer_Release(&sb);
+    PyBuffer_Release(&qb);
+    PyBuffer_Release(&mb);
+    PyBuffer_Release(&m2b);
+    return result;
+}
+
 static PyMethodDef kernel_methods[] = {
     {"luma_error", py_luma_error, METH_VARARGS, luma_error_doc},
     {"shifted_add", py_shifted_add, METH_VARARGS, shifted_add_doc},
+    {"all_finite", py_all_finite, METH_VARARGS, all_finite_doc},
+    {"pixels_update", py_pixels_update, METH_VARARGS, pixels_update_doc},
+    {"render_update", py_render_update, METH_VARARGS, render_update_doc},
+    {"power_update", py_power_update, METH_VARARGS, power_update_doc},
+    {"merge_moments", py_merge_moments, METH_VARARGS, merge_moments_doc},
+    {"shifted_moments", py_shifted_moments, METH_VARARGS, shifted_moments_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -192,7 +192,6 @@ def analyze(
     }
     res, ref.cache_stats["error"] = run_pass("error", chunks, state, description="analysing" if reference is not None else "pass 2/2: errors", **runner)
     if cache is not None:
-        cache.flush()
         cache.prune()
     pixels = res.pixels if reference is not None else ref.pixels
     for i, nm, why in res.skipped:
@@ -249,12 +248,16 @@ def _checked(convention, color, interval, confidence, borders, relative, workers
 
 
 def _warm_up(workers: int | None, dask: Any) -> None:
-    """Fork the local workers now; import pandas and scipy.stats (for the tables and the interval) while they run."""
+    """Fork the local workers now; import pandas (for the band table) while they run.
+
+    Nothing else is imported in the background: on two cores every second
+    of import competes with the workers (scipy.stats alone is about 1 s).
+    """
     from ..parallel import import_in_background, start
 
     if dask is None:
         start(workers)
-    import_in_background("pandas", "scipy.stats")
+    import_in_background("pandas")
 
 
 def _chunks(items: Sequence[Item]) -> list[Chunk]:

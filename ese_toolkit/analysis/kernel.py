@@ -9,12 +9,19 @@ reduction (:mod:`.reduce`) folds the results into accumulators.
   half power spectrum and radial average (:func:`ese_toolkit.spectra.streaming_terms`);
 - :func:`pixel_digest`: a hash of the decoded pixels (xxh3-128 when
   ``xxhash`` is installed, else BLAKE2b-128), to spot duplicated renders;
-- :func:`shifted_add`: the per-sample update of the shifted-data moments.
+- :func:`shifted_add`: the per-sample update of the shifted-data moments;
+- on the separate channel planes OpenEXR decodes (no interleaving):
+  :func:`all_finite`, :func:`pixels_update` (the renders' moments) and
+  :func:`luminance_update` (error image, its moments, MSE and the pair
+  difference, in one pass); :func:`power_update` (power spectrum sum and
+  radial average); :func:`merge_into` (Chan's merge of two moment sets).
 
 Luminance-minus-reference and the moment update run in a small C extension
 (``_kernels.c``) that fuses numpy's passes over memory into one; it performs
 the same floating-point operations in the same order, so its results equal
-the numpy fallbacks here bit for bit (``tests/test_kernel.py``).
+the numpy fallbacks here bit for bit (``tests/test_kernel.py``); the two
+sums that :func:`luminance_update` returns are summed by rows in C and by
+numpy's pairwise rule in the fallback (equal to rounding).
 
 References
 ----------
@@ -29,9 +36,23 @@ import numpy as np
 
 from ..color import LUMINANCE, RELATIVE_FORMS, to_scalar
 from ..independence import DIGEST_METHOD, pixel_digest  # one digest for the analysis and the gates
-from ..spectra import streaming_terms
+from ..spectra import half_annuli, streaming_terms
 
-__all__ = ["scalar_image", "luminance_error", "error_terms", "shifted_add", "pixel_digest", "DIGEST_METHOD", "FUSED"]
+__all__ = [
+    "scalar_image",
+    "luminance_error",
+    "error_terms",
+    "shifted_add",
+    "all_finite",
+    "pixels_update",
+    "luminance_update",
+    "power_update",
+    "merge_into",
+    "shifted_moments",
+    "pixel_digest",
+    "DIGEST_METHOD",
+    "FUSED",
+]
 
 try:
     from . import _kernels
@@ -131,3 +152,183 @@ def error_terms(
         e = RELATIVE_FORMS[relative][1](e, ref_scalar)
     p, radial = streaming_terms(e, convention)
     return e, p, radial
+
+
+def _use_c(fused: bool | None) -> bool:
+    return FUSED if fused is None else bool(fused) and FUSED
+
+
+def _itemsize(planes: tuple[np.ndarray, ...]) -> int | None:
+    """4 or 8 when every plane is a C-contiguous float32 / float64 array of one dtype, else ``None``."""
+    dt = planes[0].dtype
+    if dt not in (np.float32, np.float64) or any(p.dtype != dt or not p.flags.c_contiguous for p in planes):
+        return None
+    return dt.itemsize
+
+
+def all_finite(planes: tuple[np.ndarray, ...], *, fused: bool | None = None) -> bool:
+    """Whether no value of any plane is NaN or infinite.
+
+    Examples
+    --------
+    >>> all_finite((np.ones((2, 2), np.float32), np.array([[1.0, np.inf], [0, 0]], np.float32)))
+    False
+    """
+    size = _itemsize(planes)
+    if _use_c(fused) and size is not None:
+        return bool(_kernels.all_finite(tuple(planes), size))
+    return all(bool(np.isfinite(p).all()) for p in planes)
+
+
+def pixels_update(planes: tuple[np.ndarray, ...], k: np.ndarray, s: np.ndarray, q: np.ndarray, *, first: bool, fused: bool | None = None) -> None:
+    """Shifted-data moments of the planes into interleaved ``H x W x C`` float64 ``k, s, q``, in place.
+
+    ``first``: ``k = x, s = q = 0``; else ``d = x - k; s += d; q += d^2``
+    (:class:`ese_toolkit.analysis.reduce.Shifted`).
+
+    Examples
+    --------
+    >>> k, s, q = (np.empty((1, 2, 2)) for _ in range(3))
+    >>> pl = (np.array([[1.0, 2.0]]), np.array([[3.0, 4.0]]))
+    >>> pixels_update(pl, k, s, q, first=True); pixels_update(pl, k, s, q, first=False); q.tolist()
+    [[[0.0, 0.0], [0.0, 0.0]]]
+    """
+    size = _itemsize(planes)
+    if _use_c(fused) and size is not None:
+        _kernels.pixels_update(tuple(planes), size, k, s, q, bool(first))
+        return
+    x = np.stack([np.asarray(p, dtype=np.float64) for p in planes], axis=-1)
+    if first:
+        k[...] = x
+        s[...] = 0.0
+        q[...] = 0.0
+    else:
+        shifted_add(x, k, s, q, np.empty_like(k), fused=False)
+
+
+def luminance_update(
+    planes: tuple[np.ndarray, ...],
+    ref_scalar: np.ndarray,
+    out: np.ndarray,
+    prev: np.ndarray | None,
+    error: tuple[np.ndarray, np.ndarray, np.ndarray],
+    error_first: bool,
+    pixels: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+    pixels_first: bool,
+    *,
+    fused: bool | None = None,
+) -> tuple[float, float]:
+    """One render in luminance mode: ``out = Y - ref``, its moments, the pixel moments; ``(sum e^2, sum (prev - e)^2)``.
+
+    ``Y = 0.212671 x0 + 0.715160 x1 + 0.072169 x2`` of the first three
+    planes (:func:`scalar_image`); ``error`` and ``pixels`` are the ``(k, s,
+    q)`` of the shifted-data moments (:func:`pixels_update`), ``pixels``
+    ``None`` to skip them; ``prev``: the previous render's ``out`` (or
+    ``None``, then the second sum is 0). One pass over memory in C.
+
+    Examples
+    --------
+    >>> pl = tuple(np.full((2, 2), 2.0, np.float32) for _ in range(3))
+    >>> out, ek, es, eq = (np.empty((2, 2, 1)) for _ in range(4))
+    >>> e2, d2 = luminance_update(pl, np.ones((2, 2, 1)), out, None, (ek, es, eq), True, None, False)
+    >>> round(e2, 9), d2
+    (4.0, 0.0)
+    """
+    size = _itemsize(planes)
+    ok = size is not None and len(planes) >= 3 and ref_scalar.dtype == np.float64 and ref_scalar.flags.c_contiguous
+    if _use_c(fused) and ok:
+        pk, ps, pq = pixels if pixels is not None else (None, None, None)
+        return _kernels.render_update(
+            tuple(planes), size, planes[0].shape[1], ref_scalar, *LUMINANCE, out, prev, *error, bool(error_first),
+            pk, ps, pq, bool(pixels_first),
+        )
+    y = np.multiply(planes[0], LUMINANCE[0], dtype=np.float64)
+    y += np.multiply(planes[1], LUMINANCE[1], dtype=np.float64)
+    y += np.multiply(planes[2], LUMINANCE[2], dtype=np.float64)
+    np.subtract(y[:, :, None], ref_scalar, out=out)
+    sum_e2 = float(np.square(out).sum(axis=1).sum())
+    sum_d2 = 0.0 if prev is None else float(np.square(prev - out).sum(axis=1).sum())
+    k, s, q = error
+    if error_first:
+        k[...] = out
+        s[...] = 0.0
+        q[...] = 0.0
+    else:
+        shifted_add(out, k, s, q, np.empty_like(k), fused=False)
+    if pixels is not None:
+        pixels_update(planes, *pixels, first=pixels_first, fused=False)
+    return sum_e2, sum_d2
+
+
+def power_update(e: np.ndarray, acc: np.ndarray | None, *, convention: str, fused: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Add one error image's spectrum to ``acc`` (``None``: start it); ``(acc, radial average)``.
+
+    What :func:`ese_toolkit.spectra.streaming_terms` computes, accumulated in
+    place. For one channel in the ``normalized`` convention: a real FFT along
+    rows and a complex one along columns (numpy's pocketfft, one thread),
+    then ``|F|^2 / (H W)``, its sum and its radial binning in one C pass.
+
+    Examples
+    --------
+    >>> e = np.random.default_rng(0).normal(size=(8, 6, 1))
+    >>> acc, radial = power_update(e, None, convention="normalized")
+    >>> p, r = streaming_terms(e, "normalized")
+    >>> bool(np.allclose(acc, p) and np.allclose(radial, r))
+    True
+    """
+    if not (_use_c(fused) and convention == "normalized" and e.ndim == 3 and e.shape[2] == 1):
+        p, radial = streaming_terms(e, convention)
+        if acc is None:
+            return np.array(p, dtype=np.float64), radial
+        acc += p
+        return acc, radial
+    h, w = e.shape[:2]
+    f = np.fft.rfft(e[:, :, 0], axis=1)
+    f = np.fft.fft(f, axis=0, out=f)
+    labels, wts, counts = half_annuli(h, w)
+    first = acc is None
+    if first:
+        acc = np.empty(f.shape)
+    sums = np.zeros(counts.size)
+    _kernels.power_update(f, float(h * w), acc, first, labels, wts, sums)
+    return acc, sums / counts
+
+
+def merge_into(mean_a: np.ndarray, m2_a: np.ndarray, mean_b: np.ndarray, m2_b: np.ndarray, c1: float, c2: float, *, fused: bool | None = None) -> None:
+    """Chan et al.'s merge in place: ``delta = mb - ma; m2a += m2b + delta^2 c1; ma += delta c2``.
+
+    ``c1 = na nb / n``, ``c2 = nb / n``; the same operations in the same
+    order as :func:`ese_toolkit.analysis.reduce.merge_moments`' numpy path.
+
+    Examples
+    --------
+    >>> ma, m2a = np.array([1.0]), np.array([0.0])
+    >>> merge_into(ma, m2a, np.array([3.0]), np.array([0.0]), 0.5, 0.5); ma.tolist(), m2a.tolist()
+    ([2.0], [2.0])
+    """
+    if _use_c(fused) and all(a.dtype == np.float64 and a.flags.c_contiguous for a in (mean_a, m2_a, mean_b, m2_b)):
+        _kernels.merge_moments(mean_a, m2_a, mean_b, m2_b, float(c1), float(c2))
+        return
+    delta = mean_b - mean_a
+    m2_a += m2_b
+    d2 = np.multiply(delta, delta)
+    d2 *= c1
+    m2_a += d2
+    np.multiply(delta, c2, out=delta)
+    mean_a += delta
+
+
+def shifted_moments(k: np.ndarray, s: np.ndarray, q: np.ndarray, n: int, *, fused: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(mean, M2)`` from shifted-data sums: ``mean = k + s / n``, ``M2 = max(q - s^2 / n, 0)``.
+
+    Examples
+    --------
+    >>> m, m2 = shifted_moments(np.array([1.0]), np.array([3.0]), np.array([5.0]), 2)
+    >>> m.tolist(), m2.tolist()
+    ([2.5], [0.5])
+    """
+    if _use_c(fused) and all(a.dtype == np.float64 and a.flags.c_contiguous for a in (k, s, q)):
+        mean, m2 = np.empty_like(k), np.empty_like(k)
+        _kernels.shifted_moments(k, s, q, float(n), mean, m2)
+        return mean, m2
+    return k + s / n, np.maximum(q - s * s / n, 0.0)

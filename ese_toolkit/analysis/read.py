@@ -22,7 +22,9 @@ __all__ = [
     "Item",
     "Skip",
     "load_item",
+    "load_planes",
     "validate_pixels",
+    "validate_planes",
     "items_and_reference",
     "read_reference",
     "probe_shape",
@@ -65,6 +67,51 @@ def load_item(item: Item, *, layer: str | None, channels: Sequence[str] | None) 
     if px.dtype not in (np.float32, np.float64):
         px = px.astype(np.float64)
     return px, meta.time_s, meta.spp
+
+
+def load_planes(item: Item, *, layer: str | None, channels: Sequence[str] | None) -> tuple[tuple[np.ndarray, ...], float | None, int | None]:
+    """Like :func:`load_item`, but one C-contiguous ``H x W`` plane per channel, all of one dtype.
+
+    The planes are what OpenEXR decodes, so an EXR render is never
+    interleaved; array items are split (a copy). float32 stays float32;
+    mixed or other dtypes become float64.
+    """
+    from ..io import read_image, render_metadata
+
+    if item.array is not None:
+        try:
+            px = check_image(item.name, item.array)
+        except EseError as exc:
+            raise Skip(str(exc)) from None
+        return tuple(np.ascontiguousarray(px[:, :, c]) for c in range(px.shape[2])), None, None
+    try:
+        img = read_image(item.path, layer=layer, channels=channels)
+    except ReadError as exc:
+        raise Skip(str(exc).replace(f"{item.path}: ", "")) from None
+    except Exception as exc:  # a decoder failing in an unforeseen way is still a bad file
+        raise Skip(f"unreadable ({type(exc).__name__}: {exc})") from None
+    meta = render_metadata(item.path, img.attributes, layer=img.layer)
+    planes = img.planes
+    kinds = {p.dtype for p in planes}
+    if len(kinds) != 1 or kinds.pop() not in (np.float32, np.float64):
+        planes = tuple(np.ascontiguousarray(p, dtype=np.float64) for p in planes)
+    return planes, meta.time_s, meta.spp
+
+
+def validate_planes(planes: Sequence[np.ndarray], shape: tuple[int, int], n_channels: int | None) -> None:
+    """:func:`validate_pixels` for planes (:func:`load_planes`): size, channel count, finite values."""
+    from .kernel import all_finite
+
+    h, w = planes[0].shape
+    if (h, w) != tuple(shape):
+        raise Skip(f"wrong size: {w}x{h}, expected {shape[1]}x{shape[0]} (width x height)")
+    if n_channels is not None and len(planes) != n_channels:
+        raise Skip(f"wrong channel count: {len(planes)}, expected {n_channels}")
+    if all_finite(planes):
+        return
+    nan = sum(int(np.isnan(p).sum()) for p in planes)
+    bad = sum(int((~np.isfinite(p)).sum()) for p in planes)
+    raise Skip(f"non-finite values: {nan} NaN and {bad - nan} Inf samples")
 
 
 def validate_pixels(px: np.ndarray, shape: tuple[int, int], n_channels: int | None) -> None:

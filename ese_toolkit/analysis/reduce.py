@@ -19,16 +19,20 @@ Accumulated per chunk:
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
-from ..parallel import mark
+from ..arrayfile import read_arrays, write_arrays
+from ..parallel import in_worker, mark
 from ..stats import Moments
-from .kernel import error_terms, pixel_digest, shifted_add
-from .read import Item, Skip, load_item, validate_pixels
+from ..color import RELATIVE_FORMS
+from .kernel import luminance_update, merge_into, pixel_digest, pixels_update, power_update, scalar_image, shifted_add, shifted_moments
+from .read import Item, Skip, load_planes, validate_planes
 
 __all__ = [
     "Chunk",
@@ -43,6 +47,9 @@ __all__ = [
     "mean_chunk",
     "error_chunk",
     "STAGES",
+    "Dest",
+    "Spilled",
+    "SharedArray",
     "run_task",
     "accumulator_bytes",
 ]
@@ -113,17 +120,25 @@ class Shifted:
             self.k = np.array(x, dtype=np.float64)
             self.s = np.zeros_like(self.k)
             self.q = np.zeros_like(self.k)
-            self.tmp = np.empty_like(self.k)
         else:
+            if self.tmp is None:
+                self.tmp = np.empty_like(self.k)
             shifted_add(x, self.k, self.s, self.q, self.tmp)
         self.n += 1
+
+    def slots(self, shape: tuple[int, ...]) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], bool]:
+        """``((k, s, q), first)`` for one more sample that a kernel adds in place (counted now)."""
+        first = self.k is None
+        if first:
+            self.k, self.s, self.q = np.empty(shape), np.empty(shape), np.empty(shape)
+        self.n += 1
+        return (self.k, self.s, self.q), first
 
     def moments(self) -> Moments:
         m = Moments()
         if self.n:
             m.n = self.n
-            m.mean = self.k + self.s / self.n
-            m.m2 = np.maximum(self.q - self.s * self.s / self.n, 0.0)
+            m.mean, m.m2 = shifted_moments(self.k, self.s, self.q, self.n)
         return m
 
 
@@ -164,13 +179,7 @@ def merge_moments(a: Moments, b: Moments) -> None:
         return
     na, nb = a.n, b.n
     n = na + nb
-    delta = b.mean - a.mean
-    a.m2 += b.m2
-    d2 = np.multiply(delta, delta)
-    d2 *= na * nb / n
-    a.m2 += d2
-    np.multiply(delta, nb / n, out=delta)
-    a.mean += delta
+    merge_into(a.mean, a.m2, b.mean, b.m2, na * nb / n, nb / n)
     a.n = n
 
 
@@ -248,7 +257,7 @@ def _rows_from_arrays(d: Mapping[str, np.ndarray], items: tuple[Item, ...]) -> C
     r.index = [items[int(i)].index for i in d["local"]]
     r.name = [items[int(i)].name for i in d["local"]]
     r.mse = [float(x) for x in d["mse"]]
-    r.radial = list(d["radial"]) if "radial" in d else []
+    r.radial = list(np.array(d["radial"])) if "radial" in d else []  # a copy: never pin a mapped file
     r.time_s = [float(x) for x in d["time_s"]]
     r.spp = [float(x) for x in d["spp"]]
     r.digest = [str(x) for x in d["digest"]]
@@ -259,18 +268,18 @@ def _rows_from_arrays(d: Mapping[str, np.ndarray], items: tuple[Item, ...]) -> C
 
 
 def _usable(it: Item, res: ChunkResult, crashed: Mapping[int, str], *, layer, channels, shape, n_channels):
-    """``(pixels, time, spp)`` of one item, or ``None`` after recording why it is skipped."""
+    """``(planes, time, spp)`` of one item, or ``None`` after recording why it is skipped."""
     if it.index in crashed:
         res.skipped.append((it.index, it.name, crashed[it.index]))
         return None
     mark(it.index)
     try:
-        px, t, spp = load_item(it, layer=layer, channels=channels)
-        validate_pixels(px, shape, n_channels)
+        planes, t, spp = load_planes(it, layer=layer, channels=channels)
+        validate_planes(planes, shape, n_channels)
     except Skip as s:
         res.skipped.append((it.index, it.name, str(s)))
         return None
-    return px, t, spp
+    return planes, t, spp
 
 
 def mean_chunk(chunk: Chunk, *, layer, channels, shape, n_channels, crashed: Mapping[int, str] | None = None) -> ChunkResult:
@@ -283,9 +292,46 @@ def mean_chunk(chunk: Chunk, *, layer, channels, shape, n_channels, crashed: Map
             continue
         res.index.append(it.index)
         res.name.append(it.name)
-        pixels.add(got[0])
+        planes = got[0]
+        slots, first = pixels.slots(tuple(shape) + (len(planes),))
+        pixels_update(planes, *slots, first=first)
     res.pixels = pixels.moments()
     return res
+
+
+class _ErrorPass:
+    """One chunk's error-pass state: the moments, the power sum, two error-image buffers."""
+
+    def __init__(self, *, ref_scalar: np.ndarray, color: str, relative: str | None, convention: str, accumulate_pixels: bool) -> None:
+        self.ref, self.color, self.relative, self.convention = ref_scalar, color, relative, convention
+        self.accumulate_pixels = accumulate_pixels
+        self.pixels, self.error = Shifted(), Shifted()
+        self.power: np.ndarray | None = None
+        self.prev: np.ndarray | None = None
+        self.spare: np.ndarray | None = None
+
+    def add(self, planes: tuple[np.ndarray, ...]) -> tuple[float, float | None, np.ndarray]:
+        """``(MSE, D with the previous render or None, radial average)`` of one render, accumulated."""
+        fused = self.color == "luminance" and not self.relative and len(planes) >= 3
+        if fused:
+            e = self.spare if self.spare is not None else np.empty(self.ref.shape)
+            err, efirst = self.error.slots(e.shape)
+            pix, pfirst = self.pixels.slots(planes[0].shape + (len(planes),)) if self.accumulate_pixels else (None, False)
+            e2, d2 = luminance_update(planes, self.ref, e, self.prev, err, efirst, pix, pfirst)
+        else:
+            px = planes[0][:, :, None] if len(planes) == 1 else np.stack(planes, axis=-1)
+            e = scalar_image(px, self.color) - self.ref
+            if self.relative:
+                e = RELATIVE_FORMS[self.relative][1](e, self.ref)
+            e2 = float(np.square(e).sum())
+            d2 = None if self.prev is None else float(np.square(self.prev - e).sum())
+            self.error.add(e)
+            if self.accumulate_pixels:
+                self.pixels.add(px)
+        self.power, radial = power_update(e, self.power, convention=self.convention)
+        had_prev = self.prev is not None
+        self.spare, self.prev = self.prev, e
+        return e2 / e.size, (d2 if had_prev else None), radial
 
 
 def error_chunk(
@@ -304,32 +350,29 @@ def error_chunk(
 ) -> ChunkResult:
     """The error pass: per-render rows; pixel, error and power accumulators."""
     res = ChunkResult()
-    pixels, error = Shifted(), Shifted()
-    prev: tuple[int, np.ndarray] | None = None
+    run = _ErrorPass(ref_scalar=ref_scalar, color=color, relative=relative, convention=convention, accumulate_pixels=accumulate_pixels)
+    last: int | None = None
     for it in chunk.items:
         got = _usable(it, res, crashed or {}, layer=layer, channels=channels, shape=shape, n_channels=n_channels)
         if got is None:
             continue
-        px, t, spp = got
-        e, p, radial = error_terms(px, ref_scalar, color=color, relative=relative, convention=convention)
-        if prev is not None:
-            d = np.subtract(prev[1], e, out=prev[1])
-            res.pairs.append((prev[0], it.index))
-            res.pair_sq_diff.append(float(np.square(d, out=d).sum()))
-        prev = (it.index, e)
+        planes, t, spp = got
+        mse, d2, radial = run.add(planes)
+        if d2 is not None:
+            res.pairs.append((last, it.index))
+            res.pair_sq_diff.append(d2)
+        last = it.index
         res.index.append(it.index)
         res.name.append(it.name)
-        res.mse.append(float(np.square(e).mean()))
+        res.mse.append(mse)
         res.radial.append(radial)
         res.time_s.append(np.nan if t is None else float(t))
         res.spp.append(np.nan if spp is None else float(spp))
-        res.digest.append(pixel_digest(px))
-        if accumulate_pixels:
-            pixels.add(px)
-        error.add(e)
-        res.power.add(p)
-    res.pixels = pixels.moments()
-    res.error = error.moments()
+        res.digest.append(pixel_digest(planes))
+    res.pixels = run.pixels.moments()
+    res.error = run.error.moments()
+    if run.power is not None:
+        res.power.n, res.power.total = len(res.mse), run.power
     return res
 
 
@@ -337,12 +380,103 @@ def error_chunk(
 STAGES: dict[str, Callable[..., ChunkResult]] = {"mean": mean_chunk, "error": error_chunk}
 
 
-def run_task(task: tuple[tuple[Chunk, ...], bool, Mapping[int, str]], *, stage: str, **state: Any) -> ChunkResult | list[ChunkResult]:
+@dataclass(frozen=True)
+class Dest:
+    """Where a pool task writes one chunk's result (:func:`to_arrays` form, :mod:`ese_toolkit.arrayfile`).
+
+    ``path``: the file; ``None`` for a cache entry whose key the worker
+    computes (``cache_dir``), hashing the files whose hash ``known`` (per
+    item: image hash, sidecar hash, ``None`` when unknown) does not give;
+    an existing entry is mapped instead of computed when ``reuse``.
+    ``scratch``: a transport file, deleted once merged.
+    """
+
+    path: str | None
+    scratch: bool = False
+    cache_dir: str | None = None
+    known: tuple[tuple[str | None, str | None], ...] = ()
+    reuse: bool = True
+
+
+@dataclass(frozen=True)
+class Spilled:
+    """A chunk result written to ``path``; ``key`` and the file ``hashes`` learned when the worker keyed it.
+
+    ``reused``: the entry existed (the chunk was not computed).
+    """
+
+    path: str
+    scratch: bool
+    key: str | None = None
+    hashes: tuple[tuple[str, str], ...] = ()
+    reused: bool = False
+
+
+@dataclass(frozen=True)
+class SharedArray:
+    """A large state array written once per pass to ``path``; workers map it instead of unpickling it per task."""
+
+    path: str
+
+
+@lru_cache(maxsize=4)
+def _shared(path: str) -> np.ndarray:
+    return read_arrays(path)["a"]
+
+
+def _identify(chunk: Chunk, dest: Dest, key_opts: Mapping[str, Any]) -> tuple[str, tuple[tuple[str, str], ...]]:
+    """The cache key of a chunk, hashing the files whose hashes are not known; and the hashes computed."""
+    from ..cache import chunk_key, hash_file
+    from ..io.metadata import sidecar_path
+
+    idents, learned = [], []
+    for it, (img, side) in zip(chunk.items, dest.known):
+        if img is None:
+            img = hash_file(it.path)
+            learned.append((str(it.path.absolute()), img))
+        if side is None:
+            sp = sidecar_path(it.path)
+            side = hash_file(sp)
+            if sp is not None and side != "absent":
+                learned.append((str(sp.absolute()), side))
+        idents.append([it.name, img, side])
+    return chunk_key(key_opts, idents), tuple(learned)
+
+
+def _one(chunk: Chunk, dest: Dest | None, stage: str, crashed: Mapping[int, str], key_opts: Any, state: dict[str, Any]) -> ChunkResult | Spilled:
+    """One chunk: reduced in memory, or written to its destination (an existing cache entry is reused)."""
+    if dest is None or (dest.scratch and not in_worker()):
+        return STAGES[stage](chunk, crashed=crashed, **state)
+    key, learned, path = None, (), dest.path
+    if path is None:
+        key, learned = _identify(chunk, dest, key_opts)
+        path = os.path.join(dest.cache_dir, "chunks", f"{key}.arr")
+        try:
+            if not dest.reuse:
+                raise OSError("fresh")
+            if from_arrays(read_arrays(path), chunk) is not None:
+                return Spilled(path, False, key, learned, reused=True)
+        except (OSError, ValueError):
+            pass
+    r = STAGES[stage](chunk, crashed=crashed, **state)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    write_arrays(path, to_arrays(r, chunk))
+    return Spilled(path, dest.scratch, key, learned)
+
+
+def run_task(task: tuple[Any, ...], *, stage: str, key_opts: Any = None, **state: Any) -> Any:
     """One task: several chunks, reduced one by one; folded into one result when asked.
 
-    ``task`` is ``(chunks, fold, crashed)``; ``crashed`` maps the index of an
-    item that killed a worker twice to its skip reason.
+    ``task`` is ``(chunks, fold, crashed[, dests])``; ``crashed`` maps the
+    index of an item that killed a worker twice to its skip reason;
+    ``dests`` gives each chunk's :class:`Dest`: the result is written there
+    and a :class:`Spilled` returned instead (the main process maps the file:
+    nothing large goes through the pipe). ``key_opts``: the options of the
+    cache key (:func:`ese_toolkit.cache.chunk_key`), for chunks the worker keys.
     """
-    chunks, folded, crashed = task
-    out = [STAGES[stage](c, crashed=crashed, **state) for c in chunks]
-    return fold(out) if folded else out
+    chunks, folded, crashed, *rest = task
+    dests = rest[0] if rest and rest[0] is not None else (None,) * len(chunks)
+    state = {k: (_shared(v.path) if isinstance(v, SharedArray) else v) for k, v in state.items()}
+    if folded:
+        return fold([STAGES[stage](c, crashed=crashed, **state) for c in chunks])
+    return [_one(c, d, stage, crashed, key_opts, state) for c, d in zip(chunks, dests)]

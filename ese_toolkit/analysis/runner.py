@@ -10,6 +10,9 @@ the same bits. See ``docs/scale.md`` for the cache and its bounded size.
 from __future__ import annotations
 
 import hashlib
+import os
+import shutil
+import tempfile
 import time
 from collections import Counter
 from collections.abc import Iterator, Sequence
@@ -22,9 +25,10 @@ import numpy as np
 from .. import __version__
 from .._progress import progress_callback
 from .read import Item, refuse_input_folder
-from .reduce import STAGES, Chunk, ChunkResult, accumulator_bytes, from_arrays, merge, run_task, to_arrays
+from ..arrayfile import read_arrays, write_arrays
+from .reduce import STAGES, Chunk, ChunkResult, Dest, SharedArray, Spilled, accumulator_bytes, fold, from_arrays, merge, run_task, to_arrays
 
-__all__ = ["GROUP", "CHECKPOINT_S", "CACHE_BUDGET", "open_cache", "identities", "run_pass", "CrashLedger"]
+__all__ = ["GROUP", "CHECKPOINT_S", "CACHE_BUDGET", "open_cache", "Identities", "identities", "run_pass", "CrashLedger"]
 
 #: Chunks per group: a Dask task reduces a group and ships back one set of accumulators.
 GROUP = 4
@@ -49,19 +53,72 @@ def open_cache(cache_dir: Any, fresh: bool, items: Sequence[Item], info: dict[st
     return ChunkCache(folder, fresh=fresh)
 
 
-def identities(items: Sequence[Item], cache: Any) -> list[Any] | None:
-    """``[name, image hash, sidecar hash]`` per item (what a cache key depends on)."""
-    if cache is None:
-        return None
-    from ..cache import file_hashes
-    from ..io.metadata import sidecar_path
+class Identities:
+    """The files' identities for cache keys: content hashes remembered in the cache index, or learned from the workers.
 
-    paths = [it.path for it in items]
-    sides = [sidecar_path(p) for p in paths]
-    hashes, index = file_hashes([*paths, *sides], index=cache.read_index())
-    cache.remember(index)
-    n = len(paths)
-    return [[it.name, hashes[i], hashes[n + i]] for i, it in enumerate(items)]
+    See :mod:`ese_toolkit.cache`: a file's hash is taken from ``index.json``
+    when its stat signature still matches; otherwise it is unknown until the
+    worker that decodes the file hashes it (:class:`~.reduce.Dest`).
+    """
+
+    def __init__(self, items: Sequence[Item], cache: Any) -> None:
+        from ..cache import known_hashes
+        from ..io.metadata import sidecar_path
+
+        self.cache, self.now = cache, time.time()
+        self.index = cache.read_index()
+        self.names = [it.name for it in items]
+        self.paths = [str(it.path.absolute()) for it in items]
+        sides = [sidecar_path(it.path) for it in items]
+        self.sides = [None if sp is None else str(sp.absolute()) for sp in sides]
+        self.image = known_hashes(self.paths, self.index, now=self.now)
+        self.side = known_hashes(self.sides, self.index, now=self.now)
+        self.where = {p: ("image", i) for i, p in enumerate(self.paths)}
+        self.where.update({p: ("side", i) for i, p in enumerate(self.sides) if p is not None})
+        self.changed = False
+
+    def of(self, i: int) -> list[Any] | None:
+        """``[name, image hash, sidecar hash]`` of item ``i``, or ``None`` while a hash is unknown."""
+        if self.image[i] is None or self.side[i] is None:
+            return None
+        return [self.names[i], self.image[i], self.side[i]]
+
+    def known(self, items: Sequence[Item]) -> tuple[tuple[str | None, str | None], ...]:
+        return tuple((self.image[it.index], self.side[it.index]) for it in items)
+
+    def learn(self, hashes: Sequence[tuple[str, str]]) -> None:
+        """Hashes a worker computed: used for the next pass and remembered in the index."""
+        from ..cache import stat_signature
+
+        for path, h in hashes:
+            kind, i = self.where.get(path, (None, -1))
+            if kind is None:
+                continue
+            (self.image if kind == "image" else self.side)[i] = h
+            sig = stat_signature(path, now=self.now)
+            if sig is not None:
+                self.index[path] = [*sig, h]
+                self.changed = True
+
+    def hash_unknown(self) -> None:
+        """Hash, here, every file whose hash is unknown (for backends whose workers cannot key chunks)."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        from ..cache import hash_file
+
+        todo = [p for p, h in zip(self.paths, self.image) if h is None] + [p for p, h in zip(self.sides, self.side) if h is None and p]
+        with ThreadPoolExecutor(max_workers=min(8, os.cpu_count() or 1)) as ex:
+            self.learn(list(zip(todo, ex.map(hash_file, todo))))
+
+    def save(self) -> None:
+        if self.changed:
+            self.cache.write_index(self.index)
+            self.changed = False
+
+
+def identities(items: Sequence[Item], cache: Any) -> Identities | None:
+    """The :class:`Identities` of ``items`` (``None`` without a cache)."""
+    return None if cache is None else Identities(items, cache)
 
 
 def _key_options(stage: str, state: dict[str, Any]) -> dict[str, Any]:
@@ -101,10 +158,10 @@ class CrashLedger:
                 self.reasons[token] = f"decoder crashed (signal {sig})"
         return [self.amend(t) for t in tasks]
 
-    def amend(self, task: tuple[tuple[Chunk, ...], bool, dict[int, str]]) -> tuple[tuple[Chunk, ...], bool, dict[int, str]]:
-        chunks, folded, crashed = task
+    def amend(self, task: tuple[Any, ...]) -> tuple[Any, ...]:
+        chunks, folded, crashed, *rest = task
         mine = {it.index: self.reasons[it.index] for c in chunks for it in c.items if it.index in self.reasons}
-        return (chunks, folded, {**crashed, **mine}) if mine else task
+        return (chunks, folded, {**crashed, **mine}, *rest) if mine else task
 
 
 @dataclass
@@ -112,11 +169,11 @@ class _Plan:
     """Per group: ``(end, steps)``; a step is ``("cache" | "task", chunk indices, folded)``."""
 
     groups: list[tuple[int, list[tuple[str, tuple[int, ...], bool]]]]
-    tasks: list[tuple[tuple[Chunk, ...], bool, dict[int, str]]]
+    tasks: list[tuple[Any, ...]]
     sizes: list[int]
 
 
-def _plan(chunks: Sequence[Chunk], start: int, cached: list[bool], *, remote: bool, caching: bool) -> _Plan:
+def _plan(chunks: Sequence[Chunk], start: int, cached: list[bool], *, remote: bool, caching: bool, dest: Any = None) -> _Plan:
     """Which chunks come from the cache and how the others are grouped into tasks."""
     plan = _Plan([], [], [])
     for g0 in range(start, len(chunks), GROUP):
@@ -131,7 +188,8 @@ def _plan(chunks: Sequence[Chunk], start: int, cached: list[bool], *, remote: bo
             for u in units:
                 folded = remote and not caching and len(u) == len(group)
                 steps.append(("task", u, folded))
-                plan.tasks.append((tuple(chunks[ci] for ci in u), folded, {}))
+                dests = None if folded or dest is None else tuple(dest(ci, chunks[ci]) for ci in u)
+                plan.tasks.append((tuple(chunks[ci] for ci in u), folded, {}, dests))
                 plan.sizes.append(sum(len(chunks[ci].items) for ci in u))
             run.clear()
 
@@ -155,7 +213,7 @@ def _stored_prefix(cache: Any, stage: str, keys: list[str | None], chunks: Seque
         if m and m % GROUP == 0 and pkeys == keys[:m]:
             r = from_arrays(arrays, _prefix_chunk(chunks, m))
             if r is not None:
-                return m, r
+                return m, fold([r])  # a writable copy of the mapped file
     return 0, ChunkResult()
 
 
@@ -170,6 +228,49 @@ def _outputs(tasks: list[Any], state: dict[str, Any], *, workers: int | None, da
     return map_chunks(run_task, tasks, state=state, workers=workers, progress=advance, sizes=sizes, on_crash=ledger)
 
 
+class _Transport:
+    """Where pool workers put their results, and the state arrays they map (one scratch folder per pass).
+
+    Results go to the cache entry of their chunk when caching, else to a
+    scratch file in ``/dev/shm`` (memory) deleted once merged. State arrays
+    over 64 kB (the reference) are written there once instead of being
+    pickled with every task.
+    """
+
+    def __init__(self, cache: Any, keys: list[str | None], stage: str, *, pool: bool, idents: Identities | None) -> None:
+        self.cache, self.keys, self.stage, self.pool, self.idents = cache, keys, stage, pool, idents
+        self.dir: str | None = None
+        if pool:
+            shm = "/dev/shm"
+            base = shm if os.path.isdir(shm) and os.access(shm, os.W_OK) else None
+            self.dir = tempfile.mkdtemp(prefix="ese-run-", dir=base)
+
+    def state(self, state: dict[str, Any]) -> dict[str, Any]:
+        if self.dir is None:
+            return state
+        out = {}
+        for k, v in state.items():
+            if isinstance(v, np.ndarray) and v.nbytes > 1 << 16:
+                path = write_arrays(os.path.join(self.dir, f"state-{k}.arr"), {"a": v})
+                v = SharedArray(str(path))
+            out[k] = v
+        return out
+
+    def dest(self, ci: int, chunk: Chunk) -> Dest | None:
+        if self.cache is not None:
+            if self.keys[ci] is not None:
+                return Dest(str(self.cache.path_for(self.keys[ci])))
+            self.cache.path_for("x")  # the folder, for the workers
+            return Dest(None, cache_dir=str(self.cache.folder), known=self.idents.known(chunk.items), reuse=not self.cache.fresh)
+        if self.dir is None:
+            return None
+        return Dest(os.path.join(self.dir, f"{self.stage}-{ci}.arr"), scratch=True)
+
+    def close(self) -> None:
+        if self.dir is not None:
+            shutil.rmtree(self.dir, ignore_errors=True)
+
+
 def run_pass(
     stage: str,
     chunks: Sequence[Chunk],
@@ -178,7 +279,7 @@ def run_pass(
     workers: int | None,
     dask: Any,
     cache: Any,
-    idents: list[Any] | None,
+    idents: Identities | None,
     progress: Any,
     description: str,
     ledger: CrashLedger | None = None,
@@ -192,35 +293,52 @@ def run_pass(
     from ..cache import chunk_key
 
     keys: list[str | None] = [None] * len(chunks)
+    opts = None
     if cache is not None:
+        # Files the index does not know are hashed here only when something
+        # could be reused (a first run leaves it to the workers), or when the
+        # workers are remote and cannot key chunks into a client-side cache.
+        if dask is not None or cache.holds_entries():
+            idents.hash_unknown()
         opts = _key_options(stage, state)
-        keys = [chunk_key(opts, [idents[it.index] for it in c.items]) for c in chunks]
+        for ci, c in enumerate(chunks):
+            ids = [idents.of(it.index) for it in c.items]
+            keys[ci] = None if any(x is None for x in ids) else chunk_key(opts, ids)
     start, total = _stored_prefix(cache, stage, keys, chunks)
     reused = sum(len(c.items) for c in chunks[:start])
     cached = [k is not None and cache.has(k) for k in keys]
-    plan = _plan(chunks, start, cached, remote=dask is not None, caching=cache is not None)
+    transport = _Transport(cache, keys, stage, pool=dask is None and (workers is None or workers > 1), idents=idents)
+    plan = _plan(chunks, start, cached, remote=dask is not None, caching=cache is not None, dest=None if dask is not None else transport.dest)
     plan.tasks = [ledger.amend(t) for t in plan.tasks]
     advance, close = progress_callback(progress, sum(len(c.items) for c in chunks), description)
     if advance and reused:
         advance(reused)
-    outputs = _outputs(plan.tasks, {**state, "stage": stage}, workers=workers, dask=dask, advance=advance, sizes=plan.sizes, ledger=ledger)
-    run = _Merger(stage, chunks, state, cache, keys, advance)
+    run = _Merger(stage, chunks, state, cache, keys, advance, idents)
     run.reused = reused
+    outputs = None
     try:
+        task_state = {**transport.state(state), "stage": stage, "key_opts": opts}
+        outputs = _outputs(plan.tasks, task_state, workers=workers, dask=dask, advance=advance, sizes=plan.sizes, ledger=ledger)
         for done, steps in plan.groups:
             merge(total, run.group(steps, outputs))
             run.checkpoint(total, done)
     finally:
-        outputs.close()
+        if outputs is not None:
+            outputs.close()
         close()
+        transport.close()
+        if idents is not None:
+            idents.save()
     return total, {"reused": run.reused, "total": sum(len(c.items) for c in chunks)}
 
 
 class _Merger:
     """Merges one pass's groups in order, reading and writing the cache as it goes."""
 
-    def __init__(self, stage: str, chunks: Sequence[Chunk], state: dict[str, Any], cache: Any, keys: list[str | None], advance: Any) -> None:
+    def __init__(self, stage: str, chunks: Sequence[Chunk], state: dict[str, Any], cache: Any, keys: list[str | None], advance: Any,
+                 idents: Identities | None = None) -> None:
         self.stage, self.chunks, self.state, self.cache, self.keys, self.advance = stage, chunks, state, cache, keys, advance
+        self.idents = idents
         self.reused = 0
         self.last_checkpoint = time.monotonic()
         # The prefix never takes the group of the last chunk: that is the
@@ -235,10 +353,36 @@ class _Merger:
                 continue
             out = next(outputs)
             for ci, r in zip(unit, [out] if folded else out):
-                if self.cache is not None:
+                if isinstance(r, Spilled):
+                    r = self._spilled(ci, r)
+                elif self.cache is not None:
                     self.cache.save(self.keys[ci], to_arrays(r, self.chunks[ci]))
                 merge(acc, r)
         return acc
+
+    def _spilled(self, ci: int, s: Spilled) -> ChunkResult:
+        """A result a worker wrote: mapped, not copied (merging copies what it keeps)."""
+        try:
+            r = from_arrays(read_arrays(s.path), self.chunks[ci])
+        except (OSError, ValueError):
+            r = None
+        if s.scratch:
+            try:
+                os.unlink(s.path)
+            except OSError:
+                pass
+        if s.key is not None:
+            self.keys[ci] = s.key
+            self.idents.learn(s.hashes)
+        if r is None:  # cannot happen unless the disk is full: compute it here
+            r = STAGES[self.stage](self.chunks[ci], **self.state)
+            if self.cache is not None:
+                self.cache.save(self.keys[ci], to_arrays(r, self.chunks[ci]))
+        elif not s.scratch:
+            self.cache.used.add(self.keys[ci])
+            if s.reused:
+                self.reused += len(self.chunks[ci].items)
+        return r
 
     def _cached(self, ci: int) -> ChunkResult:
         chunk = self.chunks[ci]

@@ -208,13 +208,12 @@ def read_exr(
                 raise ReadError(f"{what}: channel {full} has no pixel data")
             stored.add(_PIXEL_TYPES.get(px.dtype.kind + str(px.dtype.itemsize), str(px.dtype)))
             planes.append(np.asarray(px, dtype=np.float32) if px.dtype != np.float64 else px)
-        pixels = np.stack(planes, axis=-1)
         header = part.header
         dw = header.get("dataWindow")
         origin = (int(dw[0][0]), int(dw[0][1])) if dw is not None else (0, 0)
         attrs = {k: _plain(v) for k, v in header.items() if k != "channels"}
     return Image(
-        pixels=pixels, channels=tuple(names), layer=key, origin=origin, attributes=attrs,
+        planes=tuple(planes), channels=tuple(names), layer=key, origin=origin, attributes=attrs,
         pixel_type="+".join(sorted(stored)), compression=_compression(header),
     )
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -19,8 +20,9 @@ class Image:
 
     Attributes
     ----------
-    pixels
-        ``H x W x C`` array (float32 or float64) of the data window.
+    planes
+        One ``H x W`` C-contiguous array per channel (float32 or float64), as
+        OpenEXR decodes them: the analysis works on them without interleaving.
     channels
         Channel names without layer prefix, e.g. ``("R", "G", "B")`` or ``("Y",)``.
     layer
@@ -34,9 +36,15 @@ class Image:
         by ``+`` when mixed); ``""`` when the reader does not say.
     compression
         The file's compression (``ZIP``, ``PIZ``, ``DWAA``, ...); ``""`` when unknown.
+
+    Examples
+    --------
+    >>> img = Image.from_pixels(np.zeros((2, 3, 3), np.float32), ("R", "G", "B"))
+    >>> img.pixels.shape, len(img.planes), img.planes[0].flags.c_contiguous
+    ((2, 3, 3), 3, True)
     """
 
-    pixels: np.ndarray
+    planes: tuple[np.ndarray, ...]
     channels: tuple[str, ...]
     layer: str = ""
     origin: tuple[int, int] = (0, 0)
@@ -44,13 +52,27 @@ class Image:
     pixel_type: str = ""
     compression: str = ""
 
+    @classmethod
+    def from_pixels(cls, pixels: np.ndarray, channels: tuple[str, ...], **kw: Any) -> Image:
+        """An image from an interleaved ``H x W x C`` array (kept as :attr:`pixels`)."""
+        img = cls(tuple(np.ascontiguousarray(pixels[:, :, c]) for c in range(pixels.shape[2])), channels, **kw)
+        img.__dict__["pixels"] = pixels
+        return img
+
+    @cached_property
+    def pixels(self) -> np.ndarray:
+        """The ``H x W x C`` interleaved array of :attr:`planes` (made on first use)."""
+        if len(self.planes) == 1:
+            return self.planes[0][:, :, None]
+        return np.stack(self.planes, axis=-1)
+
     @property
     def height(self) -> int:
-        return int(self.pixels.shape[0])
+        return int(self.planes[0].shape[0])
 
     @property
     def width(self) -> int:
-        return int(self.pixels.shape[1])
+        return int(self.planes[0].shape[1])
 
 
 def _describe(groups: dict[str, list[str]]) -> str:

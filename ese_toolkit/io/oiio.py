@@ -116,8 +116,8 @@ def read_oiio(
         full = [f"{key}.{c}" if key else c for c in chosen]
         idx = [names.index(c) for c in full]
         pixels = data[:, :, idx]
-        return Image(
-            pixels=pixels,
+        return Image.from_pixels(
+            pixels,
             channels=tuple(c if len(names) > 1 else "Y" for c in chosen),
             layer=key,
             origin=(spec.x, spec.y),
