@@ -66,12 +66,14 @@ __all__ = [
     "shutdown",
 ]
 
-#: Mean renders per chunk (a unit of work, of merging and of caching).
-CHUNK = 12
+#: Mean renders per chunk (a unit of work, of merging and of caching). Small
+#: enough that the last chunk does not leave a core idle for long, large
+#: enough that merging (about 10 ms per chunk of 512 x 512 RGB) stays cheap.
+CHUNK = 8
 #: Smallest and largest chunk (name-defined boundaries are suppressed below
 #: ``MIN_CHUNK`` and forced at ``MAX_CHUNK``).
-MIN_CHUNK = 6
-MAX_CHUNK = 24
+MIN_CHUNK = 4
+MAX_CHUNK = 12
 #: Tasks in flight per worker.
 WINDOW = 2
 
@@ -400,14 +402,21 @@ def _map_pool(func, chunks, *, state, n_workers, progress, sizes, window, on_cra
                 c = next(source)
             except StopIteration:
                 return
-            pending.append((c, _submit(pool, func, c, state)))
+            try:
+                fut = _submit(pool, func, c, state)
+            except BrokenProcessPool:  # broke since the last result: handled with the next one
+                fut = None
+            pending.append((c, fut))
 
     i, blind, ok = 0, 0, False
     try:
         top_up()
         while pending:
             try:
-                out = pending[0][1].result()
+                fut = pending[0][1]
+                if fut is None:
+                    raise BrokenProcessPool("the pool broke while this task was submitted")
+                out = fut.result()
             except BrokenProcessPool:
                 crashes = _crashes()
                 blind = 0 if any(t is not None for t, _ in crashes) else blind + 1
@@ -432,7 +441,8 @@ def _map_pool(func, chunks, *, state, n_workers, progress, sizes, window, on_cra
     finally:
         if not ok:
             for _, f in pending:
-                f.cancel()
-            if any(not f.done() for _, f in pending):
+                if f is not None:
+                    f.cancel()
+            if any(f is not None and not f.done() for _, f in pending):
                 # Interrupted: do not keep workers busy with abandoned work.
                 shutdown()

@@ -203,8 +203,10 @@ def _render_layout(items: Sequence[Item], *, layer, channels, follow: tuple[str,
     raise InputError(f"none of the {len(items)} renders has{want}" + first_reasons(reasons))
 
 
-#: Most render headers read for the compression count (evenly spaced beyond it; about 1 ms each).
-STORAGE_SAMPLE = 512
+#: Most render headers read for the compression count (evenly spaced beyond
+#: it, first and last included; about 1 ms each, in the main process before
+#: the pass starts, so kept small: a render set comes from one configuration).
+STORAGE_SAMPLE = 24
 
 
 def _storage(items: Sequence[Item]) -> tuple[list[tuple[str, str]], int]:
