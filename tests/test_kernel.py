@@ -72,3 +72,93 @@ def test_in_place_merge_equals_moments_merge():
     for p, (m, q) in zip(parts, before):  # the merged-in moments are left unchanged
         np.testing.assert_array_equal(p.mean, m)
         np.testing.assert_array_equal(p.m2, q)
+
+
+def _renders(rng, n, shape, dtype, c=3):
+    """Skewed, zero-inflated planes with a firefly: renderer-like values."""
+    out = []
+    for _ in range(n):
+        pl = tuple((rng.gamma(0.4, 2.0, shape) * (rng.random(shape) < 0.8)).astype(dtype) for _ in range(c))
+        pl[0].flat[min(2, pl[0].size - 1)] = 1e6
+        out.append(pl)
+    return out
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("shape", [(7, 5), (16, 33), (1, 1)])
+@pytest.mark.parametrize("c", [1, 3, 4])
+def test_luminance_update_fused_equals_numpy_and_an_independent_computation(dtype, shape, c):
+    rng = np.random.default_rng(21)
+    rs = _renders(rng, 5, shape, dtype, c)
+    ref = rng.random(shape + (1,))
+    got = []
+    for fused in (True, False):
+        err = tuple(np.empty(shape + (1,)) for _ in range(3))
+        pix = tuple(np.empty(shape + (c,)) for _ in range(3))
+        prev, sums, outs = None, [], []
+        for i, pl in enumerate(rs):
+            out = np.empty(shape + (1,))
+            sums.append(kernel.luminance_update(pl, ref, out, prev, err, i == 0, pix, i == 0, fused=fused))
+            outs.append(out)
+            prev = out
+        got.append((outs, sums, err, pix))
+    (oa, sa, ea, pa), (ob, sb, eb, pb) = got
+    for x, y in zip(oa, ob):
+        np.testing.assert_array_equal(x, y)
+    for x, y in zip([*ea, *pa], [*eb, *pb]):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_allclose(np.array(sa), np.array(sb), rtol=1e-13)
+    # independent: float64 stacks
+    px = np.stack([np.stack(pl, axis=-1) for pl in rs]).astype(np.float64)
+    y = px[..., 0] if c == 1 else to_scalar(px[..., :3].reshape(-1, 1, 3), "luminance").reshape(px.shape[:3])
+    e = y[..., None] - ref
+    np.testing.assert_allclose(oa, e, rtol=1e-13, atol=1e-12)
+    np.testing.assert_allclose([s[0] for s in sa], (e * e).sum(axis=(1, 2, 3)), rtol=1e-12)
+    np.testing.assert_allclose([s[1] for s in sa[1:]], ((e[:-1] - e[1:]) ** 2).sum(axis=(1, 2, 3)), rtol=1e-12)
+    k, s, q = ea
+    np.testing.assert_allclose(k + s / len(rs), e.mean(axis=0), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(q - s * s / len(rs), ((e - e.mean(axis=0)) ** 2).sum(axis=0), rtol=1e-9, atol=1e-9)
+    k, s, q = pa
+    np.testing.assert_allclose(k + s / len(rs), px.mean(axis=0), rtol=1e-12)
+
+
+def test_all_finite_finds_nan_and_inf_anywhere_in_any_plane():
+    for dtype in (np.float32, np.float64):
+        base = tuple(np.ones((9, 4099), dtype) for _ in range(3))  # more than one 4096 block
+        assert kernel.all_finite(base)
+        for bad in (np.nan, np.inf, -np.inf):
+            for c, pos in ((0, 0), (2, 9 * 4099 - 1), (1, 4097)):
+                pl = tuple(p.copy() for p in base)
+                pl[c].flat[pos] = bad
+                assert not kernel.all_finite(pl) and not kernel.all_finite(pl, fused=False)
+        big = tuple(np.full((3, 3), np.finfo(dtype).max, dtype) for _ in range(3))
+        assert kernel.all_finite(big)  # huge but finite values are not "non-finite"
+
+
+@pytest.mark.parametrize("shape", [(8, 8), (7, 10), (1, 5), (33, 2)])
+def test_power_update_equals_streaming_terms(shape):
+    from ese_toolkit.spectra import streaming_terms
+
+    rng = np.random.default_rng(22)
+    es = [rng.normal(0, 1, shape + (1,)) * rng.gamma(0.5, 1.0, shape + (1,)) for _ in range(4)]
+    acc_a = acc_b = None
+    for e in es:
+        acc_a, ra = kernel.power_update(e, acc_a, convention="normalized")
+        acc_b, rb = kernel.power_update(e, acc_b, convention="normalized", fused=False)
+        np.testing.assert_allclose(ra, rb, rtol=1e-12)
+        p, r = streaming_terms(e, "normalized")
+        np.testing.assert_allclose(ra, r, rtol=1e-12)
+        assert np.isclose(ra @ np.bincount(kernel.half_annuli(*shape)[0], weights=kernel.half_annuli(*shape)[1]) / e.size, np.mean(e**2))  # Parseval
+    np.testing.assert_allclose(acc_a, acc_b, rtol=1e-12)
+
+
+def test_shifted_moments_fused_equals_numpy():
+    rng = np.random.default_rng(23)
+    k, s, q = (rng.normal(size=(5, 7, 3)) for _ in range(3))
+    q = np.abs(q) * 10
+    q.flat[0] = -1e-20  # rounding below zero is clamped
+    a = kernel.shifted_moments(k, s, q, 9)
+    b = kernel.shifted_moments(k, s, q, 9, fused=False)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    assert a[1].flat[0] == 0.0

@@ -276,9 +276,13 @@ done:
         for (Py_ssize_t r = 0; r < n / width; r++) {                           \
             double row_e2 = 0.0, row_d2 = 0.0;                                 \
             for (Py_ssize_t i = r * width; i < (r + 1) * width; i++) {         \
-                double y = (double)PLANE(T, &pl, 0, i) * w0;                   \
-                y += (double)PLANE(T, &pl, 1, i) * w1;                         \
-                y += (double)PLANE(T, &pl, 2, i) * w2;                         \
+                double y;                                                      \
+                if (C == 1) y = (double)PLANE(T, &pl, 0, i);                   \
+                else {                                                         \
+                    y = (double)PLANE(T, &pl, 0, i) * w0;                      \
+                    y += (double)PLANE(T, &pl, 1, i) * w1;                     \
+                    y += (double)PLANE(T, &pl, 2, i) * w2;                     \
+                }                                                              \
                 double e = y - ref[i];                                         \
                 out[i] = e;                                                    \
                 row_e2 += e * e;                                               \
@@ -303,7 +307,7 @@ PyDoc_STRVAR(render_update_doc,
              "render_update(planes, itemsize, width, ref, w0, w1, w2, out, prev, ek, es, eq, efirst,\n"
              "              pk, ps, pq, pfirst)\n--\n\n"
              "One render in luminance mode, one pass: out = Y - ref (Y = (x0 w0 + x1 w1) + x2 w2 of\n"
-             "the first three planes); shifted-data moments of out into ek, es, eq; of every plane\n"
+             "the first three planes, or the only plane); shifted-data moments of out into ek, es, eq; of every plane\n"
              "into interleaved pk, ps, pq when pk is not None. prev: the previous render's out, or\n"
              "None. Returns (sum of out^2, sum of (prev - out)^2), each summed by rows of `width`.");
 
@@ -323,7 +327,7 @@ static PyObject *py_render_update(PyObject *self, PyObject *args)
     int have_prev = 0, have_pk = 0;
     Py_ssize_t n = ob.len / (Py_ssize_t)sizeof(double);
     int C = PyTuple_Check(seq) ? (int)PyTuple_GET_SIZE(seq) : 0;
-    if ((itemsize != 4 && itemsize != 8) || C < 3 || width < 1 || n % width || rb.len != ob.len || ekb.len != ob.len
+    if ((itemsize != 4 && itemsize != 8) || C < 1 || C == 2 || width < 1 || n % width || rb.len != ob.len || ekb.len != ob.len
         || esb.len != ob.len || eqb.len != ob.len) {
         PyErr_SetString(PyExc_ValueError, "render_update: buffer sizes do not match");
         goto done;

@@ -37,6 +37,8 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import shutil
+import tempfile
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -179,18 +181,25 @@ def analyze(
     common = layout.render_args
     cache = open_cache(cache_dir, fresh, items, info)
     runner = {"workers": workers, "dask": dask, "cache": cache, "idents": identities(items, cache), "progress": progress, "ledger": CrashLedger()}
-    ref = _reference(reference, items, chunks, color=color, common=common, runner=runner, layout=layout)
-    state = {
-        **common,
-        "shape": ref.shape,
-        "n_channels": ref.n_channels,
-        "ref_scalar": ref.scalar,
-        "color": color,
-        "relative": rel,
-        "convention": convention,
-        "accumulate_pixels": reference is not None,
-    }
-    res, ref.cache_stats["error"] = run_pass("error", chunks, state, description="analysing" if reference is not None else "pass 2/2: errors", **runner)
+    spill = _spill_folder(items, reference, dask, color=color, n_channels=layout.n_channels)
+    try:
+        ref = _reference(reference, items, chunks, color=color, common=common, runner=runner, layout=layout, spill=spill)
+        state = {
+            **common,
+            "shape": ref.shape,
+            "n_channels": ref.n_channels,
+            "ref_scalar": ref.scalar,
+            "color": color,
+            "relative": rel,
+            "convention": convention,
+            "accumulate_pixels": reference is not None,
+            **({"spill": spill} if spill is not None else {}),
+        }
+        res, ref.cache_stats["error"] = run_pass("error", chunks, state, description="analysing" if reference is not None else "pass 2/2: errors", **runner)
+    finally:
+        if spill is not None:
+            shutil.rmtree(spill, ignore_errors=True)
+    state.pop("spill", None)
     if cache is not None:
         cache.prune()
     pixels = res.pixels if reference is not None else ref.pixels
@@ -281,14 +290,39 @@ class _Reference:
     cache_stats: dict[str, Any] = field(default_factory=dict)
 
 
-def _reference(reference: Any, items: Sequence[Item], chunks: Sequence[Chunk], *, color: str, common: dict[str, Any], runner: dict[str, Any], layout) -> _Reference:
+#: Most bytes of scalar images pass 1 of a reference-less run keeps on disk
+#: for pass 2 (float64, one or three channels per render); beyond it, or with
+#: less than four times that free, pass 2 decodes every file again.
+SPILL_BUDGET = 8 << 30
+
+
+def _spill_folder(items: Sequence[Item], reference: Any, dask: Any, *, color: str, n_channels: int | None) -> str | None:
+    """A temporary folder for pass 1's scalar images (reference-less, local runs on files), or ``None``."""
+    if reference is not None or dask is not None or not items or items[0].path is None:
+        return None
+    from ..io import read_header
+
+    try:
+        dw = read_header(items[0].path).get("dataWindow")
+        h, w = int(dw[1][1] - dw[0][1] + 1), int(dw[1][0] - dw[0][0] + 1)
+    except Exception:  # not an EXR, or no data window: pass 2 decodes again
+        return None
+    need = len(items) * h * w * 8 * (1 if color == "luminance" else int(n_channels or 3))
+    tmp = tempfile.gettempdir()
+    if need > SPILL_BUDGET or need * 4 > shutil.disk_usage(tmp).free:
+        return None
+    return tempfile.mkdtemp(prefix="ese-scalar-", dir=tmp)
+
+
+def _reference(reference: Any, items: Sequence[Item], chunks: Sequence[Chunk], *, color: str, common: dict[str, Any], runner: dict[str, Any], layout,
+               spill: str | None = None) -> _Reference:
     """The reference read from its file or array, or the renders' mean (pass 1)."""
     if reference is not None:
         ref_px, label = read_reference(reference, **layout.reference_args)
         return _Reference(to_scalar(ref_px, color), label, tuple(ref_px.shape[:2]), layout.n_channels)
     shape, n_ch = probe_shape(items, **common)[0], layout.n_channels
     out = _Reference(np.empty(0), "mean of the renders", tuple(shape), n_ch)
-    state1 = {**common, "shape": tuple(shape), "n_channels": n_ch}
+    state1 = {**common, "shape": tuple(shape), "n_channels": n_ch, **({"spill": spill, "spill_color": color} if spill is not None else {})}
     res1, out.cache_stats["mean"] = run_pass("mean", chunks, state1, description="pass 1/2: mean", **runner)
     for i, nm, why in res1.skipped:
         out.skipped[i] = (nm, why)

@@ -45,6 +45,7 @@ __all__ = [
     "shifted_add",
     "all_finite",
     "pixels_update",
+    "luminance",
     "luminance_update",
     "power_update",
     "merge_into",
@@ -206,6 +207,26 @@ def pixels_update(planes: tuple[np.ndarray, ...], k: np.ndarray, s: np.ndarray, 
         shifted_add(x, k, s, q, np.empty_like(k), fused=False)
 
 
+def luminance(planes: tuple[np.ndarray, ...]) -> np.ndarray:
+    """``Y = (0.212671 x0 + 0.715160 x1) + 0.072169 x2`` of the first three planes, or the only plane, as float64 ``H x W``.
+
+    The same operations in the same order as :func:`scalar_image` and the C kernels.
+
+    Examples
+    --------
+    >>> luminance((np.ones((1, 2), np.float32),) * 3).tolist()
+    [[1.0, 1.0]]
+    """
+    if len(planes) == 1:
+        return np.array(planes[0], dtype=np.float64)
+    if len(planes) < 3:
+        raise ValueError(f"luminance needs 3 planes (R, G, B) or one; got {len(planes)}")
+    y = np.multiply(planes[0], LUMINANCE[0], dtype=np.float64)
+    y += np.multiply(planes[1], LUMINANCE[1], dtype=np.float64)
+    y += np.multiply(planes[2], LUMINANCE[2], dtype=np.float64)
+    return y
+
+
 def luminance_update(
     planes: tuple[np.ndarray, ...],
     ref_scalar: np.ndarray,
@@ -220,8 +241,7 @@ def luminance_update(
 ) -> tuple[float, float]:
     """One render in luminance mode: ``out = Y - ref``, its moments, the pixel moments; ``(sum e^2, sum (prev - e)^2)``.
 
-    ``Y = 0.212671 x0 + 0.715160 x1 + 0.072169 x2`` of the first three
-    planes (:func:`scalar_image`); ``error`` and ``pixels`` are the ``(k, s,
+    ``Y`` is :func:`luminance` of the planes; ``error`` and ``pixels`` are the ``(k, s,
     q)`` of the shifted-data moments (:func:`pixels_update`), ``pixels``
     ``None`` to skip them; ``prev``: the previous render's ``out`` (or
     ``None``, then the second sum is 0). One pass over memory in C.
@@ -235,17 +255,14 @@ def luminance_update(
     (4.0, 0.0)
     """
     size = _itemsize(planes)
-    ok = size is not None and len(planes) >= 3 and ref_scalar.dtype == np.float64 and ref_scalar.flags.c_contiguous
+    ok = size is not None and len(planes) != 2 and ref_scalar.dtype == np.float64 and ref_scalar.flags.c_contiguous
     if _use_c(fused) and ok:
         pk, ps, pq = pixels if pixels is not None else (None, None, None)
         return _kernels.render_update(
             tuple(planes), size, planes[0].shape[1], ref_scalar, *LUMINANCE, out, prev, *error, bool(error_first),
             pk, ps, pq, bool(pixels_first),
         )
-    y = np.multiply(planes[0], LUMINANCE[0], dtype=np.float64)
-    y += np.multiply(planes[1], LUMINANCE[1], dtype=np.float64)
-    y += np.multiply(planes[2], LUMINANCE[2], dtype=np.float64)
-    np.subtract(y[:, :, None], ref_scalar, out=out)
+    np.subtract(luminance(planes)[:, :, None], ref_scalar, out=out)
     sum_e2 = float(np.square(out).sum(axis=1).sum())
     sum_d2 = 0.0 if prev is None else float(np.square(prev - out).sum(axis=1).sum())
     k, s, q = error

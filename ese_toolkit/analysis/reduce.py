@@ -31,7 +31,7 @@ from ..arrayfile import read_arrays, write_arrays
 from ..parallel import in_worker, mark
 from ..stats import Moments
 from ..color import RELATIVE_FORMS
-from .kernel import luminance_update, merge_into, pixel_digest, pixels_update, power_update, scalar_image, shifted_add, shifted_moments
+from .kernel import luminance, luminance_update, merge_into, pixel_digest, pixels_update, power_update, scalar_image, shifted_add, shifted_moments
 from .read import Item, Skip, load_planes, validate_planes
 
 __all__ = [
@@ -282,21 +282,55 @@ def _usable(it: Item, res: ChunkResult, crashed: Mapping[int, str], *, layer, ch
     return planes, t, spp
 
 
-def mean_chunk(chunk: Chunk, *, layer, channels, shape, n_channels, crashed: Mapping[int, str] | None = None) -> ChunkResult:
-    """Pass 1 (reference-less): accumulate the renders' pixel moments."""
+def mean_chunk(chunk: Chunk, *, layer, channels, shape, n_channels, crashed: Mapping[int, str] | None = None,
+               spill: str | None = None, spill_color: str = "luminance") -> ChunkResult:
+    """Pass 1 (reference-less): accumulate the renders' pixel moments.
+
+    ``spill``: a folder where the chunk's scalar images (``spill_color``,
+    float64) and per-render rows are written, so the error pass reads them
+    instead of decoding every file again (:func:`error_chunk`).
+    """
     res = ChunkResult()
     pixels = Shifted()
+    kept: dict[str, list[Any]] = {"y": [], "digest": [], "time_s": [], "spp": []}
     for it in chunk.items:
         got = _usable(it, res, crashed or {}, layer=layer, channels=channels, shape=shape, n_channels=n_channels)
         if got is None:
             continue
         res.index.append(it.index)
         res.name.append(it.name)
-        planes = got[0]
+        planes, t, spp = got
         slots, first = pixels.slots(tuple(shape) + (len(planes),))
         pixels_update(planes, *slots, first=first)
+        if spill is not None:
+            kept["y"].append(_scalar(planes, spill_color))
+            kept["digest"].append(pixel_digest(planes))
+            kept["time_s"].append(np.nan if t is None else float(t))
+            kept["spp"].append(np.nan if spp is None else float(spp))
     res.pixels = pixels.moments()
+    if spill is not None:
+        write_arrays(_spill_path(spill, chunk), {
+            "index": np.asarray(res.index, dtype=np.int64),
+            "y": np.stack(kept["y"]) if kept["y"] else np.empty((0, *shape, 1)),
+            "digest": np.asarray(kept["digest"], dtype=str),
+            "time_s": np.asarray(kept["time_s"], dtype=np.float64),
+            "spp": np.asarray(kept["spp"], dtype=np.float64),
+            "skipped_index": np.asarray([i for i, _, _ in res.skipped], dtype=np.int64),
+            "skipped_reason": np.asarray([w for _, _, w in res.skipped], dtype=str),
+        })
     return res
+
+
+def _scalar(planes: tuple[np.ndarray, ...], color: str) -> np.ndarray:
+    """The scalar image of one render (``H x W x c`` float64), as the error pass computes it."""
+    if color == "luminance" and len(planes) != 2:
+        return luminance(planes)[:, :, None]
+    px = planes[0][:, :, None] if len(planes) == 1 else np.stack(planes, axis=-1)
+    return scalar_image(px, color)
+
+
+def _spill_path(folder: str, chunk: Chunk) -> str:
+    return os.path.join(folder, f"scalar-{chunk.items[0].index}.arr")
 
 
 class _ErrorPass:
@@ -312,7 +346,7 @@ class _ErrorPass:
 
     def add(self, planes: tuple[np.ndarray, ...]) -> tuple[float, float | None, np.ndarray]:
         """``(MSE, D with the previous render or None, radial average)`` of one render, accumulated."""
-        fused = self.color == "luminance" and not self.relative and len(planes) >= 3
+        fused = self.color == "luminance" and not self.relative and len(planes) != 2
         if fused:
             e = self.spare if self.spare is not None else np.empty(self.ref.shape)
             err, efirst = self.error.slots(e.shape)
@@ -347,16 +381,30 @@ def error_chunk(
     convention: str,
     accumulate_pixels: bool,
     crashed: Mapping[int, str] | None = None,
+    spill: str | None = None,
 ) -> ChunkResult:
-    """The error pass: per-render rows; pixel, error and power accumulators."""
+    """The error pass: per-render rows; pixel, error and power accumulators.
+
+    ``spill``: the folder :func:`mean_chunk` wrote the scalar images to; a
+    chunk found there is not decoded again (same numbers, bit for bit).
+    """
     res = ChunkResult()
     run = _ErrorPass(ref_scalar=ref_scalar, color=color, relative=relative, convention=convention, accumulate_pixels=accumulate_pixels)
+    rows = _from_spill(chunk, spill) if spill is not None else None
     last: int | None = None
     for it in chunk.items:
-        got = _usable(it, res, crashed or {}, layer=layer, channels=channels, shape=shape, n_channels=n_channels)
-        if got is None:
-            continue
-        planes, t, spp = got
+        if rows is not None:
+            got = rows.get(it.index)
+            if isinstance(got, str):
+                res.skipped.append((it.index, it.name, got))
+                continue
+            digest = got[3]
+        else:
+            got = _usable(it, res, crashed or {}, layer=layer, channels=channels, shape=shape, n_channels=n_channels)
+            if got is None:
+                continue
+            digest = pixel_digest(got[0])
+        planes, t, spp = got[:3]
         mse, d2, radial = run.add(planes)
         if d2 is not None:
             res.pairs.append((last, it.index))
@@ -368,12 +416,27 @@ def error_chunk(
         res.radial.append(radial)
         res.time_s.append(np.nan if t is None else float(t))
         res.spp.append(np.nan if spp is None else float(spp))
-        res.digest.append(pixel_digest(planes))
+        res.digest.append(digest)
     res.pixels = run.pixels.moments()
     res.error = run.error.moments()
     if run.power is not None:
         res.power.n, res.power.total = len(res.mse), run.power
     return res
+
+
+def _from_spill(chunk: Chunk, folder: str) -> dict[int, Any] | None:
+    """Item index -> ``(planes, time, spp, digest)`` or its skip reason, from pass 1's spill; ``None`` if there is none."""
+    try:
+        d = read_arrays(_spill_path(folder, chunk))
+    except (OSError, ValueError):
+        return None
+    rows: dict[int, Any] = {int(i): str(w) for i, w in zip(d["skipped_index"], d["skipped_reason"])}
+    y = d["y"]
+    for k, i in enumerate(d["index"]):
+        planes = tuple(np.ascontiguousarray(y[k, :, :, c]) for c in range(y.shape[3]))
+        t, spp = float(d["time_s"][k]), float(d["spp"][k])
+        rows[int(i)] = (planes, None if np.isnan(t) else t, None if np.isnan(spp) else spp, str(d["digest"][k]))
+    return rows
 
 
 #: Pass name -> chunk reduction.

@@ -124,6 +124,8 @@ def identities(items: Sequence[Item], cache: Any) -> Identities | None:
 def _key_options(stage: str, state: dict[str, Any]) -> dict[str, Any]:
     opts: dict[str, Any] = {"stage": stage, "toolkit": __version__}
     for k, v in state.items():
+        if k.startswith("spill"):  # where pass 1 leaves its scalar images does not shape a result
+            continue
         if isinstance(v, np.ndarray):
             a = np.ascontiguousarray(v)
             opts[k] = [list(a.shape), str(a.dtype), hashlib.sha256(a.tobytes()).hexdigest()]
