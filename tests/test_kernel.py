@@ -162,3 +162,57 @@ def test_shifted_moments_fused_equals_numpy():
     for x, y in zip(a, b):
         np.testing.assert_array_equal(x, y)
     assert a[1].flat[0] == 0.0
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("c,pixels", [(3, True), (3, False), (1, True), (4, True)])
+def test_luminance_batch_equals_one_by_one(dtype, c, pixels):
+    rng = np.random.default_rng(24)
+    shape = (9, 13)
+    rs = _renders(rng, 11, shape, dtype, c)
+    ref = rng.random(shape + (1,))
+
+    def state():
+        return tuple(np.empty(shape + (1,)) for _ in range(3)), (tuple(np.empty(shape + (c,)) for _ in range(3)) if pixels else None)
+
+    err_a, pix_a = state()
+    outs_a, sums_a, prev = [], [], None
+    for i, pl in enumerate(rs):
+        o = np.empty(shape + (1,))
+        sums_a.append(kernel.luminance_update(pl, ref, o, prev, err_a, i == 0, pix_a, i == 0))
+        outs_a.append(o)
+        prev = o
+    for fused in (True, False):
+        err_b, pix_b = state()
+        outs_b, sums_b, prev = [], [], None
+        for lo, hi in ((0, 1), (1, 5), (5, 11)):  # batches of 1, 4 and 6
+            o = [np.empty(shape + (1,)) for _ in range(hi - lo)]
+            sums_b += kernel.luminance_batch(rs[lo:hi], ref, o, prev, err_b, lo == 0, pix_b, lo == 0, fused=fused)
+            outs_b += o
+            prev = o[-1]
+        for x, y in zip(outs_a, outs_b):
+            np.testing.assert_array_equal(x, y)
+        for x, y in zip([*err_a, *(pix_a or ())], [*err_b, *(pix_b or ())]):
+            np.testing.assert_array_equal(x, y)
+        if fused:
+            assert [tuple(s) for s in sums_a] == [tuple(s) for s in sums_b]  # same rows, same order: same sums
+        else:
+            np.testing.assert_allclose(np.array(sums_a), np.array(sums_b), rtol=1e-13)
+
+
+def test_batched_error_pass_equals_render_by_render(tmp_path, monkeypatch):
+    import ese_toolkit as ese
+    from ese_toolkit.analysis import reduce
+    from ese_toolkit.io import write_exr
+
+    rng = np.random.default_rng(25)
+    ref = np.full((10, 14, 3), 0.5, np.float32)
+    for i in range(30):
+        write_exr(tmp_path / f"r_{i:03d}.exr", ref + rng.gamma(0.3, 0.5, ref.shape).astype(np.float32))
+    (tmp_path / "r_011.exr").write_bytes(b"x")  # a skip inside a batch
+    write_exr(tmp_path.parent / "ref.exr", ref)
+    a = ese.analyze(tmp_path, tmp_path.parent / "ref.exr", workers=1, examples=False, warn=False)
+    monkeypatch.setattr(reduce, "BATCH_BYTES", 0)
+    b = ese.analyze(tmp_path, tmp_path.parent / "ref.exr", workers=1, examples=False, warn=False)
+    for k in ("mse", "radial", "mean_image", "std_image", "sdpp_image", "power_image", "pair_sq_diff", "pair_index", "digests"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)

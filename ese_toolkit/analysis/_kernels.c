@@ -391,6 +391,179 @@ done:
     return result;
 }
 
+/* ------------------------------------------------------------------ batch
+ * render_update for B consecutive renders in one pass over the accumulators:
+ * per pixel the accumulators stay in registers while the B renders are
+ * added in order, so the floating-point operations (and their order) are
+ * those of B calls of render_update, at a fraction of the memory traffic. */
+
+#define BATCH_MAX 16
+
+#define BATCH_LOOP(T)                                                          \
+    do {                                                                       \
+        for (Py_ssize_t r = 0; r < n / width; r++) {                           \
+            double row_e2[BATCH_MAX], row_d2[BATCH_MAX];                       \
+            for (int b = 0; b < B; b++) { row_e2[b] = 0.0; row_d2[b] = 0.0; }  \
+            for (Py_ssize_t i = r * width; i < (r + 1) * width; i++) {         \
+                double rf = ref[i];                                            \
+                double k = 0.0, sv = 0.0, qv = 0.0;                            \
+                if (!efirst) { k = ek[i]; sv = es[i]; qv = eq[i]; }            \
+                double kc[MAX_PLANES], sc[MAX_PLANES], qc[MAX_PLANES];         \
+                if (pk && !pfirst)                                             \
+                    for (int c = 0; c < C; c++) {                              \
+                        kc[c] = pk[i * C + c]; sc[c] = ps[i * C + c]; qc[c] = pq[i * C + c]; \
+                    }                                                          \
+                double last = prev ? prev[i] : 0.0;                            \
+                for (int b = 0; b < B; b++) {                                  \
+                    const Planes *P = &pl[b];                                  \
+                    double y;                                                  \
+                    if (C == 1) y = (double)PLANE(T, P, 0, i);                 \
+                    else {                                                     \
+                        y = (double)PLANE(T, P, 0, i) * w0;                    \
+                        y += (double)PLANE(T, P, 1, i) * w1;                   \
+                        y += (double)PLANE(T, P, 2, i) * w2;                   \
+                    }                                                          \
+                    double e = y - rf;                                         \
+                    outs[b][i] = e;                                            \
+                    row_e2[b] += e * e;                                        \
+                    if (prev || b > 0) { double d = last - e; row_d2[b] += d * d; } \
+                    last = e;                                                  \
+                    if (efirst && b == 0) { k = e; sv = 0.0; qv = 0.0; }       \
+                    else { double d = e - k; sv += d; qv += d * d; }           \
+                    if (pk) {                                                  \
+                        for (int c = 0; c < C; c++) {                          \
+                            double x = (double)PLANE(T, P, c, i);              \
+                            if (pfirst && b == 0) { kc[c] = x; sc[c] = 0.0; qc[c] = 0.0; } \
+                            else { double d = x - kc[c]; sc[c] += d; qc[c] += d * d; } \
+                        }                                                      \
+                    }                                                          \
+                }                                                              \
+                ek[i] = k; es[i] = sv; eq[i] = qv;                             \
+                if (pk)                                                        \
+                    for (int c = 0; c < C; c++) {                              \
+                        pk[i * C + c] = kc[c]; ps[i * C + c] = sc[c]; pq[i * C + c] = qc[c]; \
+                    }                                                          \
+            }                                                                  \
+            for (int b = 0; b < B; b++) { sum_e2[b] += row_e2[b]; sum_d2[b] += row_d2[b]; } \
+        }                                                                      \
+    } while (0)
+
+PyDoc_STRVAR(batch_update_doc,
+             "batch_update(renders, itemsize, width, ref, w0, w1, w2, outs, prev, ek, es, eq, efirst,\n"
+             "             pk, ps, pq, pfirst)\n--\n\n"
+             "render_update for a tuple of up to 16 renders (each a tuple of planes) with a tuple\n"
+             "of as many out buffers, in one pass; bit-identical to calling render_update on each\n"
+             "in order (prev of render b is out b-1). Returns a list of (sum e^2, sum (prev - e)^2).");
+
+static PyObject *py_batch_update(PyObject *self, PyObject *args)
+{
+    PyObject *rseq, *oseq, *prev_o, *pk_o, *ps_o, *pq_o;
+    int itemsize, efirst, pfirst;
+    Py_ssize_t width;
+    double w0, w1, w2;
+    Py_buffer rb, ekb, esb, eqb, prevb = {0}, pkb = {0}, psb = {0}, pqb = {0};
+    Py_buffer ob[BATCH_MAX];
+    Planes pl[BATCH_MAX];
+    (void)self;
+    if (!PyArg_ParseTuple(args, "Oiny*dddOOw*w*w*pOOOp", &rseq, &itemsize, &width, &rb, &w0, &w1, &w2, &oseq, &prev_o,
+                          &ekb, &esb, &eqb, &efirst, &pk_o, &ps_o, &pq_o, &pfirst))
+        return NULL;
+    PyObject *result = NULL;
+    int B = 0, nob = 0, have_prev = 0, have_pk = 0, C = 0;
+    Py_ssize_t n = rb.len / (Py_ssize_t)sizeof(double);
+    if (!PyTuple_Check(rseq) || !PyTuple_Check(oseq) || PyTuple_GET_SIZE(rseq) < 1 || PyTuple_GET_SIZE(rseq) > BATCH_MAX
+        || PyTuple_GET_SIZE(oseq) != PyTuple_GET_SIZE(rseq)) {
+        PyErr_SetString(PyExc_ValueError, "batch_update: 1 to 16 renders and as many out buffers");
+        goto done;
+    }
+    if ((itemsize != 4 && itemsize != 8) || width < 1 || n % width || ekb.len != rb.len || esb.len != rb.len || eqb.len != rb.len) {
+        PyErr_SetString(PyExc_ValueError, "batch_update: buffer sizes do not match");
+        goto done;
+    }
+    for (Py_ssize_t b = 0; b < PyTuple_GET_SIZE(rseq); b++) {
+        PyObject *planes = PyTuple_GET_ITEM(rseq, b);
+        int c = PyTuple_Check(planes) ? (int)PyTuple_GET_SIZE(planes) : 0;
+        if (b == 0) C = c;
+        if (c != C || C < 1 || C == 2) {
+            PyErr_SetString(PyExc_ValueError, "batch_update: every render needs the same 1 or >= 3 planes");
+            goto done;
+        }
+        if (planes_get(planes, itemsize, n, &pl[b]) < 0)
+            goto done;
+        B++;
+        if (PyObject_GetBuffer(PyTuple_GET_ITEM(oseq, b), &ob[b], PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
+            goto done;
+        nob++;
+        if (ob[b].len != rb.len) {
+            PyErr_SetString(PyExc_ValueError, "batch_update: an out buffer has the wrong size");
+            goto done;
+        }
+    }
+    if (prev_o != Py_None) {
+        if (PyObject_GetBuffer(prev_o, &prevb, PyBUF_C_CONTIGUOUS) < 0)
+            goto done;
+        have_prev = 1;
+        if (prevb.len != rb.len) {
+            PyErr_SetString(PyExc_ValueError, "batch_update: prev has the wrong size");
+            goto done;
+        }
+    }
+    if (pk_o != Py_None) {
+        if (PyObject_GetBuffer(pk_o, &pkb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
+            goto done;
+        have_pk = 1;
+        if (PyObject_GetBuffer(ps_o, &psb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
+            goto done;
+        have_pk = 2;
+        if (PyObject_GetBuffer(pq_o, &pqb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
+            goto done;
+        have_pk = 3;
+        Py_ssize_t want = n * C * (Py_ssize_t)sizeof(double);
+        if (pkb.len != want || psb.len != want || pqb.len != want) {
+            PyErr_SetString(PyExc_ValueError, "batch_update: pixel accumulators have the wrong size");
+            goto done;
+        }
+    }
+    {
+        const double *ref = (const double *)rb.buf, *prev = have_prev ? (const double *)prevb.buf : NULL;
+        double *outs[BATCH_MAX];
+        for (int b = 0; b < B; b++)
+            outs[b] = (double *)ob[b].buf;
+        double *ek = (double *)ekb.buf, *es = (double *)esb.buf, *eq = (double *)eqb.buf;
+        double *pk = have_pk ? (double *)pkb.buf : NULL, *ps = have_pk ? (double *)psb.buf : NULL;
+        double *pq = have_pk ? (double *)pqb.buf : NULL;
+        double sum_e2[BATCH_MAX] = {0}, sum_d2[BATCH_MAX] = {0};
+        Py_BEGIN_ALLOW_THREADS
+        if (itemsize == 4)
+            BATCH_LOOP(float);
+        else
+            BATCH_LOOP(double);
+        Py_END_ALLOW_THREADS
+        result = PyList_New(B);
+        if (result)
+            for (int b = 0; b < B; b++)
+                PyList_SET_ITEM(result, b, Py_BuildValue("dd", sum_e2[b], sum_d2[b]));
+    }
+done:
+    for (int b = 0; b < B; b++)
+        planes_release(&pl[b]);
+    for (int b = 0; b < nob; b++)
+        PyBuffer_Release(&ob[b]);
+    if (have_prev)
+        PyBuffer_Release(&prevb);
+    if (have_pk >= 1)
+        PyBuffer_Release(&pkb);
+    if (have_pk >= 2)
+        PyBuffer_Release(&psb);
+    if (have_pk >= 3)
+        PyBuffer_Release(&pqb);
+    PyBuffer_Release(&rb);
+    PyBuffer_Release(&ekb);
+    PyBuffer_Release(&esb);
+    PyBuffer_Release(&eqb);
+    return result;
+}
+
 PyDoc_STRVAR(power_update_doc,
              "power_update(f, hw, acc, first, labels, wts, radial)\n--\n\n"
              "p = (re^2 + im^2) / hw of the complex128 values f (m values); acc = p (first)\n"
@@ -533,6 +706,7 @@ static PyMethodDef kernel_methods[] = {
     {"all_finite", py_all_finite, METH_VARARGS, all_finite_doc},
     {"pixels_update", py_pixels_update, METH_VARARGS, pixels_update_doc},
     {"render_update", py_render_update, METH_VARARGS, render_update_doc},
+    {"batch_update", py_batch_update, METH_VARARGS, batch_update_doc},
     {"power_update", py_power_update, METH_VARARGS, power_update_doc},
     {"merge_moments", py_merge_moments, METH_VARARGS, merge_moments_doc},
     {"shifted_moments", py_shifted_moments, METH_VARARGS, shifted_moments_doc},
