@@ -32,8 +32,6 @@ References
 from __future__ import annotations
 
 
-from collections.abc import Sequence
-
 import numpy as np
 
 from ..color import LUMINANCE, RELATIVE_FORMS, to_scalar
@@ -49,8 +47,6 @@ __all__ = [
     "pixels_update",
     "luminance",
     "luminance_update",
-    "luminance_batch",
-    "BATCH",
     "power_update",
     "merge_into",
     "shifted_moments",
@@ -279,54 +275,6 @@ def luminance_update(
     if pixels is not None:
         pixels_update(planes, *pixels, first=pixels_first, fused=False)
     return sum_e2, sum_d2
-
-
-#: Most renders :func:`luminance_batch` adds in one pass (the C kernel's limit).
-BATCH = 16
-
-
-def luminance_batch(
-    renders: Sequence[tuple[np.ndarray, ...]],
-    ref_scalar: np.ndarray,
-    outs: Sequence[np.ndarray],
-    prev: np.ndarray | None,
-    error: tuple[np.ndarray, np.ndarray, np.ndarray],
-    error_first: bool,
-    pixels: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
-    pixels_first: bool,
-    *,
-    fused: bool | None = None,
-) -> list[tuple[float, float]]:
-    """:func:`luminance_update` of several consecutive renders in one pass over the accumulators.
-
-    The same values, bit for bit, as calling :func:`luminance_update` on each
-    in order (render ``b``'s ``prev`` is ``outs[b - 1]``), with the moment
-    accumulators read and written once per pixel instead of once per render.
-
-    Examples
-    --------
-    >>> pl = [tuple(np.full((2, 2), v, np.float32) for _ in range(3)) for v in (1.0, 3.0)]
-    >>> outs = [np.empty((2, 2, 1)) for _ in pl]; acc = tuple(np.empty((2, 2, 1)) for _ in range(3))
-    >>> [(round(a, 6), round(b, 6)) for a, b in luminance_batch(pl, np.zeros((2, 2, 1)), outs, None, acc, True, None, False)]
-    [(4.0, 0.0), (36.0, 16.0)]
-    """
-    if not 1 <= len(renders) <= BATCH or len(outs) != len(renders):
-        raise ValueError(f"1 to {BATCH} renders with as many out buffers; got {len(renders)} and {len(outs)}")
-    sizes = {_itemsize(tuple(pl)) for pl in renders}
-    counts = {len(pl) for pl in renders}
-    size = sizes.pop() if len(sizes) == 1 else None
-    ok = size is not None and len(counts) == 1 and 2 not in counts and ref_scalar.dtype == np.float64 and ref_scalar.flags.c_contiguous
-    if _use_c(fused) and ok:
-        pk, ps, pq = pixels if pixels is not None else (None, None, None)
-        return _kernels.batch_update(
-            tuple(tuple(pl) for pl in renders), size, renders[0][0].shape[1], ref_scalar, *LUMINANCE, tuple(outs), prev,
-            *error, bool(error_first), pk, ps, pq, bool(pixels_first),
-        )
-    out = []
-    for b, (pl, o) in enumerate(zip(renders, outs)):
-        out.append(luminance_update(tuple(pl), ref_scalar, o, prev, error, error_first and b == 0, pixels, pixels_first and b == 0, fused=fused))
-        prev = o
-    return out
 
 
 def power_update(e: np.ndarray, acc: np.ndarray | None, *, convention: str, fused: bool | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -31,7 +31,7 @@ from ..arrayfile import read_arrays, write_arrays
 from ..parallel import in_worker, mark
 from ..stats import Moments
 from ..color import RELATIVE_FORMS
-from .kernel import BATCH, luminance, luminance_batch, luminance_update, merge_into, pixel_digest, pixels_update, power_update, scalar_image, shifted_add, shifted_moments
+from .kernel import luminance, luminance_update, merge_into, pixel_digest, pixels_update, power_update, scalar_image, shifted_add, shifted_moments
 from .read import Item, Skip, load_planes, validate_planes
 
 __all__ = [
@@ -47,7 +47,6 @@ __all__ = [
     "mean_chunk",
     "error_chunk",
     "STAGES",
-    "BATCH_BYTES",
     "Dest",
     "Spilled",
     "SharedArray",
@@ -334,14 +333,8 @@ def _spill_path(folder: str, chunk: Chunk) -> str:
     return os.path.join(folder, f"scalar-{chunk.items[0].index}.arr")
 
 
-#: Bytes of decoded renders (and their error images) the error pass holds to
-#: add them in one pass over the accumulators (:func:`~.kernel.luminance_batch`):
-#: 8 renders of 512 x 512 RGB float, 3 of 1920 x 1080, 1 above 8 megapixels.
-BATCH_BYTES = 128 << 20
-
-
 class _ErrorPass:
-    """One chunk's error-pass state: the moments, the power sum, the error-image buffers."""
+    """One chunk's error-pass state: the moments, the power sum, two error-image buffers."""
 
     def __init__(self, *, ref_scalar: np.ndarray, color: str, relative: str | None, convention: str, accumulate_pixels: bool) -> None:
         self.ref, self.color, self.relative, self.convention = ref_scalar, color, relative, convention
@@ -349,46 +342,13 @@ class _ErrorPass:
         self.pixels, self.error = Shifted(), Shifted()
         self.power: np.ndarray | None = None
         self.prev: np.ndarray | None = None
-        self.free: list[np.ndarray] = []
-
-    def batch_size(self, planes: tuple[np.ndarray, ...]) -> int:
-        """How many renders like ``planes`` to add at once (1 when the fused path does not apply)."""
-        if not self._fused(planes):
-            return 1
-        per = planes[0].size * (sum(p.itemsize for p in planes) + 8)
-        return int(max(1, min(8, BATCH, BATCH_BYTES // max(per, 1))))
-
-    def _fused(self, planes: tuple[np.ndarray, ...]) -> bool:
-        return self.color == "luminance" and not self.relative and len(planes) != 2
-
-    def _buffer(self) -> np.ndarray:
-        return self.free.pop() if self.free else np.empty(self.ref.shape)
-
-    def add_many(self, renders: list[tuple[np.ndarray, ...]]) -> list[tuple[float, float | None, np.ndarray]]:
-        """``(MSE, D with the previous render or None, radial average)`` of each render, accumulated in order."""
-        if not all(self._fused(pl) for pl in renders) or len({len(pl) for pl in renders}) != 1:
-            return [self.add(pl) for pl in renders]
-        outs = [self._buffer() for _ in renders]
-        err, efirst = self.error.slots(self.ref.shape)
-        self.error.n += len(renders) - 1
-        pix, pfirst = None, False
-        if self.accumulate_pixels:
-            pix, pfirst = self.pixels.slots(renders[0][0].shape + (len(renders[0]),))
-            self.pixels.n += len(renders) - 1
-        sums = luminance_batch(renders, self.ref, outs, self.prev, err, efirst, pix, pfirst)
-        out = []
-        for e, (e2, d2) in zip(outs, sums):
-            self.power, radial = power_update(e, self.power, convention=self.convention)
-            out.append((e2 / e.size, d2 if self.prev is not None else None, radial))
-            if self.prev is not None:
-                self.free.append(self.prev)
-            self.prev = e
-        return out
+        self.spare: np.ndarray | None = None
 
     def add(self, planes: tuple[np.ndarray, ...]) -> tuple[float, float | None, np.ndarray]:
-        """One render (:meth:`add_many`)."""
-        if self._fused(planes):
-            e = self._buffer()
+        """``(MSE, D with the previous render or None, radial average)`` of one render, accumulated."""
+        fused = self.color == "luminance" and not self.relative and len(planes) != 2
+        if fused:
+            e = self.spare if self.spare is not None else np.empty(self.ref.shape)
             err, efirst = self.error.slots(e.shape)
             pix, pfirst = self.pixels.slots(planes[0].shape + (len(planes),)) if self.accumulate_pixels else (None, False)
             e2, d2 = luminance_update(planes, self.ref, e, self.prev, err, efirst, pix, pfirst)
@@ -404,9 +364,7 @@ class _ErrorPass:
                 self.pixels.add(px)
         self.power, radial = power_update(e, self.power, convention=self.convention)
         had_prev = self.prev is not None
-        if had_prev and self.prev.shape == self.ref.shape and self.prev is not e:
-            self.free.append(self.prev)
-        self.prev = e
+        self.spare, self.prev = self.prev, e
         return e2 / e.size, (d2 if had_prev else None), radial
 
 
@@ -427,15 +385,13 @@ def error_chunk(
 ) -> ChunkResult:
     """The error pass: per-render rows; pixel, error and power accumulators.
 
-    Decoded renders are added in batches (:data:`BATCH_BYTES`), which gives
-    the bits of adding them one by one. ``spill``: the folder
-    :func:`mean_chunk` wrote the scalar images to; a chunk found there is
-    not decoded again (same numbers, bit for bit).
+    ``spill``: the folder :func:`mean_chunk` wrote the scalar images to; a
+    chunk found there is not decoded again (same numbers, bit for bit).
     """
     res = ChunkResult()
     run = _ErrorPass(ref_scalar=ref_scalar, color=color, relative=relative, convention=convention, accumulate_pixels=accumulate_pixels)
     rows = _from_spill(chunk, spill) if spill is not None else None
-    pending: list[tuple[Item, tuple[np.ndarray, ...], Any, Any, str]] = []
+    last: int | None = None
     for it in chunk.items:
         if rows is not None:
             got = rows.get(it.index)
@@ -448,23 +404,8 @@ def error_chunk(
             if got is None:
                 continue
             digest = pixel_digest(got[0])
-        pending.append((it, *got[:3], digest))
-        if len(pending) >= run.batch_size(got[0]):
-            _add_rows(res, run, pending)
-    _add_rows(res, run, pending)
-    res.pixels = run.pixels.moments()
-    res.error = run.error.moments()
-    if run.power is not None:
-        res.power.n, res.power.total = len(res.mse), run.power
-    return res
-
-
-def _add_rows(res: ChunkResult, run: _ErrorPass, pending: list[tuple[Item, tuple[np.ndarray, ...], Any, Any, str]]) -> None:
-    """Add the pending renders to ``run`` and their rows to ``res``; empties ``pending``."""
-    if not pending:
-        return
-    last = res.index[-1] if res.index else None
-    for (it, _, t, spp, digest), (mse, d2, radial) in zip(pending, run.add_many([p[1] for p in pending])):
+        planes, t, spp = got[:3]
+        mse, d2, radial = run.add(planes)
         if d2 is not None:
             res.pairs.append((last, it.index))
             res.pair_sq_diff.append(d2)
@@ -476,7 +417,11 @@ def _add_rows(res: ChunkResult, run: _ErrorPass, pending: list[tuple[Item, tuple
         res.time_s.append(np.nan if t is None else float(t))
         res.spp.append(np.nan if spp is None else float(spp))
         res.digest.append(digest)
-    pending.clear()
+    res.pixels = run.pixels.moments()
+    res.error = run.error.moments()
+    if run.power is not None:
+        res.power.n, res.power.total = len(res.mse), run.power
+    return res
 
 
 def _from_spill(chunk: Chunk, folder: str) -> dict[int, Any] | None:
