@@ -154,15 +154,25 @@ def _half_annuli(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def streaming_terms(e: np.ndarray, convention: str) -> tuple[np.ndarray, np.ndarray]:
     """``(P to accumulate, radial average)`` of one ``H x W x c`` error image, for the pipeline.
 
-    ``normalized``: ``P`` is the ``H x (W//2+1)`` half of ``|fft2(e)|^2/(HW)``
-    (rebuild the full mean spectrum once with :func:`full_from_streaming`);
-    the radial average bins the half with Hermitian weights. Equal to
-    :func:`radial_average` of :func:`power_spectrum` up to rounding, at
-    half the work per render.
+    ``P`` is always a half spectrum, ``|rfft2|^2`` averaged over channels
+    (``H x (W//2+1)``); rebuild the full mean spectrum once from the
+    accumulated ``P`` with :func:`full_from_streaming`. The radial average
+    equals :func:`radial_average` of :func:`power_spectrum` up to rounding.
+
+    ``normalized``: ``P`` is the half of ``|fft2(e)|^2/(HW)``; the radial
+    average bins the half with Hermitian weights.
+
+    ``paper``: ``P`` is the unnormalised half of the central ``s x s``
+    square; the paper's polar resampling is linear in the power, so it is
+    applied as one precomputed sparse operator on the half (see
+    :func:`_paper_half_operator`) instead of building, shifting and
+    resampling the full spectrum per render.
     """
-    if convention != "normalized":
-        p = power_spectrum(e, convention=convention)
-        return p, radial_average(p, convention=convention)
+    check_choice("convention", convention, CONVENTIONS)
+    e = _as_stack(e)
+    if convention == "paper":
+        p = _half_power(_crop_square(e))
+        return p, _radial_paper_half(p)
     h, w = e.shape[:2]
     p = _half_power(e)
     p /= h * w
@@ -171,8 +181,15 @@ def streaming_terms(e: np.ndarray, convention: str) -> tuple[np.ndarray, np.ndar
 
 
 def full_from_streaming(p: np.ndarray, width: int, convention: str) -> np.ndarray:
-    """The full spectrum from an accumulated :func:`streaming_terms` ``P``."""
-    return _full_from_rfft(p, width) if convention == "normalized" else p
+    """The full spectrum, as :func:`power_spectrum` lays it out, from an accumulated :func:`streaming_terms` ``P``.
+
+    ``width`` is the error image's width; the ``paper`` convention ignores it
+    (its square side is ``P.shape[0]``) and returns the fftshifted square.
+    """
+    check_choice("convention", convention, CONVENTIONS)
+    if convention == "paper":
+        return np.fft.fftshift(_full_from_rfft(p, p.shape[0]))
+    return _full_from_rfft(p, width)
 
 
 def _radial_normalized(p: np.ndarray) -> np.ndarray:
@@ -180,10 +197,14 @@ def _radial_normalized(p: np.ndarray) -> np.ndarray:
     return np.bincount(labels, weights=p.ravel(), minlength=counts.size) / counts
 
 
-@lru_cache(maxsize=16)
-def _polar_weights(s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+def _polar_taps(s: int, radii: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``(tx, ty, x0, x1, y0, y1)`` of the paper's polar grid at ``radii`` (rows) and ``4 s`` angles (columns).
+
+    Sample ``(r, a)`` lies at ``(c + r sin a, c + r cos a)`` about the DC bin
+    ``c = s // 2`` of the fftshifted square, clamped to ``[0, s - 1]``; its
+    bilinear taps are ``(y0|y1, x0|x1)`` with fractions ``ty, tx``.
+    """
     c = s // 2
-    radii = np.arange((s - 1) // 2 + 1, dtype=np.float64)
     theta = np.arange(4 * s) * (2 * np.pi / (4 * s))
     x = np.clip(c + radii[:, None] * np.cos(theta)[None, :], 0, s - 1)
     y = np.clip(c + radii[:, None] * np.sin(theta)[None, :], 0, s - 1)
@@ -191,14 +212,20 @@ def _polar_weights(s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarr
     y0 = np.clip(np.floor(y).astype(np.int64), 0, s - 2 if s > 1 else 0)
     x1 = np.minimum(x0 + 1, s - 1)
     y1 = np.minimum(y0 + 1, s - 1)
-    return x - x0, y - y0, x0, x1, y0, y1, radii.size
+    return x - x0, y - y0, x0, x1, y0, y1
+
+
+@lru_cache(maxsize=4)
+def _polar_weights(s: int) -> tuple[np.ndarray, ...]:
+    return _polar_taps(s, np.arange((s - 1) // 2 + 1, dtype=np.float64))
 
 
 def _radial_paper(p: np.ndarray) -> np.ndarray:
+    """The paper's polar average of a full fftshifted ``s x s`` spectrum (the one-shot path)."""
     s = p.shape[0]
     if p.shape[1] != s:
         raise ValueError(f"the paper convention needs a square spectrum; got {p.shape}")
-    tx, ty, x0, x1, y0, y1, _ = _polar_weights(s)
+    tx, ty, x0, x1, y0, y1 = _polar_weights(s)
     v = (
         p[y0, x0] * (1 - tx) * (1 - ty)
         + p[y0, x1] * tx * (1 - ty)
@@ -206,6 +233,66 @@ def _radial_paper(p: np.ndarray) -> np.ndarray:
         + p[y1, x1] * tx * ty
     )
     return v.mean(axis=1)
+
+
+def _half_fold(s: int) -> np.ndarray:
+    """``s x s``: the flat index in the ``s x (s//2+1)`` half spectrum of each fftshifted position.
+
+    Shifted ``(y, x)`` is unshifted ``(u, v) = ((y - c) mod s, (x - c) mod s)``;
+    a ``v`` past the half's last column ``s // 2`` is read at its Hermitian
+    mirror ``((-u) mod s, s - v)``, whose power is equal for a real image.
+    """
+    k = s // 2 + 1
+    u = (np.arange(s) - s // 2) % s
+    mirror = u >= k
+    return np.where(mirror[None, :], ((-u) % s)[:, None] * k + (s - u)[None, :], u[:, None] * k + u[None, :])
+
+
+#: Polar taps per block when building the operator (bounds its memory).
+_TAPS_PER_BLOCK = 1 << 20
+
+
+@lru_cache(maxsize=8)
+def _paper_half_operator(s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The paper's polar average as a sparse operator on the ``s x (s//2+1)`` half power.
+
+    The bilinear polar resampling and the mean over ``4 s`` angles are linear
+    in ``P``: ``radial[r] = sum_j w[j] * half.flat[bins[j]]`` over the ``j``
+    of radius ``r``, a contiguous run starting at ``starts[r]``. Each of the
+    four taps of every sample (:func:`_polar_taps`) is moved onto the half
+    with :func:`_half_fold`; taps of one radius landing on the same bin are
+    summed (in a fixed order: bins sorted, ties in tap order); ``w`` includes
+    the ``1 / (4 s)`` of the mean over angles.
+
+    Returns ``(bins, w, starts)``.
+    """
+    nr = (s - 1) // 2 + 1
+    fold = _half_fold(s).ravel().astype(np.int32 if s * s < 2**31 else np.int64)
+    step = max(1, _TAPS_PER_BLOCK // (16 * s))
+    bins, wts, counts = [], [], []
+    for r0 in range(0, nr, step):
+        tx, ty, x0, x1, y0, y1 = _polar_taps(s, np.arange(r0, min(nr, r0 + step), dtype=np.float64))
+        sx, sy = 1 - tx, 1 - ty
+        y0, y1 = y0 * s, y1 * s
+        key = np.concatenate([fold[y + x] for y, x in ((y0, x0), (y0, x1), (y1, x0), (y1, x1))], axis=1)
+        w = np.concatenate([sx * sy, tx * sy, sx * ty, tx * ty], axis=1)
+        order = np.argsort(key, axis=1, kind="stable")  # one radius per row
+        key, w = np.take_along_axis(key, order, axis=1), np.take_along_axis(w, order, axis=1)
+        new = np.ones(key.shape, dtype=bool)
+        new[:, 1:] = key[:, 1:] != key[:, :-1]
+        first = np.flatnonzero(new)
+        bins.append(key.ravel()[first])
+        wts.append(np.add.reduceat(w.ravel(), first))
+        counts.append(np.count_nonzero(new, axis=1))
+    n = np.concatenate(counts)
+    starts = np.concatenate([[0], np.cumsum(n[:-1])])
+    return np.concatenate(bins), np.concatenate(wts) / (4 * s), starts
+
+
+def _radial_paper_half(half: np.ndarray) -> np.ndarray:
+    """The paper's radial average from the ``s x (s//2+1)`` half power (the streaming path)."""
+    bins, w, starts = _paper_half_operator(half.shape[0])
+    return np.add.reduceat(np.ravel(half)[bins] * w, starts)
 
 
 def _freqs_normalized(h: int, w: int) -> np.ndarray:
