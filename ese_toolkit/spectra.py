@@ -248,8 +248,9 @@ def _half_fold(s: int) -> np.ndarray:
     return np.where(mirror[None, :], ((-u) % s)[:, None] * k + (s - u)[None, :], u[:, None] * k + u[None, :])
 
 
-#: Polar taps per block when building the operator (bounds its memory).
-_TAPS_PER_BLOCK = 1 << 20
+#: Polar taps per block when building the operator: bounds its memory and keeps
+#: the temporaries in cache (first build at s = 512: ~0.1 s of CPU, once per process).
+_TAPS_PER_BLOCK = 1 << 16
 
 
 @lru_cache(maxsize=8)
@@ -286,13 +287,13 @@ def _paper_half_operator(s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         counts.append(np.count_nonzero(new, axis=1))
     n = np.concatenate(counts)
     starts = np.concatenate([[0], np.cumsum(n[:-1])])
-    return np.concatenate(bins), np.concatenate(wts) / (4 * s), starts
+    return np.concatenate(bins).astype(np.intp), np.concatenate(wts) / (4 * s), starts  # intp: no index conversion per render
 
 
 def _radial_paper_half(half: np.ndarray) -> np.ndarray:
     """The paper's radial average from the ``s x (s//2+1)`` half power (the streaming path)."""
     bins, w, starts = _paper_half_operator(half.shape[0])
-    return np.add.reduceat(np.ravel(half)[bins] * w, starts)
+    return np.add.reduceat(np.take(np.ravel(half), bins) * w, starts)
 
 
 def _freqs_normalized(h: int, w: int) -> np.ndarray:
