@@ -19,6 +19,9 @@ which it used.
     (index ``s // 2``): radii ``r = 0 .. floor((s - 1) / 2)``, ``4 s`` angles
     over ``[0, 2 pi)``, bilinear interpolation clamped at the border, averaged
     over the angles. Frequencies are reported as ``r / s`` cycles per pixel.
+    The analysis computes the same average per render from the half
+    spectrum ``|rfft2|^2`` with one precomputed sparse operator
+    (:func:`streaming_terms`) and rebuilds the shifted square once.
 
 For ``H x W x c`` error images (RGB mode) the power is averaged over channels.
 
@@ -167,6 +170,18 @@ def streaming_terms(e: np.ndarray, convention: str) -> tuple[np.ndarray, np.ndar
     applied as one precomputed sparse operator on the half (see
     :func:`_paper_half_operator`) instead of building, shifting and
     resampling the full spectrum per render.
+
+    Examples
+    --------
+    >>> e = np.random.default_rng(0).normal(size=(9, 12))
+    >>> half, radial = streaming_terms(e, "paper")
+    >>> half.shape, radial.shape
+    ((9, 5), (5,))
+    >>> full = power_spectrum(e, convention="paper")
+    >>> bool(np.allclose(radial, radial_average(full, convention="paper"), rtol=1e-12))
+    True
+    >>> bool(np.allclose(full_from_streaming(half, 12, "paper"), full, rtol=1e-12))
+    True
     """
     check_choice("convention", convention, CONVENTIONS)
     e = _as_stack(e)
