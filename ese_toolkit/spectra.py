@@ -392,6 +392,13 @@ def radial_frequencies(height: int, width: int, *, convention: str = "normalized
 
 
 def radial_spectrum(e: np.ndarray, *, convention: str = "normalized") -> tuple[np.ndarray, np.ndarray]:
-    """``(P, radial average of P)`` of one error image."""
-    p = power_spectrum(e, convention=convention)
-    return p, radial_average(p, convention=convention)
+    """``(P, radial average of P)`` of one error image.
+
+    The same as :func:`power_spectrum` and :func:`radial_average` up to
+    rounding, computed as the pipeline does (:func:`streaming_terms`): one
+    real FFT, and for ``paper`` the polar average applied to the half
+    spectrum.
+    """
+    check_choice("convention", convention, CONVENTIONS)
+    half, radial = streaming_terms(e, convention)
+    return full_from_streaming(half, np.shape(e)[1], convention), radial

@@ -176,3 +176,13 @@ def test_nan_propagates_and_bad_convention(rng):
         streaming_terms(e, "fancy")
     with pytest.raises(ValueError, match="normalized"):
         full_from_streaming(half, 9, "fancy")
+
+
+@pytest.mark.parametrize("convention", ["normalized", "paper"])
+@pytest.mark.parametrize("shape", [(1, 1), (12, 12), (13, 18), (18, 13, 3)])
+def test_radial_spectrum_equals_power_then_radial_average(rng, convention, shape):
+    e = _render_error(rng, shape)
+    p, radial = S.radial_spectrum(e, convention=convention)
+    want = power_spectrum(e, convention=convention)
+    np.testing.assert_allclose(p, want, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(radial, radial_average(want, convention=convention), rtol=1e-12, atol=0)
