@@ -282,18 +282,20 @@ def _paper_half_operator(s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
     Returns ``(bins, w, starts)``.
     """
-    nr = (s - 1) // 2 + 1
-    fold = _half_fold(s).ravel().astype(np.int32 if s * s < 2**31 else np.int64)
-    step = max(1, _TAPS_PER_BLOCK // (16 * s))
+    nr, ntap = (s - 1) // 2 + 1, 16 * s  # 4 taps of 4 s angles per radius
+    fold = _half_fold(s).ravel() * ntap  # bin * ntap + tap: sorting it orders by bin, ties by tap
+    step = max(1, _TAPS_PER_BLOCK // ntap)
     bins, wts, counts = [], [], []
     for r0 in range(0, nr, step):
         tx, ty, x0, x1, y0, y1 = _polar_taps(s, np.arange(r0, min(nr, r0 + step), dtype=np.float64))
         sx, sy = 1 - tx, 1 - ty
         y0, y1 = y0 * s, y1 * s
         key = np.concatenate([fold[y + x] for y, x in ((y0, x0), (y0, x1), (y1, x0), (y1, x1))], axis=1)
-        w = np.concatenate([sx * sy, tx * sy, sx * ty, tx * ty], axis=1)
-        order = np.argsort(key, axis=1, kind="stable")  # one radius per row
-        key, w = np.take_along_axis(key, order, axis=1), np.take_along_axis(w, order, axis=1)
+        key += np.arange(ntap)
+        key.sort(axis=1)  # one radius per row
+        tap = key % ntap
+        key //= ntap
+        w = np.take_along_axis(np.concatenate([sx * sy, tx * sy, sx * ty, tx * ty], axis=1), tap, axis=1)
         new = np.ones(key.shape, dtype=bool)
         new[:, 1:] = key[:, 1:] != key[:, :-1]
         first = np.flatnonzero(new)
@@ -302,7 +304,7 @@ def _paper_half_operator(s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         counts.append(np.count_nonzero(new, axis=1))
     n = np.concatenate(counts)
     starts = np.concatenate([[0], np.cumsum(n[:-1])])
-    return np.concatenate(bins).astype(np.intp), np.concatenate(wts) / (4 * s), starts  # intp: no index conversion per render
+    return np.concatenate(bins).astype(np.intp), np.concatenate(wts) / (4 * s), starts  # intp: no conversion per render
 
 
 def _radial_paper_half(half: np.ndarray) -> np.ndarray:
