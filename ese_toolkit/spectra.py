@@ -166,10 +166,17 @@ def streaming_terms(e: np.ndarray, convention: str) -> tuple[np.ndarray, np.ndar
     average bins the half with Hermitian weights.
 
     ``paper``: ``P`` is the unnormalised half of the central ``s x s``
-    square; the paper's polar resampling is linear in the power, so it is
-    applied as one precomputed sparse operator on the half (see
-    :func:`_paper_half_operator`) instead of building, shifting and
-    resampling the full spectrum per render.
+    square. The paper's polar resampling [1]_ is linear in the power, so it
+    is applied as one sparse operator on the half, precomputed once per
+    ``s`` (each bilinear tap moved to its bin of the half by the
+    ``fftshift`` index map and the Hermitian symmetry
+    ``P[y, x] = P[-y, -x]``, duplicate taps summed), instead of building,
+    shifting and resampling the full spectrum per render.
+
+    References
+    ----------
+    .. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the
+       Error of Light Transport Algorithms. CGF 38(4), EGSR 2019.
 
     Examples
     --------
@@ -202,9 +209,14 @@ def full_from_streaming(p: np.ndarray, width: int, convention: str) -> np.ndarra
     (its square side is ``P.shape[0]``) and returns the fftshifted square.
     """
     check_choice("convention", convention, CONVENTIONS)
+    p = np.asarray(p, dtype=np.float64)
     if convention == "paper":
+        if p.ndim != 2 or p.shape[1] != p.shape[0] // 2 + 1:
+            raise ValueError(f"the paper convention accumulates an s x (s//2+1) half spectrum; got shape {p.shape}")
         return np.fft.fftshift(_full_from_rfft(p, p.shape[0]))
-    return _full_from_rfft(p, width)
+    if p.ndim != 2 or p.shape[1] != int(width) // 2 + 1:
+        raise ValueError(f"expected an H x (width//2+1) = H x {int(width) // 2 + 1} half spectrum; got shape {p.shape}")
+    return _full_from_rfft(p, int(width))
 
 
 def _radial_normalized(p: np.ndarray) -> np.ndarray:

@@ -176,6 +176,10 @@ def test_nan_propagates_and_bad_convention(rng):
         streaming_terms(e, "fancy")
     with pytest.raises(ValueError, match="normalized"):
         full_from_streaming(half, 9, "fancy")
+    with pytest.raises(ValueError, match=r"s x \(s//2\+1\)"):
+        full_from_streaming(np.ones((9, 9)), 9, "paper")  # a full square, not the half
+    with pytest.raises(ValueError, match="half spectrum"):
+        full_from_streaming(np.ones((9, 9)), 12, "normalized")
 
 
 @pytest.mark.parametrize("convention", ["normalized", "paper"])
