@@ -190,3 +190,17 @@ def test_radial_spectrum_equals_power_then_radial_average(rng, convention, shape
     want = power_spectrum(e, convention=convention)
     np.testing.assert_allclose(p, want, rtol=1e-12, atol=0)
     np.testing.assert_allclose(radial, radial_average(want, convention=convention), rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("s", [7, 40])
+def test_operator_is_deterministic_and_independent_of_blocking(s, monkeypatch, fresh_operator):
+    """Rebuilt, or built one radius per block, the operator is the same bit for bit (chunks merge exactly)."""
+    first = S._paper_half_operator(s)
+    S._paper_half_operator.cache_clear()
+    again = S._paper_half_operator(s)
+    monkeypatch.setattr(S, "_TAPS_PER_BLOCK", 1)
+    S._paper_half_operator.cache_clear()
+    single = S._paper_half_operator(s)
+    for a, b, c in zip(first, again, single):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(a, c)
