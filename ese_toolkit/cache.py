@@ -46,7 +46,7 @@ import numpy as np
 __all__ = ["FORMAT", "ChunkCache", "file_hashes", "chunk_key", "atomic_write_bytes"]
 
 #: Bumped whenever what a cache entry holds changes.
-FORMAT = 3  # 3: the paper convention accumulates the half power, like normalized
+FORMAT = 2
 _BLOCK = 1 << 20
 
 
