@@ -19,6 +19,9 @@ which it used.
     (index ``s // 2``): radii ``r = 0 .. floor((s - 1) / 2)``, ``4 s`` angles
     over ``[0, 2 pi)``, bilinear interpolation clamped at the border, averaged
     over the angles. Frequencies are reported as ``r / s`` cycles per pixel.
+    The analysis computes the same average per render from the half
+    spectrum ``|rfft2|^2`` with one precomputed sparse operator
+    (:func:`streaming_terms`) and rebuilds the shifted square once.
 
 For ``H x W x c`` error images (RGB mode) the power is averaged over channels.
 
@@ -158,15 +161,44 @@ def half_annuli(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def streaming_terms(e: np.ndarray, convention: str) -> tuple[np.ndarray, np.ndarray]:
     """``(P to accumulate, radial average)`` of one ``H x W x c`` error image, for the pipeline.
 
-    ``normalized``: ``P`` is the ``H x (W//2+1)`` half of ``|fft2(e)|^2/(HW)``
-    (rebuild the full mean spectrum once with :func:`full_from_streaming`);
-    the radial average bins the half with Hermitian weights. Equal to
-    :func:`radial_average` of :func:`power_spectrum` up to rounding, at
-    half the work per render.
+    ``P`` is always a half spectrum, ``|rfft2|^2`` averaged over channels
+    (``H x (W//2+1)``); rebuild the full mean spectrum once from the
+    accumulated ``P`` with :func:`full_from_streaming`. The radial average
+    equals :func:`radial_average` of :func:`power_spectrum` up to rounding.
+
+    ``normalized``: ``P`` is the half of ``|fft2(e)|^2/(HW)``; the radial
+    average bins the half with Hermitian weights.
+
+    ``paper``: ``P`` is the unnormalised half of the central ``s x s``
+    square. The paper's polar resampling [1]_ is linear in the power, so it
+    is applied as one sparse operator on the half, precomputed once per
+    ``s`` (each bilinear tap moved to its bin of the half by the
+    ``fftshift`` index map and the Hermitian symmetry
+    ``P[y, x] = P[-y, -x]``, duplicate taps summed), instead of building,
+    shifting and resampling the full spectrum per render.
+
+    References
+    ----------
+    .. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the
+       Error of Light Transport Algorithms. CGF 38(4), EGSR 2019.
+
+    Examples
+    --------
+    >>> e = np.random.default_rng(0).normal(size=(9, 12))
+    >>> half, radial = streaming_terms(e, "paper")
+    >>> half.shape, radial.shape
+    ((9, 5), (5,))
+    >>> full = power_spectrum(e, convention="paper")
+    >>> bool(np.allclose(radial, radial_average(full, convention="paper"), rtol=1e-12))
+    True
+    >>> bool(np.allclose(full_from_streaming(half, 12, "paper"), full, rtol=1e-12))
+    True
     """
-    if convention != "normalized":
-        p = power_spectrum(e, convention=convention)
-        return p, radial_average(p, convention=convention)
+    check_choice("convention", convention, CONVENTIONS)
+    e = _as_stack(e)
+    if convention == "paper":
+        p = _half_power(_crop_square(e))
+        return p, _radial_paper_half(p)
     h, w = e.shape[:2]
     p = _half_power(e)
     p /= h * w
@@ -175,8 +207,20 @@ def streaming_terms(e: np.ndarray, convention: str) -> tuple[np.ndarray, np.ndar
 
 
 def full_from_streaming(p: np.ndarray, width: int, convention: str) -> np.ndarray:
-    """The full spectrum from an accumulated :func:`streaming_terms` ``P``."""
-    return _full_from_rfft(p, width) if convention == "normalized" else p
+    """The full spectrum, as :func:`power_spectrum` lays it out, from an accumulated :func:`streaming_terms` ``P``.
+
+    ``width`` is the error image's width; the ``paper`` convention ignores it
+    (its square side is ``P.shape[0]``) and returns the fftshifted square.
+    """
+    check_choice("convention", convention, CONVENTIONS)
+    p = np.asarray(p, dtype=np.float64)
+    if convention == "paper":
+        if p.ndim != 2 or p.shape[1] != p.shape[0] // 2 + 1:
+            raise ValueError(f"the paper convention accumulates an s x (s//2+1) half spectrum; got shape {p.shape}")
+        return np.fft.fftshift(_full_from_rfft(p, p.shape[0]))
+    if p.ndim != 2 or p.shape[1] != int(width) // 2 + 1:
+        raise ValueError(f"expected an H x (width//2+1) = H x {int(width) // 2 + 1} half spectrum; got shape {p.shape}")
+    return _full_from_rfft(p, int(width))
 
 
 def _radial_normalized(p: np.ndarray) -> np.ndarray:
@@ -184,10 +228,14 @@ def _radial_normalized(p: np.ndarray) -> np.ndarray:
     return np.bincount(labels, weights=p.ravel(), minlength=counts.size) / counts
 
 
-@lru_cache(maxsize=16)
-def _polar_weights(s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+def _polar_taps(s: int, radii: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``(tx, ty, x0, x1, y0, y1)`` of the paper's polar grid at ``radii`` (rows) and ``4 s`` angles (columns).
+
+    Sample ``(r, a)`` lies at ``(c + r sin a, c + r cos a)`` about the DC bin
+    ``c = s // 2`` of the fftshifted square, clamped to ``[0, s - 1]``; its
+    bilinear taps are ``(y0|y1, x0|x1)`` with fractions ``ty, tx``.
+    """
     c = s // 2
-    radii = np.arange((s - 1) // 2 + 1, dtype=np.float64)
     theta = np.arange(4 * s) * (2 * np.pi / (4 * s))
     x = np.clip(c + radii[:, None] * np.cos(theta)[None, :], 0, s - 1)
     y = np.clip(c + radii[:, None] * np.sin(theta)[None, :], 0, s - 1)
@@ -195,14 +243,20 @@ def _polar_weights(s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarr
     y0 = np.clip(np.floor(y).astype(np.int64), 0, s - 2 if s > 1 else 0)
     x1 = np.minimum(x0 + 1, s - 1)
     y1 = np.minimum(y0 + 1, s - 1)
-    return x - x0, y - y0, x0, x1, y0, y1, radii.size
+    return x - x0, y - y0, x0, x1, y0, y1
+
+
+@lru_cache(maxsize=4)
+def _polar_weights(s: int) -> tuple[np.ndarray, ...]:
+    return _polar_taps(s, np.arange((s - 1) // 2 + 1, dtype=np.float64))
 
 
 def _radial_paper(p: np.ndarray) -> np.ndarray:
+    """The paper's polar average of a full fftshifted ``s x s`` spectrum (the one-shot path)."""
     s = p.shape[0]
     if p.shape[1] != s:
         raise ValueError(f"the paper convention needs a square spectrum; got {p.shape}")
-    tx, ty, x0, x1, y0, y1, _ = _polar_weights(s)
+    tx, ty, x0, x1, y0, y1 = _polar_weights(s)
     v = (
         p[y0, x0] * (1 - tx) * (1 - ty)
         + p[y0, x1] * tx * (1 - ty)
@@ -210,6 +264,69 @@ def _radial_paper(p: np.ndarray) -> np.ndarray:
         + p[y1, x1] * tx * ty
     )
     return v.mean(axis=1)
+
+
+def _half_fold(s: int) -> np.ndarray:
+    """``s x s``: the flat index in the ``s x (s//2+1)`` half spectrum of each fftshifted position.
+
+    Shifted ``(y, x)`` is unshifted ``(u, v) = ((y - c) mod s, (x - c) mod s)``;
+    a ``v`` past the half's last column ``s // 2`` is read at its Hermitian
+    mirror ``((-u) mod s, s - v)``, whose power is equal for a real image.
+    """
+    k = s // 2 + 1
+    u = (np.arange(s) - s // 2) % s
+    mirror = u >= k
+    return np.where(mirror[None, :], ((-u) % s)[:, None] * k + (s - u)[None, :], u[:, None] * k + u[None, :])
+
+
+#: Polar taps per block when building the operator: bounds its memory and keeps
+#: the temporaries in cache (first build at s = 512: ~0.1 s of CPU, once per process).
+_TAPS_PER_BLOCK = 1 << 16
+
+
+@lru_cache(maxsize=8)
+def _paper_half_operator(s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The paper's polar average as a sparse operator on the ``s x (s//2+1)`` half power.
+
+    The bilinear polar resampling and the mean over ``4 s`` angles are linear
+    in ``P``: ``radial[r] = sum_j w[j] * half.flat[bins[j]]`` over the ``j``
+    of radius ``r``, a contiguous run starting at ``starts[r]``. Each of the
+    four taps of every sample (:func:`_polar_taps`) is moved onto the half
+    with :func:`_half_fold`; taps of one radius landing on the same bin are
+    summed (in a fixed order: bins sorted, ties in tap order); ``w`` includes
+    the ``1 / (4 s)`` of the mean over angles.
+
+    Returns ``(bins, w, starts)``.
+    """
+    nr, ntap = (s - 1) // 2 + 1, 16 * s  # 4 taps of 4 s angles per radius
+    fold = _half_fold(s).ravel() * ntap  # bin * ntap + tap: sorting it orders by bin, ties by tap
+    step = max(1, _TAPS_PER_BLOCK // ntap)
+    bins, wts, counts = [], [], []
+    for r0 in range(0, nr, step):
+        tx, ty, x0, x1, y0, y1 = _polar_taps(s, np.arange(r0, min(nr, r0 + step), dtype=np.float64))
+        sx, sy = 1 - tx, 1 - ty
+        y0, y1 = y0 * s, y1 * s
+        key = np.concatenate([fold[y + x] for y, x in ((y0, x0), (y0, x1), (y1, x0), (y1, x1))], axis=1)
+        key += np.arange(ntap)
+        key.sort(axis=1)  # one radius per row
+        tap = key % ntap
+        key //= ntap
+        w = np.take_along_axis(np.concatenate([sx * sy, tx * sy, sx * ty, tx * ty], axis=1), tap, axis=1)
+        new = np.ones(key.shape, dtype=bool)
+        new[:, 1:] = key[:, 1:] != key[:, :-1]
+        first = np.flatnonzero(new)
+        bins.append(key.ravel()[first])
+        wts.append(np.add.reduceat(w.ravel(), first))
+        counts.append(np.count_nonzero(new, axis=1))
+    n = np.concatenate(counts)
+    starts = np.concatenate([[0], np.cumsum(n[:-1])])
+    return np.concatenate(bins).astype(np.intp), np.concatenate(wts) / (4 * s), starts  # intp: no conversion per render
+
+
+def _radial_paper_half(half: np.ndarray) -> np.ndarray:
+    """The paper's radial average from the ``s x (s//2+1)`` half power (the streaming path)."""
+    bins, w, starts = _paper_half_operator(half.shape[0])
+    return np.add.reduceat(np.take(np.ravel(half), bins) * w, starts)
 
 
 def _freqs_normalized(h: int, w: int) -> np.ndarray:
@@ -293,6 +410,13 @@ def radial_frequencies(height: int, width: int, *, convention: str = "normalized
 
 
 def radial_spectrum(e: np.ndarray, *, convention: str = "normalized") -> tuple[np.ndarray, np.ndarray]:
-    """``(P, radial average of P)`` of one error image."""
-    p = power_spectrum(e, convention=convention)
-    return p, radial_average(p, convention=convention)
+    """``(P, radial average of P)`` of one error image.
+
+    The same as :func:`power_spectrum` and :func:`radial_average` up to
+    rounding, computed as the pipeline does (:func:`streaming_terms`): one
+    real FFT, and for ``paper`` the polar average applied to the half
+    spectrum.
+    """
+    check_choice("convention", convention, CONVENTIONS)
+    half, radial = streaming_terms(e, convention)
+    return full_from_streaming(half, np.shape(e)[1], convention), radial
