@@ -57,7 +57,7 @@ from .arrayfile import read_arrays, write_arrays
 __all__ = ["FORMAT", "RACY_S", "ChunkCache", "hash_file", "stat_signature", "known_hashes", "chunk_key", "atomic_write_bytes"]
 
 #: Bumped whenever what a cache entry holds changes.
-FORMAT = 3
+FORMAT = 4
 #: Files modified less than this many seconds before the run are not cached.
 RACY_S = 2.0
 

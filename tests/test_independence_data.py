@@ -57,12 +57,13 @@ def test_independence_data_matches_an_independent_computation(tmp_path, referenc
     assert [tuple(p) for p in a.pair_index] == expected
     for (i, j), dab in zip(a.pair_index, a.pair_sq_diff):
         np.testing.assert_allclose(dab, np.sum((e[names[i]] - e[names[j]]) ** 2), rtol=1e-12)
-    assert a.pair_sq_diff[names.index("r_004.exr")] == 0.0  # the duplicate pair
+    pairs = [tuple(p) for p in a.pair_index]
+    k = pairs.index((names.index("r_004.exr"), names.index("r_005.exr")))  # the duplicate pair (one chunk)
+    assert a.pair_sq_diff[k] == 0.0
     stack = np.stack([e[nm] for nm in names])
     np.testing.assert_allclose(a.error_variance_sum, np.var(stack, axis=0, ddof=1).sum(), rtol=1e-10)
     # the pooled correlation the assessment forms is 1 for the duplicate and about 0 elsewhere
     rho = 1 - a.pair_sq_diff / (2 * a.error_variance_sum)
-    k = names.index("r_004.exr")
     assert rho[k] == 1.0
     assert abs(np.median(np.delete(rho, k))) < 0.15
 
