@@ -162,3 +162,11 @@ def test_shifted_moments_fused_equals_numpy():
     for x, y in zip(a, b):
         np.testing.assert_array_equal(x, y)
     assert a[1].flat[0] == 0.0
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_luminance_of_planes_fused_equals_numpy(dtype):
+    rng = np.random.default_rng(26)
+    pl = _renders(rng, 1, (17, 9), dtype, 3)[0]
+    np.testing.assert_array_equal(kernel.luminance(pl), kernel.luminance(pl, fused=False))
+    np.testing.assert_array_equal(kernel.luminance(pl), kernel.scalar_image(np.stack(pl, axis=-1), "luminance")[:, :, 0])

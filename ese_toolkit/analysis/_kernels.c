@@ -391,6 +391,55 @@ done:
     return result;
 }
 
+PyDoc_STRVAR(luma_planes_doc,
+             "luma_planes(planes, itemsize, out, w0, w1, w2)\n--\n\n"
+             "out = (x0 w0 + x1 w1) + x2 w2 of the first three planes (float64 out).");
+
+#define LUMA_PLANES_LOOP(T)                                                    \
+    do {                                                                       \
+        for (Py_ssize_t i = 0; i < n; i++) {                                   \
+            double y = (double)PLANE(T, &pl, 0, i) * w0;                       \
+            y += (double)PLANE(T, &pl, 1, i) * w1;                             \
+            y += (double)PLANE(T, &pl, 2, i) * w2;                             \
+            out[i] = y;                                                        \
+        }                                                                      \
+    } while (0)
+
+static PyObject *py_luma_planes(PyObject *self, PyObject *args)
+{
+    PyObject *seq;
+    int itemsize;
+    Py_buffer ob;
+    double w0, w1, w2;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "Oiw*ddd", &seq, &itemsize, &ob, &w0, &w1, &w2))
+        return NULL;
+    PyObject *result = NULL;
+    Planes pl = {.n = 0};
+    Py_ssize_t n = ob.len / (Py_ssize_t)sizeof(double);
+    if ((itemsize != 4 && itemsize != 8) || !PyTuple_Check(seq) || PyTuple_GET_SIZE(seq) < 3) {
+        PyErr_SetString(PyExc_ValueError, "luma_planes: three or more planes of float32 or float64");
+        goto done;
+    }
+    if (planes_get(seq, itemsize, n, &pl) < 0)
+        goto done;
+    {
+        double *out = (double *)ob.buf;
+        Py_BEGIN_ALLOW_THREADS
+        if (itemsize == 4)
+            LUMA_PLANES_LOOP(float);
+        else
+            LUMA_PLANES_LOOP(double);
+        Py_END_ALLOW_THREADS
+    }
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    planes_release(&pl);
+    PyBuffer_Release(&ob);
+    return result;
+}
+
 PyDoc_STRVAR(power_update_doc,
              "power_update(f, hw, acc, first, labels, wts, radial)\n--\n\n"
              "p = (re^2 + im^2) / hw of the complex128 values f (m values); acc = p (first)\n"
@@ -534,6 +583,7 @@ static PyMethodDef kernel_methods[] = {
     {"pixels_update", py_pixels_update, METH_VARARGS, pixels_update_doc},
     {"render_update", py_render_update, METH_VARARGS, render_update_doc},
     {"power_update", py_power_update, METH_VARARGS, power_update_doc},
+    {"luma_planes", py_luma_planes, METH_VARARGS, luma_planes_doc},
     {"merge_moments", py_merge_moments, METH_VARARGS, merge_moments_doc},
     {"shifted_moments", py_shifted_moments, METH_VARARGS, shifted_moments_doc},
     {NULL, NULL, 0, NULL},

@@ -207,7 +207,7 @@ def pixels_update(planes: tuple[np.ndarray, ...], k: np.ndarray, s: np.ndarray, 
         shifted_add(x, k, s, q, np.empty_like(k), fused=False)
 
 
-def luminance(planes: tuple[np.ndarray, ...]) -> np.ndarray:
+def luminance(planes: tuple[np.ndarray, ...], *, fused: bool | None = None) -> np.ndarray:
     """``Y = (0.212671 x0 + 0.715160 x1) + 0.072169 x2`` of the first three planes, or the only plane, as float64 ``H x W``.
 
     The same operations in the same order as :func:`scalar_image` and the C kernels.
@@ -221,6 +221,11 @@ def luminance(planes: tuple[np.ndarray, ...]) -> np.ndarray:
         return np.array(planes[0], dtype=np.float64)
     if len(planes) < 3:
         raise ValueError(f"luminance needs 3 planes (R, G, B) or one; got {len(planes)}")
+    size = _itemsize(tuple(planes))
+    if _use_c(fused) and size is not None:
+        y = np.empty(planes[0].shape)
+        _kernels.luma_planes(tuple(planes), size, y, *LUMINANCE)
+        return y
     y = np.multiply(planes[0], LUMINANCE[0], dtype=np.float64)
     y += np.multiply(planes[1], LUMINANCE[1], dtype=np.float64)
     y += np.multiply(planes[2], LUMINANCE[2], dtype=np.float64)

@@ -311,7 +311,7 @@ def mean_chunk(chunk: Chunk, *, layer, channels, shape, n_channels, crashed: Map
     if spill is not None:
         write_arrays(_spill_path(spill, chunk), {
             "index": np.asarray(res.index, dtype=np.int64),
-            "y": np.stack(kept["y"]) if kept["y"] else np.empty((0, *shape, 1)),
+            **{f"y{k}": y for k, y in enumerate(kept["y"])},
             "digest": np.asarray(kept["digest"], dtype=str),
             "time_s": np.asarray(kept["time_s"], dtype=np.float64),
             "spp": np.asarray(kept["spp"], dtype=np.float64),
@@ -431,9 +431,9 @@ def _from_spill(chunk: Chunk, folder: str) -> dict[int, Any] | None:
     except (OSError, ValueError):
         return None
     rows: dict[int, Any] = {int(i): str(w) for i, w in zip(d["skipped_index"], d["skipped_reason"])}
-    y = d["y"]
     for k, i in enumerate(d["index"]):
-        planes = tuple(np.ascontiguousarray(y[k, :, :, c]) for c in range(y.shape[3]))
+        y = d[f"y{k}"]
+        planes = tuple(np.ascontiguousarray(y[:, :, c]) for c in range(y.shape[2]))
         t, spp = float(d["time_s"][k]), float(d["spp"][k])
         rows[int(i)] = (planes, None if np.isnan(t) else t, None if np.isnan(spp) else spp, str(d["digest"][k]))
     return rows
