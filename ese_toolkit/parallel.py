@@ -60,6 +60,7 @@ __all__ = [
     "chunked",
     "chunk_bounds",
     "map_chunks",
+    "submit",
     "mark",
     "in_worker",
     "default_workers",
@@ -329,6 +330,27 @@ def _submit(pool: Any, func: Callable[..., Any], task: Any, state: dict[str, Any
         fut = pool.submit(_call, func, task, state)
     _POOL.setdefault("procs", {}).update(getattr(pool, "_processes", None) or {})
     return fut
+
+
+def _star(job: tuple[Callable[..., Any], tuple[Any, ...]]) -> Any:
+    func, args = job
+    return func(*args)
+
+
+def submit(func: Callable[..., Any], *args: Any) -> Any:
+    """Run ``func(*args)`` in the running local pool, if there is one; returns its future, else ``None``.
+
+    For work the main process can hand off while it does something else (the
+    EXR outputs are written there while the figures are drawn). ``None``
+    (no pool, or a broken one): the caller runs it itself.
+    """
+    pool = _POOL.get("pool")
+    if pool is None or getattr(pool, "_broken", False) or getattr(pool, "_shutdown_thread", False):
+        return None
+    try:
+        return _submit(pool, _star, (func, args), {})
+    except RuntimeError:  # shut down meanwhile (BrokenProcessPool is a RuntimeError)
+        return None
 
 
 def map_chunks(

@@ -119,3 +119,20 @@ def test_no_scratch_files_are_left_in_shared_memory(tmp_path, monkeypatch):
     d = _set(tmp_path / "r", n=30)
     ese.analyze(d, d / "r_000.exr", workers=2, examples=False, warn=False)
     assert made and all(m is not None and not os.path.exists(m) for m in made)
+
+
+def test_outputs_written_by_the_pool_equal_those_written_here(tmp_path):
+    from ese_toolkit import parallel
+    from ese_toolkit.io import read_image
+
+    d = _set(tmp_path / "r", n=12)
+    a = ese.analyze(d, d / "r_000.exr", workers=2, warn=False)
+    assert parallel.submit(int, "7").result() == 7  # the pool is up: the images go through it
+    a.save(tmp_path / "pool", plots=False, report=False)
+    parallel.shutdown()
+    assert parallel.submit(int, "7") is None  # no pool: written here
+    a.save(tmp_path / "here", plots=False, report=False)
+    names = sorted(p.name for p in (tmp_path / "here").glob("*.exr"))
+    assert names == sorted(p.name for p in (tmp_path / "pool").glob("*.exr")) and "error_median.exr" in names
+    for nm in names:
+        np.testing.assert_array_equal(read_image(tmp_path / "pool" / nm).pixels, read_image(tmp_path / "here" / nm).pixels)

@@ -172,8 +172,6 @@ class Analysis:
         """
         import pandas as pd
 
-        from ..io import write_exr
-
         out = Path(out_dir)
         refuse_input_folder(out, self.options)
         out.mkdir(parents=True, exist_ok=True)
@@ -193,13 +191,10 @@ class Analysis:
             mse=self.mse,
             convention=np.array(self.options.get("convention", "")),
         )
-        write_exr(out / "mean.exr", self.mean_image)
-        write_exr(out / "std.exr", self.std_image)
-        write_exr(out / "sdpp.exr", self.sdpp_image)
         spec = self.power_image if self.options.get("convention") == "paper" else np.fft.fftshift(self.power_image)
-        write_exr(out / "spectrum.exr", spec)
-        for k, img in self.examples.items():
-            write_exr(out / f"error_{k}.exr", img)
+        images = {"mean": self.mean_image, "std": self.std_image, "sdpp": self.sdpp_image, "spectrum": spec,
+                  **{f"error_{k}": img for k, img in self.examples.items()}}
+        writing = _write_images(out, images)
         np.savez_compressed(
             out / "independence.npz",
             digests=np.array(self.digests, dtype=str),
@@ -216,7 +211,38 @@ class Analysis:
             from ..report import write_report
 
             write_report([self], out / "report.html", assets=out)
+        _wait(writing)
         return out
+
+
+def _write_images(out: Path, images: dict[str, np.ndarray]) -> list[tuple[Path, np.ndarray, Any]]:
+    """Start writing ``OUT/<name>.exr`` for each image in the local worker pool (while the figures are drawn)."""
+    from ..io import write_exr
+    from ..parallel import submit
+
+    jobs = []
+    for name, img in images.items():
+        path = out / f"{name}.exr"
+        fut = submit(write_exr, str(path), img)
+        if fut is None:
+            write_exr(path, img)
+        jobs.append((path, img, fut))
+    return jobs
+
+
+def _wait(jobs: list[tuple[Path, np.ndarray, Any]]) -> None:
+    """Wait for :func:`_write_images`; a worker that died is replaced by writing here."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    from ..io import write_exr
+
+    for path, img, fut in jobs:
+        if fut is None:
+            continue
+        try:
+            fut.result()
+        except BrokenProcessPool:
+            write_exr(path, img)
 
 
 def load(path: str | PathLike) -> Analysis:
