@@ -136,3 +136,22 @@ def test_outputs_written_by_the_pool_equal_those_written_here(tmp_path):
     assert names == sorted(p.name for p in (tmp_path / "pool").glob("*.exr")) and "error_median.exr" in names
     for nm in names:
         np.testing.assert_array_equal(read_image(tmp_path / "pool" / nm).pixels, read_image(tmp_path / "here" / nm).pixels)
+
+
+def test_a_transport_that_cannot_be_written_falls_back_to_the_pipe(tmp_path, monkeypatch):
+    """A full /dev/shm (or disk) costs speed, never the run."""
+    from ese_toolkit.analysis import reduce
+
+    d = _set(tmp_path / "r", n=20)
+    plain = ese.analyze(d, d / "r_000.exr", workers=1, examples=False, warn=False)
+
+    def full(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(reduce, "write_arrays", full)  # forked workers inherit the patch
+    from ese_toolkit import parallel
+
+    parallel.shutdown()
+    got = ese.analyze(d, d / "r_000.exr", workers=2, examples=False, warn=False)
+    parallel.shutdown()
+    _same(got, plain)

@@ -522,8 +522,11 @@ def _one(chunk: Chunk, dest: Dest | None, stage: str, crashed: Mapping[int, str]
         except (OSError, ValueError):
             pass
     r = STAGES[stage](chunk, crashed=crashed, **state)
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    write_arrays(path, to_arrays(r, chunk))
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        write_arrays(path, to_arrays(r, chunk))
+    except OSError:  # a full /dev/shm or disk: send the result itself
+        return r
     return Spilled(path, dest.scratch, key, learned)
 
 

@@ -341,6 +341,7 @@ class _Merger:
                  idents: Identities | None = None) -> None:
         self.stage, self.chunks, self.state, self.cache, self.keys, self.advance = stage, chunks, state, cache, keys, advance
         self.idents = idents
+        self.store_failed = False
         self.reused = 0
         self.last_checkpoint = time.monotonic()
         # The prefix never takes the group of the last chunk: that is the
@@ -357,10 +358,21 @@ class _Merger:
             for ci, r in zip(unit, [out] if folded else out):
                 if isinstance(r, Spilled):
                     r = self._spilled(ci, r)
-                elif self.cache is not None:
-                    self.cache.save(self.keys[ci], to_arrays(r, self.chunks[ci]))
+                elif self.cache is not None and self.keys[ci] is not None:
+                    self._store(ci, r)
                 merge(acc, r)
         return acc
+
+    def _store(self, ci: int, r: ChunkResult) -> None:
+        """Keep a result in the cache; a cache that cannot be written (a full disk) only costs its reuse."""
+        try:
+            self.cache.save(self.keys[ci], to_arrays(r, self.chunks[ci]))
+        except OSError as exc:
+            if not self.store_failed:
+                import warnings
+
+                warnings.warn(f"cache not written ({exc.strerror or exc}): this run will not be resumable", RuntimeWarning, stacklevel=2)
+            self.store_failed = True
 
     def _spilled(self, ci: int, s: Spilled) -> ChunkResult:
         """A result a worker wrote: mapped, not copied (merging copies what it keeps)."""
@@ -378,8 +390,8 @@ class _Merger:
             self.idents.learn(s.hashes)
         if r is None:  # cannot happen unless the disk is full: compute it here
             r = STAGES[self.stage](self.chunks[ci], **self.state)
-            if self.cache is not None:
-                self.cache.save(self.keys[ci], to_arrays(r, self.chunks[ci]))
+            if self.cache is not None and self.keys[ci] is not None:
+                self._store(ci, r)
         elif not s.scratch:
             self.cache.used.add(self.keys[ci])
             if s.reused:
@@ -391,7 +403,7 @@ class _Merger:
         r = from_arrays(self.cache.load(self.keys[ci]), chunk)
         if r is None:  # damaged entry: compute it here
             r = STAGES[self.stage](chunk, **self.state)
-            self.cache.save(self.keys[ci], to_arrays(r, chunk))
+            self._store(ci, r)
         else:
             self.reused += len(chunk.items)
         if self.advance:
