@@ -15,17 +15,19 @@ written to a temporary name and moved into place with :func:`os.replace`.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import mmap
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from os import PathLike
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-__all__ = ["MAGIC", "write_arrays", "read_arrays"]
+__all__ = ["MAGIC", "atomic_file", "write_arrays", "read_arrays"]
 
 #: First bytes of every array file.
 MAGIC = b"ESEARR1\n"
@@ -34,6 +36,27 @@ _ALIGN = 64
 
 def _aligned(n: int) -> int:
     return (n + _ALIGN - 1) // _ALIGN * _ALIGN
+
+
+@contextlib.contextmanager
+def atomic_file(path: str | PathLike) -> Iterator[Any]:
+    """A binary file opened for writing under a temporary name, moved to ``path`` when the block ends.
+
+    A crash (or an exception in the block) never leaves a half-written
+    ``path``: the temporary file is removed and ``path`` is untouched.
+    """
+    p = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            yield f
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
 
 
 def write_arrays(path: str | PathLike, arrays: Mapping[str, np.ndarray]) -> Path:
@@ -61,21 +84,12 @@ def write_arrays(path: str | PathLike, arrays: Mapping[str, np.ndarray]) -> Path
     header = {name: [arr.dtype.str, list(arr.shape), off] for name, arr, off in items}
     head = json.dumps(header).encode()
     start = _aligned(len(MAGIC) + 8 + len(head))
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(MAGIC + len(head).to_bytes(8, "little") + head)
-            for _, arr, off in items:
-                f.seek(start + off)
-                f.write(memoryview(arr).cast("B") if arr.nbytes else b"")
-            f.truncate(start + offset)
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_file(p) as f:
+        f.write(MAGIC + len(head).to_bytes(8, "little") + head)
+        for _, arr, off in items:
+            f.seek(start + off)
+            f.write(memoryview(arr).cast("B") if arr.nbytes else b"")
+        f.truncate(start + offset)
     return p
 
 

@@ -52,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from .arrayfile import read_arrays, write_arrays
+from .arrayfile import atomic_file, read_arrays, write_arrays
 
 __all__ = ["FORMAT", "RACY_S", "ChunkCache", "hash_file", "stat_signature", "known_hashes", "chunk_key", "atomic_write_bytes"]
 
@@ -63,19 +63,9 @@ RACY_S = 2.0
 
 
 def atomic_write_bytes(path: str | PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and :func:`os.replace`."""
-    p = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    """Write ``data`` to ``path`` through a temporary file and :func:`os.replace` (:func:`~ese_toolkit.arrayfile.atomic_file`)."""
+    with atomic_file(path) as f:
+        f.write(data)
 
 
 def hash_file(path: str | PathLike | None) -> str:

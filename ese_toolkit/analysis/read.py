@@ -46,16 +46,15 @@ class Skip(Exception):
     """A render left out of the run; ``str(exc)`` is the one-line reason."""
 
 
-def load_item(item: Item, *, layer: str | None, channels: Sequence[str] | None) -> tuple[np.ndarray, float | None, int | None]:
-    """Pixels (H x W x C, float32 as decoded or float64) and metadata of one item, or ``Skip(reason)``."""
+def _decode(item: Item, *, layer: str | None, channels: Sequence[str] | None) -> tuple[Any, float | None, int | None]:
+    """``(checked array, None, None)`` for an array item, else ``(Image, time, spp)``; or ``Skip(reason)``."""
     from ..io import read_image, render_metadata
 
     if item.array is not None:
         try:
-            px = check_image(item.name, item.array)
+            return check_image(item.name, item.array), None, None
         except EseError as exc:
             raise Skip(str(exc)) from None
-        return px, None, None
     try:
         img = read_image(item.path, layer=layer, channels=channels)
     except ReadError as exc:
@@ -63,10 +62,16 @@ def load_item(item: Item, *, layer: str | None, channels: Sequence[str] | None) 
     except Exception as exc:  # a decoder failing in an unforeseen way is still a bad file
         raise Skip(f"unreadable ({type(exc).__name__}: {exc})") from None
     meta = render_metadata(item.path, img.attributes, layer=img.layer)
-    px = img.pixels
+    return img, meta.time_s, meta.spp
+
+
+def load_item(item: Item, *, layer: str | None, channels: Sequence[str] | None) -> tuple[np.ndarray, float | None, int | None]:
+    """Pixels (H x W x C, float32 as decoded or float64) and metadata of one item, or ``Skip(reason)``."""
+    got, t, spp = _decode(item, layer=layer, channels=channels)
+    px = got if isinstance(got, np.ndarray) else got.pixels
     if px.dtype not in (np.float32, np.float64):
         px = px.astype(np.float64)
-    return px, meta.time_s, meta.spp
+    return px, t, spp
 
 
 def load_planes(item: Item, *, layer: str | None, channels: Sequence[str] | None) -> tuple[tuple[np.ndarray, ...], float | None, int | None]:
@@ -76,26 +81,14 @@ def load_planes(item: Item, *, layer: str | None, channels: Sequence[str] | None
     interleaved; array items are split (a copy). float32 stays float32;
     mixed or other dtypes become float64.
     """
-    from ..io import read_image, render_metadata
-
-    if item.array is not None:
-        try:
-            px = check_image(item.name, item.array)
-        except EseError as exc:
-            raise Skip(str(exc)) from None
-        return tuple(np.ascontiguousarray(px[:, :, c]) for c in range(px.shape[2])), None, None
-    try:
-        img = read_image(item.path, layer=layer, channels=channels)
-    except ReadError as exc:
-        raise Skip(str(exc).replace(f"{item.path}: ", "")) from None
-    except Exception as exc:  # a decoder failing in an unforeseen way is still a bad file
-        raise Skip(f"unreadable ({type(exc).__name__}: {exc})") from None
-    meta = render_metadata(item.path, img.attributes, layer=img.layer)
-    planes = img.planes
+    got, t, spp = _decode(item, layer=layer, channels=channels)
+    if isinstance(got, np.ndarray):
+        return tuple(np.ascontiguousarray(got[:, :, c]) for c in range(got.shape[2])), None, None
+    planes = got.planes
     kinds = {p.dtype for p in planes}
     if len(kinds) != 1 or kinds.pop() not in (np.float32, np.float64):
         planes = tuple(np.ascontiguousarray(p, dtype=np.float64) for p in planes)
-    return planes, meta.time_s, meta.spp
+    return planes, t, spp
 
 
 def validate_planes(planes: Sequence[np.ndarray], shape: tuple[int, int], n_channels: int | None) -> None:
