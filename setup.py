@@ -1,4 +1,4 @@
-"""Build the C kernels of the toy integrator and of the analysis (everything else is in pyproject.toml)."""
+"""Build the C kernels of the toy integrator, the analysis and the bias gate (everything else is in pyproject.toml)."""
 
 from setuptools import Extension, setup
 
@@ -13,6 +13,11 @@ setup(
         Extension(
             "ese_toolkit.analysis._kernels",
             sources=["ese_toolkit/analysis/_kernels.c"],
+            extra_compile_args=["-O3", "-std=c99", "-ffp-contract=off"],
+        ),
+        Extension(
+            "ese_toolkit.gates._gates",
+            sources=["ese_toolkit/gates/_gates.c"],
             extra_compile_args=["-O3", "-std=c99", "-ffp-contract=off"],
         ),
     ]

@@ -286,10 +286,10 @@ def renders_needed(spread: float, *, method: str = "bootstrap-t", n: int | None 
 
 
 def _normal(x: np.ndarray, confidence: float, rng: np.random.Generator) -> tuple[float, float]:
-    from scipy import stats
+    from scipy import special  # stdtrit(df, q) is scipy.stats.t.ppf(q, df)
 
     m, se = x.mean(), x.std(ddof=1) / math.sqrt(len(x))
-    t = stats.t.ppf(0.5 + confidence / 2, len(x) - 1)
+    t = special.stdtrit(len(x) - 1, 0.5 + confidence / 2)
     return m - t * se, m + t * se
 
 
@@ -316,22 +316,22 @@ def _percentile(x: np.ndarray, confidence: float, rng: np.random.Generator) -> t
 
 
 def _bca(x: np.ndarray, confidence: float, rng: np.random.Generator) -> tuple[float, float]:
-    from scipy import stats
+    from scipy import special  # ndtri / ndtr are scipy.stats.norm.ppf / cdf
 
     n = len(x)
     means, _ = _resample_means(x, rng)
     m = x.mean()
     prop = (np.count_nonzero(means < m) + 0.5 * np.count_nonzero(means == m)) / len(means)
     prop = min(max(prop, 1.0 / len(means)), 1 - 1.0 / len(means))
-    z0 = stats.norm.ppf(prop)
+    z0 = special.ndtri(prop)
     jack = (x.sum() - x) / (n - 1)
     d = jack.mean() - jack
     denom = 6.0 * (np.sum(d * d) ** 1.5)
     acc = float(np.sum(d**3) / denom) if denom > 0 else 0.0
     a = (1 - confidence) / 2
     out = []
-    for z in (stats.norm.ppf(a), stats.norm.ppf(1 - a)):
-        adj = stats.norm.cdf(z0 + (z0 + z) / (1 - acc * (z0 + z)))
+    for z in (special.ndtri(a), special.ndtri(1 - a)):
+        adj = special.ndtr(z0 + (z0 + z) / (1 - acc * (z0 + z)))
         out.append(float(np.quantile(means, adj)))
     return out[0], out[1]
 

@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .pixel import equals_reference, tile_sums
+from .accumulate import tile_sums
+from .pixel import equals_reference
 
 __all__ = ["constant_log_bound", "tile_constant_log_bound"]
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..color import LUMINANCE, to_scalar
 from ..errors import InputError
+from .accumulate import scalar_planes
 from .pixel import PixelMoments, pixel_moments, tile_means, tile_variance_of_mean
 from .result import input_label
 
@@ -62,7 +63,7 @@ def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progres
         ref_px, _ = read_reference(found, **lay.reference_args)
         shape0 = ref_px.shape[:2]
         try:
-            ref_s = to_scalar(ref_px, color)
+            ref_s = _scalar_image(ref_px, color)
         except ValueError:
             ref_s = None  # reported by read_reference_set
     pm = pixel_moments(renders, shape=shape0, color=color, tile=1, also_tiles=levels, skewness=True, layer=lay.layer,
@@ -122,7 +123,7 @@ def read_reference_set(s: RenderSet, reference, reference_std, reference_n, refe
     if ref_px.shape[:2] != tuple(shape):
         raise InputError(f"the reference is {ref_px.shape[1]}x{ref_px.shape[0]} but the renders are {shape[1]}x{shape[0]} (width x height)")
     try:
-        ref_s = to_scalar(ref_px, color)
+        ref_s = _scalar_image(ref_px, color)
     except ValueError as exc:
         raise InputError(f"unusable reference: {exc}") from None
     if ref_s.shape[2] != nch:
@@ -137,6 +138,11 @@ def read_reference_set(s: RenderSet, reference, reference_std, reference_n, refe
         else:
             s.messages.append("test='t': the reference's std was given but is ignored (the reference is taken as exact)")
     return ReferenceSet(chosen, ref_s, q, None, reference_n if reference_std is not None else None, ref_s.mean(axis=(0, 1)), ivar)
+
+
+def _scalar_image(px: np.ndarray, color: str) -> np.ndarray:
+    """An interleaved ``H x W x C`` image in the colour mode with the renders' operations (:func:`.accumulate.scalar_planes`)."""
+    return scalar_planes(tuple(px[:, :, c] for c in range(px.shape[2])), color)
 
 
 def _read_std(reference_std: Any, *, layer, channels) -> np.ndarray:

@@ -25,16 +25,16 @@ import numpy as np
 
 from .._progress import progress_callback
 from .._validate import check_choice, check_positive_int
-from ..color import COLOR_MODES, to_scalar
+from ..color import COLOR_MODES
 from ..errors import InputError
 from ..stats import Moments
+from .accumulate import moments_add, scalar_planes, tile_pyramid, tile_sums
 
 __all__ = [
     "TESTS",
     "ZERO_TOLERANCE",
     "PixelMoments",
     "pixel_moments",
-    "tile_sums",
     "tile_means",
     "tile_variance_of_mean",
     "equals_reference",
@@ -65,14 +65,6 @@ def equals_reference(mean: np.ndarray, ref: np.ndarray) -> np.ndarray:
     """
     m, r = np.asarray(mean), np.asarray(ref)
     return np.abs(m - r) <= ZERO_TOLERANCE * np.maximum(np.abs(m), np.abs(r))
-
-
-def tile_sums(a: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sums over ``k x k`` tiles of ``H x W x c`` and the pixel count of each tile (edges hold fewer)."""
-    h, w = a.shape[:2]
-    rows, cols = np.arange(0, h, k), np.arange(0, w, k)
-    s = np.add.reduceat(np.add.reduceat(a, rows, axis=0), cols, axis=1)
-    return s, np.minimum(k, h - rows)[:, None] * np.minimum(k, w - cols)[None, :]
 
 
 def tile_means(x: np.ndarray, k: int) -> np.ndarray:
@@ -197,7 +189,7 @@ def pixel_moments(
     >>> pm.n, pm.mean.shape, float(pm.variance.max())
     (3, (2, 3, 1), 0.0)
     """
-    from ..analysis.read import Skip, first_reasons, items_and_reference, load_item, validate_pixels
+    from ..analysis.read import first_reasons, items_and_reference
 
     check_choice("color", color, COLOR_MODES)
     k = 1 if tile is None else check_positive_int("tile", tile)
@@ -205,69 +197,83 @@ def pixel_moments(
     items, found_ref, info = items_and_reference(renders, None)
     sizes = [k] + [check_positive_int("tile", t) for t in also_tiles if t != k]
     accs = {kk: Moments(third=skewness) for kk in dict.fromkeys(sizes)}
-    pix, img = accs[k], Moments()
-    names: list[str] = []
-    times: list[float] = []
-    spps: list[float] = []
-    means: list[np.ndarray] = []
-    skipped: dict[int, tuple[str, str]] = {}
-    n_ch = None
-    lo, hi = np.inf, -np.inf
-    diag = _Diagnostics(reference)
+    pix = accs[k]
+    loop = _ReadLoop(shape, color, layer, channels, reference)
     advance, close = progress_callback(progress, len(items), "reading renders")
     try:
         for it in items:
-            try:
-                px, t, s = load_item(it, layer=layer, channels=channels)
-                if shape is None:
-                    shape = px.shape[:2]
-                validate_pixels(px, tuple(shape), None)
-                y = to_scalar(px, color)
-                if n_ch is None:
-                    n_ch = y.shape[2]
-                elif y.shape[2] != n_ch:
-                    raise Skip(f"wrong channel count: {px.shape[2]}")
-            except Skip as exc:
-                skipped[it.index] = (it.name, str(exc))
-            except ValueError as exc:  # luminance of a 2-channel image
-                skipped[it.index] = (it.name, str(exc))
-            else:
-                for kk, acc in accs.items():
-                    acc.add(tile_means(y, kk))
-                m = y.mean(axis=(0, 1))
-                lo, hi = min(lo, float(y.min())), max(hi, float(y.max()))
-                diag.add(px, y)
-                img.add(m)
-                means.append(m)
-                names.append(it.name)
-                times.append(np.nan if t is None else float(t))
-                spps.append(np.nan if s is None else float(s))
+            y = loop.read(it)
+            if y is not None:
+                for kk, t in tile_pyramid(y, tuple(accs), counts=loop.counts).items():
+                    moments_add(accs[kk], t)
             if advance:
                 advance(1)
     finally:
         close()
+    shape, skipped = loop.shape, loop.skipped
     if pix.n < 2:
         raise InputError(f"need at least 2 usable renders; got {pix.n} of {len(items)}" + first_reasons(skipped))
     return PixelMoments(
         n=pix.n,
         mean=pix.mean,
         variance=pix.variance,
-        image_means=np.vstack(means),
+        image_means=np.vstack(loop.means),
         shape=(int(shape[0]), int(shape[1])),
         tile=k,
         color=color,
-        names=tuple(names),
+        names=tuple(loop.names),
         skipped=tuple(skipped[i] for i in sorted(skipped)),
-        time_s=np.asarray(times),
-        spp=np.asarray(spps),
+        time_s=np.asarray(loop.times),
+        spp=np.asarray(loop.spps),
         found_reference=found_ref,
         source=info,
         skewness=pix.skewness if skewness else None,
         by_tile={kk: (a.mean, a.variance, a.skewness if skewness else None) for kk, a in accs.items() if kk != k},
-        min_value=lo,
-        max_value=hi,
-        **diag.fields(),
+        min_value=loop.lo,
+        max_value=loop.hi,
+        **loop.diag.fields(),
     )
+
+
+class _ReadLoop:
+    """One render at a time: read its planes, validate, reduce to the colour mode, and record what is not moments."""
+
+    def __init__(self, shape, color: str, layer, channels, reference) -> None:
+        self.shape, self.color, self.layer, self.channels = shape, color, layer, channels
+        self.n_ch: int | None = None
+        self.names: list[str] = []
+        self.times: list[float] = []
+        self.spps: list[float] = []
+        self.means: list[np.ndarray] = []
+        self.skipped: dict[int, tuple[str, str]] = {}
+        self.lo, self.hi = np.inf, -np.inf
+        self.counts: dict[int, np.ndarray] = {}
+        self.diag = _Diagnostics(reference)
+
+    def read(self, it) -> np.ndarray | None:
+        """The render in the colour mode (``H x W x c`` float64), or ``None`` when it is skipped (with its reason)."""
+        from ..analysis.read import Skip, load_planes, validate_planes
+
+        try:
+            planes, t, s = load_planes(it, layer=self.layer, channels=self.channels)
+            if self.shape is None:
+                self.shape = planes[0].shape
+            validate_planes(planes, tuple(self.shape), None)
+            y = scalar_planes(planes, self.color)
+            if self.n_ch is None:
+                self.n_ch = y.shape[2]
+            elif y.shape[2] != self.n_ch:
+                raise Skip(f"wrong channel count: {len(planes)}")
+        except (Skip, ValueError) as exc:  # ValueError: luminance of a 2-channel image
+            self.skipped[it.index] = (it.name, str(exc))
+            return None
+        self.means.append(y.mean(axis=(0, 1)))
+        self.lo, self.hi = min(self.lo, float(y.min())), max(self.hi, float(y.max()))
+        self.diag.add(planes, y)
+        self.names.append(it.name)
+        self.times.append(np.nan if t is None else float(t))
+        self.spps.append(np.nan if s is None else float(s))
+        return y
 
 
 class _Diagnostics:
@@ -285,8 +291,8 @@ class _Diagnostics:
         self.prev: np.ndarray | None = None
         self.selfconv = None if reference is None else SelfConvergenceAccumulator(np.asarray(reference, dtype=np.float64))
 
-    def add(self, px: np.ndarray, y: np.ndarray) -> None:
-        self.digests.append(self.digest(px))
+    def add(self, planes: tuple[np.ndarray, ...], y: np.ndarray) -> None:
+        self.digests.append(self.digest(planes))
         if self.prev is not None:
             d = y - self.prev
             self.d2.append(float(np.vdot(d, d)))
@@ -312,7 +318,7 @@ def t_test(mean, var, n, ref, ref_var=None, ref_n=None):
     added the noise of the sample skewness to t and broke the calibration on
     Gaussian data at N = 20, so skewed pixels are screened out instead.)
     """
-    from scipy import stats
+    from scipy import special  # stdtr(df, -|t|) is scipy.stats.t.sf(|t|, df), without importing scipy.stats
 
     v1 = var / n
     if ref_var is None:
@@ -331,5 +337,5 @@ def t_test(mean, var, n, ref, ref_var=None, ref_n=None):
     with np.errstate(divide="ignore", invalid="ignore"):
         t = num / np.sqrt(se2)
     t = np.where(zero, np.where(equal, 0.0, np.copysign(np.inf, diff)), t)
-    p = np.where(zero, np.where(equal, 1.0, 0.0), 2.0 * stats.t.sf(np.abs(t), np.maximum(df, 1.0)))
+    p = np.where(zero, np.where(equal, 1.0, 0.0), 2.0 * special.stdtr(np.maximum(df, 1.0), -np.abs(t)))
     return t, p, zero, equal

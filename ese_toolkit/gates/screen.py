@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from .pixel import tile_sums
+from .accumulate import tile_sums
 
 __all__ = ["SKEW_RHO", "POOL", "tail_factor", "z_for", "pooled_skewness", "shrink", "skew_testable", "renders_needed"]
 
@@ -64,9 +64,9 @@ def z_for(alpha: float, m: int) -> float:
     >>> round(z_for(0.01, 1), 3), round(z_for(0.005, 1024), 2)
     (2.576, 4.57)
     """
-    from scipy import stats
+    from scipy import special  # -ndtri(q) is scipy.stats.norm.isf(q), without importing scipy.stats
 
-    return float(stats.norm.isf(alpha / (2.0 * max(int(m), 1))))
+    return float(-special.ndtri(alpha / (2.0 * max(int(m), 1))))
 
 
 def _expand(s: np.ndarray, pool: int, shape: tuple[int, int]) -> np.ndarray:

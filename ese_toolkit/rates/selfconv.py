@@ -94,8 +94,8 @@ class SelfConvergenceAccumulator:
 
     def _new_group(self, j: int, total: np.ndarray) -> int:
         self._level(j)
-        e = total / float(2**j)
-        self.group_mse[j].append(float(np.mean(e * e)))
+        # MSE of the group mean total / 2^j: scaling by a power of two is exact, one dot product is one pass
+        self.group_mse[j].append(float(np.vdot(total, total)) / (4.0**j * max(total.size, 1)))
         self.parent[j].append(-1)
         return len(self.group_mse[j]) - 1
 
@@ -235,7 +235,7 @@ def fit_floor(acc: SelfConvergenceAccumulator, *, confidence: float = 0.95) -> S
     InputError
         Fewer than :data:`MIN_RENDERS_SELF` renders.
     """
-    from scipy import stats
+    from scipy import special  # stdtrit(df, q) is scipy.stats.t.ppf(q, df), without importing scipy.stats
 
     confidence = check_probability("confidence", confidence)
     if acc.n < MIN_RENDERS_SELF:
@@ -249,7 +249,7 @@ def fit_floor(acc: SelfConvergenceAccumulator, *, confidence: float = 0.95) -> S
     n_blocks = len(blk[top])
     jack = np.array([_fit([x[bb != g] for x, bb in zip(levels, blk)], ks)[0] for g in range(n_blocks)])
     se = math.sqrt((n_blocks - 1) / n_blocks * float(np.sum((jack - jack.mean()) ** 2)))
-    t = float(stats.t.ppf(0.5 + confidence / 2, n_blocks - 1))
+    t = float(special.stdtrit(n_blocks - 1, 0.5 + confidence / 2))
     iv = Interval(b2, b2 - t * se, b2 + t * se, confidence, f"delete-one-block jackknife, {n_blocks} blocks, Student t", acc.n)
     verdict = "levels off at b^2" if iv.low > 0 else "consistent with 1/k"
     return SelfConvergence(

@@ -1,0 +1,150 @@
+"""The gate's read-loop arithmetic against its definitions: the tile pyramid, the fused moment update, scipy.special."""
+
+import numpy as np
+import pytest
+
+from ese_toolkit.gates import check, pixel_moments, tile_means
+from ese_toolkit.gates.accumulate import FUSED, moments_add, scalar_planes, tile_counts, tile_pyramid, tile_sums
+from ese_toolkit.stats import Moments
+
+
+def _reference_tile_means(y, k):
+    """Tile means by loops over the tiles (the definition: edge tiles average the pixels they hold)."""
+    h, w, c = y.shape
+    out = np.empty(((h + k - 1) // k, (w + k - 1) // k, c))
+    for i in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            out[i, j] = y[i * k : (i + 1) * k, j * k : (j + 1) * k].mean(axis=(0, 1))
+    return out
+
+
+@pytest.mark.parametrize("shape", [(64, 64), (37, 53), (1, 9), (65, 2), (5, 5)])
+@pytest.mark.parametrize("c", [1, 3])
+def test_tile_pyramid_equals_tile_means(rng, shape, c):
+    y = rng.lognormal(0, 2, shape + (c,))  # skewed, fireflies: rounding shows where sums are large
+    sizes = (1, 2, 4, 8, 16, 32, 64)
+    got = tile_pyramid(y, sizes)
+    assert set(got) == set(sizes)
+    for k in sizes:
+        want = tile_means(y, k)
+        assert got[k].shape == want.shape
+        np.testing.assert_allclose(got[k], want, rtol=1e-13, atol=0)
+        np.testing.assert_allclose(got[k], _reference_tile_means(y, k), rtol=1e-13, atol=0)
+    assert got[1] is y
+
+
+def test_tile_pyramid_sizes_off_the_chain(rng):
+    y = rng.gamma(0.3, 1.0, (23, 17, 1))
+    got = tile_pyramid(y, (3, 6, 5, 2))  # 6 from 3, 5 and 3 from the image, 2 from 1
+    for k in (2, 3, 5, 6):
+        np.testing.assert_allclose(got[k], _reference_tile_means(y, k), rtol=1e-13)
+
+
+def test_tile_counts_match_tile_sums():
+    for shape, k in (((7, 9), 2), ((7, 9), 4), ((64, 64), 64), ((3, 3), 5)):
+        np.testing.assert_array_equal(tile_counts(shape, k), tile_sums(np.ones(shape + (1,)), k)[0][:, :, 0])
+
+
+def _renders(rng, n, shape):
+    """Renderer-like: zero-inflated, skewed, a few fireflies, one constant region."""
+    x = rng.gamma(0.5, 1.0, (n,) + shape) * (rng.random((n,) + shape) > 0.3)
+    x[rng.random((n,) + shape) < 1e-3] *= 1e3
+    x[:, :3, :3] = 0.25
+    return x
+
+
+@pytest.mark.skipif(not FUSED, reason="C kernel not built")
+@pytest.mark.parametrize("third", [True, False])
+def test_fused_update_is_bit_identical_to_moments_add(rng, third):
+    x = _renders(rng, 40, (9, 11, 2))
+    a, b = Moments(third=third), Moments(third=third)
+    for xi in x:
+        moments_add(a, np.ascontiguousarray(xi))
+        b.add(xi)
+    assert a.n == b.n == 40
+    np.testing.assert_array_equal(a.mean, b.mean)
+    np.testing.assert_array_equal(a.m2, b.m2)
+    if third:
+        np.testing.assert_array_equal(a.m3, b.m3)
+
+
+def test_moments_add_matches_two_pass_moments(rng):
+    x = _renders(rng, 60, (5, 7))
+    acc = Moments(third=True)
+    for xi in x:
+        moments_add(acc, xi)
+    np.testing.assert_allclose(acc.mean, x.mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(acc.variance, x.var(axis=0, ddof=1), rtol=1e-10, atol=1e-300)
+    m3 = ((x - x.mean(axis=0)) ** 3).sum(axis=0)
+    np.testing.assert_allclose(acc.m3, m3, rtol=1e-8, atol=1e-12 * np.abs(m3).max())
+
+
+def test_moments_add_falls_back_on_other_inputs(rng):
+    acc = Moments(third=True)
+    moments_add(acc, np.ones((2, 2)))
+    moments_add(acc, np.ones((2, 2), np.float32), fused=True)  # not float64: Moments.add
+    moments_add(acc, np.asfortranarray(rng.random((2, 2))))  # not C-contiguous
+    assert acc.n == 3
+    with pytest.raises(ValueError, match="expected shape"):
+        moments_add(acc, np.ones((3, 2)))
+
+
+def test_scalar_planes_luminance_and_rgb(rng):
+    px = rng.random((4, 5, 3)).astype(np.float32)
+    planes = tuple(np.ascontiguousarray(px[:, :, c]) for c in range(3))
+    y = scalar_planes(planes, "luminance")
+    np.testing.assert_allclose(y[:, :, 0], px.astype(np.float64) @ [0.212671, 0.715160, 0.072169], rtol=1e-15)
+    np.testing.assert_array_equal(scalar_planes(planes, "rgb"), px.astype(np.float64))
+    with pytest.raises(ValueError, match="luminance needs"):
+        scalar_planes(planes[:2], "luminance")
+
+
+def test_pixel_moments_on_renders_matches_two_pass(rng):
+    x = _renders(rng, 30, (13, 21))
+    pm = pixel_moments(x, tile=1, also_tiles=(2, 4), skewness=True)
+    for k in (1, 2, 4):
+        m, v, _ = pm.at_tile(k)
+        t = np.stack([tile_means(xi[:, :, None], k) for xi in x])
+        np.testing.assert_allclose(m, t.mean(axis=0), rtol=1e-12)
+        np.testing.assert_allclose(v, t.var(axis=0, ddof=1), rtol=1e-9, atol=1e-300)
+
+
+def test_special_functions_equal_scipy_stats(rng):
+    from scipy import special, stats
+
+    t = np.concatenate([rng.normal(0, 3, 200), [0.0, 1e-8, 8.0, 40.0, np.inf]])
+    df = np.concatenate([rng.uniform(1, 300, 200), [1.0, 2.0, 19.0, 119.0, 5.0]])
+    np.testing.assert_allclose(special.stdtr(df, -np.abs(t)), stats.t.sf(np.abs(t), df), rtol=1e-12, atol=0)
+    q = np.concatenate([10.0 ** -rng.uniform(1, 12, 100), [0.005, 0.5]])
+    np.testing.assert_allclose(-special.ndtri(q), stats.norm.isf(q), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(special.ndtri(q), stats.norm.ppf(q), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(special.ndtr(t[:-1]), stats.norm.cdf(t[:-1]), rtol=1e-12, atol=0)
+    for d in (1, 2, 7, 29, 500):
+        for p in (0.5, 0.975, 0.995, 1 - 1e-9):
+            assert special.stdtrit(d, p) == pytest.approx(stats.t.ppf(p, d), rel=1e-12, abs=1e-300)
+
+
+def test_check_does_not_import_scipy_stats(tmp_path):
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np\n"
+        "from ese_toolkit.gates import check\n"
+        "rng = np.random.default_rng(0)\n"
+        "ref = np.ones((16, 16))\n"
+        "r = check(ref + rng.gamma(2, 0.1, (40, 16, 16)) - 0.2, ref)\n"
+        "print(r.verdict, 'scipy.stats' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out[-1] == "False", out
+    assert out[0] in ("unbiased", "inconclusive")
+
+
+def test_check_verdicts_unchanged_on_skewed_renders(rng):
+    """The fast loop keeps the verdicts: unbiased gamma noise passes, a 5% bias is found."""
+    ref = np.full((24, 24), 0.5)
+    ok = check(rng.gamma(2.0, 0.25, (60, 24, 24)), ref, alpha=0.01)
+    bad = check(1.05 * rng.gamma(2.0, 0.25, (60, 24, 24)), ref, alpha=0.01)
+    assert ok.verdict == "unbiased"
+    assert bad.verdict == "biased"
