@@ -295,7 +295,8 @@ class _Diagnostics:
         self.digests.append(self.digest(planes))
         if self.prev is not None:
             d = y - self.prev
-            self.d2.append(float(np.vdot(d, d)))
+            r = d.reshape(-1)
+            self.d2.append(float(np.einsum("i,i->", r, r)))  # one pass, no BLAS threads
         self.prev = y
         if self.selfconv is not None and y.shape == self.selfconv.reference.shape:
             self.selfconv.add(y)

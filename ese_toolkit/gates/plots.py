@@ -10,23 +10,29 @@ import numpy as np
 __all__ = ["figure", "plot_check"]
 
 
-def figure(width: float, height: float) -> Any:
-    """A matplotlib ``Figure`` with constrained layout, not registered with pyplot."""
+def figure(width: float, height: float, *, layout: str | None = "constrained") -> Any:
+    """A matplotlib ``Figure`` on an Agg canvas, not registered with pyplot (``layout=None``: fixed axes positions)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    return Figure(figsize=(width, height), layout="constrained")
+    fig = Figure(figsize=(width, height), layout=layout)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def plot_check(result: Any, path: Path) -> None:
     """Histogram of the raw p-values and a -log10 p map of a :class:`~ese_toolkit.gates.result.CheckResult`."""
     import matplotlib
 
-    fig = figure(10, 4)
-    ax1, ax2 = fig.subplots(1, 2)
+    fig = figure(10, 4, layout=None)  # fixed positions: no layout passes at draw time
+    ax1 = fig.add_axes((0.07, 0.12, 0.40, 0.78))
+    ax2 = fig.add_axes((0.53, 0.05, 0.36, 0.85))
+    cax = fig.add_axes((0.90, 0.15, 0.015, 0.65))
     p = result.p_map.ravel()
     p = p[np.isfinite(p)]  # untestable pixels are NaN
     bins = 40
-    ax1.hist(p, bins=bins, range=(0, 1), color="#4477aa", edgecolor="white")
+    counts, edges = np.histogram(p, bins=bins, range=(0, 1))
+    ax1.stairs(counts, edges, fill=True, color="#4477aa")
     ax1.axhline(p.size / bins, color="k", ls="--", lw=1, label="uniform (unbiased)")
     word = "tile" if (result.tile or 1) > 1 else "pixel"
     ax1.set_xlabel(f"per-{word} p-value (uncorrected)")
@@ -40,5 +46,5 @@ def plot_check(result: Any, path: Path) -> None:
     ax2.set_title("-log10 p (min over channels)" + (f", {result.tile}x{result.tile} tiles" if (result.tile or 1) > 1 else ", pixels") + "; grey: untested", fontsize=9)
     ax2.set_xticks([])
     ax2.set_yticks([])
-    fig.colorbar(im, ax=ax2, shrink=0.8)
+    fig.colorbar(im, cax=cax)
     fig.savefig(path, dpi=100)

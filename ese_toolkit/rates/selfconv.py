@@ -94,8 +94,10 @@ class SelfConvergenceAccumulator:
 
     def _new_group(self, j: int, total: np.ndarray) -> int:
         self._level(j)
-        # MSE of the group mean total / 2^j: scaling by a power of two is exact, one dot product is one pass
-        self.group_mse[j].append(float(np.vdot(total, total)) / (4.0**j * max(total.size, 1)))
+        # MSE of the group mean total / 2^j: scaling by a power of two is exact; einsum sums the squares
+        # in one pass without BLAS (a multithreaded BLAS dot stalls on a busy machine)
+        r = total.reshape(-1)
+        self.group_mse[j].append(float(np.einsum("i,i->", r, r)) / (4.0**j * max(r.size, 1)))
         self.parent[j].append(-1)
         return len(self.group_mse[j]) - 1
 
