@@ -172,14 +172,43 @@ def shape_test(baseline: np.ndarray, candidate: np.ndarray) -> float:
     >>> shape_test(rng.gamma(20, 1, 40), rng.lognormal(0, 1.6, 40)) < 0.01
     True
     """
-    from scipy import stats
-
     b = np.asarray(baseline, dtype=np.float64).ravel()
     c = np.asarray(candidate, dtype=np.float64).ravel()
     mb, mc = np.median(b), np.median(c)
     if mb <= 0 or mc <= 0:
         return math.nan
+    if b.size == c.size and 0 < b.size <= 10_000:
+        return _ks_equal_sizes(b / mb, c / mc)
+    from scipy import stats
+
     return float(stats.ks_2samp(b / mb, c / mc).pvalue)
+
+
+def _ks_equal_sizes(x: np.ndarray, y: np.ndarray) -> float:
+    """Exact two-sided two-sample KS p-value for two samples of one size ``n``, as ``scipy.stats.ks_2samp`` computes it.
+
+    ``P(D >= h/n) = 2 A0 (1 - A1 (1 - A2 (...)))``, the alternating sum of
+    ``binom(2n, n - k h) / binom(2n, n)`` in Horner form (scipy's
+    ``_compute_prob_outside_square``, the same operations), so that the
+    default path of ``compare`` does not import ``scipy.stats``.
+    """
+    n = x.size
+    x, y = np.sort(x), np.sort(y)
+    both = np.concatenate([x, y])
+    diff = np.searchsorted(x, both, side="right") / n - np.searchsorted(y, both, side="right") / n
+    d = max(float(np.clip(-diff.min(), 0, 1)), float(diff.max()))
+    h = int(np.round(d * n))
+    if h == 0:
+        return 1.0
+    p = 0.0
+    k = n // h
+    while k >= 0:
+        p1 = 1.0
+        for j in range(h):
+            p1 = (n - k * h - j) * p1 / (n + k * h + j + 1)
+        p = p1 * (1.0 - p)
+        k -= 1
+    return float(np.clip(2 * p, 0, 1))
 
 
 def _pvalues(tstar: np.ndarray, tobs: float) -> tuple[float, float]:

@@ -148,3 +148,22 @@ def test_check_verdicts_unchanged_on_skewed_renders(rng):
     bad = check(1.05 * rng.gamma(2.0, 0.25, (60, 24, 24)), ref, alpha=0.01)
     assert ok.verdict == "unbiased"
     assert bad.verdict == "biased"
+
+
+@pytest.mark.parametrize("n", [2, 5, 40, 120, 333])
+def test_shape_test_equals_scipy_ks_2samp(rng, n):
+    from scipy import stats
+
+    from ese_toolkit.gates import shape_test
+
+    for trial in range(6):
+        b = rng.gamma(2.0, 1.0, n)
+        c = rng.lognormal(0, 0.3 + 0.4 * trial, n) if trial % 2 else 2.0 * rng.gamma(2.0, 1.0, n)
+        if trial == 4:
+            c = np.round(c, 1) + 0.1  # ties
+            b = np.round(b, 1) + 0.1
+        want = stats.ks_2samp(b / np.median(b), c / np.median(c)).pvalue
+        assert shape_test(b, c) == pytest.approx(want, rel=1e-12, abs=1e-300)
+    # unequal sizes go to scipy.stats itself
+    b, c = rng.gamma(2.0, 1.0, n + 3), rng.gamma(2.0, 1.0, n)
+    assert shape_test(b, c) == stats.ks_2samp(b / np.median(b), c / np.median(c)).pvalue
