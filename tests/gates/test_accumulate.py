@@ -167,3 +167,16 @@ def test_shape_test_equals_scipy_ks_2samp(rng, n):
     # unequal sizes go to scipy.stats itself
     b, c = rng.gamma(2.0, 1.0, n + 3), rng.gamma(2.0, 1.0, n)
     assert shape_test(b, c) == stats.ks_2samp(b / np.median(b), c / np.median(c)).pvalue
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("c", [1, 3, 4])
+def test_scalar_planes_luminance_is_bit_identical_to_the_analysis(rng, dtype, c):
+    from ese_toolkit.analysis.kernel import luminance
+
+    planes = tuple(rng.lognormal(0, 2, (7, 9)).astype(dtype) for _ in range(c))
+    got = scalar_planes(planes, "luminance")
+    assert got.shape == (7, 9, 1) and got.dtype == np.float64
+    np.testing.assert_array_equal(got[:, :, 0], luminance(planes))
+    strided = tuple(p[:, ::2] for p in planes)  # not contiguous: the numpy path
+    np.testing.assert_array_equal(scalar_planes(strided, "luminance")[:, :, 0], luminance(strided))
