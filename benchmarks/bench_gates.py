@@ -15,9 +15,8 @@ be shared). Rows:
 
 - ``decode``: reading every channel of the ``n`` files in one process with
   OpenEXR (the I/O floor of a one-process command);
-- ``check --out``: ``ese check SET --reference REF --out OUT`` (verdict,
-  p-value maps, the figure);
-- ``check``: the same without ``--out`` (no files, no figure);
+- ``check``: ``ese check SET --reference REF --out OUT`` (the verdict,
+  p-value maps and the figure are always written);
 - ``compare``: ``ese compare BASELINE CANDIDATE --reference REF --json J``
   (both sides analysed, the candidate checked for bias).
 
@@ -70,7 +69,7 @@ def _timed(cmd: list[str], ok: tuple[int, ...] = (0,)) -> tuple[float, float]:
     """(wall seconds from start to exit, CPU seconds of the process tree)."""
     c0 = _cpu_children()
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=_env())
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=_env(), cwd=tempfile.gettempdir())
     wall = time.perf_counter() - t0
     if proc.returncode not in ok:
         raise RuntimeError(f"{' '.join(cmd[:4])} failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
@@ -137,7 +136,6 @@ def main(argv: list[str] | None = None) -> None:
 
         ok = (0, 1, 3)  # a verdict is an exit code; only bad input (2) is a failure here
         _row("ese check SET --reference REF --out OUT", _best([*ese, "check", str(a), "--reference", str(ref), "--out", str(out)], args.repeat, ok, clean), dec)
-        _row("ese check SET --reference REF", _best([*ese, "check", str(a), "--reference", str(ref)], args.repeat, ok), dec)
         _row("ese compare BASE CAND --reference REF --json J", _best([*ese, "compare", str(a), str(b), "--reference", str(ref), "--json", str(tmp / "v.json")], args.repeat, ok), dec)
 
 
