@@ -180,3 +180,38 @@ def test_scalar_planes_luminance_is_bit_identical_to_the_analysis(rng, dtype, c)
     np.testing.assert_array_equal(got[:, :, 0], luminance(planes))
     strided = tuple(p[:, ::2] for p in planes)  # not contiguous: the numpy path
     np.testing.assert_array_equal(scalar_planes(strided, "luminance")[:, :, 0], luminance(strided))
+
+
+@pytest.mark.parametrize("color", ["luminance", "rgb"])
+def test_pixel_moments_from_exr_files_matches_an_independent_computation(tmp_path, rng, color):
+    """The planar read path on real files: moments, digests, pair differences and skips against numpy on the decoded pixels."""
+    from ese_toolkit.independence import pixel_digest
+    from ese_toolkit.io import read_image, write_exr
+
+    ref = np.full((11, 13, 3), 0.3, np.float32)
+    for i in range(12):
+        px = ref + (rng.exponential(0.2, ref.shape) * (rng.random(ref.shape) < 0.4)).astype(np.float32)
+        write_exr(tmp_path / f"r_{i:02d}.exr", px)
+    (tmp_path / "r_03.exr").write_bytes(b"not an exr")
+    write_exr(tmp_path / "r_07.exr", np.ones((5, 5, 3), np.float32))  # wrong size
+    pm = pixel_moments(tmp_path, color=color, tile=1, also_tiles=(2, 4), skewness=True)
+    good = [f"r_{i:02d}.exr" for i in range(12) if i not in (3, 7)]
+    assert list(pm.names) == good
+    assert [nm for nm, _ in pm.skipped] == ["r_03.exr", "r_07.exr"] and "wrong size" in pm.skipped[1][1]
+    px = np.stack([read_image(tmp_path / nm).pixels.astype(np.float64) for nm in good])
+    y = px @ [0.212671, 0.715160, 0.072169] if color == "luminance" else px
+    y = y[..., None] if color == "luminance" else y
+    for k in (1, 2, 4):
+        m, v, g = pm.at_tile(k)
+        t = np.stack([tile_means(yi, k) for yi in y])
+        np.testing.assert_allclose(m, t.mean(axis=0), rtol=1e-12)
+        np.testing.assert_allclose(v, t.var(axis=0, ddof=1), rtol=1e-9, atol=1e-18)
+        c = t - t.mean(axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            n = len(good)
+            g_ref = np.sqrt(n * (n - 1)) / (n - 2) * (c**3).mean(axis=0) / (c**2).mean(axis=0) ** 1.5
+        np.testing.assert_allclose(g[np.isfinite(g_ref)], g_ref[np.isfinite(g_ref)], rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(pm.image_means, y.mean(axis=(1, 2)), rtol=1e-12)
+    assert pm.digests == tuple(pixel_digest(read_image(tmp_path / nm).pixels) for nm in good)
+    np.testing.assert_allclose(pm.pair_sq_diff, [np.sum((y[i + 1] - y[i]) ** 2) for i in range(len(good) - 1)], rtol=1e-12)
+    assert pm.min_value == pytest.approx(y.min()) and pm.max_value == pytest.approx(y.max())
