@@ -2,8 +2,9 @@
 
 One pass over the renders (:func:`pixel_moments`) accumulates per-pixel
 mean, variance and (optionally) the third central moment with the mergeable
-:class:`~ese_toolkit.stats.Moments`, at several tile sizes at once;
-:func:`t_test` turns them into Student or Welch t-statistics against a
+:class:`~ese_toolkit.stats.Moments`, at several tile sizes at once (the
+per-render arithmetic is in :mod:`.accumulate`: the channel planes as
+decoded, a tile pyramid, a fused moment update); :func:`t_test` turns them into Student or Welch t-statistics against a
 reference [1]_.
 
 References
@@ -153,7 +154,8 @@ def pixel_moments(
     """Stream a render set once into per-pixel moments (renders are never all in memory).
 
     Files are read with the reader path of :func:`ese_toolkit.analysis.analyze`
-    (the same skip reasons: unreadable, wrong size, NaN/Inf samples).
+    (:func:`ese_toolkit.analysis.read.load_planes`: one plane per channel, as
+    decoded; the same skip reasons: unreadable, wrong size, NaN/Inf samples).
 
     Parameters
     ----------
