@@ -4,8 +4,8 @@ One pass over the renders (:func:`pixel_moments`) accumulates per-pixel
 mean, variance and (optionally) the third central moment with the mergeable
 :class:`~ese_toolkit.stats.Moments`, at several tile sizes at once (the
 per-render arithmetic is in :mod:`.accumulate`: the channel planes as
-decoded, a tile pyramid, a fused moment update); :func:`t_test` turns them into Student or Welch t-statistics against a
-reference [1]_.
+decoded, a tile pyramid, a fused moment update); :func:`t_test` turns them
+into Student or Welch t-statistics against a reference [1]_.
 
 References
 ----------
