@@ -18,7 +18,11 @@ be shared). Rows:
 - ``check``: ``ese check SET --reference REF --out OUT`` (the verdict,
   p-value maps and the figure are always written);
 - ``compare``: ``ese compare BASELINE CANDIDATE --reference REF --json J``
-  (both sides analysed, the candidate checked for bias).
+  (both sides analysed, the candidate checked for bias);
+- ``--pool``: whether check's read pass would pay in the worker pool, in
+  this process: :func:`~ese_toolkit.gates.pixel_moments` at every level in one
+  pass, against 8 chunks on a 2-worker :func:`~ese_toolkit.parallel.map_chunks`
+  pool with the moments shipped back and merged (no self-convergence).
 
 No assertions: the figures go in ``docs/ci.md`` with the machine and date.
 """
@@ -106,6 +110,43 @@ def _sets(data: Path, tmp: Path, n: int) -> tuple[Path, Path, Path]:
     return out[0], out[1], ref
 
 
+_LEVELS = (1, 2, 4, 8, 16, 32, 64)
+
+
+def _chunk_moments(files: list[str]) -> tuple[int, dict]:
+    """One chunk's moments at every level, as a pooled read pass would ship them."""
+    from ese_toolkit.gates import pixel_moments
+
+    pm = pixel_moments(files, tile=1, also_tiles=_LEVELS, skewness=True)
+    return pm.n, {k: pm.at_tile(k) for k in _LEVELS}
+
+
+def _pool_rows(files: list[str], repeat: int) -> None:
+    import numpy as np
+
+    from ese_toolkit.gates import pixel_moments
+    from ese_toolkit.parallel import map_chunks
+    from ese_toolkit.stats import Moments
+
+    def pooled() -> None:
+        acc = {k: Moments(third=True) for k in _LEVELS}
+        size = -(-len(files) // 8)
+        for n, out in map_chunks(_chunk_moments, [files[i : i + size] for i in range(0, len(files), size)], state={}, workers=2):
+            for k, (m, v, g) in out.items():
+                o = Moments(third=True)
+                o.n, o.mean, o.m2 = n, m, v * (n - 1)
+                o.m3 = np.nan_to_num(g) * (v * (n - 1)) ** 1.5 / np.sqrt(n)  # shipped as moments; exact values do not matter here
+                acc[k].merge(o)
+
+    for what, fn in (("read pass, one process", lambda: pixel_moments(files, tile=1, also_tiles=_LEVELS, skewness=True)), ("read pass, 8 chunks on 2 workers, merged", pooled)):
+        walls = []
+        for _ in range(repeat):
+            t = time.perf_counter()
+            fn()
+            walls.append(time.perf_counter() - t)
+        print(f"{what:<48} {min(walls):>8.2f} {f'{min(walls):.2f}-{max(walls):.2f}':>12}")
+
+
 def _row(what: str, r: tuple[float, float, float], dec: tuple[float, float, float]) -> None:
     print(f"{what:<48} {r[0]:>8.2f} {f'{r[0]:.2f}-{r[1]:.2f}':>12} {r[0] / dec[0]:>9.2f} {r[2]:>7.2f} {r[2] / dec[2]:>8.2f}")
 
@@ -115,6 +156,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--n", type=int, default=120, help="renders per set (default 120)")
     ap.add_argument("--repeat", type=int, default=1, help="runs per row; the best is shown (default 1)")
     ap.add_argument("--data", type=Path, default=Path("/work/data/bench"), help="cached bench_analyze data (read only)")
+    ap.add_argument("--pool", action="store_true", help="also time check's read pass in one process against a 2-worker pool")
     ap.add_argument("--root", type=Path, default=ROOT, help="the ese-toolkit checkout to time (default: this one), e.g. main for before/after")
     args = ap.parse_args(argv)
     _ROOT[0] = args.root.resolve()
@@ -137,6 +179,8 @@ def main(argv: list[str] | None = None) -> None:
         ok = (0, 1, 3)  # a verdict is an exit code; only bad input (2) is a failure here
         _row("ese check SET --reference REF --out OUT", _best([*ese, "check", str(a), "--reference", str(ref), "--out", str(out)], args.repeat, ok, clean), dec)
         _row("ese compare BASE CAND --reference REF --json J", _best([*ese, "compare", str(a), str(b), "--reference", str(ref), "--json", str(tmp / "v.json")], args.repeat, ok), dec)
+        if args.pool:
+            _pool_rows([str(p) for p in sorted(a.iterdir())], max(args.repeat, 2))
 
 
 if __name__ == "__main__":
