@@ -107,7 +107,12 @@ def read_arrays(path: str | PathLike) -> dict[str, np.ndarray]:
         size = os.fstat(f.fileno()).st_size
         if size < len(MAGIC) + 8:
             raise ValueError(f"{path}: not an array file (only {size} bytes)")
-        m = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        # Map every page at once (one fault per file instead of one per page).
+        populate = getattr(mmap, "MAP_POPULATE", 0)
+        if populate and hasattr(mmap, "MAP_SHARED"):
+            m = mmap.mmap(f.fileno(), 0, flags=mmap.MAP_SHARED | populate, prot=mmap.PROT_READ)
+        else:
+            m = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     if m[: len(MAGIC)] != MAGIC:
         raise ValueError(f"{path}: not an array file (bad magic)")
     n = int.from_bytes(m[len(MAGIC) : len(MAGIC) + 8], "little")

@@ -169,12 +169,33 @@ class WorkerCrash(EseError):
     """Workers kept dying without naming an item (the message says how often)."""
 
 
+def _keep_freed_memory() -> None:
+    """Let glibc keep freed blocks for reuse instead of returning them to the system.
+
+    A worker allocates the same few megabytes for every render (the decoded
+    planes, the error image, its spectrum); with glibc's defaults each large
+    block is a fresh ``mmap`` whose pages fault in again (about a third of a
+    worker's system time). No-op where ``mallopt`` does not exist.
+    """
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return
+    m_trim_threshold, m_mmap_threshold = -1, -3
+    mallopt(m_mmap_threshold, 32 << 20)  # glibc's largest
+    mallopt(m_trim_threshold, 1 << 30)
+
+
 def _worker_init(beacon_dir: str | None = None, setup: Sequence[str] = ()) -> None:
     import importlib
 
     # Ctrl-C goes to the whole process group: let the main process handle it
     # (cancel what is queued, keep what is done) instead of every worker.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _keep_freed_memory()
     for mod in PRELOAD:
         importlib.import_module(mod)
     for entry in setup:
