@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from .style import as_list, check_comparable, color_of, figure_width, log_or_note, new_figure, place_legend, plot_height, positive, power_label, styled
+from .style import axes_height, as_list, check_comparable, color_of, figure_width, log_or_note, new_figure, place_legend, positive, power_label, styled
 
 __all__ = ["plot_ese"]
 
@@ -74,7 +74,7 @@ def plot_ese(
     own = ax is None
     if own:
         w = figure_width(width, "column")
-        fig = new_figure(w, plot_height(w, len(items) + 1))
+        fig = new_figure(w, axes_height(w) + 1.0)
         ax = fig.add_subplot()
     for i, a in enumerate(items):
         c = color_of(i)

@@ -10,7 +10,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from .style import FIGURE_WIDTHS, ZERO_NOTE, as_list, check_comparable, display_image, figure_width, new_figure, styled, units
+from .layout import image_grid
+from .style import FIGURE_WIDTHS, TIMES_SQRT_S, ZERO_NOTE, as_list, check_comparable, display_image, figure_width, log_axis, new_figure, styled, units
 
 __all__ = ["plot_sdpp", "plot_sdpp_grid", "plot_errors", "plot_spectrum"]
 
@@ -63,18 +64,21 @@ def plot_sdpp(analysis: Any, *, ax: Any = None, vmax: float | None = None, cmap:
     """
     (a,) = as_list(analysis)[:1]
     top = _sdpp_vmax([a], vmax)
+    grid = None
     if ax is None:
-        w = FIGURE_WIDTHS["column"] * 0.75
-        fig = new_figure(w, w * a.height / a.width * 0.92 + 0.25)
-        ax = fig.add_subplot()
+        grid = image_grid(new_figure(FIGURE_WIDTHS["column"] * 0.75, 2.0), 1, 1, a.height / a.width, colorbar=colorbar, cbar_shrink=0.9)
+        ax = grid.axes[0][0]
     img = display_image(a.sdpp_image, rms=True)
     im = ax.imshow(img, cmap=cmap, vmin=0.0, vmax=top)
     ax.set_title(f"SDpp: {a.name}")
     ax.set_axis_off()
     if colorbar:
-        cb = ax.figure.colorbar(im, ax=ax, shrink=0.9, extend="max" if img.max() > top else "neither")
+        where = {"cax": grid.cax} if grid is not None else {"ax": ax, "shrink": 0.9}
+        cb = ax.figure.colorbar(im, **where, extend="max" if img.max() > top else "neither")
         cb.ax.tick_params(labelsize=6)
-        cb.set_label("SDpp" + (r" ($\times\sqrt{\mathrm{s}}$)" if units(a) else ""))
+        cb.set_label("SDpp" + (TIMES_SQRT_S if units(a) else ""))
+    if grid is not None:
+        grid.finish()
     return ax.figure
 
 
@@ -102,8 +106,8 @@ def plot_sdpp_grid(analyses: Any, *, vmax: float | None = None, cmap: str = "mag
     n = len(items)
     w = figure_width(width, "column" if n <= 2 else "double")
     aspect = max(a.height / a.width for a in items)
-    fig = new_figure(w, (w - 0.45) / n * aspect + 0.3)
-    axes = fig.subplots(1, n, squeeze=False)[0]
+    grid = image_grid(new_figure(w, 2.0), 1, n, aspect, cbar_shrink=0.9)
+    axes = grid.axes[0]
     im = None
     clipped = False
     for ax, a in zip(axes, items):
@@ -112,10 +116,11 @@ def plot_sdpp_grid(analyses: Any, *, vmax: float | None = None, cmap: str = "mag
         im = ax.imshow(img, cmap=cmap, vmin=0.0, vmax=top)
         ax.set_title(a.name)
         ax.set_axis_off()
-    cb = fig.colorbar(im, ax=list(axes), shrink=0.9, extend="max" if clipped else "neither")
+    cb = grid.fig.colorbar(im, cax=grid.cax, extend="max" if clipped else "neither")
     cb.ax.tick_params(labelsize=6)
-    cb.set_label("SDpp" + (r" ($\times\sqrt{\mathrm{s}}$)" if units(items[0]) else ""))
-    return fig
+    cb.set_label("SDpp" + (TIMES_SQRT_S if units(items[0]) else ""))
+    grid.finish()
+    return grid.fig
 
 
 @styled
@@ -160,23 +165,24 @@ def plot_errors(analyses: Any, *, vmax: float | None = None, cmap: str = "RdBu_r
         top = _sdpp_vmax(items, vmax)
     w = figure_width(width, "double")
     aspect = max(a.height / a.width for a in items)
-    fig = new_figure(w, len(items) * ((w - 0.6) / 3 * aspect + 0.3))
-    axes = fig.subplots(len(items), 3, squeeze=False)
+    grid = image_grid(new_figure(w, 2.0), len(items), 3, aspect, cbar_shrink=0.9)
+    axes = grid.axes
     im = None
     for r, (a, row) in enumerate(zip(items, imgs)):
         order = np.argsort(a.mse, kind="stable")
         picks = {"lowest": order[0], "median": order[len(order) // 2], "highest": order[-1]}
         for c, (k, img) in enumerate(zip(keys, row)):
-            ax = axes[r, c]
+            ax = axes[r][c]
             im = ax.imshow(img, cmap=cmap, vmin=-top, vmax=top)
             i = picks[k]
             name = f"{a.name}: " if len(items) > 1 else ""
             ax.set_title(f"{name}{k} MSE {a.mse[i]:.3g}\n{a.files[i]}", fontsize=6.5)
             ax.set_axis_off()
-    cb = fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.9, extend="both")
+    cb = grid.fig.colorbar(im, cax=grid.cax, extend="both")
     cb.ax.tick_params(labelsize=6)
-    cb.set_label("error $e_n$" + (r" ($\times\sqrt{\mathrm{s}}$)" if units(items[0]) else ""))
-    return fig
+    cb.set_label("error e\u2099" + (TIMES_SQRT_S if units(items[0]) else ""))
+    grid.finish()
+    return grid.fig
 
 
 @styled
@@ -211,8 +217,8 @@ def plot_spectrum(analyses: Any, *, cmap: str = "viridis", width: str | float | 
     n = len(items)
     w = figure_width(width, "column" if n == 1 else "double")
     aspect = max(s.shape[0] / s.shape[1] for s in specs)
-    fig = new_figure(w, (w - 0.5) / n * aspect + 0.45)
-    axes = fig.subplots(1, n, squeeze=False)[0]
+    grid = image_grid(new_figure(w, 2.0), 1, n, aspect, labelled=True)
+    axes = grid.axes[0]
     im = None
     for ax, a, s in zip(axes, items, specs):
         im = ax.imshow(s if zero else np.where(s > 0, s, np.nan), cmap=cmap, norm=norm, origin="lower", extent=_centred_extent(*s.shape))
@@ -221,7 +227,10 @@ def plot_spectrum(analyses: Any, *, cmap: str = "viridis", width: str | float | 
         ax.set_title(a.name)
         ax.set_xlabel("fx (cycles/pixel)")
         ax.set_ylabel("fy (cycles/pixel)" if ax is axes[0] else "")
-    cb = fig.colorbar(im, ax=list(axes), shrink=0.9)
+    cb = grid.fig.colorbar(im, cax=grid.cax)
+    if not zero:
+        log_axis(cb.ax.yaxis)
     cb.ax.tick_params(labelsize=6)
-    cb.set_label("mean power" + (r" ($\times$ s)" if units(items[0]) else ""))
-    return fig
+    cb.set_label("mean power" + (" (\u00d7 s)" if units(items[0]) else ""))
+    grid.finish()
+    return grid.fig

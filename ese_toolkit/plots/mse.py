@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from .style import as_list, check_comparable, color_of, figure_width, log_or_note, new_figure, place_legend, plot_height, positive, styled, units
+from .style import axes_height, as_list, check_comparable, color_of, figure_width, log_or_note, new_figure, place_legend, positive, styled, units
 
 __all__ = ["plot_mse"]
 
@@ -38,7 +38,7 @@ def plot_mse(analyses: Any, *, ax: Any = None, width: str | float | None = None)
     own = ax is None
     if own:
         w = figure_width(width, "column")
-        fig = new_figure(w, plot_height(w, 2 * len(items) + 2))
+        fig = new_figure(w, axes_height(w) + 1.0)
         ax = fig.add_subplot()
     for i, a in enumerate(items):
         c = color_of(i)
@@ -54,7 +54,7 @@ def plot_mse(analyses: Any, *, ax: Any = None, width: str | float | None = None)
     log_or_note(ax, np.concatenate([np.asarray(a.mse, dtype=float) for a in items]))
     ax.set_xlim(0, 100)
     ax.set_xlabel("renders, sorted by MSE (percentile)")
-    ax.set_ylabel("MSE" + (r" $\times$ s" if units(items[0]) else ""))
+    ax.set_ylabel("MSE" + (" \u00d7 s" if units(items[0]) else ""))
     ax.grid(True, which="major", linewidth=0.3, alpha=0.5)
     e0 = items[0].expected_mse
     place_legend(ax, own, title=f"dashed: E[MSE]; shaded: its {e0.confidence:.0%} interval\n({e0.method}); dotted: band borders")

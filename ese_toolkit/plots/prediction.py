@@ -10,7 +10,8 @@ import numpy as np
 
 from .._validate import check_choice
 from ..errors import InputError
-from .style import BUDGETS, COLORS, as_list, color_of, figure_width, log_or_note, new_figure, place_legend, plot_height, positive, styled
+from .layout import fit_axes
+from .style import BUDGETS, COLORS, as_list, axes_height, color_of, figure_width, log_axis, log_or_note, new_figure, place_legend, positive, styled
 
 __all__ = ["plot_convergence", "plot_error_expectation"]
 
@@ -94,7 +95,7 @@ def plot_convergence(
     own = ax is None
     if own:
         w = figure_width(width, "column")
-        fig = new_figure(w, plot_height(w, len(items) + 1))
+        fig = new_figure(w, axes_height(w) + 1.0)
         ax = fig.add_subplot()
     bases = [_base_budget(a, kind) for a in items]
     x_max = max(bases) * k_top
@@ -110,6 +111,7 @@ def plot_convergence(
         ax.plot(x, v, color=c, linewidth=1.4, label=a.name, gid=f"convergence:{a.name}")
         ax.plot([b], [v[0]], "o", color=c, markersize=3)
     ax.set_xscale("log")
+    log_axis(ax.xaxis)
     log_or_note(ax, [a.expected_mse.value for a in items])
     ax.set_xlabel(BUDGETS[kind])
     ax.set_ylabel("predicted expected MSE")
@@ -151,7 +153,8 @@ def plot_error_expectation(table: Any, *, ax: Any = None, title: str | None = No
     missing = [c for c in cols if c not in getattr(table, "columns", ())]
     if missing:
         raise InputError(f"expected a table with columns {', '.join(cols)}; missing {', '.join(missing)}")
-    if ax is None:
+    own = ax is None
+    if own:
         w = figure_width(width, "column")
         fig = new_figure(w, w * 0.72)
         ax = fig.add_subplot()
@@ -161,10 +164,14 @@ def plot_error_expectation(table: Any, *, ax: Any = None, title: str | None = No
     ax.plot(n, table["closed_form"].to_numpy(dtype=float), color="k", linewidth=1.0, linestyle="--", label="A: closed form Var / N", gid="closed_form")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    log_axis(ax.xaxis)
+    log_axis(ax.yaxis)
     ax.set_xlabel("samples N")
     ax.set_ylabel("MSE")
     ax.grid(True, which="major", linewidth=0.3, alpha=0.5)
     if title:
         ax.set_title(title)
     ax.legend(loc="lower left")
+    if own:
+        fit_axes(ax.figure, ax)
     return ax.figure

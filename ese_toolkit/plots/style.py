@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -15,11 +16,13 @@ import numpy as np
 
 from .._validate import check_choice
 from ..errors import InputError
+from .layout import legend_below
 
 __all__ = [
     "BAND_PAIRS", "FIGURE_WIDTHS", "FIGURE_FORMATS", "BUDGETS", "COLORS", "STYLE", "ZERO_NOTE",
-    "styled", "figure_width", "plot_height", "new_figure", "as_list", "place_legend", "color_of",
-    "check_comparable", "positive", "log_or_note", "units", "power_label", "display_image",
+    "styled", "figure_width", "axes_height", "new_figure", "as_list", "place_legend", "color_of",
+    "check_comparable", "positive", "log_axis", "log_or_note", "units", "power_label", "display_image",
+    "plain_math", "TIMES_SQRT_S",
 ]
 
 #: Filled areas of the ESE plot with the default borders: outer, middle and inner band pairs.
@@ -59,6 +62,10 @@ STYLE = {
     "ps.fonttype": 42,
     "svg.hashsalt": "ese-toolkit",
     "image.interpolation": "nearest",
+    # Nearest-neighbour sampling commutes with the colour map: resample the data, then colour the drawn pixels only.
+    "image.interpolation_stage": "data",
+    # Titles at the top of the axes; no tick label is ever drawn there, so the automatic placement (a tick pass) is skipped.
+    "axes.titley": 1.0,
 }
 
 
@@ -89,15 +96,23 @@ def figure_width(width: str | float | None, default: str) -> float:
     return v
 
 
-def plot_height(width: float, n_legend: int) -> float:
-    """Height of a single-axes plot with its legend below: the axes stay wider than tall."""
-    return 0.6 * min(width, 4.6) + 0.45 + 0.13 * n_legend
+def axes_height(width: float) -> float:
+    """Height (inches) of the axes of a single-axes plot: wider than tall, not taller than 2.6 in."""
+    return 0.56 * min(width, 4.6)
 
 
 def new_figure(width: float, height: float) -> Any:
+    """A figure with an Agg canvas and no layout engine (:mod:`.layout` places the axes once).
+
+    Not registered with pyplot, so no GUI backend is imported and nothing is
+    kept alive after the caller drops it.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    return Figure(figsize=(width, height), layout="constrained")
+    fig = Figure(figsize=(width, height), layout="none")
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def as_list(analyses: Any) -> list[Any]:
@@ -111,12 +126,12 @@ def as_list(analyses: Any) -> list[Any]:
     return items
 
 
-def place_legend(ax: Any, own: bool, **kw: Any) -> None:
-    """Below the axes for a figure made here (never hides data), else inside at the best place."""
+def place_legend(ax: Any, own: bool, *, title: str | None = None) -> None:
+    """Below the axes for a figure made here (never hides data; lays the figure out), else inside at the best place."""
     if own:
-        ax.figure.legend(handles=ax.get_legend_handles_labels()[0], loc="outside lower center", alignment="left", **kw)
+        legend_below(ax.figure, ax, axes_height=axes_height(ax.figure.get_figwidth()), title=title)
     else:
-        ax.legend(loc="best", alignment="left", **kw)
+        ax.legend(loc="best", alignment="left", title=title)
 
 
 def color_of(i: int) -> str:
@@ -145,6 +160,73 @@ def positive(x: np.ndarray) -> np.ndarray:
 ZERO_NOTE = "all values are 0 (no error): nothing to show on a log scale"
 
 
+_SUPERSCRIPT = str.maketrans("0123456789-", "\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079\u207b")
+_MATHDEFAULT = re.compile(r"\$\\mathdefault\{(.*)\}\$")
+
+#: Units suffix of a quantity times the square root of seconds (time-normalised errors).
+TIMES_SQRT_S = " (\u00d7\u221as)"
+
+
+def plain_math(label: str) -> str:
+    r"""A log-axis tick label of matplotlib's (``$\mathdefault{2\times10^{-3}}$``) as plain Unicode text (``2×10⁻³``).
+
+    Plain text is drawn without mathtext, whose parser took a fifth of the
+    time of a log-axis figure; the glyphs are DejaVu Sans'.
+
+    Examples
+    --------
+    >>> plain_math(r"$\mathdefault{10^{-3}}$"), plain_math(r"$\mathdefault{2.5\times10^{4}}$"), plain_math("0.5")
+    ('10⁻³', '2.5×10⁴', '0.5')
+    """
+    m = _MATHDEFAULT.fullmatch(label)
+    if m is None:
+        return label
+    inner = m.group(1).replace("\\times", "\u00d7")
+    inner = re.sub(r"\^\{([^}]*)\}", lambda g: g.group(1).translate(_SUPERSCRIPT), inner)
+    return "\u2212" + inner[1:] if inner.startswith("-") else inner
+
+
+@functools.cache
+def _log_tickers() -> tuple[type, type]:
+    from matplotlib.ticker import LogFormatterSciNotation, LogLocator
+
+    class PlainLogFormatter(LogFormatterSciNotation):
+        """Matplotlib's log formatter with labels in plain Unicode (no mathtext)."""
+
+        def __call__(self, x: float, pos: int | None = None) -> str:
+            return plain_math(super().__call__(x, pos))
+
+    class InViewLogLocator(LogLocator):
+        """Matplotlib's log locator returning only the ticks inside the view.
+
+        The stock one also returns a decade or more beyond each end, and
+        every location becomes a tick object that is positioned and
+        labelled on each tick pass, then not drawn.
+        """
+
+        def __call__(self) -> np.ndarray:
+            locs = np.asarray(super().__call__(), dtype=float)
+            if self.axis is None:
+                return locs
+            lo, hi = sorted(self.axis.get_view_interval())
+            return locs[(locs >= lo * (1 - 1e-9)) & (locs <= hi * (1 + 1e-9))]
+
+    return PlainLogFormatter, InViewLogLocator
+
+
+def log_axis(axis: Any) -> None:
+    """Give a log-scaled ``matplotlib.axis.Axis`` plain-text labels (``10⁻³``) and ticks in the view only.
+
+    The ticks and labels are matplotlib's defaults for a log scale; only
+    the rendering (no mathtext) and the ticks computed beyond the view differ.
+    """
+    formatter, locator = _log_tickers()
+    axis.set_major_locator(locator(10.0))
+    axis.set_minor_locator(locator(10.0, None))
+    axis.set_major_formatter(formatter(10.0))
+    axis.set_minor_formatter(formatter(10.0, labelOnlyBase=False))
+
+
 def log_or_note(ax: Any, values: Any, *, axis: str = "y") -> bool:
     """A log ``axis`` when some value is positive; else a linear one with :data:`ZERO_NOTE`.
 
@@ -155,6 +237,7 @@ def log_or_note(ax: Any, values: Any, *, axis: str = "y") -> bool:
     v = np.asarray(values, dtype=float)
     if np.any(np.isfinite(v) & (v > 0)):
         (ax.set_yscale if axis == "y" else ax.set_xscale)("log")
+        log_axis(ax.yaxis if axis == "y" else ax.xaxis)
         return True
     (ax.set_ylim if axis == "y" else ax.set_xlim)(-1.0, 1.0)
     ax.text(0.5, 0.5, ZERO_NOTE, transform=ax.transAxes, ha="center", va="center", fontsize=6.5, wrap=True, gid="zero-note")
@@ -166,10 +249,11 @@ def units(analysis: Any) -> str:
 
 
 def power_label(analysis: Any) -> str:
-    t = r" $\times$ s" if units(analysis) else ""
+    """The power axis label (plain text, no mathtext): ``error power |FFT(e)|² / HW``, ``× s`` when time-normalised."""
+    t = " \u00d7 s" if units(analysis) else ""
     if analysis.options.get("convention") == "paper":
-        return r"error power $|\mathrm{FFT}(e)|^2$" + t
-    return r"error power $|\mathrm{FFT}(e)|^2 / HW$" + t
+        return "error power |FFT(e)|\u00b2" + t
+    return "error power |FFT(e)|\u00b2 / HW" + t
 
 
 def display_image(img: np.ndarray, *, rms: bool) -> np.ndarray:
