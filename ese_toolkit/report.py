@@ -24,7 +24,6 @@ from __future__ import annotations
 import base64
 import datetime as _dt
 import html
-import io
 import math
 from collections.abc import Sequence
 from os import PathLike
@@ -127,16 +126,6 @@ def _data_uri(data: bytes, fmt: str) -> str:
     return f"data:{FIGURE_EMBEDS[fmt]};base64,{base64.b64encode(data).decode('ascii')}"
 
 
-def _figure_bytes(fig: Any, fmt: str, dpi: float) -> bytes:
-    import matplotlib
-
-    buf = io.BytesIO()
-    meta = {"png": {"Software": "ese-toolkit"}, "svg": {"Date": None}}[fmt]
-    with matplotlib.rc_context({"svg.hashsalt": "ese-toolkit"}):
-        fig.savefig(buf, format=fmt, dpi=dpi, metadata=meta)
-    return buf.getvalue()
-
-
 #: Options that change the units of E[MSE]: values differing between analyses cannot share an axis or a ratio.
 UNIT_OPTIONS = {"time_normalized": "time-normalised (MSE x s) and raw (MSE)", "relative": "relative and absolute (or differently relative)"}
 
@@ -160,7 +149,7 @@ def mixed_units(analyses: Sequence[Any]) -> str | None:
 
 def _figures(analyses: Sequence[Any], *, assets: Path | None, fmt: str, dpi: float) -> list[tuple[str, str]]:
     """``(kind, data URI)`` per report figure; for one analysis, files in ``assets`` are reused."""
-    from .plots import make_figure
+    from .plots import figure_bytes, make_figure
 
     out = []
     mixed = mixed_units(analyses) if len(analyses) > 1 else None
@@ -178,7 +167,7 @@ def _figures(analyses: Sequence[Any], *, assets: Path | None, fmt: str, dpi: flo
         except InputError as exc:  # e.g. analyses that cannot share one axis
             out.append((kind, "error:" + str(exc)))
             continue
-        out.append((kind, _data_uri(_figure_bytes(fig, fmt, dpi), fmt)))
+        out.append((kind, _data_uri(figure_bytes(fig, fmt, dpi=dpi), fmt)))
     return out
 
 

@@ -48,7 +48,7 @@ from .ese import plot_ese
 from .images import plot_errors, plot_sdpp, plot_sdpp_grid, plot_spectrum
 from .mse import plot_mse
 from .prediction import plot_convergence, plot_error_expectation
-from .save import ANALYSIS_PLOTS, DEFAULT_DPI, PLOT_KINDS, make_figure, save_analysis_plots, save_figure
+from .save import ANALYSIS_PLOTS, DEFAULT_DPI, PLOT_KINDS, PNG_COMPRESS_LEVEL, figure_bytes, make_figure, save_analysis_plots, save_figure
 from .style import BAND_PAIRS, BUDGETS, FIGURE_FORMATS, FIGURE_WIDTHS, ZERO_NOTE, as_list, new_figure
 
 
@@ -61,6 +61,7 @@ __all__ = [
     "PLOT_KINDS",
     "ANALYSIS_PLOTS",
     "DEFAULT_DPI",
+    "PNG_COMPRESS_LEVEL",
     "plot_ese",
     "plot_sdpp",
     "plot_sdpp_grid",
@@ -71,6 +72,7 @@ __all__ = [
     "plot_error_expectation",
     "make_figure",
     "save_figure",
+    "figure_bytes",
     "save_analysis_plots",
     "new_figure",
     "as_list",

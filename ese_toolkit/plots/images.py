@@ -216,8 +216,7 @@ def plot_spectrum(analyses: Any, *, cmap: str = "viridis", width: str | float | 
     norm = Normalize(0.0, 1.0) if zero else LogNorm(vmin=float(np.quantile(pos, 0.005)), vmax=float(pos.max()))
     n = len(items)
     w = figure_width(width, "column" if n == 1 else "double")
-    aspect = max(s.shape[0] / s.shape[1] for s in specs)
-    grid = image_grid(new_figure(w, 2.0), 1, n, aspect, labelled=True)
+    grid = image_grid(new_figure(w, 2.0), 1, n, 1.0, labelled=True)  # both axes span one cycle per pixel
     axes = grid.axes[0]
     im = None
     for ax, a, s in zip(axes, items, specs):

@@ -15,11 +15,17 @@ from .mse import plot_mse
 from .prediction import plot_convergence
 from .style import FIGURE_FORMATS, as_list
 
-__all__ = ["PLOT_KINDS", "ANALYSIS_PLOTS", "DEFAULT_DPI", "make_figure", "save_figure", "save_analysis_plots"]
+__all__ = ["PLOT_KINDS", "ANALYSIS_PLOTS", "DEFAULT_DPI", "PNG_COMPRESS_LEVEL", "make_figure", "figure_bytes", "save_figure", "save_analysis_plots"]
 
 #: Resolution of PNG figures written by default (dots per inch; a column-wide
 #: figure is then about 510 pixels wide, sharp on screen and in the report).
 DEFAULT_DPI = 150
+
+#: zlib level of PNG figures: 1 writes the noise-like SDpp and error images three times
+#: faster than the usual 6, and no larger (noise does not compress).
+PNG_COMPRESS_LEVEL = 1
+
+_META = {"png": {"Software": "ese-toolkit"}, "pdf": {"Creator": "ese-toolkit", "CreationDate": None}, "svg": {"Date": None}}
 
 def _kind_ese(items, **kw):
     return plot_ese(items, title=kw.get("title"), width=kw.get("width"))
@@ -83,6 +89,59 @@ def make_figure(kind: str, analyses: Any, *, title: str | None = None, vmax: flo
     return PLOT_KINDS[kind][0](as_list(analyses), title=title, vmax=vmax, budget=budget, width=width)
 
 
+def _png_bytes(fig: Any, dpi: float) -> bytes:
+    """Draw on the figure's Agg canvas and encode RGB (the background is opaque) at :data:`PNG_COMPRESS_LEVEL`."""
+    import io
+
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image, PngImagePlugin
+
+    buf = io.BytesIO()
+    canvas = fig.canvas
+    if not isinstance(canvas, FigureCanvasAgg) or fig.get_facecolor()[3] < 1:  # a GUI canvas, a transparent figure
+        fig.savefig(buf, format="png", dpi=dpi, metadata=_META["png"], pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+        return buf.getvalue()
+    old = fig.dpi
+    fig.set_dpi(dpi)
+    try:
+        canvas.draw()
+        rgba = np.asarray(canvas.buffer_rgba())
+    finally:
+        fig.set_dpi(old)
+    opaque = bool(rgba[..., 3].min() == 255)
+    image = Image.fromarray(np.ascontiguousarray(rgba[..., :3]) if opaque else rgba)
+    info = PngImagePlugin.PngInfo()
+    info.add_text("Software", _META["png"]["Software"])
+    image.save(buf, format="png", compress_level=PNG_COMPRESS_LEVEL, pnginfo=info, dpi=(dpi, dpi))
+    return buf.getvalue()
+
+
+def figure_bytes(fig: Any, fmt: str, *, dpi: float = DEFAULT_DPI) -> bytes:
+    """A figure as PNG, PDF or SVG bytes, without time stamps (PNG: RGB, zlib level :data:`PNG_COMPRESS_LEVEL`).
+
+    Examples
+    --------
+    >>> from ese_toolkit.plots import new_figure
+    >>> fig = new_figure(2.0, 1.0)
+    >>> _ = fig.add_subplot().plot([0, 1])
+    >>> data = figure_bytes(fig, "png", dpi=50)
+    >>> data[:8] == b"\\x89PNG\\r\\n\\x1a\\n", int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    (True, 100, 50)
+    """
+    check_choice("format", fmt, FIGURE_FORMATS)
+    if fmt == "png":
+        return _png_bytes(fig, dpi)
+    import io
+
+    import matplotlib
+
+    buf = io.BytesIO()
+    with matplotlib.rc_context({"svg.hashsalt": "ese-toolkit"}):
+        fig.savefig(buf, format=fmt, dpi=dpi, metadata=_META[fmt])
+    return buf.getvalue()
+
+
 def save_figure(fig: Any, path: str | PathLike, *, dpi: float = DEFAULT_DPI) -> Path:
     """Write a figure as PDF, SVG or PNG (by suffix), without time stamps; returns the path.
 
@@ -95,12 +154,9 @@ def save_figure(fig: Any, path: str | PathLike, *, dpi: float = DEFAULT_DPI) -> 
     fmt = p.suffix.lower().lstrip(".")
     if fmt not in FIGURE_FORMATS:
         raise InputError(f"figure file must end in {', '.join('.' + f for f in FIGURE_FORMATS)}; got {p.name!r}")
-    meta = {"png": {"Software": "ese-toolkit"}, "pdf": {"Creator": "ese-toolkit", "CreationDate": None}, "svg": {"Date": None}}[fmt]
+    data = figure_bytes(fig, fmt, dpi=dpi)
     p.parent.mkdir(parents=True, exist_ok=True)
-    import matplotlib
-
-    with matplotlib.rc_context({"svg.hashsalt": "ese-toolkit"}):
-        fig.savefig(p, format=fmt, dpi=dpi, metadata=meta)
+    p.write_bytes(data)
     return p
 
 
