@@ -7,7 +7,7 @@ from os import PathLike
 from pathlib import Path
 from typing import Any
 
-from .._validate import check_choice
+from .._validate import check_choice, check_positive_int
 from ..errors import InputError
 from .ese import plot_ese
 from .images import plot_errors, plot_sdpp_grid, plot_spectrum
@@ -164,6 +164,15 @@ def save_figure(fig: Any, path: str | PathLike, *, dpi: float = DEFAULT_DPI) -> 
 ANALYSIS_PLOTS = ("ese", "sdpp", "errors", "spectrum", "mse", "convergence")
 
 
+def _preload() -> None:
+    """Import what drawing and writing a PNG needs, so a forked child imports nothing."""
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+    from PIL import Image, PngImagePlugin  # noqa: F401
+
+    Image.preinit()
+
+
 def save_analysis_plots(
     analysis: Any,
     out_dir: str | PathLike,
@@ -171,6 +180,7 @@ def save_analysis_plots(
     formats: Sequence[str] = ("png",),
     dpi: float = DEFAULT_DPI,
     kinds: Sequence[str] = ANALYSIS_PLOTS,
+    workers: int | None = None,
 ) -> list[Path]:
     """Write the standard figures of one analysis; returns the paths written.
 
@@ -189,22 +199,39 @@ def save_analysis_plots(
         Resolution of PNG files.
     kinds
         Which figures.
+    workers
+        ``2``: draw half of the figures in a forked child process, at the
+        same time (:func:`ese_toolkit.plots.fork.run_split`; where
+        ``os.fork`` exists and two cores are usable, else as ``1``);
+        ``1``: all in this process. Default: ``2``. The files are the same
+        either way.
 
     Returns
     -------
     list of pathlib.Path
+        In the order of ``kinds``, then ``formats``.
     """
+    from .fork import KIND_COST, run_split
+
     (a,) = as_list(analysis)[:1]
     fmts = [check_choice("format", f.lower().lstrip("."), FIGURE_FORMATS) for f in formats]
     for k in kinds:
         check_choice("kind", k, PLOT_KINDS)
+    n = 2 if workers is None else check_positive_int("workers", workers)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths: list[Path] = []
-    for k in kinds:
-        if k == "errors" and not all(x in a.examples for x in ("lowest", "median", "highest")):
-            continue
-        fig = make_figure(k, [a])
-        for f in fmts:
-            paths.append(save_figure(fig, out / f"{k}.{f}", dpi=dpi))
-    return paths
+    todo = [k for k in dict.fromkeys(kinds)
+            if k != "errors" or all(x in a.examples for x in ("lowest", "median", "highest"))]
+
+    def draw(part: Sequence[str]) -> None:
+        for k in part:
+            fig = make_figure(k, [a])
+            for f in fmts:
+                save_figure(fig, out / f"{k}.{f}", dpi=dpi)
+
+    if n >= 2 and len(todo) >= 2:
+        _preload()
+        run_split(todo, draw, cost=lambda k: KIND_COST.get(k, 0.1))
+    else:
+        draw(todo)
+    return [out / f"{k}.{f}" for k in todo for f in fmts]

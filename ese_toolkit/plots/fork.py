@@ -1,0 +1,104 @@
+"""Drawing figures on two cores: half in a forked child, half here.
+
+Matplotlib draws in Python, on one core. The default figure set is six
+independent figures, so on a machine with two usable cores it is split in
+two parts of about equal cost (:data:`KIND_COST`): a forked child draws and
+writes one part while this process draws and writes the other. Forking
+shares the analysis and every imported module at no cost; the child writes
+its files and leaves with ``os._exit`` (no interpreter shutdown, no flushing
+of this process' buffers). If the child fails in any way (an exception, a
+signal), this process draws the child's part itself, so the result never
+depends on the fork. Without ``os.fork`` (Windows) or with one usable core,
+everything is drawn here.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+from collections.abc import Callable, Sequence
+from typing import TypeVar
+
+__all__ = ["KIND_COST", "usable_cpus", "can_fork", "split_by_cost", "run_split"]
+
+T = TypeVar("T")
+
+#: Relative cost of drawing and writing each default figure (measured, warm, 512 x 512, 150 dpi).
+KIND_COST = {"ese": 0.08, "sdpp": 0.07, "errors": 0.12, "spectrum": 0.10, "mse": 0.08, "convergence": 0.10}
+
+
+def usable_cpus() -> int:
+    """CPUs this process may run on (its affinity where the OS tells, else the CPU count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def can_fork() -> bool:
+    """Whether :func:`run_split` would fork: ``os.fork`` exists and two cores are usable."""
+    return hasattr(os, "fork") and usable_cpus() >= 2
+
+
+def split_by_cost(items: Sequence[T], cost: Callable[[T], float]) -> tuple[list[T], list[T]]:
+    """Two parts of about equal total cost (largest first, each to the lighter part), in the items' order.
+
+    Examples
+    --------
+    >>> split_by_cost(["a", "b", "c", "d"], {"a": 3, "b": 1, "c": 1, "d": 1}.get)
+    (['a'], ['b', 'c', 'd'])
+    """
+    loads = [0.0, 0.0]
+    part = {}
+    for i in sorted(range(len(items)), key=lambda j: -cost(items[j])):
+        side = 0 if loads[0] <= loads[1] else 1
+        part[i] = side
+        loads[side] += cost(items[i])
+    return [x for i, x in enumerate(items) if part[i] == 0], [x for i, x in enumerate(items) if part[i] == 1]
+
+
+def _quiet_imports() -> None:
+    """Wait for the toolkit's background imports (a fork while a thread holds an import lock can hang the child)."""
+    for t in threading.enumerate():
+        if t.name == "ese-imports" and t is not threading.current_thread():
+            t.join()
+
+
+def run_split(items: Sequence[T], run: Callable[[Sequence[T]], object], *, cost: Callable[[T], float]) -> bool:
+    """``run(part)`` for two parts of ``items`` at once, one in a forked child; returns whether it forked.
+
+    ``run`` must leave its results outside the process (files). Everything
+    ``run`` imports should be imported before the call: the child imports
+    nothing new in the common case. When the child does not exit with 0,
+    its part is run here after this process' own part.
+    """
+    if len(items) < 2 or not can_fork():
+        run(items)
+        return False
+    theirs, mine = split_by_cost(items, cost)
+    _quiet_imports()
+    pid = os.fork()
+    if pid == 0:  # the child: its part, then leave without running the parent's exit handlers
+        code = 1
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+            run(theirs)
+            code = 0
+        finally:
+            os._exit(code)
+    done = False
+    try:
+        run(mine)
+        _, status = os.waitpid(pid, 0)
+        done = True
+    finally:
+        if not done:  # an exception here (or ^C): stop the child, never leave it behind
+            try:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+            except (ProcessLookupError, ChildProcessError):
+                pass
+    if not (os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0):
+        run(theirs)
+    return True
