@@ -79,6 +79,7 @@ else:
             best = [min(best[0], t_make), min(best[1], t_png)]
         out[k] = best
     _, out["report"], _c = timed(lambda: write_report([a], d + "/warm/report.html", assets=d + "/warm"))
+out["source"] = ese.__file__
 print(json.dumps(out))
 """
 
@@ -86,7 +87,7 @@ print(json.dumps(out))
 def _child(files: list[Path], ref: Path, what: str, out: Path, repeat: int, source: Path) -> dict:
     arg = json.dumps({"files": [str(p) for p in files], "ref": str(ref), "what": what, "out": str(out), "repeat": repeat})
     env = {**os.environ, "PYTHONPATH": str(source) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    res = subprocess.run([sys.executable, "-c", _CHILD, arg], capture_output=True, text=True, env=env, check=False)
+    res = subprocess.run([sys.executable, "-c", _CHILD, arg], capture_output=True, text=True, env=env, cwd=source, check=False)
     if res.returncode != 0:
         raise SystemExit(f"bench_figures: the timed process failed:\n{res.stderr[-2000:]}")
     return json.loads(res.stdout.strip().splitlines()[-1])
@@ -110,6 +111,8 @@ def main(argv: list[str] | None = None) -> None:
               f"load average {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
         print(f"# {len(files)} renders of 512x512, save_analysis_plots of the default set at the default dpi, ese_toolkit of {source}")
         runs = [_child(files, ref, "figures", Path(tmp) / f"out{i}", args.repeat, source) for i in range(args.repeat)]
+        if not runs[0]["source"].startswith(str(source)):
+            raise SystemExit(f"bench_figures: timed {runs[0]['source']}, not the ese_toolkit of {source}")
         imports = [_child(files, ref, "import", Path(tmp), 1, source) for _ in range(args.repeat)]
         best = {k: min(r[k] for r in runs) for k in ("cold", "cold_cpu", "warm", "warm_cpu", "report")}
         imp = min(r["import"] for r in imports), min(r["import_cpu"] for r in imports)
