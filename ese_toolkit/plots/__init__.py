@@ -35,6 +35,15 @@ style in :mod:`.style` and writing in :mod:`.save`. Zero error (a
 deterministic pass, an alpha channel) draws every figure with
 :data:`ZERO_NOTE` instead of a log axis.
 
+Speed (issue 12): a figure made here has no layout engine; :mod:`.layout`
+places its axes once, from one measurement of its labels, instead of
+constrained layout's passes on every draw. Labels are plain text (log ticks
+as ``10⁻³``, no mathtext parser), log axes compute only the ticks in view,
+images are resampled before they are coloured, and PNGs are drawn on the
+Agg canvas and written as RGB at zlib level :data:`PNG_COMPRESS_LEVEL`.
+:func:`save_analysis_plots` draws half of the set in a forked child
+(:mod:`.fork`) where two cores are usable.
+
 References
 ----------
 .. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error of
