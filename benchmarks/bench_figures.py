@@ -20,7 +20,8 @@ processes, analyses them with ``ese.analyze(..., examples=True)`` and times
   measurement) and writing the PNG (``png``: drawing and encoding), best of
   ``--repeat``; the report (``write_report`` embedding the saved PNGs).
 
-Wall seconds and the CPU seconds of the process are printed (the CPU time
+Wall seconds and the CPU seconds of the process are printed (with
+``workers=2`` the forked child's CPU time is not in them) (the CPU time
 moves much less on a shared machine). Each figure is the best of
 ``--repeat`` fresh processes.
 """
@@ -65,8 +66,9 @@ else:
             return buf.getvalue()
     from ese_toolkit.report import write_report
     d = args["out"]
-    _, out["cold"], out["cold_cpu"] = timed(lambda: save_analysis_plots(a, d + "/cold"))
-    _, out["warm"], out["warm_cpu"] = timed(lambda: save_analysis_plots(a, d + "/warm"))
+    kw = {} if args["workers"] is None else {"workers": args["workers"]}
+    _, out["cold"], out["cold_cpu"] = timed(lambda: save_analysis_plots(a, d + "/cold", **kw))
+    _, out["warm"], out["warm_cpu"] = timed(lambda: save_analysis_plots(a, d + "/warm", **kw))
     import inspect
     if "workers" in inspect.signature(save_analysis_plots).parameters:
         for w in (1, 2):
@@ -84,8 +86,9 @@ print(json.dumps(out))
 """
 
 
-def _child(files: list[Path], ref: Path, what: str, out: Path, repeat: int, source: Path) -> dict:
-    arg = json.dumps({"files": [str(p) for p in files], "ref": str(ref), "what": what, "out": str(out), "repeat": repeat})
+def _child(files: list[Path], ref: Path, what: str, out: Path, repeat: int, source: Path, workers: int | None = None) -> dict:
+    arg = json.dumps({"files": [str(p) for p in files], "ref": str(ref), "what": what, "out": str(out), "repeat": repeat,
+                      "workers": workers})
     env = {**os.environ, "PYTHONPATH": str(source) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     res = subprocess.run([sys.executable, "-c", _CHILD, arg], capture_output=True, text=True, env=env, cwd=source, check=False)
     if res.returncode != 0:
@@ -98,6 +101,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--n", type=int, default=24, help="Renders of 512 x 512 in the analysis.")
     ap.add_argument("--repeat", type=int, default=3, help="Fresh processes per figure (the best is printed).")
     ap.add_argument("--data", type=Path, default=None, help="Keep the generated renders in this folder and reuse them.")
+    ap.add_argument("--workers", type=int, default=None, help="workers= of the cold and warm calls (default: the library's).")
     ap.add_argument("--source", type=Path, default=HERE.parent, help="Time the ese_toolkit of this checkout (default: this one).")
     args = ap.parse_args(argv)
     source = args.source.resolve()
@@ -109,8 +113,9 @@ def main(argv: list[str] | None = None) -> None:
         files, ref = write_set(root / "renders", args.n, 512, 512)
         print(f"# {platform.platform()}, python {platform.python_version()}, {os.cpu_count()} CPUs, "
               f"load average {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
-        print(f"# {len(files)} renders of 512x512, save_analysis_plots of the default set at the default dpi, ese_toolkit of {source}")
-        runs = [_child(files, ref, "figures", Path(tmp) / f"out{i}", args.repeat, source) for i in range(args.repeat)]
+        print(f"# {len(files)} renders of 512x512, save_analysis_plots of the default set at the default dpi, "
+              f"workers={args.workers or 'default'}, ese_toolkit of {source}")
+        runs = [_child(files, ref, "figures", Path(tmp) / f"out{i}", args.repeat, source, args.workers) for i in range(args.repeat)]
         if not runs[0]["source"].startswith(str(source)):
             raise SystemExit(f"bench_figures: timed {runs[0]['source']}, not the ese_toolkit of {source}")
         imports = [_child(files, ref, "import", Path(tmp), 1, source) for _ in range(args.repeat)]
