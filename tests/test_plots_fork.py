@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -40,9 +41,10 @@ def test_two_workers_write_the_same_files_as_one(noise, tmp_path):
 
 
 @needs_fork
-@pytest.mark.parametrize("how", ["raises", "killed"])
+@pytest.mark.parametrize("how", ["raises", "killed", "hangs"])
 def test_a_failing_child_is_redrawn_here(noise, tmp_path, monkeypatch, how):
     parent = os.getpid()
+    monkeypatch.setattr(fork, "CHILD_TIMEOUT", 1.0)
     real = plots.save.make_figure
     drawn_here = []
 
@@ -50,6 +52,8 @@ def test_a_failing_child_is_redrawn_here(noise, tmp_path, monkeypatch, how):
         if os.getpid() != parent:
             if how == "killed":
                 os.kill(os.getpid(), signal.SIGKILL)
+            if how == "hangs":
+                time.sleep(60)
             raise RuntimeError("the child fails")
         drawn_here.append(kind)
         return real(kind, items, **kw)

@@ -17,15 +17,21 @@ from __future__ import annotations
 import os
 import signal
 import threading
+import time
 from collections.abc import Callable, Sequence
 from typing import TypeVar
 
-__all__ = ["KIND_COST", "usable_cpus", "can_fork", "split_by_cost", "run_split"]
+__all__ = ["KIND_COST", "CHILD_TIMEOUT", "usable_cpus", "can_fork", "split_by_cost", "run_split"]
 
 T = TypeVar("T")
 
 #: Relative cost of drawing and writing each default figure (measured, warm, 512 x 512, 150 dpi).
 KIND_COST = {"ese": 0.08, "sdpp": 0.07, "errors": 0.12, "spectrum": 0.10, "mse": 0.08, "convergence": 0.10}
+
+
+#: Seconds the child may take after this process finished its own part (at least; ten times that part if longer)
+#: before it is killed and its part drawn here (a fork that hangs must not hang the command).
+CHILD_TIMEOUT = 60.0
 
 
 def usable_cpus() -> int:
@@ -70,8 +76,9 @@ def run_split(items: Sequence[T], run: Callable[[Sequence[T]], object], *, cost:
 
     ``run`` must leave its results outside the process (files). Everything
     ``run`` imports should be imported before the call: the child imports
-    nothing new in the common case. When the child does not exit with 0,
-    its part is run here after this process' own part.
+    nothing new in the common case. When the child does not exit with 0
+    (an exception, a signal, or still running :data:`CHILD_TIMEOUT` seconds
+    after this process' part), its part is run here.
     """
     if len(items) < 2 or not can_fork():
         run(items)
@@ -89,16 +96,36 @@ def run_split(items: Sequence[T], run: Callable[[Sequence[T]], object], *, cost:
             os._exit(code)
     done = False
     try:
+        t0 = time.monotonic()
         run(mine)
-        _, status = os.waitpid(pid, 0)
+        status = _wait(pid, max(CHILD_TIMEOUT, 10 * (time.monotonic() - t0)))
         done = True
     finally:
         if not done:  # an exception here (or ^C): stop the child, never leave it behind
-            try:
-                os.kill(pid, signal.SIGKILL)
-                os.waitpid(pid, 0)
-            except (ProcessLookupError, ChildProcessError):
-                pass
+            _kill(pid)
     if not (os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0):
         run(theirs)
     return True
+
+
+def _kill(pid: int) -> None:
+    try:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    except (ProcessLookupError, ChildProcessError):
+        pass
+
+
+def _wait(pid: int, timeout: float) -> int:
+    """The child's wait status; a child still running after ``timeout`` seconds is killed (status of SIGKILL)."""
+    deadline = time.monotonic() + timeout
+    pause = 0.001
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            return status
+        if time.monotonic() > deadline:
+            _kill(pid)
+            return signal.SIGKILL  # as os.waitpid reports a child killed by SIGKILL
+        time.sleep(pause)
+        pause = min(pause * 2, 0.02)
