@@ -115,3 +115,26 @@ def test_one_worker_never_forks_and_bad_workers_are_refused(noise, tmp_path, mon
     for bad in (0, 1.5, "2", True):
         with pytest.raises(InputError, match="workers"):
             plots.save_analysis_plots(noise, tmp_path, workers=bad)
+
+
+@needs_fork
+def test_called_from_a_thread(noise, tmp_path, monkeypatch):
+    """Signals can only be set from the main thread: the child still draws its part from another thread's call."""
+    import threading
+
+    parent = os.getpid()
+    real = plots.save.make_figure
+    drawn_here = []
+
+    def recording(kind, items, **kw):
+        if os.getpid() == parent:
+            drawn_here.append(kind)
+        return real(kind, items, **kw)
+
+    monkeypatch.setattr(plots.save, "make_figure", recording)
+    out = []
+    t = threading.Thread(target=lambda: out.append(plots.save_analysis_plots(noise, tmp_path, workers=2)))
+    t.start()
+    t.join()
+    assert len(out[0]) == len(plots.ANALYSIS_PLOTS) and all(p.is_file() for p in out[0])
+    assert 0 < len(drawn_here) < len(plots.ANALYSIS_PLOTS)  # the child drew the rest

@@ -14,6 +14,7 @@ everything is drawn here.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import threading
@@ -89,7 +90,8 @@ def run_split(items: Sequence[T], run: Callable[[Sequence[T]], object], *, cost:
     if pid == 0:  # the child: its part, then leave without running the parent's exit handlers
         code = 1
         try:
-            signal.signal(signal.SIGINT, signal.SIG_DFL)
+            with contextlib.suppress(ValueError):  # ^C stops the child at once (only settable from the main thread)
+                signal.signal(signal.SIGINT, signal.SIG_DFL)
             run(theirs)
             code = 0
         finally:
