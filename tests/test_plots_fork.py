@@ -43,6 +43,7 @@ def test_two_workers_write_the_same_files_as_one(noise, tmp_path):
 @needs_fork
 @pytest.mark.parametrize("how", ["raises", "killed", "hangs"])
 def test_a_failing_child_is_redrawn_here(noise, tmp_path, monkeypatch, how):
+    kinds = ("ese", "mse", "convergence")  # light ones: a hanging child is given 1 s, or 10 times this process' part
     parent = os.getpid()
     monkeypatch.setattr(fork, "CHILD_TIMEOUT", 1.0)
     real = plots.save.make_figure
@@ -59,12 +60,12 @@ def test_a_failing_child_is_redrawn_here(noise, tmp_path, monkeypatch, how):
         return real(kind, items, **kw)
 
     monkeypatch.setattr(plots.save, "make_figure", flaky)
-    paths = plots.save_analysis_plots(noise, tmp_path / "out", workers=2)
-    assert sorted(drawn_here) == sorted(plots.ANALYSIS_PLOTS)  # the child's part too, after it failed
+    paths = plots.save_analysis_plots(noise, tmp_path / "out", workers=2, kinds=kinds)
+    assert sorted(drawn_here) == sorted(kinds)  # the child's part too, after it failed
     monkeypatch.setattr(plots.save, "make_figure", real)
-    plots.save_analysis_plots(noise, tmp_path / "ref", workers=1)
+    plots.save_analysis_plots(noise, tmp_path / "ref", workers=1, kinds=kinds)
     assert _files(tmp_path / "out") == _files(tmp_path / "ref")
-    assert len(paths) == len(plots.ANALYSIS_PLOTS)
+    assert [p.name for p in paths] == [f"{k}.png" for k in kinds]
 
 
 @needs_fork
