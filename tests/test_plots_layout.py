@@ -67,6 +67,24 @@ def test_every_label_tick_title_and_legend_inside_the_figure(toy, which):
                 assert not _overlap(lb, ax.get_tightbbox(r, bbox_extra_artists=[])), kind
 
 
+def test_every_figure_made_here_is_laid_out(toy):
+    """Figures outside the default set too: no legend, a single SDpp, the poster's figure, a wide page."""
+    import pandas as pd
+
+    pt = toy["pt"]
+    table = pd.DataFrame({"N": [1, 10, 100], "closed_form": [1.0, 0.1, 0.01], "traditional": [2.0, 0.05, 0.02], "proxy": [0.9, 0.12, 0.011]})
+    figs = [plots.plot_ese(pt, legend=False, title="no legend"), plots.plot_ese([pt, toy["mcmc"]], width="double"),
+            plots.plot_sdpp(pt), plots.plot_sdpp(pt, colorbar=False), plots.plot_error_expectation(table, title="poster"),
+            plots.plot_mse(pt, width=5.0), plots.plot_convergence(pt, budget="samples")]
+    for fig in figs:
+        r = _drawn(fig)
+        for ax in fig.axes:
+            assert _inside(ax.get_tightbbox(r, bbox_extra_artists=[]), fig.bbox), ax.get_title()
+        pos = fig.axes[0].get_position()  # the data, not the margins, fill the page
+        assert pos.width > 0.5 and pos.height > 0.4, fig.axes[0].get_title()
+    assert not figs[0].legends and len(figs[3].axes) == 1
+
+
 @pytest.mark.parametrize("kind", ["sdpp", "errors", "spectrum"])
 def test_image_panels_and_colour_bar_do_not_overlap(toy, kind):
     fig = plots.make_figure(kind, [toy["pt"], toy["mcmc"]])

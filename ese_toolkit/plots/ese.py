@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from .layout import legend_below
 from .style import axes_height, as_list, check_comparable, color_of, figure_width, log_or_note, new_figure, place_legend, positive, power_label, styled
 
 __all__ = ["plot_ese"]
@@ -99,4 +100,6 @@ def plot_ese(
     if legend:
         hint = "filled: bands " + ", ".join(f"{lo} / {hi}" for lo, hi in _band_pairs(items[0])[0]) + " %; thick: mean"
         place_legend(ax, own, title=hint)
+    elif own:
+        legend_below(ax.figure, ax, axes_height=axes_height(w), legend=False)
     return ax.figure

@@ -107,12 +107,13 @@ def _fontsize(key: str) -> float:
     return FontProperties(size=rcParams[key]).get_size_in_points()
 
 
-def legend_below(fig: Any, ax: Any, *, axes_height: float, title: str | None = None) -> Any:
+def legend_below(fig: Any, ax: Any, *, axes_height: float, title: str | None = None, legend: bool = True) -> Any:
     """Lay out a one-axes figure with its legend below: the axes ``axes_height`` inches tall.
 
     The figure keeps its width; its height becomes what the axes, their
     labels and the legend need. The legend title is wrapped to the figure
-    width. Returns the legend.
+    width. Returns the legend (``None`` with ``legend=False``: the axes
+    alone are laid out).
     """
     width = fig.get_figwidth()
     if title:
@@ -121,16 +122,17 @@ def legend_below(fig: Any, ax: Any, *, axes_height: float, title: str | None = N
     _set_height(fig, provisional)
     ax.set_position([0.6 / width, 0.7 / provisional, (width - 0.8) / width, axes_height / provisional])
     handles, labels = ax.get_legend_handles_labels()
-    legend = fig.legend(handles, labels, loc="lower center", alignment="left", title=title, bbox_to_anchor=(0.5, 0.0))
+    leg = fig.legend(handles, labels, loc="lower center", alignment="left", title=title, bbox_to_anchor=(0.5, 0.0)) if legend else None
     renderer = agg_renderer(fig)
     m = decorations(ax, renderer)
-    lh = legend.get_window_extent(renderer).height / fig.dpi if handles or title else 0.0
+    lh = leg.get_window_extent(renderer).height / fig.dpi if leg is not None and (handles or title) else 0.0
     height = PAD + m.top + axes_height + m.bottom + (GAP + lh if lh else 0.0) + PAD
     _set_height(fig, height)
     ax.set_position([(PAD + m.left) / width, (height - PAD - m.top - axes_height) / height,
                      max(width - 2 * PAD - m.left - m.right, 0.2) / width, axes_height / height])
-    legend.set_bbox_to_anchor((0.5, PAD / height), transform=fig.transFigure)
-    return legend
+    if leg is not None:
+        leg.set_bbox_to_anchor((0.5, PAD / height), transform=fig.transFigure)
+    return leg
 
 
 def fit_axes(fig: Any, ax: Any) -> None:
