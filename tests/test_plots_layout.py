@@ -202,6 +202,15 @@ def test_png_bytes_equal_matplotlibs_own_png(toy):
     theirs = mpimg.imread(io.BytesIO(buf.getvalue()))
     assert ours.shape[:2] == theirs.shape[:2] and ours.shape[2] == 3
     np.testing.assert_allclose(ours, theirs[..., :3], atol=1 / 255)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    class GuiCanvas(FigureCanvasAgg):  # as TkAgg or QtAgg: drawn through savefig, the window left alone
+        def draw(self):
+            raise AssertionError("drew on the window's canvas")
+
+    gui = plots.make_figure("ese", [toy["pt"]])
+    GuiCanvas(gui)
+    assert mpimg.imread(io.BytesIO(plots.figure_bytes(gui, "png", dpi=30))).shape[1] == round(3.4 * 30)
     fig.set_facecolor((1, 1, 1, 0))
     clear = mpimg.imread(io.BytesIO(plots.figure_bytes(fig, "png", dpi=40)))
     assert clear.shape[2] == 4 and clear[..., 3].min() < 1

@@ -99,7 +99,7 @@ def _png_bytes(fig: Any, dpi: float) -> bytes:
 
     buf = io.BytesIO()
     canvas = fig.canvas
-    if not isinstance(canvas, FigureCanvasAgg) or fig.get_facecolor()[3] < 1:  # a GUI canvas, a transparent figure
+    if type(canvas) is not FigureCanvasAgg or fig.get_facecolor()[3] < 1:  # a GUI canvas (TkAgg, QtAgg, ...), a transparent figure
         fig.savefig(buf, format="png", dpi=dpi, metadata=_META["png"], pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
         return buf.getvalue()
     old = fig.dpi
