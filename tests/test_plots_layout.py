@@ -235,3 +235,19 @@ def test_report_embeds_saved_figures_without_drawing_again(toy, tmp_path, monkey
 
     for k in plots.ANALYSIS_PLOTS:
         assert base64.b64encode((tmp_path / f"{k}.png").read_bytes()).decode() in text, k
+
+
+def test_the_collector_is_left_as_found(toy, tmp_path):
+    """Drawing freezes the older objects (gc.freeze) and unfreezes them; a caller's own freeze is kept."""
+    import gc
+
+    assert gc.get_freeze_count() == 0
+    plots.save_analysis_plots(toy["pt"], tmp_path / "a", kinds=("mse", "ese"))
+    assert gc.get_freeze_count() == 0 and gc.isenabled()
+    gc.freeze()
+    try:
+        frozen = gc.get_freeze_count()
+        plots.save_analysis_plots(toy["pt"], tmp_path / "b", kinds=("mse",))
+        assert gc.get_freeze_count() == frozen
+    finally:
+        gc.unfreeze()

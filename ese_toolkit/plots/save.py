@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import contextlib
+import gc
+from collections.abc import Callable, Iterator, Sequence
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -229,9 +231,31 @@ def save_analysis_plots(
             for f in fmts:
                 save_figure(fig, out / f"{k}.{f}", dpi=dpi)
 
-    if n >= 2 and len(todo) >= 2:
-        _preload()
-        run_split(todo, draw, cost=lambda k: KIND_COST.get(k, 0.1))
-    else:
-        draw(todo)
+    with _older_objects_frozen():
+        if n >= 2 and len(todo) >= 2:
+            _preload()
+            run_split(todo, draw, cost=lambda k: KIND_COST.get(k, 0.1))
+        else:
+            draw(todo)
     return [out / f"{k}.{f}" for k in todo for f in fmts]
+
+
+@contextlib.contextmanager
+def _older_objects_frozen() -> Iterator[None]:
+    """Leave the objects that exist before drawing out of the garbage collector's passes while it draws.
+
+    Drawing makes many short-lived objects; in a fresh process (just after
+    the analysis and the matplotlib import) they trigger a full collection
+    that walks every object of the process, about 0.1 s of the first
+    figure set. ``gc.freeze`` also keeps a forked child's collections off
+    the pages it shares with this process. Nothing is changed when the
+    caller has frozen objects itself.
+    """
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
