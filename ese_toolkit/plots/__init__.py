@@ -35,6 +35,15 @@ style in :mod:`.style` and writing in :mod:`.save`. Zero error (a
 deterministic pass, an alpha channel) draws every figure with
 :data:`ZERO_NOTE` instead of a log axis.
 
+Speed (issue 12): a figure made here has no layout engine; :mod:`.layout`
+places its axes once, from one measurement of its labels, instead of
+constrained layout's passes on every draw. Labels are plain text (log ticks
+as ``10⁻³``, no mathtext parser), log axes compute only the ticks in view,
+images are resampled before they are coloured, and PNGs are drawn on the
+Agg canvas and written as RGB at zlib level :data:`PNG_COMPRESS_LEVEL`.
+:func:`save_analysis_plots` draws half of the set in a forked child
+(:mod:`.fork`) where two cores are usable.
+
 References
 ----------
 .. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error of
@@ -48,7 +57,7 @@ from .ese import plot_ese
 from .images import plot_errors, plot_sdpp, plot_sdpp_grid, plot_spectrum
 from .mse import plot_mse
 from .prediction import plot_convergence, plot_error_expectation
-from .save import ANALYSIS_PLOTS, DEFAULT_DPI, PLOT_KINDS, make_figure, save_analysis_plots, save_figure
+from .save import ANALYSIS_PLOTS, DEFAULT_DPI, PLOT_KINDS, PNG_COMPRESS_LEVEL, figure_bytes, make_figure, save_analysis_plots, save_figure
 from .style import BAND_PAIRS, BUDGETS, FIGURE_FORMATS, FIGURE_WIDTHS, ZERO_NOTE, as_list, new_figure
 
 
@@ -61,6 +70,7 @@ __all__ = [
     "PLOT_KINDS",
     "ANALYSIS_PLOTS",
     "DEFAULT_DPI",
+    "PNG_COMPRESS_LEVEL",
     "plot_ese",
     "plot_sdpp",
     "plot_sdpp_grid",
@@ -71,6 +81,7 @@ __all__ = [
     "plot_error_expectation",
     "make_figure",
     "save_figure",
+    "figure_bytes",
     "save_analysis_plots",
     "new_figure",
     "as_list",
