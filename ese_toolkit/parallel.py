@@ -353,13 +353,13 @@ def _submit(pool: Any, func: Callable[..., Any], task: Any, state: dict[str, Any
     return fut
 
 
-def _star(job: tuple[Callable[..., Any], tuple[Any, ...]]) -> Any:
-    func, args = job
-    return func(*args)
+def _star(job: tuple[Callable[..., Any], tuple[Any, ...], dict[str, Any]]) -> Any:
+    func, args, kwargs = job
+    return func(*args, **kwargs)
 
 
-def submit(func: Callable[..., Any], *args: Any) -> Any:
-    """Run ``func(*args)`` in the running local pool, if there is one; returns its future, else ``None``.
+def submit(func: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+    """Run ``func(*args, **kwargs)`` in the running local pool, if there is one; returns its future, else ``None``.
 
     For work the main process can hand off while it does something else (the
     EXR outputs are written there while the figures are drawn). ``None``
@@ -369,7 +369,7 @@ def submit(func: Callable[..., Any], *args: Any) -> Any:
     if pool is None or getattr(pool, "_broken", False) or getattr(pool, "_shutdown_thread", False):
         return None
     try:
-        return _submit(pool, _star, (func, args), {})
+        return _submit(pool, _star, (func, args, kwargs), {})
     except RuntimeError:  # shut down meanwhile (BrokenProcessPool is a RuntimeError)
         return None
 

@@ -282,6 +282,44 @@ def _bias_source(candidate: Any, an_c, cand_renders: bool, reference: Any, messa
     return src, ref
 
 
+def _early_check(candidate: Any, reference: Any, workers: int | None, check_opts: dict[str, Any]) -> tuple[Any, Any, Any] | None:
+    """Start the candidate's bias check in the worker pool, to run while both sides are analysed.
+
+    Only for a folder of renders whose reference is known now (given, or
+    found beside them); returns ``(renders, reference, future)``, or
+    ``None`` (then :func:`check` runs after the analyses, as it would).
+    """
+    from ..analysis import Analysis
+    from ..io.discovery import discover_renders, is_pathlike
+    from ..parallel import start, submit
+
+    if isinstance(candidate, Analysis) or _is_saved(candidate) or not is_pathlike(candidate) or (workers is not None and workers <= 1):
+        return None
+    ref = reference
+    if ref is None:
+        try:
+            ref = discover_renders(candidate).reference
+        except EseError:
+            return None
+        if ref is None:
+            return None
+    start(workers)
+    fut = submit(check, candidate, ref, **check_opts)
+    return None if fut is None else (candidate, ref, fut)
+
+
+def _bias_result(early: tuple[Any, Any, Any] | None, source: tuple[Any, Any], check_opts: dict[str, Any]) -> CheckResult:
+    """The bias check of ``source``: the one started early when it checked the same thing, else run now."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    if early is not None and early[0] is source[0] and str(early[1]) == str(source[1]):
+        try:
+            return early[2].result()
+        except BrokenProcessPool:  # its worker died: check here
+            pass
+    return check(source[0], source[1], **check_opts)
+
+
 def compare(
     baseline: Any,
     candidate: Any,
@@ -398,6 +436,8 @@ def compare(
     messages: list[str] = []
     ref_opts = {"reference_layer": reference_layer, "reference_channels": tuple(reference_channels) if reference_channels is not None else None}
     opts = {"color": color, "layer": layer, "channels": channels, "workers": workers, "messages": messages, **ref_opts}
+    check_opts = {"alpha": alpha / 2, "color": color, "layer": layer, "channels": channels, **ref_opts}
+    early = _early_check(candidate, reference, workers, check_opts)
     an_b, _, scale_b = _as_analysis(baseline, reference, role="baseline", **opts)
     an_c, cand_renders, scale_c = _as_analysis(candidate, reference, role="candidate", **opts)
     _check_pair(an_b, an_c, messages)
@@ -418,7 +458,7 @@ def compare(
     _summary_messages(messages, rt, verdict, why, bands, metric=metric, confidence=confidence, a_ratio=a_ratio)
     bias = None
     if source is not None:
-        bias = check(source[0], source[1], alpha=alpha / 2, color=color, layer=layer, channels=channels, **ref_opts)
+        bias = _bias_result(early, source, check_opts)
         bv = _bias_verdict(bias)
         word = {"unbiased": "candidate unbiased", "biased": "candidate BIASED"}.get(bv, f"candidate bias check {bv.upper()}")
         messages.append(f"{word} against the reference (bias check at alpha/2 = {alpha / 2:g}: p = {bias.p_value:.3g}, {bias.failing} pixels fail)")

@@ -97,3 +97,41 @@ def test_compare_equal_time_from_saved_analyses(tmp_path):
     an.save(tmp_path / "base-analysis", plots=False, report=False)
     r2 = compare(tmp_path / "base-analysis", cand, equal_time=False, workers=1, n_boot=1000)
     assert r2.ratio == pytest.approx(r.ratio, rel=1e-5)
+
+
+def test_bias_check_started_early_in_the_pool_equals_the_one_run_after(tmp_path):
+    """compare starts the candidate's bias check in a worker while both sides are analysed: same result as running it after."""
+    import sys
+
+    from ese_toolkit import parallel
+    from ese_toolkit.io import write_exr
+
+    compare_mod = sys.modules["ese_toolkit.gates.compare"]
+
+    rng = np.random.default_rng(31)
+    ref = np.full((12, 16, 3), 0.5)
+    write_exr(tmp_path / "ref.exr", ref)
+    for side, spread, bias in (("base", 0.2, 0.0), ("cand", 0.3, 0.04)):
+        (tmp_path / side).mkdir()
+        for i in range(24):
+            write_exr(tmp_path / side / f"r_{i:03d}.exr", ref + bias + rng.gamma(0.5, spread, ref.shape) - 0.5 * spread)
+    started = []
+    real = compare_mod._early_check
+
+    def spy(*a, **k):
+        got = real(*a, **k)
+        started.append(got)
+        return got
+
+    compare_mod._early_check = spy
+    try:
+        early = compare(tmp_path / "base", tmp_path / "cand", reference=tmp_path / "ref.exr", workers=2, n_boot=500)
+        late = compare(tmp_path / "base", tmp_path / "cand", reference=tmp_path / "ref.exr", workers=1, n_boot=500)
+    finally:
+        compare_mod._early_check = real
+        parallel.shutdown()
+    assert started[0] is not None and started[1] is None  # the pool ran the first, not the second
+    assert early.bias.verdict == late.bias.verdict == "biased"
+    assert early.bias.p_value == late.bias.p_value and early.bias.failing == late.bias.failing
+    assert early.bias.messages == late.bias.messages
+    assert early.messages == late.messages
