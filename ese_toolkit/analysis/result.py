@@ -208,11 +208,28 @@ class Analysis:
 
             save_analysis_plots(self, out)
         if report:
-            from ..report import write_report
-
-            write_report([self], out / "report.html", assets=out)
+            _report(self, out, figures_saved=plots)
         _wait(writing)
         return out
+
+
+def _report(analysis: Analysis, out: Path, *, figures_saved: bool) -> None:
+    """``OUT/report.html``, embedding the saved figures (drawn in a scratch folder, two processes, when none were saved)."""
+    import shutil
+    import tempfile
+
+    from ..plots import PLOT_KINDS, save_analysis_plots
+    from ..report import REPORT_FIGURES, write_report
+
+    if figures_saved:
+        write_report([analysis], out / "report.html", assets=out)
+        return
+    scratch = Path(tempfile.mkdtemp(prefix="ese-figures-"))
+    try:
+        save_analysis_plots(analysis, scratch, kinds=[k for k in REPORT_FIGURES if k in PLOT_KINDS])
+        write_report([analysis], out / "report.html", assets=scratch)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
 
 
 def _write_images(out: Path, images: dict[str, np.ndarray]) -> list[tuple[Path, np.ndarray, Any]]:
