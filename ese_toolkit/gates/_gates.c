@@ -5,8 +5,8 @@
  * operations, in the same order, in one pass, so its results are
  * bit-identical to ese_toolkit.stats.Moments.add (built with
  * -ffp-contract=off: no fused multiply-adds). Kernel only: no Python objects
- * beyond the buffers, the GIL released while it runs. The luminance of three
- * planes is likewise the operations of ese_toolkit.analysis.kernel.luminance.
+ * beyond the buffers, the GIL released while it runs. (The luminance of
+ * planes is ese_toolkit.analysis.kernel.luminance's C pass.)
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -77,60 +77,8 @@ done:
     return result;
 }
 
-/* out[i] = ((double)r[i] * w0 + (double)g[i] * w1) + (double)b[i] * w2 */
-#define LUMA3_LOOP(T)                                                          \
-    do {                                                                       \
-        const T *r = (const T *)rb.buf, *g = (const T *)gb.buf, *b = (const T *)bb.buf; \
-        for (Py_ssize_t i = 0; i < n; i++) {                                   \
-            double y = (double)r[i] * w0;                                      \
-            y += (double)g[i] * w1;                                            \
-            y += (double)b[i] * w2;                                            \
-            out[i] = y;                                                        \
-        }                                                                      \
-    } while (0)
-
-PyDoc_STRVAR(luminance_doc,
-             "luminance(out, r, g, b, itemsize, w0, w1, w2)\n--\n\n"
-             "out = (r w0 + g w1) + b w2 in float64 over n values of three planes (float32\n"
-             "when itemsize is 4, float64 when 8); the operations of\n"
-             "ese_toolkit.analysis.kernel.luminance, in one pass.");
-
-static PyObject *py_luminance(PyObject *self, PyObject *args)
-{
-    Py_buffer ob, rb, gb, bb;
-    int itemsize;
-    double w0, w1, w2;
-    (void)self;
-    if (!PyArg_ParseTuple(args, "w*y*y*y*iddd", &ob, &rb, &gb, &bb, &itemsize, &w0, &w1, &w2))
-        return NULL;
-    PyObject *result = NULL;
-    Py_ssize_t n = ob.len / (Py_ssize_t)sizeof(double);
-    if ((itemsize != 4 && itemsize != 8) || rb.len != n * itemsize || gb.len != rb.len || bb.len != rb.len) {
-        PyErr_SetString(PyExc_ValueError, "luminance: buffer sizes do not match");
-        goto done;
-    }
-    {
-        double *out = (double *)ob.buf;
-        Py_BEGIN_ALLOW_THREADS
-        if (itemsize == 4)
-            LUMA3_LOOP(float);
-        else
-            LUMA3_LOOP(double);
-        Py_END_ALLOW_THREADS
-    }
-    Py_INCREF(Py_None);
-    result = Py_None;
-done:
-    PyBuffer_Release(&ob);
-    PyBuffer_Release(&rb);
-    PyBuffer_Release(&gb);
-    PyBuffer_Release(&bb);
-    return result;
-}
-
 static PyMethodDef gate_methods[] = {
     {"welford", py_welford, METH_VARARGS, welford_doc},
-    {"luminance", py_luminance, METH_VARARGS, luminance_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -24,7 +24,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..color import LUMINANCE
 from ..stats import Moments
 
 __all__ = ["FUSED", "scalar_planes", "tile_sums", "tile_counts", "tile_pyramid", "moments_add"]
@@ -61,13 +60,7 @@ def scalar_planes(planes: Sequence[np.ndarray], color: str) -> np.ndarray:
 
         if len(planes) == 2:
             raise ValueError("luminance needs 1 or >= 3 channels; got 2")
-        rgb = tuple(planes[:3])
-        size = rgb[0].dtype.itemsize if len(planes) >= 3 and rgb[0].dtype in (np.float32, np.float64) else 0
-        if FUSED and size and all(p.dtype == rgb[0].dtype and p.flags.c_contiguous for p in rgb):
-            out = np.empty(rgb[0].shape + (1,))
-            _gates.luminance(out, *rgb, size, *(float(w) for w in LUMINANCE))
-            return out
-        return luminance(tuple(planes))[:, :, None]
+        return luminance(tuple(planes[:3]) if len(planes) >= 3 else tuple(planes))[:, :, None]
     return np.stack([np.asarray(p, dtype=np.float64) for p in planes], axis=-1)
 
 
