@@ -140,7 +140,7 @@ def test_outputs_written_by_the_pool_equal_those_written_here(tmp_path):
 
 def test_a_transport_that_cannot_be_written_falls_back_to_the_pipe(tmp_path, monkeypatch):
     """A full /dev/shm (or disk) costs speed, never the run."""
-    from ese_toolkit.analysis import reduce
+    from ese_toolkit.analysis import tasks
 
     d = _set(tmp_path / "r", n=20)
     plain = ese.analyze(d, d / "r_000.exr", workers=1, examples=False, warn=False)
@@ -148,7 +148,7 @@ def test_a_transport_that_cannot_be_written_falls_back_to_the_pipe(tmp_path, mon
     def full(*a, **k):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(reduce, "write_arrays", full)  # forked workers inherit the patch
+    monkeypatch.setattr(tasks, "write_arrays", full)  # forked workers inherit the patch
     from ese_toolkit import parallel
 
     parallel.shutdown()

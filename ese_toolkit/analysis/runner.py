@@ -26,7 +26,8 @@ from .. import __version__
 from .._progress import progress_callback
 from .read import Item, refuse_input_folder
 from ..arrayfile import read_arrays, write_arrays
-from .reduce import STAGES, Chunk, ChunkResult, Dest, SharedArray, Spilled, accumulator_bytes, fold, from_arrays, merge, run_task, to_arrays
+from .reduce import STAGES, Chunk, ChunkResult, accumulator_bytes, fold, from_arrays, merge, to_arrays
+from .tasks import Dest, SharedArray, Spilled, run_task
 
 __all__ = ["GROUP", "CHECKPOINT_S", "CACHE_BUDGET", "open_cache", "Identities", "identities", "run_pass", "CrashLedger"]
 

@@ -36,7 +36,7 @@ from ..color import COLOR_MODES
 from ..errors import EseError, InputError
 from .bands import FREQUENCY_RANGES, bands_table
 from .check import check
-from .plots import figure
+from .plots import plot_compare
 from .ratio import N_BOOT, RatioTest, SideTail, mse_ratio_test, ratio_verdict
 from .result import CheckResult, input_label, save_failure
 
@@ -156,7 +156,7 @@ class CompareResult:
         paths = {"verdict": out / f"{prefix}compare.json", "bands": out / f"{prefix}bands.csv", "plot": out / f"{prefix}compare.png"}
         paths["verdict"].write_text(json.dumps(self.to_dict(), indent=2, ensure_ascii=False) + "\n")
         self.bands.to_csv(paths["bands"], index=False)
-        _plot_compare(self, paths["plot"])
+        plot_compare(self, paths["plot"])
         if self.bias is not None and _bias_verdict(self.bias) != "unbiased":
             paths.update({f"bias_{k}": v for k, v in self.bias.save(out, prefix=f"{prefix}bias_").items()})
         return paths
@@ -489,30 +489,3 @@ def _summary_messages(messages: list[str], rt: RatioTest, verdict: str, why: str
             messages.append(f"heavy tail observed in the {nm}: one render holds {t.max_share:.0%} of its total MSE, so its mean rests on that render")
         if t is not None and t.n < 20:
             messages.append(f"the {nm} has only {t.n} renders: the bootstrap interval is rough below ~20")
-
-
-def _plot_compare(result: CompareResult, path: Path) -> None:
-    fig = figure(11, 4)
-    ax1, ax2 = fig.subplots(1, 2)
-    data = [d for d in (result.baseline_mse, result.candidate_mse) if d is not None]
-    if len(data) == 2:
-        ax1.boxplot(data, showmeans=True)
-        ax1.set_xticks([1, 2], ["baseline", "candidate"])
-        ax1.set_yscale("log")
-        ax1.set_ylabel("MSE per render" + (" x mean time" if result.equal_time else ""))
-    ax1.set_title(f"{result.verdict}: ratio {result.ratio:.3g} [{result.low:.3g}, {result.high:.3g}]")
-    b = result.bands
-    labels = list(dict.fromkeys(b["band"]))
-    x = np.arange(len(labels))
-    for r, (name, color) in enumerate(zip(FREQUENCY_RANGES, ("#4477aa", "#228833", "#ee6677"))):
-        sub = b[b["range"] == name].set_index("band").loc[labels]
-        y = sub["ratio"].to_numpy(dtype=float)
-        err = np.vstack([y - sub["low"].to_numpy(dtype=float), sub["high"].to_numpy(dtype=float) - y])
-        ax2.errorbar(x + (r - 1) * 0.2, y, yerr=np.abs(err), fmt="o", color=color, label=f"{name} frequencies", capsize=3)
-    ax2.axhline(1, color="k", lw=1, ls="--")
-    ax2.set_yscale("log")
-    ax2.set_xticks(x, labels)
-    ax2.set_xlabel("ESE band (MSE percentiles)")
-    ax2.set_ylabel("power ratio candidate / baseline")
-    ax2.legend(fontsize=8)
-    fig.savefig(path, dpi=100)

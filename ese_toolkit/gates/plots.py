@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["figure", "plot_check"]
+__all__ = ["figure", "plot_check", "plot_compare"]
 
 
 def figure(width: float, height: float, *, layout: str | None = "constrained") -> Any:
@@ -47,4 +47,34 @@ def plot_check(result: Any, path: Path) -> None:
     ax2.set_xticks([])
     ax2.set_yticks([])
     fig.colorbar(im, cax=cax)
+    fig.savefig(path, dpi=100)
+
+
+def plot_compare(result: Any, path: str | Path) -> None:
+    """The figure of a :class:`~ese_toolkit.gates.compare.CompareResult`: per-render MSE of both sides and the band power ratios."""
+    from .bands import FREQUENCY_RANGES
+
+    fig = figure(11, 4)
+    ax1, ax2 = fig.subplots(1, 2)
+    data = [d for d in (result.baseline_mse, result.candidate_mse) if d is not None]
+    if len(data) == 2:
+        ax1.boxplot(data, showmeans=True)
+        ax1.set_xticks([1, 2], ["baseline", "candidate"])
+        ax1.set_yscale("log")
+        ax1.set_ylabel("MSE per render" + (" x mean time" if result.equal_time else ""))
+    ax1.set_title(f"{result.verdict}: ratio {result.ratio:.3g} [{result.low:.3g}, {result.high:.3g}]")
+    b = result.bands
+    labels = list(dict.fromkeys(b["band"]))
+    x = np.arange(len(labels))
+    for r, (name, color) in enumerate(zip(FREQUENCY_RANGES, ("#4477aa", "#228833", "#ee6677"))):
+        sub = b[b["range"] == name].set_index("band").loc[labels]
+        y = sub["ratio"].to_numpy(dtype=float)
+        err = np.vstack([y - sub["low"].to_numpy(dtype=float), sub["high"].to_numpy(dtype=float) - y])
+        ax2.errorbar(x + (r - 1) * 0.2, y, yerr=np.abs(err), fmt="o", color=color, label=f"{name} frequencies", capsize=3)
+    ax2.axhline(1, color="k", lw=1, ls="--")
+    ax2.set_yscale("log")
+    ax2.set_xticks(x, labels)
+    ax2.set_xlabel("ESE band (MSE percentiles)")
+    ax2.set_ylabel("power ratio candidate / baseline")
+    ax2.legend(fontsize=8)
     fig.savefig(path, dpi=100)
