@@ -38,14 +38,11 @@ References
 
 from __future__ import annotations
 
-import functools
 import json
 import logging
 import math
 import os
 import shutil
-import subprocess
-import sys
 import time
 from collections.abc import Callable, Iterator
 from os import PathLike
@@ -56,7 +53,8 @@ import numpy as np
 
 from .._progress import progress_bar
 from .._validate import check_choice, check_positive_int
-from ..errors import InputError, MissingDependencyError
+from ..errors import InputError
+from .mitsuba_scene import BLOCK, DEFAULT_SIZE, INTEGRATORS, RFILTERS, default_variant, import_mitsuba, load_scene, mitsuba_available, quiet_logger
 
 __all__ = [
     "INTEGRATORS",
@@ -69,152 +67,9 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 
-#: Integrators offered; all are unbiased for the same ``max_depth`` (``direct`` is one bounce).
-INTEGRATORS = ("path", "ptracer", "volpath", "direct")
-#: ``box``: one pixel per sample (independent pixels); ``scene``: keep the scene's filter.
-RFILTERS = ("box", "scene")
-#: Film size of the built-in Cornell box when no width/height is given.
-DEFAULT_SIZE = 64
-
-_INSTALL = "Mitsuba 3 is not installed; install it with: pip install 'ese-toolkit[mitsuba]'"
-_BLOCK = 32  # Mitsuba's scalar block size (MI_BLOCK_SIZE)
-_PROBE = (
-    "import mitsuba as mi, drjit as dr\n"
-    "mi.set_variant('llvm_ad_rgb')\n"
-    "d = mi.cornell_box()\n"
-    "d['sensor']['film']['width'] = d['sensor']['film']['height'] = 4\n"
-    "img = mi.render(mi.load_dict(d), spp=1)\n"
-    "dr.eval(img); print(float(dr.mean(img.array)[0]) >= 0)\n"
-)
-
-
-def _import_mitsuba() -> Any:
-    try:
-        import mitsuba
-    except ImportError:
-        raise MissingDependencyError(_INSTALL) from None
-    return mitsuba
-
-
-def mitsuba_available() -> bool:
-    """Whether the ``mitsuba`` package can be imported."""
-    try:
-        _import_mitsuba()
-    except MissingDependencyError:
-        return False
-    return True
-
-
-@functools.lru_cache(maxsize=1)
-def _llvm_works() -> bool:
-    # LLVM failures abort the process ("LLVM ERROR: Cannot select ..." with an
-    # old libLLVM), so the probe renders a 4 x 4 image in a subprocess.
-    try:
-        r = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=120)
-    except (OSError, subprocess.SubprocessError) as exc:
-        _log.debug("llvm_ad_rgb probe could not run (%s); using scalar_rgb", exc)
-        return False
-    ok = r.returncode == 0 and r.stdout.strip().endswith("True")
-    if not ok:
-        tail = (r.stderr.strip().splitlines() or ["no output"])[0]
-        _log.debug("llvm_ad_rgb is unusable here (%s); using scalar_rgb", tail[:200])
-    return ok
-
-
-def default_variant() -> str:
-    """``llvm_ad_rgb`` when it is compiled in and renders here, else ``scalar_rgb``."""
-    mi = _import_mitsuba()
-    if "llvm_ad_rgb" in mi.variants() and _llvm_works():
-        return "llvm_ad_rgb"
-    return "scalar_rgb"
-
-
-# --------------------------------------------------------------------------- scene building
-
-
-def _integrator_dict(integrator: str, max_depth: int) -> dict[str, Any]:
-    d: dict[str, Any] = {"type": integrator}
-    if integrator != "direct":
-        d["max_depth"] = int(max_depth)
-    return d
-
-
-def _cbox_dict(mi: Any, *, integrator: str, max_depth: int, width: int, height: int, rfilter: str) -> dict[str, Any]:
-    d = mi.cornell_box()
-    film = d["sensor"]["film"]
-    film["width"], film["height"] = int(width), int(height)
-    if rfilter == "box":
-        film["rfilter"] = {"type": "box"}
-    d["integrator"] = _integrator_dict(integrator, max_depth)
-    return d
-
-
-def _edit_xml(path: Path, *, integrator: str, max_depth: int, width: int | None, height: int | None, rfilter: str) -> str:
-    """The scene XML with our integrator, film size and filter."""
-    import xml.etree.ElementTree as ET
-
-    try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError) as exc:
-        raise InputError(f"cannot read the scene {path}: {exc}") from None
-    if root.tag != "scene":
-        raise InputError(f"{path} is not a Mitsuba scene (root element <{root.tag}>, expected <scene>)")
-    for old in root.findall("integrator"):
-        root.remove(old)
-    integ = ET.Element("integrator", {"type": integrator})
-    if integrator != "direct":
-        ET.SubElement(integ, "integer", {"name": "max_depth", "value": str(int(max_depth))})
-    root.insert(0, integ)
-    sensor = root.find("sensor")
-    if sensor is None:
-        raise InputError(f"{path} has no <sensor>; add a camera to the scene")
-    film = sensor.find("film")
-    if film is None:
-        film = ET.SubElement(sensor, "film", {"type": "hdrfilm"})
-    for name, value in (("width", width), ("height", height)):
-        if value is None:
-            continue
-        for el in [e for e in film if e.get("name") == name]:
-            film.remove(el)
-        ET.SubElement(film, "integer", {"name": name, "value": str(int(value))})
-    if rfilter == "box":
-        for el in film.findall("rfilter"):
-            film.remove(el)
-        ET.SubElement(film, "rfilter", {"type": "box"})
-    return ET.tostring(root, encoding="unicode")
-
-
-def _load_scene(mi: Any, spec: dict[str, Any]) -> Any:
-    edits = {k: spec[k] for k in ("integrator", "max_depth", "width", "height", "rfilter")}
-    if spec["scene"] == "cbox":
-        return mi.load_dict(_cbox_dict(mi, **edits))
-    path = Path(spec["scene"])
-    text = _edit_xml(path, **edits)
-    resolver = mi.file_resolver() if hasattr(mi, "file_resolver") else mi.Thread.thread().file_resolver()
-    resolver.prepend(str(path.resolve().parent))
-    return mi.load_string(text)
-
-
 # --------------------------------------------------------------------------- worker processes
 
 _WORKER: dict[str, Any] = {}
-
-
-def _quiet_logger(mi: Any) -> None:
-    """Keep Mitsuba's warnings on stderr but drop its own progress bars (ours are shown instead)."""
-
-    class _Appender(mi.Appender):
-        def append(self, level: Any, text: str) -> None:
-            if level >= mi.LogLevel.Warn:
-                print(text, file=sys.stderr)
-
-        def log_progress(self, *args: Any) -> None:
-            pass
-
-    logger = mi.logger() if hasattr(mi, "logger") else mi.Thread.thread().logger()
-    logger.clear_appenders()
-    logger.add_appender(_Appender())
-    logger.set_log_level(mi.LogLevel.Warn)
 
 
 def _worker_init(variant: str, spec: dict[str, Any]) -> None:
@@ -223,8 +78,8 @@ def _worker_init(variant: str, spec: dict[str, Any]) -> None:
 
     mi.set_variant(variant)
     dr.set_thread_count(1)
-    _quiet_logger(mi)
-    _WORKER["scene"] = _load_scene(mi, spec)
+    quiet_logger(mi)
+    _WORKER["scene"] = load_scene(mi, spec)
     _WORKER["mi"] = mi
     if variant.startswith(("llvm", "cuda")):  # compile the kernels outside the timed renders
         _render(0, 1)
@@ -283,7 +138,7 @@ def _seed_stride(width: int, height: int) -> int:
     """Mitsuba-seed multiplier so that runs' random streams never overlap (see Notes)."""
     p = width * height
     used = 0
-    for b in (_BLOCK, 1 << max(0, math.ceil(math.log2(max(width, height))))):
+    for b in (BLOCK, 1 << max(0, math.ceil(math.log2(max(width, height))))):
         used = max(used, math.ceil(width / b) * math.ceil(height / b) * b * b)
     return max(1, math.ceil(used / p))
 
@@ -416,7 +271,7 @@ def render_mitsuba(
     width, height, workers = (None if v is None else check_positive_int(k, v) for k, v in (("width", width), ("height", height), ("workers", workers)))
     scene_text, ref_path = _scene_and_reference(scene, reference)
 
-    mi = _import_mitsuba()
+    mi = import_mitsuba()
     if variant is None:
         variant = default_variant()
     elif variant not in mi.variants():

@@ -76,7 +76,8 @@ def test_refuses_to_overwrite_and_rejects_bad_options(rendered):
 
 def test_xml_scene_gets_box_filter_size_and_integrator(tmp_path):
     pytest.importorskip("mitsuba", reason="needs the mitsuba extra")
-    from ese_toolkit.render.mitsuba import _edit_xml, render_mitsuba
+    from ese_toolkit.render.mitsuba import render_mitsuba
+    from ese_toolkit.render.mitsuba_scene import edit_xml as _edit_xml
 
     scene = tmp_path / "scene.xml"
     scene.write_text(
