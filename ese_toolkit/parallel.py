@@ -105,6 +105,8 @@ _BEACON: dict[str, int] = {}
 #: Held while modules are imported in the background, and while workers fork:
 #: a fork in the middle of an import would leave the child a held import lock.
 _FORK_LOCK = threading.Lock()
+#: Set once map_chunks has handed out its first tasks (see import_in_background).
+_TASKS_RUNNING = threading.Event()
 
 
 def default_workers() -> int:
@@ -294,17 +296,24 @@ def start(workers: int | None = None) -> None:
         _pool(n)
 
 
-def import_in_background(*modules: str) -> threading.Thread:
-    """Import ``modules`` in a daemon thread (never while workers fork); returns the thread.
+def import_in_background(*modules: str, wait: float = 10.0) -> threading.Thread:
+    """Import ``modules`` in a daemon thread once tasks are running (never while workers fork); returns the thread.
+
+    The thread first waits (at most ``wait`` seconds) until :func:`map_chunks`
+    has handed out its first tasks: an import holds the interpreter lock most
+    of the time, so importing while the main thread lists the files and
+    reads the reference would delay the moment the workers start; once they
+    run, the main thread only waits for results.
 
     Examples
     --------
-    >>> import_in_background("json").join()
+    >>> import_in_background("json", wait=0).join()
     """
 
     def run() -> None:
         import importlib
 
+        _TASKS_RUNNING.wait(wait)
         with _FORK_LOCK:
             for m in modules:
                 try:
@@ -421,6 +430,7 @@ def map_chunks(
     if not isinstance(chunks, Sequence):
         chunks = list(chunks) if n_workers <= 1 else chunks
     if n_workers <= 1 or (isinstance(chunks, Sequence) and len(chunks) <= 1):
+        _TASKS_RUNNING.set()
         for i, c in enumerate(chunks):
             out = func(c, **state)
             if progress:
@@ -454,6 +464,7 @@ def _map_pool(func, chunks, *, state, n_workers, progress, sizes, window, on_cra
     i, blind, ok = 0, 0, False
     try:
         top_up()
+        _TASKS_RUNNING.set()
         while pending:
             try:
                 fut = pending[0][1]
