@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import mmap
 import os
 import time
 from collections.abc import Iterable, Mapping, Sequence
@@ -85,9 +86,10 @@ def hash_file(path: str | PathLike | None) -> str:
         h = hashlib.sha1(usedforsecurity=False)
     try:
         with open(path, "rb") as f:
-            while block := f.read(1 << 22):
-                h.update(block)
-    except OSError:
+            if os.fstat(f.fileno()).st_size:
+                with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:  # hashed from the page cache, no copy
+                    h.update(m)
+    except (OSError, ValueError):
         return "absent"
     return h.hexdigest()
 
