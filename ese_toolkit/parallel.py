@@ -54,6 +54,7 @@ __all__ = [
     "PRELOAD",
     "START_METHOD",
     "import_in_background",
+    "release_background_imports",
     "start",
     "WORKER_SETUP",
     "WorkerCrash",
@@ -324,6 +325,11 @@ def import_in_background(*modules: str, wait: float = 10.0) -> threading.Thread:
     t = threading.Thread(target=run, name="ese-imports", daemon=True)
     t.start()
     return t
+
+
+def release_background_imports() -> None:
+    """Let :func:`import_in_background` threads start now (the work they waited for is under way or over)."""
+    _TASKS_RUNNING.set()
 
 
 def shutdown() -> None:

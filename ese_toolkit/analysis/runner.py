@@ -24,6 +24,7 @@ import numpy as np
 
 from .. import __version__
 from .._progress import progress_callback
+from ..parallel import release_background_imports
 from .read import Item, refuse_input_folder
 from ..arrayfile import read_arrays, write_arrays
 from .reduce import STAGES, Chunk, ChunkResult, accumulator_bytes, fold, from_arrays, merge, to_arrays
@@ -330,6 +331,7 @@ def run_pass(
             outputs.close()
         close()
         transport.close()
+        release_background_imports()  # a pass without tasks (all cached) never started the pool's
         if idents is not None:
             idents.save()
     return total, {"reused": run.reused, "total": sum(len(c.items) for c in chunks)}
