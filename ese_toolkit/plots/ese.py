@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from .layout import legend_below
-from .style import axes_height, as_list, check_comparable, color_of, figure_width, log_or_note, new_figure, place_legend, positive, power_label, styled
+from .style import axes_height, as_list, check_comparable, color_of, column_axes, log_or_note, place_legend, positive, power_label, styled
 
 __all__ = ["plot_ese"]
 
@@ -72,11 +72,7 @@ def plot_ese(
     """
     items = as_list(analyses)
     check_comparable(items)
-    own = ax is None
-    if own:
-        w = figure_width(width, "column")
-        fig = new_figure(w, axes_height(w) + 1.0)
-        ax = fig.add_subplot()
+    ax, own = column_axes(ax, width)
     for i, a in enumerate(items):
         c = color_of(i)
         f = np.asarray(a.frequencies, dtype=float)
@@ -101,5 +97,5 @@ def plot_ese(
         hint = "filled: bands " + ", ".join(f"{lo} / {hi}" for lo, hi in _band_pairs(items[0])[0]) + " %; thick: mean"
         place_legend(ax, own, title=hint)
     elif own:
-        legend_below(ax.figure, ax, axes_height=axes_height(w), legend=False)
+        legend_below(ax.figure, ax, axes_height=axes_height(ax.figure.get_figwidth()), legend=False)
     return ax.figure

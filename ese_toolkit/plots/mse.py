@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from .style import axes_height, as_list, check_comparable, color_of, figure_width, log_or_note, new_figure, place_legend, positive, styled, units
+from .style import as_list, check_comparable, color_of, column_axes, log_or_note, place_legend, positive, styled, units
 
 __all__ = ["plot_mse"]
 
@@ -35,11 +35,7 @@ def plot_mse(analyses: Any, *, ax: Any = None, width: str | float | None = None)
     """
     items = as_list(analyses)
     check_comparable(items)
-    own = ax is None
-    if own:
-        w = figure_width(width, "column")
-        fig = new_figure(w, axes_height(w) + 1.0)
-        ax = fig.add_subplot()
+    ax, own = column_axes(ax, width)
     for i, a in enumerate(items):
         c = color_of(i)
         m = np.sort(np.asarray(a.mse, dtype=float), kind="stable")

@@ -11,7 +11,7 @@ import numpy as np
 from .._validate import check_choice
 from ..errors import InputError
 from .layout import fit_axes
-from .style import BUDGETS, COLORS, as_list, axes_height, color_of, figure_width, log_axis, log_or_note, new_figure, place_legend, positive, styled
+from .style import BUDGETS, COLORS, as_list, color_of, column_axes, figure_width, log_axis, log_or_note, place_legend, positive, styled
 
 __all__ = ["plot_convergence", "plot_error_expectation"]
 
@@ -92,11 +92,7 @@ def plot_convergence(
         raise InputError(f"k_max must be a number > 1; got {k_max!r}") from None
     if not (math.isfinite(k_top) and k_top > 1):
         raise InputError(f"k_max must be a number > 1; got {k_max!r}")
-    own = ax is None
-    if own:
-        w = figure_width(width, "column")
-        fig = new_figure(w, axes_height(w) + 1.0)
-        ax = fig.add_subplot()
+    ax, own = column_axes(ax, width)
     bases = [_base_budget(a, kind) for a in items]
     x_max = max(bases) * k_top
     for i, (a, b) in enumerate(zip(items, bases)):
@@ -153,11 +149,7 @@ def plot_error_expectation(table: Any, *, ax: Any = None, title: str | None = No
     missing = [c for c in cols if c not in getattr(table, "columns", ())]
     if missing:
         raise InputError(f"expected a table with columns {', '.join(cols)}; missing {', '.join(missing)}")
-    own = ax is None
-    if own:
-        w = figure_width(width, "column")
-        fig = new_figure(w, w * 0.72)
-        ax = fig.add_subplot()
+    ax, own = column_axes(ax, width, height=figure_width(width, "column") * 0.72)
     n = table["N"].to_numpy(dtype=float)
     ax.plot(n, positive(table["traditional"].to_numpy(dtype=float)), color="0.55", linewidth=0.7, label="B: MSE of one N-sample run", gid="traditional")
     ax.plot(n, positive(table["proxy"].to_numpy(dtype=float)), color=COLORS[1], linewidth=1.3, label="C: proxy estimate mean((f - I)^2) / N", gid="proxy")

@@ -20,7 +20,7 @@ from .layout import legend_below
 
 __all__ = [
     "BAND_PAIRS", "FIGURE_WIDTHS", "FIGURE_FORMATS", "BUDGETS", "COLORS", "STYLE", "ZERO_NOTE",
-    "styled", "figure_width", "axes_height", "new_figure", "as_list", "place_legend", "color_of",
+    "styled", "figure_width", "axes_height", "new_figure", "column_axes", "as_list", "place_legend", "color_of",
     "check_comparable", "positive", "log_axis", "log_or_note", "units", "power_label", "display_image",
     "plain_math", "TIMES_SQRT_S",
 ]
@@ -113,6 +113,19 @@ def new_figure(width: float, height: float) -> Any:
     fig = Figure(figsize=(width, height), layout="none")
     FigureCanvasAgg(fig)
     return fig
+
+
+def column_axes(ax: Any, width: str | float | None, *, height: float | None = None) -> tuple[Any, bool]:
+    """``(ax, own)``: the caller's axes, or the axes of a new column-wide single-axes figure (``own``).
+
+    ``height``: the figure's height in inches; default the axes' height plus
+    an inch for the legend below (:func:`axes_height`).
+    """
+    if ax is not None:
+        return ax, False
+    w = figure_width(width, "column")
+    fig = new_figure(w, axes_height(w) + 1.0 if height is None else height)
+    return fig.add_subplot(), True
 
 
 def as_list(analyses: Any) -> list[Any]:
