@@ -97,13 +97,12 @@ def analyze(
     Parameters
     ----------
     renders
-        A folder (its image files, sorted by name; a folder holding
-        ``reference.exr`` and ``renders/`` is read as ``ese render`` wrote
-        it), a glob pattern, a list of paths, or an iterable of ``H x W`` /
-        ``H x W x C`` arrays.
+        A folder (its image files sorted by name, or ``reference.exr`` +
+        ``renders/`` as ``ese render`` writes), a glob, a list of paths, or
+        an iterable of ``H x W (x C)`` arrays.
     reference
-        A path or an array; ``None``: the reference found beside the
-        renders, else the mean of the renders (two passes).
+        A path or an array; ``None``: the one beside the renders, else the
+        renders' mean (two passes).
     convention
         ``"normalized"`` or ``"paper"`` (see :mod:`ese_toolkit.spectra`).
     color
@@ -122,15 +121,13 @@ def analyze(
         Interval method, a key of :data:`ese_toolkit.stats.INTERVAL_METHODS`.
     workers
         Local processes; ``None``: all cores; 1: in this process. The result
-        does not depend on it (chunks and their merge order are fixed by the
-        file names, see :mod:`ese_toolkit.parallel`).
+        does not depend on it (:mod:`ese_toolkit.parallel`).
     dask
-        ``None``; ``"local"`` (a ``LocalCluster`` of ``workers`` processes,
-        one thread each, closed afterwards); ``"tcp://host:port"`` (an
-        existing scheduler; its workers need ese-toolkit and the files on a
-        shared path); or a ``distributed.Client``. Needs the ``dask`` extra.
-    layer, channels
-        What to read from each file (see :func:`ese_toolkit.io.read_image`).
+        ``"local"``, ``"tcp://host:port"`` or a ``distributed.Client``
+        (the ``dask`` extra; ``docs/scale.md``); ``None``: local processes.
+    layer, channels, reference_layer, reference_channels
+        What to read from each render and from the reference
+        (:func:`ese_toolkit.io.read_image`, :func:`.layout.resolve_layout`).
     name
         Label for plots and tables; default: the input folder's name.
     examples
@@ -140,12 +137,9 @@ def analyze(
     warn
         Emit one :class:`SkipWarning` per skipped render.
     cache_dir
-        Keep each chunk's result in this folder as it is computed (see
-        :mod:`ese_toolkit.cache`): a rerun after an interruption, or after
-        renders were added, computes only what is missing, and gives the
-        same numbers as a run without the cache. ``None``: no cache.
-        Ignored for array input. ``options["cache"]`` says how many renders
-        were reused.
+        Keep each chunk's result here (:mod:`ese_toolkit.cache`): a rerun
+        computes only what is missing, with the same numbers; ``None``: no
+        cache; ignored for arrays. ``options["cache"]`` says what was reused.
     fresh
         Ignore what ``cache_dir`` holds (and overwrite it).
 
@@ -178,40 +172,26 @@ def analyze(
     chunks = _chunks(items)
     layout = resolve_layout(items, reference, layer=layer, channels=channels, reference_layer=reference_layer,
                             reference_channels=reference_channels, color=color, warn=warn)
-    common = layout.render_args
     cache = open_cache(cache_dir, fresh, items, info)
     runner = {"workers": workers, "dask": dask, "cache": cache, "idents": identities(items, cache), "progress": progress, "ledger": CrashLedger()}
-    spill = _spill_folder(items, reference, dask, color=color, n_channels=layout.n_channels)
-    try:
-        ref = _reference(reference, items, chunks, color=color, common=common, runner=runner, layout=layout, spill=spill)
-        state = {
-            **common,
-            "shape": ref.shape,
-            "n_channels": ref.n_channels,
-            "ref_scalar": ref.scalar,
-            "color": color,
-            "relative": rel,
-            "convention": convention,
-            "accumulate_pixels": reference is not None,
-            **({"spill": spill} if spill is not None else {}),
-        }
-        res, ref.cache_stats["error"] = run_pass("error", chunks, state, description="analysing" if reference is not None else "pass 2/2: errors", **runner)
-    finally:
-        if spill is not None:
-            shutil.rmtree(spill, ignore_errors=True)
-    state.pop("spill", None)
+    ref, res, state = _passes(reference, items, chunks, layout, runner, color=color, rel=rel, convention=convention)
     if cache is not None:
         cache.prune()
-    pixels = res.pixels if reference is not None else ref.pixels
-    for i, nm, why in res.skipped:
-        ref.skipped.setdefault(i, (nm, why))
-    skipped = [ref.skipped[i] for i in sorted(ref.skipped)]
-    if len(res.mse) < 2:
-        raise InputError(f"need at least 2 usable renders; got {len(res.mse)} of {len(items)}" + first_reasons(ref.skipped))
-    if warn:
-        for nm, why in skipped:
-            warnings.warn(f"skipped {nm}: {why}", SkipWarning, stacklevel=2)
+    skipped = _skipped(ref, res, len(items), warn=warn)
     scale, time_normalize = _time_scale(res.time_s, time_normalize)
+    options = _options(info, ref, layout, cache, len(items), name=name, convention=convention, rel=rel, time_normalize=time_normalize, scale=scale,
+                       color=color, borders=borders, confidence=confidence, interval=interval, fresh=fresh)
+    pixels = res.pixels if reference is not None else ref.pixels
+    result = _result(res, pixels, skipped, ref.shape, scale, options, confidence=confidence, interval=interval, borders=borders)
+    if examples:
+        result.examples.update(_examples(result, items, res.index, state, math.sqrt(scale)))
+    apply_independence(result, warn=warn)
+    return result
+
+
+def _options(info: dict[str, Any], ref: _Reference, layout, cache: Any, n_inputs: int, *, name, convention, rel, time_normalize, scale, color,
+             borders, confidence, interval, fresh) -> dict[str, Any]:
+    """``Analysis.options``: the input, the reference, the method, the layout, provenance and the cache's reuse."""
     options = {
         **info,
         "name": name,
@@ -224,16 +204,51 @@ def analyze(
         "digest_method": DIGEST_METHOD,
         "toolkit_version": __version__,
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "n_inputs": len(items),
+        "n_inputs": n_inputs,
     }
     if cache is not None:
         last = ref.cache_stats["error"]
         options["cache"] = {"dir": str(cache.folder), "reused": last["reused"], "total": last["total"], "fresh": bool(fresh)}
-    result = _result(res, pixels, skipped, ref.shape, scale, options, confidence=confidence, interval=interval, borders=borders)
-    if examples:
-        result.examples.update(_examples(result, items, res.index, state, math.sqrt(scale)))
-    apply_independence(result, warn=warn)
-    return result
+    return options
+
+
+def _passes(reference: Any, items: Sequence[Item], chunks: Sequence[Chunk], layout, runner: dict[str, Any], *, color: str, rel: str | None,
+            convention: str) -> tuple[_Reference, ChunkResult, dict[str, Any]]:
+    """The reference stage (pass 1 without a reference) and the error pass: ``(reference, merged result, error-pass state)``."""
+    common = layout.render_args
+    spill = _spill_folder(items, reference, runner["dask"], color=color, n_channels=layout.n_channels)
+    try:
+        ref = _reference(reference, items, chunks, color=color, common=common, runner=runner, layout=layout, spill=spill)
+        state = {
+            **common,
+            "shape": ref.shape,
+            "n_channels": ref.n_channels,
+            "ref_scalar": ref.scalar,
+            "color": color,
+            "relative": rel,
+            "convention": convention,
+            "accumulate_pixels": reference is not None,
+        }
+        extra = {"spill": spill} if spill is not None else {}
+        description = "analysing" if reference is not None else "pass 2/2: errors"
+        res, ref.cache_stats["error"] = run_pass("error", chunks, {**state, **extra}, description=description, **runner)
+    finally:
+        if spill is not None:
+            shutil.rmtree(spill, ignore_errors=True)
+    return ref, res, state
+
+
+def _skipped(ref: _Reference, res: ChunkResult, n_items: int, *, warn: bool) -> list[tuple[str, str]]:
+    """The skipped renders of both passes, in input order (one warning each); ``InputError`` below 2 usable renders."""
+    for i, nm, why in res.skipped:
+        ref.skipped.setdefault(i, (nm, why))
+    skipped = [ref.skipped[i] for i in sorted(ref.skipped)]
+    if len(res.mse) < 2:
+        raise InputError(f"need at least 2 usable renders; got {len(res.mse)} of {n_items}" + first_reasons(ref.skipped))
+    if warn:
+        for nm, why in skipped:
+            warnings.warn(f"skipped {nm}: {why}", SkipWarning, stacklevel=3)
+    return skipped
 
 
 def _checked(convention, color, interval, confidence, borders, relative, workers, channels):
