@@ -308,16 +308,36 @@ def _early_check(candidate: Any, reference: Any, workers: int | None, check_opts
     return None if fut is None else (candidate, ref, fut)
 
 
-def _bias_result(early: tuple[Any, Any, Any] | None, source: tuple[Any, Any], check_opts: dict[str, Any]) -> CheckResult:
-    """The bias check of ``source``: the one started early when it checked the same thing, else run now."""
+def _bias_result(early: tuple[Any, Any, Any] | None, source: tuple[Any, Any], check_opts: dict[str, Any], messages: list[str]) -> CheckResult:
+    """The bias check of ``source`` (the one started early when it checked the same thing, else run now), said in ``messages``."""
     from concurrent.futures.process import BrokenProcessPool
 
+    bias = None
     if early is not None and early[0] is source[0] and str(early[1]) == str(source[1]):
         try:
-            return early[2].result()
+            bias = early[2].result()
         except BrokenProcessPool:  # its worker died: check here
             pass
-    return check(source[0], source[1], **check_opts)
+    if bias is None:
+        bias = check(source[0], source[1], **check_opts)
+    bv = _bias_verdict(bias)
+    word = {"unbiased": "candidate unbiased", "biased": "candidate BIASED"}.get(bv, f"candidate bias check {bv.upper()}")
+    a = check_opts["alpha"]
+    messages.append(f"{word} against the reference (bias check at alpha/2 = {a:g}: p = {bias.p_value:.3g}, {bias.failing} pixels fail)")
+    return bias
+
+
+def _checked(alpha, confidence, color, inconclusive, equal_time, seed) -> tuple[float, float]:
+    """Validated ``(alpha, confidence)``; the other options checked."""
+    alpha = check_probability("alpha", alpha)
+    confidence = check_probability("confidence", confidence)
+    check_choice("color", color, COLOR_MODES)
+    check_choice("inconclusive", inconclusive, INCONCLUSIVE_POLICIES)
+    if equal_time is not None and not isinstance(equal_time, (bool, np.bool_)):
+        raise InputError(f"equal_time must be True, False or None; got {equal_time!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise InputError(f"seed must be an integer; got {seed!r}")
+    return alpha, confidence
 
 
 def compare(
@@ -424,14 +444,7 @@ def compare(
     >>> r.verdict, round(r.ratio, 1), r.failed
     ('regression', 4.0, True)
     """
-    alpha = check_probability("alpha", alpha)
-    confidence = check_probability("confidence", confidence)
-    check_choice("color", color, COLOR_MODES)
-    check_choice("inconclusive", inconclusive, INCONCLUSIVE_POLICIES)
-    if equal_time is not None and not isinstance(equal_time, (bool, np.bool_)):
-        raise InputError(f"equal_time must be True, False or None; got {equal_time!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise InputError(f"seed must be an integer; got {seed!r}")
+    alpha, confidence = _checked(alpha, confidence, color, inconclusive, equal_time, seed)
     channels = tuple(channels) if channels is not None else None
     messages: list[str] = []
     ref_opts = {"reference_layer": reference_layer, "reference_channels": tuple(reference_channels) if reference_channels is not None else None}
@@ -456,12 +469,7 @@ def compare(
     bands = bands_table(an_b, an_c, scale_b, scale_c, mul_b, mul_c, confidence=confidence, seed=seed, n_boot=n_boot)
     metric = "E[MSE] x mean time" if equal_time else "E[MSE]"
     _summary_messages(messages, rt, verdict, why, bands, metric=metric, confidence=confidence, a_ratio=a_ratio)
-    bias = None
-    if source is not None:
-        bias = _bias_result(early, source, check_opts)
-        bv = _bias_verdict(bias)
-        word = {"unbiased": "candidate unbiased", "biased": "candidate BIASED"}.get(bv, f"candidate bias check {bv.upper()}")
-        messages.append(f"{word} against the reference (bias check at alpha/2 = {alpha / 2:g}: p = {bias.p_value:.3g}, {bias.failing} pixels fail)")
+    bias = None if source is None else _bias_result(early, source, check_opts, messages)
     result = CompareResult(
         ratio=rt.ratio, low=rt.low, high=rt.high, p_value=rt.p_worse, verdict=verdict, bands=bands, bias=bias,
         messages=tuple(messages), p_better=rt.p_better, alpha=alpha, confidence=confidence, equal_time=equal_time,
