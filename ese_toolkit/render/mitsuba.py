@@ -272,24 +272,11 @@ def render_mitsuba(
     scene_text, ref_path = _scene_and_reference(scene, reference)
 
     mi = import_mitsuba()
-    if variant is None:
-        variant = default_variant()
-    elif variant not in mi.variants():
-        raise InputError(f"variant must be one of {', '.join(mi.variants())}; got {variant!r}")
+    variant = _checked_variant(mi, variant)
     if scene_text == "cbox":
         width = width or (height or DEFAULT_SIZE)
         height = height or width
-
-    ref_pixels = None
-    if ref_path is not None:
-        from ..io import read_image
-
-        ref_pixels = read_image(ref_path).pixels
-        if width is not None and height is not None and ref_pixels.shape[:2] != (height, width):
-            raise InputError(
-                f"the reference {ref_path} is {ref_pixels.shape[1]} x {ref_pixels.shape[0]}; "
-                f"the renders will be {width} x {height}"
-            )
+    ref_pixels = None if ref_path is None else _given_reference(ref_path, width, height)
 
     out = Path(out)
     renders_dir = _prepare_out(out, overwrite=overwrite)
@@ -338,6 +325,25 @@ def render_mitsuba(
     (out / "mitsuba.json").write_text(json.dumps(meta, indent=2) + "\n")
     return out
 
+
+
+def _checked_variant(mi: Any, variant: str | None) -> str:
+    """``variant``, or :func:`default_variant` for ``None``; ``InputError`` when Mitsuba lacks it."""
+    if variant is None:
+        return default_variant()
+    if variant not in mi.variants():
+        raise InputError(f"variant must be one of {', '.join(mi.variants())}; got {variant!r}")
+    return variant
+
+
+def _given_reference(ref_path: Path, width: int | None, height: int | None) -> np.ndarray:
+    """The pixels of a given reference, which must have the renders' size when it is known."""
+    from ..io import read_image
+
+    ref_pixels = read_image(ref_path).pixels
+    if width is not None and height is not None and ref_pixels.shape[:2] != (height, width):
+        raise InputError(f"the reference {ref_path} is {ref_pixels.shape[1]} x {ref_pixels.shape[0]}; the renders will be {width} x {height}")
+    return ref_pixels
 
 
 def _check_counts(runs: int, spp: int, max_depth: int, seed: int, reference_spp: int | None) -> tuple[int, int, int, int]:
