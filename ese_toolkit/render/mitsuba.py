@@ -280,14 +280,7 @@ def render_mitsuba(
 
     out = Path(out)
     renders_dir = _prepare_out(out, overwrite=overwrite)
-    spec = {
-        "scene": scene_text,
-        "integrator": integrator,
-        "max_depth": int(max_depth),
-        "width": width,
-        "height": height,
-        "rfilter": rfilter,
-    }
+    spec = {"scene": scene_text, "integrator": integrator, "max_depth": int(max_depth), "width": width, "height": height, "rfilter": rfilter}
     n_chunks, chunk_spp = (0, 0) if ref_path is not None else _chunks(reference_spp, width, height, workers)
     n_workers = workers or os.cpu_count() or 1
     n_workers = max(1, min(n_workers, runs + n_chunks))
@@ -310,10 +303,7 @@ def render_mitsuba(
             size=(height, width) if width and height else None, n_workers=n_workers, ref_pixels=ref_pixels, ref_path=ref_path,
         )
         h, w = size
-        stride = _seed_stride(w, h)
-        top = _seed_top(w, h, stride)
-        if seed + runs - 1 >= top - max(n_chunks, 1):
-            raise InputError(f"seed + runs must stay below {top - max(n_chunks, 1)} for a {w} x {h} film; got {seed + runs}")
+        stride, top = _seed_layout(seed, runs, n_chunks, w, h)
         meta["width"], meta["height"] = int(w), int(h)
         meta["mitsuba_seeds"] = [(seed + k) * stride for k in range(runs)]
         meta["mean_time_s"] = float(np.mean(times))
@@ -325,6 +315,15 @@ def render_mitsuba(
     (out / "mitsuba.json").write_text(json.dumps(meta, indent=2) + "\n")
     return out
 
+
+
+def _seed_layout(seed: int, runs: int, n_chunks: int, w: int, h: int) -> tuple[int, int]:
+    """``(stride, top)`` of the Mitsuba seeds for a ``w x h`` film (module notes); ``InputError`` when the runs would reach the reference's."""
+    stride = _seed_stride(w, h)
+    top = _seed_top(w, h, stride)
+    if seed + runs - 1 >= top - max(n_chunks, 1):
+        raise InputError(f"seed + runs must stay below {top - max(n_chunks, 1)} for a {w} x {h} film; got {seed + runs}")
+    return stride, top
 
 
 def _checked_variant(mi: Any, variant: str | None) -> str:
