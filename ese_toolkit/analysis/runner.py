@@ -264,7 +264,6 @@ class _Transport:
         if self.cache is not None:
             if self.keys[ci] is not None:
                 return Dest(str(self.cache.path_for(self.keys[ci])))
-            self.cache.path_for("x")  # the folder, for the workers
             return Dest(None, cache_dir=str(self.cache.folder), known=self.idents.known(chunk.items), reuse=not self.cache.fresh)
         if self.dir is None:
             return None
