@@ -16,6 +16,11 @@ setup(
             extra_compile_args=["-O3", "-std=c99", "-ffp-contract=off"],
         ),
         Extension(
+            "ese_toolkit.io._exr",
+            sources=["ese_toolkit/io/_exr.c"],
+            extra_compile_args=["-O3", "-std=c99"],
+        ),
+        Extension(
             "ese_toolkit.gates._gates",
             sources=["ese_toolkit/gates/_gates.c"],
             extra_compile_args=["-O3", "-std=c99", "-ffp-contract=off"],

@@ -174,3 +174,25 @@ def test_firefly_renders_lift_the_top_band_flat(rng):
     assert np.ptp(top[inside]) / top[inside].mean() < 0.1
     # Flat at the firefly's energy: 30^2 / (H W) per render, plus the noise floor.
     assert top[inside].mean() == pytest.approx(900 / 1024 + 0.0025, rel=0.05)
+
+
+def test_the_ensemble_table_is_made_on_first_use(render_folder):
+    """An analysis that is never tabulated never imports pandas (0.25 s of a fresh process); the table is the same."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, ese_toolkit as ese\n"
+        f"r = ese.analyze({str(render_folder / 'renders')!r}, {str(render_folder / 'reference.exr')!r}, workers=1)\n"
+        "assert 'pandas' not in sys.modules, 'pandas imported by analyze'\n"
+        "t = r.ese\n"
+        "assert type(t).__name__ == 'DataFrame' and r.ese is t\n"
+        "print(len(t), float(t['power'].sum()))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    direct = ese.analyze(render_folder / "renders", render_folder / "reference.exr", workers=1)
+    from ese_toolkit.ensemble import ensemble_bands
+
+    want = ensemble_bands(direct.mse, direct.radial, direct.frequencies, borders=direct.options["borders"])
+    assert int(out[0]) == len(want) and float(out[1]) == pytest.approx(float(want["power"].sum()), rel=1e-12)
+    assert direct.ese.equals(want)

@@ -36,6 +36,7 @@ References
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import math
 import shutil
 import tempfile
@@ -272,16 +273,17 @@ def _checked(convention, color, interval, confidence, borders, relative, workers
 
 
 def _warm_up(workers: int | None, dask: Any) -> None:
-    """Fork the local workers now; import pandas (for the band table) while they run.
+    """Fork the local workers now.
 
-    Nothing else is imported in the background: on two cores every second
-    of import competes with the workers (scipy.stats alone is about 1 s).
+    Nothing is imported in the background: on two cores every second of
+    import competes with the workers, and the result imports pandas only
+    when its ensemble table is first used (the CLI, which will save the
+    table, imports it while the pass runs).
     """
-    from ..parallel import import_in_background, start
+    from ..parallel import start
 
     if dask is None:
         start(workers)
-    import_in_background("pandas")
 
 
 def _chunks(items: Sequence[Item]) -> list[Chunk]:
@@ -404,7 +406,7 @@ def _result(res: ChunkResult, pixels: Moments, skipped, shape, scale: float, opt
         rmse_sd=float(np.std(np.sqrt(mse), ddof=1)),
         frequencies=freqs,
         radial=radial,
-        ese=ensemble_bands(mse, radial, freqs, borders=borders),
+        ese=functools.partial(ensemble_bands, mse, radial, freqs, borders=borders),  # made on first use (pandas)
         mean_image=pixels.mean,
         std_image=pixels.std,
         sdpp_image=np.sqrt((err.mean * err.mean + err.m2 / err.n) * scale),

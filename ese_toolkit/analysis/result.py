@@ -33,7 +33,9 @@ class Analysis:
     reason)]``), ``mse`` (per render), ``expected_mse`` (an
     :class:`~ese_toolkit.stats.Interval`), ``rmse``, ``rmse_sd``,
     ``frequencies``, ``radial`` (``N x K``), ``ese`` (a DataFrame with
-    ``band, lo, hi, n, frequency, power``), ``mean_image``, ``std_image``,
+    ``band, lo, hi, n, frequency, power``; it may be given as a callable
+    that makes it, called on first use, so that an analysis that is never
+    tabulated never imports pandas), ``mean_image``, ``std_image``,
     ``sdpp_image``; plus ``power_image`` (mean 2D spectrum, DC at
     ``[0, 0]`` for ``normalized``, centred for ``paper``), ``time_s`` and
     ``spp`` per render (NaN where unknown), ``examples`` (error images of the
@@ -211,6 +213,24 @@ class Analysis:
             _report(self, out, figures_saved=plots)
         _wait(writing)
         return out
+
+
+def _ese_table(self: Analysis) -> Any:
+    table = self.__dict__["ese"]
+    if callable(table):  # (a DataFrame is not callable)
+        table = self.__dict__["ese"] = table()
+    return table
+
+
+def _set_ese(self: Analysis, table: Any) -> None:
+    self.__dict__["ese"] = table
+
+
+# After @dataclass has made ``ese`` a field: the property keeps it one (init,
+# repr, eq, ``vars()``: the value stays under its own name in ``__dict__``,
+# which a data descriptor shadows) and makes a table given as a callable on
+# first use.
+Analysis.ese = property(_ese_table, _set_ese, doc="The ensemble table (``band, lo, hi, n, frequency, power``), a pandas DataFrame.")
 
 
 def _report(analysis: Analysis, out: Path, *, figures_saved: bool) -> None:

@@ -177,6 +177,9 @@ def read_exr(
     """
     import OpenEXR
 
+    fast = _read_fast(path, layer=layer, channels=channels)
+    if fast is not None:
+        return fast
     what = str(path)
     _check_magic(path)
     with _captured_output() as noise:
@@ -212,11 +215,53 @@ def read_exr(
         dw = header.get("dataWindow")
         origin = (int(dw[0][0]), int(dw[0][1])) if dw is not None else (0, 0)
         attrs = {k: _plain(v) for k, v in header.items() if k != "channels"}
+        compression = _compression(header)  # (inside: the header is emptied when the file closes)
     return Image(
         planes=tuple(planes), channels=tuple(names), layer=key, origin=origin, attributes=attrs,
-        pixel_type="+".join(sorted(stored)), compression=_compression(header),
+        pixel_type="+".join(sorted(stored)), compression=compression,
     )
 
+
+def _read_fast(path: str | PathLike, *, layer: str | None, channels: Sequence[str] | None) -> Image | None:
+    """:func:`read_exr` through :mod:`.exr_scanline` (single-part scanline ZIP/ZIPS/NO files); ``None``: use OpenEXR.
+
+    The header attributes come from OpenEXR (``header_only``), so they are
+    the slow path's exactly; only the pixels are decoded here.
+    """
+    import OpenEXR
+
+    from .exr_scanline import decode_scanlines, scanline_layout
+
+    try:
+        with open(path, "rb") as f:
+            layout = scanline_layout(f.read(_HEADER_PROBE))
+            if layout is None:
+                return None
+            f.seek(0)
+            data = f.read()
+        with OpenEXR.File(str(path), header_only=True) as ef:  # (the header is only valid while it is open)
+            header = ef.header()
+            pname, compression = ef.parts[0].name(), _compression(header)
+            attrs = {k: _plain(v) for k, v in header.items() if k != "channels"}
+    except Exception:  # anything odd: OpenEXR reads it and gives the reason
+        return None
+    groups, where = _groups([(pname, [n for n, _ in layout.channels])])
+    key, names = select_group(groups, layer=layer, channels=channels, what=str(path))
+    prefix = where[key][1]
+    full = [f"{prefix}.{base}" if prefix else base for base in names]
+    decoded = decode_scanlines(data, layout, tuple(full))
+    if decoded is None:
+        return None
+    planes = tuple(np.asarray(decoded[n], dtype=np.float32) for n in full)
+    stored = {_PIXEL_TYPES[decoded[n].dtype.kind + str(decoded[n].dtype.itemsize)] for n in full}
+    return Image(
+        planes=planes, channels=tuple(names), layer=key, origin=(layout.window[0], layout.window[1]),
+        attributes=attrs, pixel_type="+".join(sorted(stored)), compression=compression,
+    )
+
+
+#: Bytes read to find a fast-path layout (headers are a few hundred bytes; Blender's multilayer ones a few KB).
+_HEADER_PROBE = 1 << 16
 
 #: numpy kind + item size -> OpenEXR pixel type name.
 _PIXEL_TYPES = {"f2": "half", "f4": "float", "u4": "uint"}
