@@ -22,7 +22,7 @@ import numpy as np
 
 from ._validate import check_borders
 
-__all__ = ["DEFAULT_BORDERS", "band_edges", "band_indices", "band_label", "ensemble_bands"]
+__all__ = ["ensemble_columns", "DEFAULT_BORDERS", "band_edges", "band_indices", "band_label", "ensemble_bands"]
 
 DEFAULT_BORDERS = (10, 20, 50, 80, 90)
 
@@ -62,6 +62,41 @@ def band_indices(mse: np.ndarray, *, borders: Sequence[float] = DEFAULT_BORDERS)
     return out
 
 
+def ensemble_columns(
+    mse: np.ndarray,
+    radial: np.ndarray,
+    frequencies: np.ndarray,
+    *,
+    borders: Sequence[float] = DEFAULT_BORDERS,
+) -> dict[str, np.ndarray]:
+    """The columns of :func:`ensemble_bands` as numpy arrays (no pandas).
+
+    Examples
+    --------
+    >>> cols = ensemble_columns(np.array([1.0, 2.0, 3.0, 4.0]), np.eye(4)[:, :2], np.array([0.0, 0.25]), borders=(50,))
+    >>> cols["band"].tolist(), cols["power"].tolist()
+    (['0-50', '0-50', '50-100', '50-100', 'mean', 'mean'], [0.5, 0.5, 0.0, 0.0, 0.25, 0.25])
+    """
+    radial = np.asarray(radial, dtype=np.float64)
+    freqs = np.asarray(frequencies, dtype=np.float64)
+    if radial.ndim != 2 or radial.shape[0] != len(mse) or radial.shape[1] != freqs.size:
+        raise ValueError(f"radial must be N x K = {len(mse)} x {freqs.size}; got {radial.shape}")
+    frames = []
+    edges = band_edges(borders)
+    for (lo, hi), idx in zip(edges, band_indices(mse, borders=borders)):
+        power = radial[idx].mean(axis=0) if idx.size else np.full(freqs.size, np.nan)
+        frames.append((band_label(lo, hi), lo, hi, idx.size, power))
+    frames.append(("mean", 0.0, 100.0, radial.shape[0], radial.mean(axis=0)))
+    return {
+        "band": np.repeat([f[0] for f in frames], freqs.size),
+        "lo": np.repeat(np.asarray([f[1] for f in frames], dtype=np.float64), freqs.size),
+        "hi": np.repeat(np.asarray([f[2] for f in frames], dtype=np.float64), freqs.size),
+        "n": np.repeat(np.asarray([f[3] for f in frames], dtype=np.int64), freqs.size),
+        "frequency": np.tile(freqs, len(frames)),
+        "power": np.concatenate([f[4] for f in frames]),
+    }
+
+
 def ensemble_bands(
     mse: np.ndarray,
     radial: np.ndarray,
@@ -87,26 +122,9 @@ def ensemble_bands(
     pandas.DataFrame
         Columns ``band, lo, hi, n, frequency, power``; one row per band and
         frequency, bands in order, then ``"mean"`` (lo 0, hi 100). A band with
-        no renders (small N) has ``n = 0`` and NaN power.
+        no renders (small N) has ``n = 0`` and NaN power
+        (:func:`ensemble_columns` without pandas).
     """
     import pandas as pd
 
-    radial = np.asarray(radial, dtype=np.float64)
-    freqs = np.asarray(frequencies, dtype=np.float64)
-    if radial.ndim != 2 or radial.shape[0] != len(mse) or radial.shape[1] != freqs.size:
-        raise ValueError(f"radial must be N x K = {len(mse)} x {freqs.size}; got {radial.shape}")
-    frames = []
-    edges = band_edges(borders)
-    for (lo, hi), idx in zip(edges, band_indices(mse, borders=borders)):
-        power = radial[idx].mean(axis=0) if idx.size else np.full(freqs.size, np.nan)
-        frames.append((band_label(lo, hi), lo, hi, idx.size, power))
-    frames.append(("mean", 0.0, 100.0, radial.shape[0], radial.mean(axis=0)))
-    rows = {
-        "band": np.repeat([f[0] for f in frames], freqs.size),
-        "lo": np.repeat([f[1] for f in frames], freqs.size),
-        "hi": np.repeat([f[2] for f in frames], freqs.size),
-        "n": np.repeat([f[3] for f in frames], freqs.size),
-        "frequency": np.tile(freqs, len(frames)),
-        "power": np.concatenate([f[4] for f in frames]),
-    }
-    return pd.DataFrame(rows)
+    return pd.DataFrame(ensemble_columns(mse, radial, frequencies, borders=borders))

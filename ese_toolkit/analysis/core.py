@@ -36,7 +36,6 @@ References
 from __future__ import annotations
 
 import datetime as _dt
-import functools
 import math
 import shutil
 import tempfile
@@ -384,7 +383,7 @@ def _method_options(convention: str, quantity: str, rel: str | None, time_normal
 
 def _result(res: ChunkResult, pixels: Moments, skipped, shape, scale: float, options: dict[str, Any], *, confidence, interval, borders) -> Analysis:
     """The :class:`Analysis` from the merged error pass."""
-    from ..ensemble import ensemble_bands
+    from ..ensemble import ensemble_columns
     from ..spectra import radial_frequencies
 
     convention = options["convention"]
@@ -406,7 +405,7 @@ def _result(res: ChunkResult, pixels: Moments, skipped, shape, scale: float, opt
         rmse_sd=float(np.std(np.sqrt(mse), ddof=1)),
         frequencies=freqs,
         radial=radial,
-        ese=functools.partial(ensemble_bands, mse, radial, freqs, borders=borders),  # made on first use (pandas)
+        ese=ensemble_columns(mse, radial, freqs, borders=borders),  # a DataFrame on first use (pandas)
         mean_image=pixels.mean,
         std_image=pixels.std,
         sdpp_image=np.sqrt((err.mean * err.mean + err.m2 / err.n) * scale),

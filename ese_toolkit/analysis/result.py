@@ -33,9 +33,10 @@ class Analysis:
     reason)]``), ``mse`` (per render), ``expected_mse`` (an
     :class:`~ese_toolkit.stats.Interval`), ``rmse``, ``rmse_sd``,
     ``frequencies``, ``radial`` (``N x K``), ``ese`` (a DataFrame with
-    ``band, lo, hi, n, frequency, power``; it may be given as a callable
-    that makes it, called on first use, so that an analysis that is never
-    tabulated never imports pandas), ``mean_image``, ``std_image``,
+    ``band, lo, hi, n, frequency, power``; it may be given as the dict of
+    its columns, :func:`~ese_toolkit.ensemble.ensemble_columns`, made a
+    DataFrame on first use, so that an analysis that is only saved or drawn
+    never imports pandas; ``ese_columns`` gives the columns either way), ``mean_image``, ``std_image``,
     ``sdpp_image``; plus ``power_image`` (mean 2D spectrum, DC at
     ``[0, 0]`` for ``normalized``, centred for ``paper``), ``time_s`` and
     ``spp`` per render (NaN where unknown), ``examples`` (error images of the
@@ -107,10 +108,11 @@ class Analysis:
 
     def band(self, label: str) -> np.ndarray:
         """Power of one ensemble band (``"90-100"``, ``"mean"``), one value per frequency."""
-        rows = self.ese[self.ese["band"] == label]
-        if rows.empty:
-            raise InputError(f"no band {label!r}; the bands are {', '.join(dict.fromkeys(self.ese['band']))}")
-        return rows["power"].to_numpy()
+        cols = self.ese_columns
+        rows = np.asarray(cols["band"]) == label
+        if not rows.any():
+            raise InputError(f"no band {label!r}; the bands are {', '.join(dict.fromkeys(cols['band'].tolist()))}")
+        return np.asarray(cols["power"], dtype=np.float64)[rows]
 
     def proxy_prediction(self, k: float | np.ndarray) -> Interval | list[Interval]:
         """Expected MSE of the proxy with ``k`` times the budget: ``E / k`` (unbiased algorithms)."""
@@ -172,19 +174,19 @@ class Analysis:
         (``digests``, ``pair_index``, ``pair_sq_diff``, ``error_variance_sum``),
         plots and ``report.html``.
         """
-        import pandas as pd
+        from ..tables import write_csv
 
         out = Path(out_dir)
         refuse_input_folder(out, self.options)
         out.mkdir(parents=True, exist_ok=True)
         (out / "summary.json").write_text(json.dumps(jsonable(self.summary()), indent=2) + "\n")
-        table = pd.DataFrame({"file": self.files, "mse": self.mse, "rmse": np.sqrt(self.mse)})
+        table = {"file": self.files, "mse": self.mse, "rmse": np.sqrt(self.mse)}
         if np.isfinite(self.time_s).any():
             table["time_s"] = self.time_s
         if np.isfinite(self.spp).any():
             table["spp"] = self.spp
-        table.to_csv(out / "renders.csv", index=False)
-        self.ese.to_csv(out / "ese.csv", index=False)
+        write_csv(out / "renders.csv", table)
+        write_csv(out / "ese.csv", self.ese_columns)
         np.savez_compressed(
             out / "radial.npz",
             frequency=self.frequencies,
@@ -217,8 +219,10 @@ class Analysis:
 
 def _ese_table(self: Analysis) -> Any:
     table = self.__dict__["ese"]
-    if callable(table):  # (a DataFrame is not callable)
-        table = self.__dict__["ese"] = table()
+    if isinstance(table, dict):  # the columns (ensemble_columns): made a DataFrame on first use
+        import pandas as pd
+
+        table = self.__dict__["ese"] = pd.DataFrame(table)
     return table
 
 
@@ -226,11 +230,19 @@ def _set_ese(self: Analysis, table: Any) -> None:
     self.__dict__["ese"] = table
 
 
+def _ese_columns(self: Analysis) -> dict[str, np.ndarray]:
+    table = self.__dict__["ese"]
+    if isinstance(table, dict):
+        return table
+    return {c: table[c].to_numpy() for c in table.columns}
+
+
 # After @dataclass has made ``ese`` a field: the property keeps it one (init,
 # repr, eq, ``vars()``: the value stays under its own name in ``__dict__``,
-# which a data descriptor shadows) and makes a table given as a callable on
-# first use.
+# which a data descriptor shadows) and makes a table given as its columns a
+# DataFrame on first use.
 Analysis.ese = property(_ese_table, _set_ese, doc="The ensemble table (``band, lo, hi, n, frequency, power``), a pandas DataFrame.")
+Analysis.ese_columns = property(_ese_columns, doc="The ensemble table's columns as numpy arrays (no pandas needed).")
 
 
 def _report(analysis: Analysis, out: Path, *, figures_saved: bool) -> None:

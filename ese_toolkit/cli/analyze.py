@@ -97,7 +97,7 @@ def analyze_cli(
 
     if dask is None:
         start(workers)  # fork the workers first, then import what the outputs need while they run
-    import_in_background("pandas", *(("matplotlib.figure", "matplotlib.backends.backend_agg", "ese_toolkit.plots") if plots else ()), "ese_toolkit.report")
+    import_in_background(*(("matplotlib.figure", "matplotlib.backends.backend_agg", "ese_toolkit.plots") if plots else ()), "ese_toolkit.report")
 
     new_out = not out.exists()
     with warnings.catch_warnings(record=True) as caught, _drop_new_cache_on_error(out, new_out, EseError):

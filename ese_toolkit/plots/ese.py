@@ -14,7 +14,7 @@ __all__ = ["plot_ese"]
 
 def _band_pairs(analysis: Any) -> tuple[list[tuple[str, str]], str | None]:
     """Symmetric band pairs (outer first) and the unpaired middle band, if any."""
-    labels = [b for b in dict.fromkeys(analysis.ese["band"]) if b != "mean"]
+    labels = [b for b in dict.fromkeys(analysis.ese_columns["band"].tolist()) if b != "mean"]
     pairs = [(labels[i], labels[-1 - i]) for i in range(len(labels) // 2)]
     middle = labels[len(labels) // 2] if len(labels) % 2 else None
     return pairs, middle
@@ -83,7 +83,7 @@ def plot_ese(
         if middle is not None:
             ax.plot(f, positive(a.band(middle)), color=c, linewidth=0.6, linestyle=":", label=f"_{a.name} {middle}")
         ax.plot(f, positive(a.band("mean")), color=c, linewidth=2.0, label=a.caption, gid=f"mean:{a.name}")
-    log_or_note(ax, np.concatenate([np.asarray(a.ese["power"], dtype=float) for a in items]))
+    log_or_note(ax, np.concatenate([np.asarray(a.ese_columns["power"], dtype=float) for a in items]))
     ax.set_xlabel("frequency (cycles per pixel)")
     ax.set_ylabel(power_label(items[0]))
     ax.set_xlim(0, max(float(np.max(a.frequencies)) for a in items))

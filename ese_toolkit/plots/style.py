@@ -130,11 +130,11 @@ def column_axes(ax: Any, width: str | float | None, *, height: float | None = No
 
 def as_list(analyses: Any) -> list[Any]:
     """One analysis or a sequence of them, as a non-empty list."""
-    items = [analyses] if hasattr(analyses, "ese") else list(analyses)
+    items = [analyses] if hasattr(analyses, "ese_columns") else list(analyses)
     if not items:
         raise InputError("expected at least one analysis; got none")
     for a in items:
-        if not hasattr(a, "ese") or not hasattr(a, "expected_mse"):
+        if not hasattr(a, "ese_columns") or not hasattr(a, "expected_mse"):
             raise InputError(f"expected Analysis results (from ese_toolkit.analyze or load); got {type(a).__name__}")
     return items
 

@@ -111,3 +111,25 @@ def test_help_teaches():
     assert r.exit_code == 0
     for word in ("--reference", "--convention", "--borders", "bootstrap-t", "luminance"):
         assert word in r.output
+
+
+def test_the_command_does_not_import_pandas(render_folder, tmp_path):
+    """``ese analyze --out`` writes its tables without pandas (0.3 s of CPU a run); they read back as pandas wrote them."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    code = (
+        "import sys\n"
+        f"sys.argv = ['ese', 'analyze', {str(render_folder)!r}, '--out', {str(out)!r}, '--quiet', '--workers', '1']\n"
+        "from ese_toolkit.cli import main\n"
+        "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
+        "assert 'pandas' not in sys.modules, 'pandas imported'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+    from ese_toolkit.analysis import load
+
+    a = load(out)
+    pd.testing.assert_frame_equal(pd.read_csv(out / "ese.csv"), a.ese)
+    a.ese.to_csv(tmp_path / "again.csv", index=False)
+    assert (tmp_path / "again.csv").read_text() == (out / "ese.csv").read_text()
