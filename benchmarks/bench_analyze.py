@@ -9,7 +9,10 @@ to its exit (the wall time a user waits), the best of ``--repeat`` runs
 (the spread is printed: the machine may be shared). Rows:
 
 - ``decode``: reading every channel of the ``n`` files in one process, with
-  OpenEXR, and with OpenImageIO on 1 and 2 threads (the I/O floor);
+  OpenEXR, and with OpenImageIO on 1 and 2 threads (the I/O floor); with
+  the toolkit's own reader (:mod:`ese_toolkit.io.exr_scanline`, the fast
+  path); and OpenEXR in two processes at once, each with half the files
+  (what two workers could at best do on this machine at that moment);
 - ``api fresh``: ``ese.analyze(files, reference)`` (default workers);
   ``api warm``: a second call in that process; ``workers=1`` / ``2`` warm;
 - ``cli``: ``ese analyze FOLDER --out OUT --quiet``, defaults (figures,
@@ -76,7 +79,11 @@ _DECODE = r"""
 import json, sys, time
 files = json.loads(sys.argv[1]); how = sys.argv[2]
 t0 = time.perf_counter()
-if how == "openexr":
+if how == "ese":
+    from ese_toolkit.io import read_image
+    for p in files:
+        read_image(p)
+elif how == "openexr":
     import OpenEXR
     for p in files:
         with OpenEXR.File(p, separate_channels=True) as f:
@@ -188,6 +195,18 @@ def _timed(cmd: list[str], *, memory: bool = False) -> tuple[float, dict, float 
     return wall, {**(json.loads(lines[-1]) if lines else {}), "cpu": cpu}, peak
 
 
+def _timed_pair(cmds: list[list[str]]) -> tuple[float, dict, None]:
+    """Like :func:`_timed` for commands started together: wall seconds until the last exits."""
+    c0 = _cpu_children()
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env()) for c in cmds]
+    for proc in procs:
+        _, err = proc.communicate()
+        if proc.returncode != 0:
+            raise RuntimeError(f"decode failed ({proc.returncode}):\n{err[-2000:]}")
+    return time.perf_counter() - t0, {"cpu": _cpu_children() - c0}, None
+
+
 def _best(fn, repeat: int) -> tuple[float, float, dict]:
     """(best wall, worst wall, the output of the best run) over ``repeat`` runs."""
     runs = [fn() for _ in range(repeat)]
@@ -232,6 +251,12 @@ def main(argv: list[str] | None = None) -> None:
 
     print(f"# {platform.platform()}, python {platform.python_version()}, {os.cpu_count()} CPUs ({default_workers()} usable), start method {START_METHOD}")
     print(f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {_load()} at start")
+    # An installed package has its bytecode; this machine sets PYTHONDONTWRITEBYTECODE,
+    # which would make every fresh process compile the toolkit again.
+    import compileall
+
+    compileall.compile_dir(str(ROOT / "ese_toolkit"), quiet=1)
+    print(f"# ese_toolkit bytecode compiled first (PYTHONDONTWRITEBYTECODE={os.environ.get('PYTHONDONTWRITEBYTECODE', 'unset')})")
     tmp = args.data or Path(tempfile.mkdtemp(prefix="ese-bench-"))
     tmp.mkdir(parents=True, exist_ok=True)
     try:
@@ -256,12 +281,16 @@ def _run(tmp: Path, args: argparse.Namespace) -> None:
     flist = json.dumps([str(p) for p in files])
     print()
     print(_HEAD)
-    dec = {how: _best(lambda h=how: _timed([sys.executable, "-c", _DECODE, flist, h]), rep) for how in ("openexr", "oiio1", "oiio2")}
+    dec = {how: _best(lambda h=how: _timed([sys.executable, "-c", _DECODE, flist, h]), rep) for how in ("openexr", "oiio1", "oiio2", "ese")}
+    halves = [json.dumps([str(p) for p in files[k::2]]) for k in (0, 1)]
+    dec["pair"] = _best(lambda: _timed_pair([[sys.executable, "-c", _DECODE, h, "openexr"] for h in halves]), rep)
     d = dec["openexr"][0]
     cd = dec["openexr"][2]["cpu"]
     _row(f"decode only, one process, OpenEXR (N={n})", dec["openexr"][0], dec["openexr"][1], 1.0, cd, cd)
     _row("decode only, OpenImageIO, 1 thread", dec["oiio1"][0], dec["oiio1"][1], dec["oiio1"][0] / d, dec["oiio1"][2]["cpu"], cd)
     _row("decode only, OpenImageIO, 2 threads", dec["oiio2"][0], dec["oiio2"][1], dec["oiio2"][0] / d, dec["oiio2"][2]["cpu"], cd)
+    _row("decode only, one process, ese read_image (fast path)", dec["ese"][0], dec["ese"][1], dec["ese"][0] / d, dec["ese"][2]["cpu"], cd)
+    _row("decode only, OpenEXR, 2 processes at once (the floor)", dec["pair"][0], dec["pair"][1], dec["pair"][0] / d, dec["pair"][2]["cpu"], cd)
     fresh = _best(lambda: _timed(_api(files, ref, again=(None, 1, 2))), rep)
     warm = {k: fresh[2][k] for k in ("warm_None", "warm_1", "warm_2")}
     fresh_only = _best(lambda: _timed(_api(files, ref)), rep)
@@ -287,6 +316,7 @@ def _run(tmp: Path, args: argparse.Namespace) -> None:
     _row("baseline_script.py (one-process numpy)", base[0], base[1], base[0] / d, base[2]["cpu"], cd)
     figs = _best(lambda: _timed(_api(files[:24], ref, figures=str(tmp / "figs"))), rep)[2]["figures"]
     print(f"\nfigures (save_analysis_plots, default set, in-process): {figs:.2f} s (target <= 0.4)", flush=True)
+    print(f"two processes decode {d / dec['pair'][0]:.2f}x as fast as one (the most any 2-worker run can gain on this machine now)")
     targets = [
         ("api fresh / decode <= 1.0", fresh_only[0] / d, fresh_only[0] / d <= 1.0),
         ("cli / decode <= 1.5", c_full[0] / d, c_full[0] / d <= 1.5),

@@ -173,7 +173,15 @@ def read_exr(
     channels
         Base channel names within the layer, e.g. ``("R", "G", "B")``.
     threads
-        OpenEXR decoding threads.
+        OpenEXR decoding threads (files the fast path takes,
+        :mod:`.exr_scanline`, are decoded in the calling thread).
+
+    Notes
+    -----
+    Single-part scanline ``ZIP`` files are decoded by :mod:`.exr_scanline`
+    (libdeflate and a C kernel, the same bits as OpenEXR's, about 10 % less
+    CPU); every other file, and any file that path finds inconsistent, by
+    ``OpenEXR.File``.
     """
     import OpenEXR
 
@@ -223,22 +231,20 @@ def read_exr(
 
 
 def _read_fast(path: str | PathLike, *, layer: str | None, channels: Sequence[str] | None) -> Image | None:
-    """:func:`read_exr` through :mod:`.exr_scanline` (single-part scanline ZIP/ZIPS/NO files); ``None``: use OpenEXR.
+    """:func:`read_exr` through :mod:`.exr_scanline` (single-part scanline ZIP files); ``None``: use OpenEXR.
 
     The header attributes come from OpenEXR (``header_only``), so they are
     the slow path's exactly; only the pixels are decoded here.
     """
     import OpenEXR
 
-    from .exr_scanline import decode_scanlines, scanline_layout
+    from .exr_scanline import decode_scanlines, read_scanline_file
 
     try:
-        with open(path, "rb") as f:
-            layout = scanline_layout(f.read(_HEADER_PROBE))
-            if layout is None:
-                return None
-            f.seek(0)
-            data = f.read()
+        got = read_scanline_file(path)
+        if got is None:
+            return None
+        data, layout = got
         with OpenEXR.File(str(path), header_only=True) as ef:  # (the header is only valid while it is open)
             header = ef.header()
             pname, compression = ef.parts[0].name(), _compression(header)
@@ -259,9 +265,6 @@ def _read_fast(path: str | PathLike, *, layer: str | None, channels: Sequence[st
         attributes=attrs, pixel_type="+".join(sorted(stored)), compression=compression,
     )
 
-
-#: Bytes read to find a fast-path layout (headers are a few hundred bytes; Blender's multilayer ones a few KB).
-_HEADER_PROBE = 1 << 16
 
 #: numpy kind + item size -> OpenEXR pixel type name.
 _PIXEL_TYPES = {"f2": "half", "f4": "float", "u4": "uint"}

@@ -1,15 +1,17 @@
 """The fast path of :func:`~ese_toolkit.io.read_exr` for the EXR files renderers write most.
 
-A single-part scanline file with ``NO``, ``ZIPS`` or ``ZIP`` compression and
-full-resolution ``HALF``, ``FLOAT`` or ``UINT`` channels (what Mitsuba,
-Cycles, LuxCore, pbrt-v4 and OpenEXR's defaults write) is decoded here: the
+A single-part scanline file with ``ZIP`` compression and full-resolution
+``HALF``, ``FLOAT`` or ``UINT`` channels (Blender's and OpenImageIO's
+default, and what ``write_exr`` writes) is decoded here: the
 chunk table is walked in Python, each chunk is inflated by libdeflate (the
 inflater OpenEXR 3.x itself links; the ``deflate`` package), and OpenEXR's
 ZIP predictor and byte interleave are undone in C (``_exr.c``). Only the
-chosen channels are cut out of the lines. That is about 30 % less CPU per
-512 x 512 RGB float render than ``OpenEXR.File`` (``benchmarks/bench_read.py``,
-``docs/benchmarks.md``), and far less for multi-layer files, whose other
-layers are never converted.
+chosen channels are cut out of the lines. That is about 10 % less CPU per
+512 x 512 RGB float render than ``OpenEXR.File``, and 17 % less for a
+Blender multilayer file, whose other layers are never converted
+(``benchmarks/bench_read.py``, ``docs/benchmarks.md``). ``NO`` and ``ZIPS``
+(one scanline per chunk) are left to OpenEXR: a chunk loop in Python costs
+more there than it saves.
 
 The path is strict: anything else (tiles, several parts, deep data, another
 compression, subsampled channels) or anything inconsistent (a short or
@@ -27,9 +29,11 @@ the ZIP compressor, ``src/lib/OpenEXR/ImfZip.cpp`` of OpenEXR 3.x.
 
 from __future__ import annotations
 
+import os
 import struct
 import threading
 from dataclasses import dataclass
+from os import PathLike
 
 import numpy as np
 
@@ -38,10 +42,10 @@ try:
 except ImportError:  # pragma: no cover - built with the package
     _exr = None
 
-__all__ = ["ScanlineLayout", "scanline_layout", "decode_scanlines", "unzip_reorder", "COMPRESSIONS"]
+__all__ = ["ScanlineLayout", "scanline_layout", "read_scanline_file", "decode_scanlines", "unzip_reorder", "COMPRESSIONS", "HEADER_PROBE"]
 
 #: Compression code -> (name, scanlines per chunk) that the fast path decodes.
-COMPRESSIONS: dict[int, tuple[str, int]] = {0: ("NO", 1), 2: ("ZIPS", 1), 3: ("ZIP", 16)}
+COMPRESSIONS: dict[int, tuple[str, int]] = {3: ("ZIP", 16)}
 
 #: OpenEXR pixel type code -> little-endian numpy dtype.
 _DTYPES = {0: np.dtype("<u4"), 1: np.dtype("<f2"), 2: np.dtype("<f4")}
@@ -142,7 +146,7 @@ def unzip_reorder(src: bytes | memoryview, dst: np.ndarray) -> None:
     dst[1::2] = t[half:]
 
 
-def decode_scanlines(data: bytes, layout: ScanlineLayout, names: tuple[str, ...]) -> dict[str, np.ndarray] | None:
+def decode_scanlines(data: bytes | memoryview, layout: ScanlineLayout, names: tuple[str, ...]) -> dict[str, np.ndarray] | None:
     """The full channels ``names`` of a fast-path file as ``H x W`` arrays of their stored dtype; ``None`` if inconsistent.
 
     The chunks are inflated and reordered into one reused buffer of the
@@ -168,7 +172,7 @@ def decode_scanlines(data: bytes, layout: ScanlineLayout, names: tuple[str, ...]
     return out
 
 
-def _fill(buf: np.ndarray, data: bytes, layout: ScanlineLayout, line: int, per: int, count: int) -> bool:
+def _fill(buf: np.ndarray, data: bytes | memoryview, layout: ScanlineLayout, line: int, per: int, count: int) -> bool:
     """Every chunk's lines into ``buf``; ``False`` at the first inconsistency."""
     import deflate
 
@@ -185,8 +189,6 @@ def _fill(buf: np.ndarray, data: bytes, layout: ScanlineLayout, line: int, per: 
         if size == want:  # stored as it is (OpenEXR does when compressing does not help)
             dst[:] = np.frombuffer(chunk, dtype=np.uint8)
             continue
-        if layout.compression == 0:
-            return False
         try:
             raw = deflate.zlib_decompress(chunk, want)
         except deflate.DeflateError:
@@ -200,9 +202,36 @@ def _fill(buf: np.ndarray, data: bytes, layout: ScanlineLayout, line: int, per: 
 _LOCAL = threading.local()
 
 
-def _scratch(n: int) -> np.ndarray:
-    """A per-thread byte buffer of at least ``n`` bytes, reused across files."""
-    buf = getattr(_LOCAL, "buf", None)
+def _scratch(n: int, name: str = "lines") -> np.ndarray:
+    """A per-thread byte buffer of at least ``n`` bytes, reused across files (no page faults per file)."""
+    buf = getattr(_LOCAL, name, None)
     if buf is None or buf.size < n:
-        buf = _LOCAL.buf = np.empty(n, dtype=np.uint8)
+        buf = np.empty(max(n, 1), dtype=np.uint8)
+        setattr(_LOCAL, name, buf)
     return buf
+
+
+#: Bytes read first to find a fast-path layout (headers are a few hundred bytes; Blender's multilayer ones a few KB).
+HEADER_PROBE = 1 << 16
+
+
+def read_scanline_file(path: str | PathLike) -> tuple[memoryview, ScanlineLayout] | None:
+    """The bytes and layout of a file the fast path decodes; ``None`` for any other file.
+
+    The bytes are a view of a per-thread buffer, valid until the thread's
+    next call. Only the first :data:`HEADER_PROBE` bytes are read of a file
+    that is not for the fast path. Raises ``OSError`` as ``open`` does.
+    """
+    with open(path, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        mv = memoryview(_scratch(size, "file"))[:size]
+        got = f.readinto(mv[: min(size, HEADER_PROBE)])
+        layout = scanline_layout(bytes(mv[:got]))
+        if layout is None:
+            return None
+        while got < size:
+            k = f.readinto(mv[got:])
+            if not k:
+                return None  # shorter than its size (truncated meanwhile)
+            got += k
+    return mv, layout

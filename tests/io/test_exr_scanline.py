@@ -54,7 +54,8 @@ def _values(rng, shape, kind):
 def test_matches_openexr(tmp_path, rng, compression, kind, shape):
     ch = {c: _values(rng, shape, kind) for c in "RGB"}
     p = _write(tmp_path / "a.exr", ch, compression=compression)
-    assert fast.scanline_layout(p.read_bytes()) is not None  # the fast path is what is tested
+    # ZIP is the fast path's; NO and ZIPS go to OpenEXR (and must say so)
+    assert (fast.scanline_layout(p.read_bytes()) is not None) == (compression == "ZIP")
     a = read_exr(p)
     _same(a, _slow(p))
     assert a.compression == compression and a.pixel_type == kind
@@ -103,7 +104,7 @@ def test_window_origin_and_line_order(tmp_path, rng):
     np.testing.assert_array_equal(a.planes[0], x)
 
 
-@pytest.mark.parametrize("compression", ["RLE", "PIZ", "DWAA"])
+@pytest.mark.parametrize("compression", ["RLE", "PIZ", "DWAA", "ZIPS", "NO"])
 def test_other_compressions_go_to_openexr(tmp_path, rng, compression):
     ch = {c: rng.random((18, 9)).astype(np.float32) for c in "RGB"}
     p = _write(tmp_path / "o.exr", ch, compression=compression)
