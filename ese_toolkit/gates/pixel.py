@@ -17,6 +17,7 @@ References
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +29,7 @@ from .._progress import progress_callback
 from .._validate import check_choice, check_positive_int
 from ..color import COLOR_MODES
 from ..errors import InputError
+from ..prefetch import Failed, prefetch
 from ..stats import Moments
 from .accumulate import moments_add, scalar_planes, tile_pyramid, tile_sums
 
@@ -203,8 +205,9 @@ def pixel_moments(
     loop = _ReadLoop(shape, color, layer, channels, reference)
     advance, close = progress_callback(progress, len(items), "reading renders")
     try:
-        for it in items:
-            y = loop.read(it)
+        # The next renders are decoded in a thread while this one is reduced (same order, same numbers).
+        for it, got in prefetch(functools.partial(_load, layer=layer, channels=channels), items):
+            y = loop.read(it, got)
             if y is not None:
                 for kk, t in tile_pyramid(y, tuple(accs), counts=loop.counts).items():
                     moments_add(accs[kk], t)
@@ -252,12 +255,17 @@ class _ReadLoop:
         self.counts: dict[int, np.ndarray] = {}
         self.diag = _Diagnostics(reference)
 
-    def read(self, it) -> np.ndarray | None:
-        """The render in the colour mode (``H x W x c`` float64), or ``None`` when it is skipped (with its reason)."""
-        from ..analysis.read import Skip, load_planes, validate_planes
+    def read(self, it, got: Any) -> np.ndarray | None:
+        """The render in the colour mode (``H x W x c`` float64), or ``None`` when it is skipped (with its reason).
+
+        ``got``: what :func:`_load` returned for it (through :func:`~ese_toolkit.prefetch.prefetch`).
+        """
+        from ..analysis.read import Skip, validate_planes
 
         try:
-            planes, t, s = load_planes(it, layer=self.layer, channels=self.channels)
+            if isinstance(got, Failed):
+                raise got.error
+            planes, t, s = got
             if self.shape is None:
                 self.shape = planes[0].shape
             validate_planes(planes, tuple(self.shape), None)
@@ -276,6 +284,12 @@ class _ReadLoop:
         self.times.append(np.nan if t is None else float(t))
         self.spps.append(np.nan if s is None else float(s))
         return y
+
+
+def _load(it: Any, *, layer, channels) -> tuple[tuple[np.ndarray, ...], float | None, int | None]:
+    from ..analysis.read import load_planes
+
+    return load_planes(it, layer=layer, channels=channels)
 
 
 class _Diagnostics:
