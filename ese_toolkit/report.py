@@ -312,6 +312,7 @@ def render_report(
     title: str | None = None,
     figure_format: str = "png",
     dpi: float = 150,
+    figures: bool = True,
 ) -> str:
     """The report as one HTML string (see :func:`write_report`)."""
     from . import __version__
@@ -322,14 +323,14 @@ def render_report(
     names = ", ".join(a.name for a in items)
     head = title or (f"Error Spectrum Ensemble: {names}")
     now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-    figs = _figures(items, assets=Path(assets) if assets is not None else None, fmt=figure_format, dpi=dpi)
+    figs = _figures(items, assets=Path(assets) if assets is not None else None, fmt=figure_format, dpi=dpi) if figures else []
     n_skipped = sum(len(a.skipped) for a in items)
     body = (
         f"<h1>{_esc(head)}</h1>"
         f"<p class='sub'>{len(items)} analys{'is' if len(items) == 1 else 'es'} &middot; report written {_esc(now)} by ese-toolkit {_esc(__version__)} "
         "&middot; method: Celarek, Jakob, Wimmer, Lehtinen, <i>Quantifying the Error of Light Transport Algorithms</i>, CGF 38(4), EGSR 2019</p>"
         "<h2>Summary</h2>" + _summary_table(items)
-        + "<h2>Figures</h2>" + _figures_html(figs, len(items))
+        + "<h2>Figures</h2>" + (_figures_html(figs, len(items)) if figures else "<p id='no-figures'>Not drawn (written with --no-plots).</p>")
         + f"<h2>Skipped files ({n_skipped})</h2>" + _skipped_html(items)
         + "<h2>Provenance</h2>" + _provenance_html(items)
         + f"<footer>ese-toolkit {_esc(__version__)}. Self-contained: figures are embedded; this file makes no network requests.</footer>"
@@ -350,6 +351,7 @@ def write_report(
     title: str | None = None,
     figure_format: str = "png",
     dpi: float = 150,
+    figures: bool = True,
 ) -> Path:
     """Write a self-contained ``report.html`` for one or more analyses.
 
@@ -371,6 +373,9 @@ def write_report(
         ``"png"`` (base64) or ``"svg"`` (vector, as a data URI).
     dpi
         Resolution of drawn PNG figures.
+    figures
+        ``False``: the tables only (no figure is drawn, matplotlib is not
+        imported): what ``ese analyze --no-plots`` writes.
 
     Returns
     -------
@@ -388,7 +393,7 @@ def write_report(
     >>> text.count("<img "), "http://" in text, "E[MSE]" in text
     (6, False, True)
     """
-    text = render_report(analyses, assets=assets, title=title, figure_format=figure_format, dpi=dpi)
+    text = render_report(analyses, assets=assets, title=title, figure_format=figure_format, dpi=dpi, figures=figures)
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     p.write_text(text, encoding="utf-8")

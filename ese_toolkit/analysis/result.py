@@ -172,7 +172,8 @@ class Analysis:
         ``sdpp.exr``, ``spectrum.exr`` (mean 2D power, DC centred), the error
         images ``error_lowest|median|highest.exr``, ``independence.npz``
         (``digests``, ``pair_index``, ``pair_sq_diff``, ``error_variance_sum``),
-        plots and ``report.html``.
+        plots and ``report.html`` (with ``plots=False``: no PNG files, and a
+        report of the tables only).
         """
         from ..tables import write_csv
 
@@ -246,22 +247,10 @@ Analysis.ese_columns = property(_ese_columns, doc="The ensemble table's columns 
 
 
 def _report(analysis: Analysis, out: Path, *, figures_saved: bool) -> None:
-    """``OUT/report.html``, embedding the saved figures (drawn in a scratch folder, two processes, when none were saved)."""
-    import shutil
-    import tempfile
+    """``OUT/report.html``, embedding the saved figures; the tables only when no figures were saved."""
+    from ..report import write_report
 
-    from ..plots import PLOT_KINDS, save_analysis_plots
-    from ..report import REPORT_FIGURES, write_report
-
-    if figures_saved:
-        write_report([analysis], out / "report.html", assets=out)
-        return
-    scratch = Path(tempfile.mkdtemp(prefix="ese-figures-"))
-    try:
-        save_analysis_plots(analysis, scratch, kinds=[k for k in REPORT_FIGURES if k in PLOT_KINDS])
-        write_report([analysis], out / "report.html", assets=scratch)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
+    write_report([analysis], out / "report.html", assets=out if figures_saved else None, figures=figures_saved)
 
 
 def _write_images(out: Path, images: dict[str, np.ndarray]) -> list[tuple[Path, np.ndarray, Any]]:

@@ -77,7 +77,7 @@ def analyze_cli(
     reference_layer: Optional[str] = typer.Option(None, "--reference-layer", help="Layer of the reference. Default: the renders' --layer, else the reference's only R,G,B layer."),
     reference_channels: Optional[str] = typer.Option(None, "--reference-channels", help="Channels of the reference. Default: the renders' channels."),
     name: Optional[str] = typer.Option(None, help="Label in plots and tables. Default: the renderer and integrator from the metadata, else parent/child of the renders' folder."),
-    plots: bool = typer.Option(True, "--plots/--no-plots", help="Write PNG figures and embed them in report.html."),
+    plots: bool = typer.Option(True, "--plots/--no-plots", help="Write PNG figures and embed them in report.html. --no-plots: no figures at all (report.html has the tables), the fastest run for CI."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar and no summary."),
 ) -> None:
     """Analyse many short independent renders of one algorithm against a reference.

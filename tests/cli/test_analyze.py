@@ -133,3 +133,22 @@ def test_the_command_does_not_import_pandas(render_folder, tmp_path):
     pd.testing.assert_frame_equal(pd.read_csv(out / "ese.csv"), a.ese)
     a.ese.to_csv(tmp_path / "again.csv", index=False)
     assert (tmp_path / "again.csv").read_text() == (out / "ese.csv").read_text()
+
+
+def test_no_plots_draws_nothing(render_folder, tmp_path):
+    """--no-plots: no PNG files, a report of the tables only, and matplotlib never imported."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    code = (
+        "import sys\n"
+        f"sys.argv = ['ese', 'analyze', {str(render_folder)!r}, '--out', {str(out)!r}, '--quiet', '--no-plots', '--workers', '1']\n"
+        "from ese_toolkit.cli import main\n"
+        "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
+        "assert 'matplotlib' not in sys.modules, 'matplotlib imported'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+    assert not list(out.glob("*.png"))
+    html = (out / "report.html").read_text()
+    assert "<img " not in html and "no-figures" in html and "E[MSE]" in html
