@@ -36,6 +36,7 @@ References
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import math
 import shutil
 import tempfile
@@ -422,14 +423,17 @@ def _result(res: ChunkResult, pixels: Moments, skipped, shape, scale: float, opt
 
 def _examples(result: Analysis, items: Sequence[Item], idx: list[int], state: dict[str, Any], scale: float) -> dict[str, np.ndarray]:
     """Error images of the lowest-, median- and highest-MSE renders (read again)."""
+    from ..prefetch import Failed, prefetch
+
     order = np.argsort(result.mse, kind="stable")
     picks = {"lowest": order[0], "median": order[len(order) // 2], "highest": order[-1]}
     out = {}
-    for key, k in picks.items():
-        it = items[idx[k]]
-        try:
-            px, _, _ = load_item(it, layer=state["layer"], channels=state["channels"])
-        except Skip:
-            continue
-        out[key] = error_image(px, state["ref_scalar"], color=state["color"], relative=state["relative"], scale=scale)
+    load = functools.partial(load_item, layer=state["layer"], channels=state["channels"])
+    # the next pick is decoded in a thread while this one's error image is made
+    for key, got in prefetch(lambda kk: load(items[idx[picks[kk]]]), list(picks)):
+        if isinstance(got, Failed):
+            if isinstance(got.error, Skip):
+                continue
+            raise got.error
+        out[key] = error_image(got[0], state["ref_scalar"], color=state["color"], relative=state["relative"], scale=scale)
     return out

@@ -42,7 +42,7 @@ try:
 except ImportError:  # pragma: no cover - built with the package
     _exr = None
 
-__all__ = ["ScanlineLayout", "scanline_layout", "read_scanline_file", "decode_scanlines", "unzip_reorder", "COMPRESSIONS", "HEADER_PROBE"]
+__all__ = ["ScanlineLayout", "scanline_layout", "read_scanline_file", "decode_scanlines", "unzip_reorder", "COMPRESSIONS", "HEADER_PROBE", "KEEP_BYTES"]
 
 #: Compression code -> (name, scanlines per chunk) that the fast path decodes.
 COMPRESSIONS: dict[int, tuple[str, int]] = {3: ("ZIP", 16)}
@@ -202,11 +202,17 @@ def _fill(buf: np.ndarray, data: bytes | memoryview, layout: ScanlineLayout, lin
 _LOCAL = threading.local()
 
 
+#: Largest buffer kept per thread between files (bigger files get a buffer of their own, freed after).
+KEEP_BYTES = 64 << 20
+
+
 def _scratch(n: int, name: str = "lines") -> np.ndarray:
     """A per-thread byte buffer of at least ``n`` bytes, reused across files (no page faults per file)."""
     buf = getattr(_LOCAL, name, None)
-    if buf is None or buf.size < n:
-        buf = np.empty(max(n, 1), dtype=np.uint8)
+    if buf is not None and buf.size >= n:
+        return buf
+    buf = np.empty(max(n, 1), dtype=np.uint8)
+    if n <= KEEP_BYTES:
         setattr(_LOCAL, name, buf)
     return buf
 

@@ -191,3 +191,18 @@ def test_unzip_reorder_is_openexrs_inverse(rng, n):
     finally:
         fast._exr = saved
     assert got2.tobytes() == bytes(want)
+
+
+def test_large_files_do_not_pin_a_buffer(tmp_path, rng, monkeypatch):
+    """A file above KEEP_BYTES is read into a buffer of its own (freed after), not kept by the thread."""
+    import threading
+
+    ch = {c: rng.random((40, 30)).astype(np.float32) for c in "RGB"}
+    p = _write(tmp_path / "big.exr", ch)
+    monkeypatch.setattr(fast, "KEEP_BYTES", 1000)
+    monkeypatch.setattr(fast, "_LOCAL", threading.local())
+    _same(read_exr(p), _slow(p))
+    assert getattr(fast._LOCAL, "file", None) is None and getattr(fast._LOCAL, "lines", None) is None
+    monkeypatch.setattr(fast, "KEEP_BYTES", 1 << 20)
+    _same(read_exr(p), _slow(p))
+    assert fast._LOCAL.file.size >= p.stat().st_size
