@@ -34,6 +34,7 @@ from .._json import jsonable
 from .._validate import check_choice, check_probability
 from ..color import COLOR_MODES
 from ..errors import EseError, InputError
+from ..parallel import import_in_background
 from .bands import FREQUENCY_RANGES, bands_table
 from .check import check
 from .plots import plot_compare
@@ -451,6 +452,8 @@ def compare(
     opts = {"color": color, "layer": layer, "channels": channels, "workers": workers, "messages": messages, **ref_opts}
     check_opts = {"alpha": alpha / 2, "color": color, "layer": layer, "channels": channels, **ref_opts}
     early = _early_check(candidate, reference, workers, check_opts)
+    # The band table is a DataFrame: import pandas while the sides are analysed, not after (0.35 s).
+    import_in_background("pandas")
     an_b, _, scale_b = _as_analysis(baseline, reference, role="baseline", **opts)
     an_c, cand_renders, scale_c = _as_analysis(candidate, reference, role="candidate", **opts)
     _check_pair(an_b, an_c, messages)
