@@ -104,8 +104,65 @@ static PyObject *py_unzip_reorder(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+PyDoc_STRVAR(scatter_lines_doc,
+             "scatter_lines(src, scratch, planes, cols, row0, line, reorder)\n--\n\n"
+             "Copy the channel runs of len(src) / line scanlines into their planes: line l, run\n"
+             "(offset, nbytes) = cols[p] goes to bytes (row0 + l) * nbytes of planes[p]. reorder:\n"
+             "src is an inflated ZIP chunk, undone into scratch first (unzip_reorder).");
+
+#define MAX_RUNS 64
+
+static PyObject *py_scatter_lines(PyObject *self, PyObject *args)
+{
+    Py_buffer src, scratch, pb[MAX_RUNS];
+    PyObject *planes, *cols;
+    Py_ssize_t row0, line, off[MAX_RUNS], len[MAX_RUNS];
+    int reorder, np = 0, got = 0;
+    PyObject *result = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*w*OOnnp", &src, &scratch, &planes, &cols, &row0, &line, &reorder))
+        return NULL;
+    if (!PyTuple_Check(planes) || !PyTuple_Check(cols) || PyTuple_GET_SIZE(planes) != PyTuple_GET_SIZE(cols)
+        || PyTuple_GET_SIZE(planes) > MAX_RUNS || line < 1 || src.len % line || row0 < 0 || (reorder && scratch.len < src.len)) {
+        PyErr_SetString(PyExc_ValueError, "scatter_lines: bad arguments");
+        goto done;
+    }
+    np = (int)PyTuple_GET_SIZE(planes);
+    const Py_ssize_t lines = src.len / line;
+    for (int p = 0; p < np; p++) {
+        if (!PyArg_ParseTuple(PyTuple_GET_ITEM(cols, p), "nn", &off[p], &len[p]))
+            goto done;
+        if (PyObject_GetBuffer(PyTuple_GET_ITEM(planes, p), &pb[p], PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
+            goto done;
+        got = p + 1;
+        if (off[p] < 0 || len[p] < 0 || off[p] + len[p] > line || (row0 + lines) * len[p] > pb[p].len) {
+            PyErr_SetString(PyExc_ValueError, "scatter_lines: a run does not fit its line or plane");
+            goto done;
+        }
+    }
+    Py_BEGIN_ALLOW_THREADS
+    const uint8_t *base = (const uint8_t *)src.buf;
+    if (reorder) {
+        unzip_reorder((uint8_t *)scratch.buf, base, src.len);
+        base = (const uint8_t *)scratch.buf;
+    }
+    for (Py_ssize_t l = 0; l < lines; l++)
+        for (int p = 0; p < np; p++)
+            memcpy((uint8_t *)pb[p].buf + (row0 + l) * len[p], base + l * line + off[p], (size_t)len[p]);
+    Py_END_ALLOW_THREADS
+    Py_INCREF(Py_None);
+    result = Py_None;
+done:
+    for (int p = 0; p < got; p++)
+        PyBuffer_Release(&pb[p]);
+    PyBuffer_Release(&src);
+    PyBuffer_Release(&scratch);
+    return result;
+}
+
 static PyMethodDef exr_methods[] = {
     {"unzip_reorder", py_unzip_reorder, METH_VARARGS, unzip_reorder_doc},
+    {"scatter_lines", py_scatter_lines, METH_VARARGS, scatter_lines_doc},
     {NULL, NULL, 0, NULL},
 };
 

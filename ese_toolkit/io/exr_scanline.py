@@ -149,8 +149,9 @@ def unzip_reorder(src: bytes | memoryview, dst: np.ndarray) -> None:
 def decode_scanlines(data: bytes | memoryview, layout: ScanlineLayout, names: tuple[str, ...]) -> dict[str, np.ndarray] | None:
     """The full channels ``names`` of a fast-path file as ``H x W`` arrays of their stored dtype; ``None`` if inconsistent.
 
-    The chunks are inflated and reordered into one reused buffer of the
-    file's lines; each chosen channel is then one strided copy out of it.
+    Each chunk is inflated, reordered into a small scratch buffer (it stays
+    in cache) and its lines' runs of the chosen channels copied into their
+    planes, in one C call per chunk (``_exr.scatter_lines``).
     """
     w, h = layout.width, layout.height
     line = sum(dt.itemsize for _, dt in layout.channels) * w
@@ -158,25 +159,23 @@ def decode_scanlines(data: bytes | memoryview, layout: ScanlineLayout, names: tu
     count = (h + per - 1) // per
     if layout.table + 8 * count > len(data):
         return None
-    buf = _scratch(h * line)
-    if not _fill(buf, data, layout, line, per, count):
-        return None
-    rows = buf[: h * line].reshape(h, line)
-    out, col = {}, 0
+    out: dict[str, np.ndarray] = {}
+    runs, col = [], 0
     for name, dt in layout.channels:
         if name in names:
-            plane = np.empty((h, w), dtype=dt)
-            plane.view(np.uint8).reshape(h, w * dt.itemsize)[...] = rows[:, col : col + w * dt.itemsize]
-            out[name] = plane
+            out[name] = np.empty((h, w), dtype=dt)
+            runs.append((out[name], col, w * dt.itemsize))
         col += w * dt.itemsize
-    return out
+    return out if _fill(runs, data, layout, line, per, count) else None
 
 
-def _fill(buf: np.ndarray, data: bytes | memoryview, layout: ScanlineLayout, line: int, per: int, count: int) -> bool:
-    """Every chunk's lines into ``buf``; ``False`` at the first inconsistency."""
+def _fill(runs: list[tuple[np.ndarray, int, int]], data: bytes | memoryview, layout: ScanlineLayout, line: int, per: int, count: int) -> bool:
+    """Every chunk's runs into their planes (``runs``: plane, byte offset in the line, bytes); ``False`` at the first inconsistency."""
     import deflate
 
     h, ymin, mv = layout.height, layout.window[1], memoryview(data)
+    scratch = _scratch(per * line)
+    planes, cols = tuple(r[0] for r in runs), tuple((r[1], r[2]) for r in runs)
     for i, off in enumerate(np.frombuffer(data, dtype="<u8", count=count, offset=layout.table).tolist()):
         want = min(per, h - i * per) * line
         if off + 8 > len(data):
@@ -184,19 +183,32 @@ def _fill(buf: np.ndarray, data: bytes | memoryview, layout: ScanlineLayout, lin
         y, size = struct.unpack_from("<ii", data, off)
         if y != ymin + i * per or size <= 0 or off + 8 + size > len(data) or size > want:
             return False
-        dst = buf[i * per * line : i * per * line + want]
         chunk = mv[off + 8 : off + 8 + size]
         if size == want:  # stored as it is (OpenEXR does when compressing does not help)
-            dst[:] = np.frombuffer(chunk, dtype=np.uint8)
-            continue
-        try:
-            raw = deflate.zlib_decompress(chunk, want)
-        except deflate.DeflateError:
-            return False
-        if len(raw) != want:
-            return False
-        unzip_reorder(raw, dst)
+            src, reorder = chunk, False
+        else:
+            try:
+                src, reorder = deflate.zlib_decompress(chunk, want), True
+            except deflate.DeflateError:
+                return False
+            if len(src) != want:
+                return False
+        if _exr is not None:
+            _exr.scatter_lines(src, scratch, planes, cols, i * per, line, reorder)
+        else:
+            _scatter_numpy(src, scratch, runs, i * per, line, reorder)
     return True
+
+
+def _scatter_numpy(src: bytes | memoryview, scratch: np.ndarray, runs: list[tuple[np.ndarray, int, int]], row0: int, line: int, reorder: bool) -> None:
+    """``_exr.scatter_lines`` in numpy (when the C kernel is not built)."""
+    n = len(src)
+    rows = scratch[:n] if reorder else np.frombuffer(src, dtype=np.uint8)
+    if reorder:
+        unzip_reorder(src, rows)
+    rows = rows.reshape(n // line, line)
+    for plane, col, nbytes in runs:
+        plane.view(np.uint8).reshape(plane.shape[0], nbytes)[row0 : row0 + rows.shape[0]] = rows[:, col : col + nbytes]
 
 
 _LOCAL = threading.local()

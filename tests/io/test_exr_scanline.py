@@ -206,3 +206,27 @@ def test_large_files_do_not_pin_a_buffer(tmp_path, rng, monkeypatch):
     monkeypatch.setattr(fast, "KEEP_BYTES", 1 << 20)
     _same(read_exr(p), _slow(p))
     assert fast._LOCAL.file.size >= p.stat().st_size
+
+
+@pytest.mark.parametrize("kind", ["half", "float", "uint"])
+def test_numpy_fallback_matches_the_kernel(tmp_path, rng, monkeypatch, kind):
+    """Without the C kernel (a build without it) the fast path gives the same bits, raw chunks included."""
+    ch = {c: _values(rng, (37, 19), kind) for c in "RGB"}
+    ch["Z"] = (rng.integers(0, 2**32, (37, 19), dtype=np.uint64).astype(np.uint32) & np.uint32(0x3FFFFFFF)).view(np.float32)
+    p = _write(tmp_path / "f.exr", ch)
+    with_c = read_exr(p, channels=("B", "R"))
+    monkeypatch.setattr(fast, "_exr", None)
+    _same(read_exr(p, channels=("B", "R")), with_c)
+    _same(read_exr(p, channels=("Z",)), _slow(p, channels=("Z",)))
+
+
+def test_scatter_lines_refuses_runs_that_do_not_fit():
+    if fast._exr is None:
+        pytest.skip("C kernel not built")
+    plane = np.zeros((2, 4), np.float32)
+    src = bytes(32)
+    with pytest.raises(ValueError, match="does not fit"):
+        fast._exr.scatter_lines(src, np.empty(32, np.uint8), (plane,), ((20, 16),), 0, 32, False)  # past the line
+    with pytest.raises(ValueError, match="does not fit"):
+        fast._exr.scatter_lines(src, np.empty(32, np.uint8), (plane,), ((0, 16),), 2, 32, False)  # past the plane
+    fast._exr.scatter_lines(src, np.empty(32, np.uint8), (plane,), ((0, 16),), 1, 32, False)
