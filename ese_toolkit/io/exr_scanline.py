@@ -6,9 +6,9 @@ default, and what ``write_exr`` writes) is decoded here: the
 chunk table is walked in Python, each chunk is inflated by libdeflate (the
 inflater OpenEXR 3.x itself links; the ``deflate`` package), and OpenEXR's
 ZIP predictor and byte interleave are undone in C (``_exr.c``). Only the
-chosen channels are cut out of the lines. That is about 10 % less CPU per
-512 x 512 RGB float render than ``OpenEXR.File``, and 17 % less for a
-Blender multilayer file, whose other layers are never converted
+chosen channels are cut out of the lines. That is 7-10 % less CPU per
+512 x 512 RGB float render than ``OpenEXR.File``, and about 20 % less for
+a Blender multilayer file, whose other layers are never copied
 (``benchmarks/bench_read.py``, ``docs/benchmarks.md``). ``NO`` and ``ZIPS``
 (one scanline per chunk) are left to OpenEXR: a chunk loop in Python costs
 more there than it saves.
