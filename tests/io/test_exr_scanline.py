@@ -230,3 +230,29 @@ def test_scatter_lines_refuses_runs_that_do_not_fit():
     with pytest.raises(ValueError, match="does not fit"):
         fast._exr.scatter_lines(src, np.empty(32, np.uint8), (plane,), ((0, 16),), 2, 32, False)  # past the plane
     fast._exr.scatter_lines(src, np.empty(32, np.uint8), (plane,), ((0, 16),), 1, 32, False)
+
+
+def test_every_committed_render_reads_as_openexr_reads_it():
+    """The Mitsuba, Cycles and LuxCore fixtures (and the odd ones): every layer, fast path against OpenEXR, bit for bit."""
+    from pathlib import Path
+
+    from ese_toolkit.io import read_layers
+
+    root = Path(__file__).resolve().parents[2] / "fixtures"
+    fast_files = 0
+    for p in sorted(root.rglob("*.exr")):
+        try:
+            layers, _ = read_layers(p)
+        except ReadError:
+            continue  # the deliberately broken ones (tests/io/test_exr.py checks their reasons)
+        fast_files += fast.scanline_layout(p.read_bytes()) is not None
+        for key in layers:
+            try:
+                want = _slow(p, layer=key)
+            except ReadError as exc:
+                with pytest.raises(ReadError) as got:
+                    read_exr(p, layer=key)
+                assert str(got.value) == str(exc)
+                continue
+            _same(read_exr(p, layer=key), want)
+    assert fast_files > 400  # Mitsuba, single-part Cycles and LuxCore renders take the fast path
