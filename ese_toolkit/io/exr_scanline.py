@@ -77,7 +77,7 @@ class ScanlineLayout:
 
 def _cstring(data: bytes, at: int, limit: int) -> tuple[str, int]:
     end = data.index(b"\0", at, at + limit + 1)
-    return data[at:end].decode("latin-1"), end + 1
+    return data[at:end].decode("utf-8"), end + 1  # (UnicodeDecodeError is a ValueError: the callers fall back)
 
 
 def _chlist(value: bytes) -> list[tuple[str, int, int, int]] | None:

@@ -256,3 +256,15 @@ def test_every_committed_render_reads_as_openexr_reads_it():
                 continue
             _same(read_exr(p, layer=key), want)
     assert fast_files > 400  # Mitsuba, single-part Cycles and LuxCore renders take the fast path
+
+
+def test_non_ascii_layer_names(tmp_path, rng):
+    """UTF-8 layer and channel names (a German or French Blender) are named as OpenEXR names them."""
+    ch = {f"Ansicht_é.Kombiniert.{c}": rng.random((9, 7)).astype(np.float32) for c in "RGB"}
+    ch["Ansicht_é.Tiefe.Z"] = rng.random((9, 7)).astype(np.float32)
+    p = _write(tmp_path / "u.exr", ch)
+    assert fast.scanline_layout(p.read_bytes()) is not None
+    a = read_exr(p, layer="Ansicht_é.Kombiniert")
+    _same(a, _slow(p, layer="Ansicht_é.Kombiniert"))
+    assert a.layer == "Ansicht_é.Kombiniert"
+    _same(read_exr(p, layer="Ansicht_é.Tiefe", channels=("Z",)), _slow(p, layer="Ansicht_é.Tiefe", channels=("Z",)))
