@@ -207,27 +207,33 @@ def read_exr(
         part_index, prefix = where[key]
         part = f.parts[part_index]
         chans = part.channels
-        planes = []
-        stored = set()
+        arrays = []
         for base in names:
             full = f"{prefix}.{base}" if prefix else base
             ch = chans[full]
             if ch.xSampling != 1 or ch.ySampling != 1:
                 raise ReadError(f"{what}: channel {full} is subsampled, which is not supported")
-            px = ch.pixels
-            if px is None:
+            if ch.pixels is None:
                 raise ReadError(f"{what}: channel {full} has no pixel data")
-            stored.add(_PIXEL_TYPES.get(px.dtype.kind + str(px.dtype.itemsize), str(px.dtype)))
-            planes.append(np.asarray(px, dtype=np.float32) if px.dtype != np.float64 else px)
-        header = part.header
-        dw = header.get("dataWindow")
+            arrays.append(ch.pixels)
+        dw = part.header.get("dataWindow")
         origin = (int(dw[0][0]), int(dw[0][1])) if dw is not None else (0, 0)
-        attrs = {k: _plain(v) for k, v in header.items() if k != "channels"}
-        compression = _compression(header)  # (inside: the header is emptied when the file closes)
-    return Image(
-        planes=tuple(planes), channels=tuple(names), layer=key, origin=origin, attributes=attrs,
-        pixel_type="+".join(sorted(stored)), compression=compression,
-    )
+        fields = _header_fields(part.header)  # (inside: the header is emptied when the file closes)
+    return _image(arrays, names, key, origin, fields)
+
+
+def _header_fields(header: Mapping[str, Any]) -> tuple[dict[str, Any], str]:
+    """``(attributes, compression)`` of an OpenEXR header, as :class:`Image` keeps them."""
+    return {k: _plain(v) for k, v in header.items() if k != "channels"}, _compression(header)
+
+
+def _image(arrays: Sequence[np.ndarray], names: Sequence[str], key: str, origin: tuple[int, int], fields: tuple[dict[str, Any], str]) -> Image:
+    """An :class:`Image` from the chosen channels as stored (half and uint become float32; the stored types are named)."""
+    stored = {_PIXEL_TYPES.get(a.dtype.kind + str(a.dtype.itemsize), str(a.dtype)) for a in arrays}
+    planes = tuple(a if a.dtype == np.float64 else np.asarray(a, dtype=np.float32) for a in arrays)
+    attrs, compression = fields
+    return Image(planes=planes, channels=tuple(names), layer=key, origin=origin, attributes=attrs,
+                 pixel_type="+".join(sorted(stored)), compression=compression)
 
 
 def _read_fast(path: str | PathLike, *, layer: str | None, channels: Sequence[str] | None) -> Image | None:
@@ -246,9 +252,7 @@ def _read_fast(path: str | PathLike, *, layer: str | None, channels: Sequence[st
             return None
         data, layout = got
         with OpenEXR.File(str(path), header_only=True) as ef:  # (the header is only valid while it is open)
-            header = ef.header()
-            pname, compression = ef.parts[0].name(), _compression(header)
-            attrs = {k: _plain(v) for k, v in header.items() if k != "channels"}
+            pname, fields = ef.parts[0].name(), _header_fields(ef.header())
     except Exception:  # anything odd: OpenEXR reads it and gives the reason
         return None
     groups, where = _groups([(pname, [n for n, _ in layout.channels])])
@@ -258,12 +262,7 @@ def _read_fast(path: str | PathLike, *, layer: str | None, channels: Sequence[st
     decoded = decode_scanlines(data, layout, tuple(full))
     if decoded is None:
         return None
-    planes = tuple(np.asarray(decoded[n], dtype=np.float32) for n in full)
-    stored = {_PIXEL_TYPES[decoded[n].dtype.kind + str(decoded[n].dtype.itemsize)] for n in full}
-    return Image(
-        planes=planes, channels=tuple(names), layer=key, origin=(layout.window[0], layout.window[1]),
-        attributes=attrs, pixel_type="+".join(sorted(stored)), compression=compression,
-    )
+    return _image([decoded[n] for n in full], names, key, (layout.window[0], layout.window[1]), fields)
 
 
 #: numpy kind + item size -> OpenEXR pixel type name.
