@@ -198,7 +198,11 @@ def pixels_update(planes: tuple[np.ndarray, ...], k: np.ndarray, s: np.ndarray, 
     if _use_c(fused) and size is not None:
         _kernels.pixels_update(tuple(planes), size, k, s, q, bool(first))
         return
-    x = np.stack([np.asarray(p, dtype=np.float64) for p in planes], axis=-1)
+    _shifted_update(np.stack([np.asarray(p, dtype=np.float64) for p in planes], axis=-1), k, s, q, first)
+
+
+def _shifted_update(x: np.ndarray, k: np.ndarray, s: np.ndarray, q: np.ndarray, first: bool) -> None:
+    """The numpy fallbacks' shifted-data step: the first sample sets ``k`` (and zero sums), later ones add."""
     if first:
         k[...] = x
         s[...] = 0.0
@@ -270,13 +274,7 @@ def luminance_update(
     np.subtract(luminance(planes)[:, :, None], ref_scalar, out=out)
     sum_e2 = float(np.square(out).sum(axis=1).sum())
     sum_d2 = 0.0 if prev is None else float(np.square(prev - out).sum(axis=1).sum())
-    k, s, q = error
-    if error_first:
-        k[...] = out
-        s[...] = 0.0
-        q[...] = 0.0
-    else:
-        shifted_add(out, k, s, q, np.empty_like(k), fused=False)
+    _shifted_update(out, *error, error_first)
     if pixels is not None:
         pixels_update(planes, *pixels, first=pixels_first, fused=False)
     return sum_e2, sum_d2

@@ -193,7 +193,7 @@ def pixel_moments(
     >>> pm.n, pm.mean.shape, float(pm.variance.max())
     (3, (2, 3, 1), 0.0)
     """
-    from ..analysis.read import first_reasons, items_and_reference
+    from ..analysis.read import first_reasons, items_and_reference, load_planes
 
     check_choice("color", color, COLOR_MODES)
     k = 1 if tile is None else check_positive_int("tile", tile)
@@ -206,7 +206,7 @@ def pixel_moments(
     advance, close = progress_callback(progress, len(items), "reading renders")
     try:
         # The next renders are decoded in a thread while this one is reduced (same order, same numbers).
-        for it, got in prefetch(functools.partial(_load, layer=layer, channels=channels), items):
+        for it, got in prefetch(functools.partial(load_planes, layer=layer, channels=channels), items):
             y = loop.read(it, got)
             if y is not None:
                 for kk, t in tile_pyramid(y, tuple(accs), counts=loop.counts).items():
@@ -258,7 +258,8 @@ class _ReadLoop:
     def read(self, it, got: Any) -> np.ndarray | None:
         """The render in the colour mode (``H x W x c`` float64), or ``None`` when it is skipped (with its reason).
 
-        ``got``: what :func:`_load` returned for it (through :func:`~ese_toolkit.prefetch.prefetch`).
+        ``got``: what :func:`~ese_toolkit.analysis.read.load_planes` returned for it
+        (through :func:`~ese_toolkit.prefetch.prefetch`).
         """
         from ..analysis.read import Skip, validate_planes
 
@@ -284,12 +285,6 @@ class _ReadLoop:
         self.times.append(np.nan if t is None else float(t))
         self.spps.append(np.nan if s is None else float(s))
         return y
-
-
-def _load(it: Any, *, layer, channels) -> tuple[tuple[np.ndarray, ...], float | None, int | None]:
-    from ..analysis.read import load_planes
-
-    return load_planes(it, layer=layer, channels=channels)
 
 
 class _Diagnostics:
