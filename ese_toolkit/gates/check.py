@@ -4,6 +4,51 @@ Stages: read the renders into per-element moments at every tile level
 (:mod:`.inputs`), test each level (:mod:`.levels`: pooled-skewness screen,
 t-tests, constant-tile bounds), test the whole-image mean (:mod:`.image`),
 and combine the families into a three-way verdict (:class:`~.result.CheckResult`).
+
+The method
+----------
+Monte Carlo pixel estimates are skewed, zero-inflated and firefly-prone,
+and a t-test's tail at the z of a per-pixel multiple test (about 4.5) is
+far off for them (:mod:`ese_toolkit.gates.screen`). So the renders are
+tested at several scales, each only where the t-test can be trusted:
+
+- **Tile levels** (``tile="auto"``: :data:`AUTO_LEVELS`, those with
+  at least 2 x 2 tiles in the image): at each size
+  ``k`` the ``k x k`` tile means of every render are the elements.
+  An element is t-tested (Student, or Welch when the reference's
+  variance is known [1]_) when the skewness *pooled over its
+  neighbourhood* passes the Edgeworth screen at the level's ``z``
+  (:func:`~ese_toolkit.gates.screen.skew_testable`); averaging ``k x k``
+  independent pixels divides the skewness by ``k``. A tile whose every
+  pixel is constant over the renders and unlike the reference is
+  judged by the non-negativity bound (:mod:`ese_toolkit.gates.constant`;
+  upper bound ``max_value``, default the largest value seen). Each level
+  is corrected by ``correction`` within itself and run at
+  ``alpha * (1 - IMAGE_SHARE) / L`` (Bonferroni over the ``L`` levels that fit).
+- **Whole image** (``image_test``): a t-test of the N per-render image
+  means at ``alpha * IMAGE_SHARE``, screened the same way (pooled
+  skewness of the image mean from the pixels' third cumulants); it
+  catches a small bias spread over every pixel and is immune to pixel
+  correlation.
+
+Verdict: ``"biased"`` when any family rejects; else ``"inconclusive"``
+when the data cannot support a calibrated test (the image mean is too
+skewed at this N, more than :data:`UNCOVERED_SHARE` of the pixels are
+untested at every level, or a reason in ``inconclusive_reasons``), with
+``renders_needed`` estimated from the measured skewness; else
+``"unbiased"``. The measured false-alarm and power rates are in
+``docs/ci.md`` (``benchmarks/calibrate_gates.py``).
+
+References
+----------
+.. [1] A. Jung, J. Hanika, C. Dachsbacher. Detecting Bias in Monte Carlo
+   Renderers using Welch's t-test. JCGT 9(2), 2020.
+.. [2] P. Hall. Inverting an Edgeworth expansion. Annals of Statistics
+   11(2), 1983.
+.. [3] Z. Šidák. Rectangular confidence regions for the means of
+   multivariate normal distributions. JASA 62(318), 1967.
+.. [4] Y. Benjamini, Y. Hochberg. Controlling the false discovery rate.
+   JRSS B 57(1), 1995.
 """
 
 from __future__ import annotations
@@ -67,37 +112,8 @@ def check(
 ) -> CheckResult:
     r"""Test whether a set of renders is unbiased against a reference (the bias gate).
 
-    Monte Carlo pixel estimates are skewed, zero-inflated and firefly-prone,
-    and a t-test's tail at the z of a per-pixel multiple test (about 4.5) is
-    far off for them (:mod:`ese_toolkit.gates.screen`). So the renders are
-    tested at several scales, each only where the t-test can be trusted:
-
-    - **Tile levels** (``tile="auto"``: :data:`AUTO_LEVELS`, those with
-      at least 2 x 2 tiles in the image): at each size
-      ``k`` the ``k x k`` tile means of every render are the elements.
-      An element is t-tested (Student, or Welch when the reference's
-      variance is known [1]_) when the skewness *pooled over its
-      neighbourhood* passes the Edgeworth screen at the level's ``z``
-      (:func:`~ese_toolkit.gates.screen.skew_testable`); averaging ``k x k``
-      independent pixels divides the skewness by ``k``. A tile whose every
-      pixel is constant over the renders and unlike the reference is
-      judged by the non-negativity bound (:mod:`ese_toolkit.gates.constant`;
-      upper bound ``max_value``, default the largest value seen). Each level
-      is corrected by ``correction`` within itself and run at
-      ``alpha * (1 - IMAGE_SHARE) / L`` (Bonferroni over the ``L`` levels that fit).
-    - **Whole image** (``image_test``): a t-test of the N per-render image
-      means at ``alpha * IMAGE_SHARE``, screened the same way (pooled
-      skewness of the image mean from the pixels' third cumulants); it
-      catches a small bias spread over every pixel and is immune to pixel
-      correlation.
-
-    Verdict: ``"biased"`` when any family rejects; else ``"inconclusive"``
-    when the data cannot support a calibrated test (the image mean is too
-    skewed at this N, more than :data:`UNCOVERED_SHARE` of the pixels are
-    untested at every level, or a reason in ``inconclusive_reasons``), with
-    ``renders_needed`` estimated from the measured skewness; else
-    ``"unbiased"``. The measured false-alarm and power rates are in
-    ``docs/ci.md`` (``benchmarks/calibrate_gates.py``).
+    The method (tile levels, the whole image, the verdict) is described in
+    the module's docstring, :mod:`ese_toolkit.gates.check`, with its references.
 
     Parameters
     ----------
@@ -158,17 +174,6 @@ def check(
     ------
     InputError
         Bad arguments, no reference, mismatched sizes, fewer than 2 usable renders.
-
-    References
-    ----------
-    .. [1] A. Jung, J. Hanika, C. Dachsbacher. Detecting Bias in Monte Carlo
-       Renderers using Welch's t-test. JCGT 9(2), 2020.
-    .. [2] P. Hall. Inverting an Edgeworth expansion. Annals of Statistics
-       11(2), 1983.
-    .. [3] Z. Šidák. Rectangular confidence regions for the means of
-       multivariate normal distributions. JASA 62(318), 1967.
-    .. [4] Y. Benjamini, Y. Hochberg. Controlling the false discovery rate.
-       JRSS B 57(1), 1995.
 
     Examples
     --------
