@@ -1,16 +1,30 @@
 """The regression gate, :func:`compare`: is the candidate renderer worse than the baseline?
 
-The ratio ``E[MSE]_candidate / E[MSE]_baseline`` (or of ``E[MSE] x mean
-time``, the inverse efficiency, in equal-time mode) with a studentized
-bootstrap test and interval on the log ratio, each set resampled on its own
-(:func:`~ese_toolkit.gates.ratio.mse_ratio_test`); a tail diagnostic of
-each side that turns an untrustworthy verdict into "inconclusive"
-(:func:`~ese_toolkit.gates.ratio.ratio_verdict`); the Error Spectrum
-Ensemble bands compared band by band (:func:`~ese_toolkit.gates.bands.bands_table`);
-and a bias check of the candidate (:func:`~ese_toolkit.gates.check.check`)
-when a reference and the candidate's renders are at hand. The ratio test
-and the bias check each run at ``alpha / 2`` (Bonferroni), so the whole
-gate's false-alarm rate is at most ``alpha`` up to their own calibration.
+The method
+----------
+- The metric ``E`` is the expected MSE ``mean_n MSE_n``; in equal-time
+  mode ``E[MSE] x mean render time`` (the inverse efficiency, so a
+  renderer that is twice as noisy but four times as fast passes).
+- :func:`~ese_toolkit.gates.ratio.mse_ratio_test` gives ``E_c / E_b``
+  with a ``confidence`` interval and one-sided p-values (bootstrap-t of
+  the log ratio, each set resampled on its own, valid when the two MSE
+  distributions differ in shape).
+- Verdict (:func:`~ese_toolkit.gates.ratio.ratio_verdict`) at
+  ``alpha_ratio``: ``"regression"``, ``"improvement"``, ``"pass"``, or
+  ``"inconclusive"`` when a side's MSE values are too skewed for its
+  number of renders to trust that verdict, with how many renders would
+  settle it.
+- The ESE bands [1]_ compared band by band in three frequency ranges
+  (:data:`FREQUENCY_RANGES`); descriptive, they say where a change is.
+- With a reference (given, found beside the candidate's renders, or
+  named by its saved analysis) the candidate's renders are checked for
+  bias with :func:`~ese_toolkit.gates.check.check` at ``alpha_bias``. A saved or in-memory
+  candidate's renders are re-read from the folder its analysis names
+  (``options["renders_dir"]``); when they are gone the check is skipped
+  and the messages say why.
+- Levels: with the bias check, ``alpha_ratio = alpha_bias = alpha / 2``
+  (the whole gate's false alarms at most ``alpha``); without it
+  ``alpha_ratio = alpha``.
 
 References
 ----------
@@ -367,29 +381,7 @@ def compare(
     (read with :func:`ese_toolkit.analysis.load`, so a baseline is analysed
     once and reused) or an :class:`~ese_toolkit.analysis.Analysis`.
 
-    - The metric ``E`` is the expected MSE ``mean_n MSE_n``; in equal-time
-      mode ``E[MSE] x mean render time`` (the inverse efficiency, so a
-      renderer that is twice as noisy but four times as fast passes).
-    - :func:`~ese_toolkit.gates.ratio.mse_ratio_test` gives ``E_c / E_b``
-      with a ``confidence`` interval and one-sided p-values (bootstrap-t of
-      the log ratio, each set resampled on its own, valid when the two MSE
-      distributions differ in shape).
-    - Verdict (:func:`~ese_toolkit.gates.ratio.ratio_verdict`) at
-      ``alpha_ratio``: ``"regression"``, ``"improvement"``, ``"pass"``, or
-      ``"inconclusive"`` when a side's MSE values are too skewed for its
-      number of renders to trust that verdict, with how many renders would
-      settle it.
-    - The ESE bands [1]_ compared band by band in three frequency ranges
-      (:data:`FREQUENCY_RANGES`); descriptive, they say where a change is.
-    - With a reference (given, found beside the candidate's renders, or
-      named by its saved analysis) the candidate's renders are checked for
-      bias with :func:`check` at ``alpha_bias``. A saved or in-memory
-      candidate's renders are re-read from the folder its analysis names
-      (``options["renders_dir"]``); when they are gone the check is skipped
-      and the messages say why.
-    - Levels: with the bias check, ``alpha_ratio = alpha_bias = alpha / 2``
-      (the whole gate's false alarms at most ``alpha``); without it
-      ``alpha_ratio = alpha``.
+    The method is in the module's docstring (:mod:`ese_toolkit.gates.compare`).
 
     Parameters
     ----------
@@ -429,11 +421,6 @@ def compare(
     -------
     CompareResult
 
-    References
-    ----------
-    .. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error
-       of Light Transport Algorithms. CGF 38(4), EGSR 2019.
-
     Examples
     --------
     >>> from ese_toolkit.analysis import analyze
@@ -463,11 +450,8 @@ def compare(
     equal_time = _equal_time(equal_time, tb, tc, mb.size, mc.size, messages)
     source = _bias_source(candidate, an_c, cand_renders, reference, messages)
     a_ratio = alpha / 2 if source is not None else alpha
-    rt = mse_ratio_test(mb, mc, baseline_time=tb if equal_time else None, candidate_time=tc if equal_time else None, confidence=confidence, seed=seed, n_boot=n_boot)
-    verdict, why = ratio_verdict(rt, a_ratio)
-    dependent = _dependence(an_b, an_c)
-    if dependent:
-        verdict, why = "inconclusive", dependent
+    rt, verdict, why = _ratio_stage(an_b, an_c, mb, mc, tb if equal_time else None, tc if equal_time else None, a_ratio,
+                                    confidence=confidence, seed=seed, n_boot=n_boot)
     mul_b, mul_c = (tb.mean(), tc.mean()) if equal_time else (1.0, 1.0)
     bands = bands_table(an_b, an_c, scale_b, scale_c, mul_b, mul_c, confidence=confidence, seed=seed, n_boot=n_boot)
     metric = "E[MSE] x mean time" if equal_time else "E[MSE]"
@@ -484,6 +468,14 @@ def compare(
     if save_dir is not None and result.failed:
         save_failure(result, save_dir, f"compare-{input_label(candidate) if not hasattr(candidate, 'name') else input_label(candidate.name)}")
     return result
+
+
+def _ratio_stage(an_b, an_c, mb, mc, tb, tc, a_ratio: float, *, confidence: float, seed: int, n_boot: int) -> tuple[RatioTest, str, str]:
+    """The ratio test and its verdict; renders that are not independent make it inconclusive."""
+    rt = mse_ratio_test(mb, mc, baseline_time=tb, candidate_time=tc, confidence=confidence, seed=seed, n_boot=n_boot)
+    verdict, why = ratio_verdict(rt, a_ratio)
+    dependent = _dependence(an_b, an_c)
+    return (rt, "inconclusive", dependent) if dependent else (rt, verdict, why)
 
 
 def _summary_messages(messages: list[str], rt: RatioTest, verdict: str, why: str, bands, *, metric: str, confidence: float, a_ratio: float) -> None:
