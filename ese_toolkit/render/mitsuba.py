@@ -286,17 +286,7 @@ def render_mitsuba(
     n_workers = max(1, min(n_workers, runs + n_chunks))
     _log.debug("rendering with variant %s on %d workers", variant, n_workers)
 
-    meta: dict[str, Any] = {
-        "renderer": "mitsuba",
-        "mitsuba_version": getattr(mi, "__version__", "?"),
-        "variant": variant,
-        **spec,
-        "runs": runs,
-        "spp": spp,
-        "seed": seed,
-        "reference": str(ref_path) if ref_path is not None else None,
-        "reference_spp": None if ref_path is not None else reference_spp,
-    }
+    meta = _provenance(mi, variant, spec, runs=runs, spp=spp, seed=seed, ref_path=ref_path, reference_spp=reference_spp)
     with _pool(n_workers, variant, spec) as pool, progress_bar(progress) as bar:
         size, times = _render_runs(
             pool, bar, renders_dir, integrator=integrator, variant=variant, seed=seed, runs=runs, spp=spp,
@@ -315,6 +305,20 @@ def render_mitsuba(
     (out / "mitsuba.json").write_text(json.dumps(meta, indent=2) + "\n")
     return out
 
+
+def _provenance(mi: Any, variant: str, spec: dict[str, Any], *, runs: int, spp: int, seed: int, ref_path: Path | None, reference_spp: int) -> dict[str, Any]:
+    """The start of ``mitsuba.json``: renderer, variant, scene spec, runs and the reference's source."""
+    return {
+        "renderer": "mitsuba",
+        "mitsuba_version": getattr(mi, "__version__", "?"),
+        "variant": variant,
+        **spec,
+        "runs": runs,
+        "spp": spp,
+        "seed": seed,
+        "reference": str(ref_path) if ref_path is not None else None,
+        "reference_spp": None if ref_path is not None else reference_spp,
+    }
 
 
 def _seed_layout(seed: int, runs: int, n_chunks: int, w: int, h: int) -> tuple[int, int]:
