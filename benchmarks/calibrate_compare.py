@@ -18,7 +18,6 @@ are recorded in ``docs/ci.md`` (compare section).
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from collections import Counter

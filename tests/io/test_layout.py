@@ -246,7 +246,7 @@ def test_lossy_storage_one_warning(tmp_path, compression, half, warned):
     lossy = [w for w in caught if issubclass(w.category, LayoutWarning)]
     assert len(lossy) == (1 if warned else 0)
     if warned:
-        assert f"3 of 3 renders" in str(lossy[0].message) and compression in str(lossy[0].message)
+        assert "3 of 3 renders" in str(lossy[0].message) and compression in str(lossy[0].message)
     assert a.options["compression"] == {compression: 3}
     assert a.options["pixel_type"] == ("half" if half else "float")
     assert a.options["lossy_storage"] == (3 if warned else 0)
