@@ -113,20 +113,25 @@ def test_help_teaches():
         assert word in r.output
 
 
-def test_the_command_does_not_import_pandas(render_folder, tmp_path):
-    """``ese analyze --out`` writes its tables without pandas (0.3 s of CPU a run); they read back as pandas wrote them."""
+def _run_without(module, *argv):
+    """``ese *argv`` in a fresh interpreter; it must succeed without ever importing ``module``."""
     import subprocess
     import sys
 
-    out = tmp_path / "out"
     code = (
         "import sys\n"
-        f"sys.argv = ['ese', 'analyze', {str(render_folder)!r}, '--out', {str(out)!r}, '--quiet', '--workers', '1']\n"
+        f"sys.argv = ['ese', *{[str(a) for a in argv]!r}]\n"
         "from ese_toolkit.cli import main\n"
         "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
-        "assert 'pandas' not in sys.modules, 'pandas imported'\n"
+        f"assert {module!r} not in sys.modules, '{module} imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
+def test_the_command_does_not_import_pandas(render_folder, tmp_path):
+    """``ese analyze --out`` writes its tables without pandas (0.3 s of CPU a run); they read back as pandas wrote them."""
+    out = tmp_path / "out"
+    _run_without("pandas", "analyze", render_folder, "--out", out, "--quiet", "--workers", "1")
     from ese_toolkit.analysis import load
 
     a = load(out)
@@ -137,18 +142,8 @@ def test_the_command_does_not_import_pandas(render_folder, tmp_path):
 
 def test_no_plots_draws_nothing(render_folder, tmp_path):
     """--no-plots: no PNG files, a report of the tables only, and matplotlib never imported."""
-    import subprocess
-    import sys
-
     out = tmp_path / "out"
-    code = (
-        "import sys\n"
-        f"sys.argv = ['ese', 'analyze', {str(render_folder)!r}, '--out', {str(out)!r}, '--quiet', '--no-plots', '--workers', '1']\n"
-        "from ese_toolkit.cli import main\n"
-        "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
-        "assert 'matplotlib' not in sys.modules, 'matplotlib imported'\n"
-    )
-    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+    _run_without("matplotlib", "analyze", render_folder, "--out", out, "--quiet", "--no-plots", "--workers", "1")
     assert not list(out.glob("*.png"))
     html = (out / "report.html").read_text()
     assert "<img " not in html and "no-figures" in html and "E[MSE]" in html
