@@ -65,6 +65,21 @@ render_app = typer.Typer(
 )
 app.add_typer(render_app, name="render")
 
+
+def _print_version(value: bool) -> None:
+    if value:
+        from .. import __version__
+
+        _echo(f"ese-toolkit {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _main(
+    version: bool = typer.Option(False, "--version", "-V", is_eager=True, callback=_print_version, help="Print the toolkit's version and exit."),
+) -> None:
+    """Error Spectrum Ensembles for Monte Carlo light transport."""
+
 #: Modules under ``ese_toolkit.cli`` that define commands, in help order.
 COMMAND_MODULES = ("analyze", "demo", "check", "compare", "convergence", "plot", "report", "render_toy", "render_mitsuba")
 

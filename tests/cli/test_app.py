@@ -27,3 +27,12 @@ def test_top_level_help_lists_commands():
     assert r.exit_code == 0
     for cmd in ("analyze", "demo", "render"):
         assert cmd in r.output
+
+
+@pytest.mark.parametrize("flag", ["--version", "-V"])
+def test_version_prints_the_package_version(flag):
+    import ese_toolkit
+
+    r = runner.invoke(app, [flag])
+    assert r.exit_code == 0
+    assert r.output.strip() == f"ese-toolkit {ese_toolkit.__version__}"
