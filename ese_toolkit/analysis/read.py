@@ -26,7 +26,10 @@ __all__ = [
     "validate_pixels",
     "validate_planes",
     "items_and_reference",
+    "ReferenceImage",
     "read_reference",
+    "read_reference_image",
+    "reference_skip",
     "probe_shape",
     "first_reasons",
     "refuse_input_folder",
@@ -36,27 +39,37 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Item:
+    """One render of a run: a file (``path``) or an array; ``skip``: why it is never read (it is the reference)."""
+
     index: int
     name: str
     path: Path | None = None
     array: np.ndarray | None = None
+    skip: str | None = None
 
 
 class Skip(Exception):
     """A render left out of the run; ``str(exc)`` is the one-line reason."""
 
 
-def _decode(item: Item, *, layer: str | None, channels: Sequence[str] | None) -> tuple[Any, float | None, int | None]:
-    """``(checked array, None, None)`` for an array item, else ``(Image, time, spp)``; or ``Skip(reason)``."""
-    from ..io import read_image, render_metadata
+def _decode(item: Item, *, layer: str | None, channels: Sequence[str] | None, transfer: str | None = None) -> tuple[Any, float | None, int | None]:
+    """``(checked array, None, None)`` for an array item, else ``(Image, time, spp)``; or ``Skip(reason)``.
 
+    ``transfer``: how non-linear files are decoded (:func:`ese_toolkit.io.transfer.apply_transfer`);
+    ``None``: they are skipped with the reason.
+    """
+    from ..io import read_image, render_metadata
+    from ..io.transfer import apply_transfer
+
+    if item.skip is not None:
+        raise Skip(item.skip)
     if item.array is not None:
         try:
             return check_image(item.name, item.array), None, None
         except EseError as exc:
             raise Skip(str(exc)) from None
     try:
-        img = read_image(item.path, layer=layer, channels=channels)
+        img = apply_transfer(read_image(item.path, layer=layer, channels=channels), transfer, what=str(item.path))
     except ReadError as exc:
         raise Skip(str(exc).replace(f"{item.path}: ", "")) from None
     except Exception as exc:  # a decoder failing in an unforeseen way is still a bad file
@@ -65,30 +78,37 @@ def _decode(item: Item, *, layer: str | None, channels: Sequence[str] | None) ->
     return img, meta.time_s, meta.spp
 
 
-def load_item(item: Item, *, layer: str | None, channels: Sequence[str] | None) -> tuple[np.ndarray, float | None, int | None]:
+def load_item(item: Item, *, layer: str | None, channels: Sequence[str] | None,
+              transfer: str | None = None) -> tuple[np.ndarray, float | None, int | None]:
     """Pixels (H x W x C, float32 as decoded or float64) and metadata of one item, or ``Skip(reason)``."""
-    got, t, spp = _decode(item, layer=layer, channels=channels)
+    got, t, spp = _decode(item, layer=layer, channels=channels, transfer=transfer)
     px = got if isinstance(got, np.ndarray) else got.pixels
     if px.dtype not in (np.float32, np.float64):
         px = px.astype(np.float64)
     return px, t, spp
 
 
-def load_planes(item: Item, *, layer: str | None, channels: Sequence[str] | None) -> tuple[tuple[np.ndarray, ...], float | None, int | None]:
+def load_planes(item: Item, *, layer: str | None, channels: Sequence[str] | None,
+                transfer: str | None = None) -> tuple[tuple[np.ndarray, ...], float | None, int | None]:
     """Like :func:`load_item`, but one C-contiguous ``H x W`` plane per channel, all of one dtype.
 
     The planes are what OpenEXR decodes, so an EXR render is never
     interleaved; array items are split (a copy). float32 stays float32;
     mixed or other dtypes become float64.
     """
-    got, t, spp = _decode(item, layer=layer, channels=channels)
+    got, t, spp = _decode(item, layer=layer, channels=channels, transfer=transfer)
+    return _planes_of(got), t, spp
+
+
+def _planes_of(got: Any) -> tuple[np.ndarray, ...]:
+    """The planes of a checked array or an :class:`~ese_toolkit.io.Image` as the passes use them (float32 or float64)."""
     if isinstance(got, np.ndarray):
-        return tuple(np.ascontiguousarray(got[:, :, c]) for c in range(got.shape[2])), None, None
+        return tuple(np.ascontiguousarray(got[:, :, c]) for c in range(got.shape[2]))
     planes = got.planes
     kinds = {p.dtype for p in planes}
     if len(kinds) != 1 or kinds.pop() not in (np.float32, np.float64):
         planes = tuple(np.ascontiguousarray(p, dtype=np.float64) for p in planes)
-    return planes, t, spp
+    return planes
 
 
 def validate_planes(planes: Sequence[np.ndarray], shape: tuple[int, int], n_channels: int | None) -> None:
@@ -120,7 +140,28 @@ def validate_pixels(px: np.ndarray, shape: tuple[int, int], n_channels: int | No
         raise Skip(f"non-finite values: {nan} NaN and {int(bad.sum()) - nan} Inf samples")
 
 
-def items_and_reference(renders: Any, reference: Any) -> tuple[list[Item], Any, dict[str, Any]]:
+#: Why a render that is the reference is skipped, by how it was recognised.
+SAME_PATH, SAME_PIXELS = "is the reference (same path)", "is the reference (same pixels)"
+
+
+def reference_skip(digest: str, reference_digest: str | None) -> str | None:
+    """The skip reason of a render whose :func:`~ese_toolkit.independence.pixel_digest` is the reference's, else ``None``.
+
+    Examples
+    --------
+    >>> reference_skip("ab", "ab"), reference_skip("ab", "cd"), reference_skip("ab", None)
+    ('is the reference (same pixels)', None, None)
+    """
+    return SAME_PIXELS if reference_digest is not None and digest == reference_digest else None
+
+
+def items_and_reference(renders: Any, reference: Any, *, not_render: Any = None) -> tuple[list[Item], Any, dict[str, Any]]:
+    """The render items, the reference (given, or found beside the renders) and what describes the input.
+
+    A file at the reference's path (or at ``not_render``'s, a reference the
+    caller reads itself) is never a render: its item carries
+    ``skip="is the reference (same path)"`` and is skipped and named like a broken file.
+    """
     from ..io import discover_renders
     from ..io.discovery import is_pathlike
 
@@ -141,40 +182,73 @@ def items_and_reference(renders: Any, reference: Any) -> tuple[list[Item], Any, 
             return items, reference, info
         renders = seq
     found = discover_renders(renders)
-    items = [Item(i, p.name, path=p.absolute()) for i, p in enumerate(found.paths)]
+    if reference is None and found.reference is not None:
+        reference = found.reference
+    refs = {Path(str(x)).resolve() for x in (reference, not_render) if is_pathlike(x)}
+    items = [Item(i, p.name, path=p.absolute(), skip=SAME_PATH if p.resolve() in refs else None) for i, p in enumerate(found.paths)]
     info["input"] = found.source
     if is_pathlike(renders) and Path(str(renders)).is_dir():
         info["input_dir"] = str(Path(str(renders)).resolve())
     dirs = {str(p.parent.resolve()) for p in found.paths}
     if len(dirs) == 1:
         info["renders_dir"] = dirs.pop()
-    if reference is None and found.reference is not None:
-        reference = found.reference
     return items, reference, info
 
 
-def read_reference(reference: Any, *, layer, channels) -> tuple[np.ndarray, str]:
+@dataclass(frozen=True)
+class ReferenceImage:
+    """The reference as a run uses it.
+
+    Attributes
+    ----------
+    pixels
+        ``H x W x C`` float64.
+    label
+        Its path, or ``"array"``.
+    digest
+        :func:`~ese_toolkit.independence.pixel_digest` of its planes as the
+        passes would decode them as a render (so a render with this digest is the reference).
+    """
+
+    pixels: np.ndarray
+    label: str
+    digest: str
+
+
+def read_reference_image(reference: Any, *, layer, channels, transfer: str | None = None) -> ReferenceImage:
+    """Read the reference (a path or an array) and its digest; ``InputError`` naming it when it is unusable.
+
+    ``transfer``: how a non-linear reference file is decoded (:mod:`ese_toolkit.io.transfer`).
+    """
+    from ..independence import pixel_digest
     from ..io import read_image
     from ..io.discovery import is_pathlike
+    from ..io.transfer import apply_transfer
 
     if is_pathlike(reference):
         p = Path(str(reference))
         try:
-            img = read_image(p, layer=layer, channels=channels)
+            got: Any = apply_transfer(read_image(p, layer=layer, channels=channels), transfer, what=str(p))
         except ReadError as exc:
             raise InputError(f"unusable reference {p}: {str(exc).replace(f'{p}: ', '')}") from None
         except Exception as exc:
             raise InputError(f"unusable reference {p}: {type(exc).__name__}: {exc}") from None
-        px, label = img.pixels.astype(np.float64), str(p)
+        px, label = got.pixels.astype(np.float64), str(p)
     else:
         try:
-            px = check_image("reference", reference)
+            got = px = check_image("reference", reference)
         except EseError as exc:
             raise InputError(f"unusable reference: {exc}") from None
         label = "array"
     if not np.all(np.isfinite(px)):
         raise InputError(f"unusable reference {label}: it holds NaN or Inf values")
-    return px, label
+    return ReferenceImage(px, label, pixel_digest(_planes_of(got)))
+
+
+def read_reference(reference: Any, *, layer, channels, transfer: str | None = None) -> tuple[np.ndarray, str]:
+    """``(pixels, label)`` of :func:`read_reference_image`."""
+    ref = read_reference_image(reference, layer=layer, channels=channels, transfer=transfer)
+    return ref.pixels, ref.label
 
 
 def probe_shape(items: Sequence[Item], *, layer, channels) -> tuple[tuple[int, int], int]:

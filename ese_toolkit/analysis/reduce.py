@@ -31,7 +31,7 @@ from ..parallel import mark
 from ..stats import Moments
 from ..color import RELATIVE_FORMS
 from .kernel import luminance, luminance_update, merge_into, pixel_digest, pixels_update, power_update, scalar_image, shifted_add, shifted_moments
-from .read import Item, Skip, load_planes, validate_planes
+from .read import Item, Skip, load_planes, reference_skip, validate_planes
 
 __all__ = [
     "Chunk",
@@ -377,8 +377,12 @@ def error_chunk(
     accumulate_pixels: bool,
     crashed: Mapping[int, str] | None = None,
     spill: str | None = None,
+    reference_digest: str | None = None,
 ) -> ChunkResult:
     """The error pass: per-render rows; pixel, error and power accumulators.
+
+    ``reference_digest``: the reference's pixel digest; a render with it is
+    the reference and is skipped (:func:`~.read.reference_skip`).
 
     ``spill``: the folder :func:`mean_chunk` wrote the scalar images to; a
     chunk found there is not decoded again (same numbers, bit for bit).
@@ -399,6 +403,9 @@ def error_chunk(
             if got is None:
                 continue
             digest = pixel_digest(got[0])
+        if (why := reference_skip(digest, reference_digest)) is not None:
+            res.skipped.append((it.index, it.name, why))
+            continue
         planes, t, spp = got[:3]
         mse, d2, radial = run.add(planes)
         if d2 is not None:

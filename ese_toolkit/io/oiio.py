@@ -59,6 +59,12 @@ def _attrs(spec: Any) -> dict[str, Any]:
     return out
 
 
+def _pixel_type(spec: Any) -> str:
+    """How the file stores its channels, as OpenImageIO names the types (``uint8``, ``half``, ``float``; ``+``-joined when mixed)."""
+    formats = list(getattr(spec, "channelformats", ()) or ()) or [spec.format]
+    return "+".join(sorted({str(f) for f in formats}))
+
+
 def read_oiio_header(path: str | PathLike) -> dict[str, Any]:
     """Extra attributes and the size, without reading pixels."""
     inp = _open(path)
@@ -122,6 +128,7 @@ def read_oiio(
             layer=key,
             origin=(spec.x, spec.y),
             attributes=_attrs(spec),
+            pixel_type=_pixel_type(spec),
         )
     finally:
         inp.close()
