@@ -57,7 +57,7 @@ from ..stats import INTERVAL_METHODS, Moments, expected_mse_interval
 from .kernel import DIGEST_METHOD
 from ..independence import apply_independence
 from .layout import resolve_layout
-from .read import Item, Skip, first_reasons, items_and_reference, load_item, probe_shape, read_reference
+from .read import Item, Skip, first_reasons, items_and_reference, load_item, probe_shape, read_reference_image
 from .reduce import Chunk, ChunkResult
 from .result import Analysis, load
 from .runner import CrashLedger, identities, open_cache, run_pass
@@ -197,6 +197,7 @@ def _options(info: dict[str, Any], ref: _Reference, layout, cache: Any, n_inputs
         **info,
         "name": name,
         "reference": ref.label,
+        "reference_digest": ref.digest,
         **_method_options(convention, layout.quantity, rel, time_normalize, scale, color=color),
         "borders": list(borders),
         "confidence": confidence,
@@ -229,6 +230,7 @@ def _passes(reference: Any, items: Sequence[Item], chunks: Sequence[Chunk], layo
             "relative": rel,
             "convention": convention,
             "accumulate_pixels": reference is not None,
+            "reference_digest": ref.digest,
         }
         extra = {"spill": spill} if spill is not None else {}
         description = "analysing" if reference is not None else "pass 2/2: errors"
@@ -305,6 +307,7 @@ class _Reference:
     pixels: Moments | None = None
     skipped: dict[int, tuple[str, str]] = field(default_factory=dict)
     cache_stats: dict[str, Any] = field(default_factory=dict)
+    digest: str | None = None
 
 
 #: Most bytes of scalar images pass 1 of a reference-less run keeps on disk
@@ -335,8 +338,8 @@ def _reference(reference: Any, items: Sequence[Item], chunks: Sequence[Chunk], *
                spill: str | None = None) -> _Reference:
     """The reference read from its file or array, or the renders' mean (pass 1)."""
     if reference is not None:
-        ref_px, label = read_reference(reference, **layout.reference_args)
-        return _Reference(to_scalar(ref_px, color), label, tuple(ref_px.shape[:2]), layout.n_channels)
+        got = read_reference_image(reference, **layout.reference_args)
+        return _Reference(to_scalar(got.pixels, color), got.label, tuple(got.pixels.shape[:2]), layout.n_channels, digest=got.digest)
     shape, n_ch = probe_shape(items, **common)[0], layout.n_channels
     out = _Reference(np.empty(0), "mean of the renders", tuple(shape), n_ch)
     state1 = {**common, "shape": tuple(shape), "n_channels": n_ch, **({"spill": spill, "spill_color": color} if spill is not None else {})}
