@@ -68,6 +68,8 @@ def check_cli(
     out: Path = typer.Option(Path("ese-check"), "--out", "-o", help="Output folder for the p-value map, the plot and verdict.json (created; never inside the input)."),
     json_path: Optional[Path] = typer.Option(None, "--json", help="Also write the JSON verdict to this file."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the verdict line."),
+    sequential: bool = typer.Option(False, "--sequential", help="Each run into the same --out is one look at a growing render set, tested at its share of --alpha (alpha x 6/(pi^2 k^2) at look k), so re-checking after INCONCLUSIVE keeps the false-alarm rate at alpha. State: OUT/sequential.json. docs/ci.md, 'Sequential looks'."),
+    spending: str = typer.Option("basel", "--spending", help="With --sequential: how alpha is spent over looks, 'basel' (alpha x 6/(pi^2 k^2), default) or 'geometric' (alpha / 2^k)."),
 ) -> None:
     from ..analysis.read import refuse_input_folder
     from ..errors import InputError
@@ -76,10 +78,17 @@ def check_cli(
     if inconclusive not in ("pass", "fail"):
         raise InputError(f"--inconclusive must be 'pass' or 'fail'; got {inconclusive!r}")
 
+    plan = None
+    if sequential:  # one look of a sequence: the level is this look's share of alpha (ese_toolkit.gates.sequential)
+        from ..gates.sequential import begin_look
+
+        settings = {"test": test, "correction": correction, "tile": tile, "screen": screen, "image_test": image_test, "max_value": max_value, "color": color,
+                    "layer": layer, "channels": channels, "reference_layer": reference_layer, "reference_channels": reference_channels, "reference_n": reference_n}
+        plan = begin_look(out, renders, gate="check", alpha=alpha, spending=spending, settings=settings, references=(reference, reference_std, reference_runs))
     result = check(
         renders,
         reference,
-        alpha=alpha,
+        alpha=plan.alpha_look if plan is not None else alpha,
         correction=correction,
         test=test,
         reference_std=reference_std,
@@ -103,6 +112,10 @@ def check_cli(
         json_path.write_text(json.dumps(result.to_dict(), indent=2, ensure_ascii=False) + "\n")
     head = result.messages[0]
     typer.echo(f"{result.verdict.upper()}: {head.split(': ', 1)[1] if head.startswith(result.verdict + ': ') else head}")
+    if plan is not None:
+        from ..gates.sequential import finish_look
+
+        typer.echo(f"  {finish_look(plan, out, result, verdict_paths=(paths['verdict'], json_path))[1]}")
     if not quiet:
         typer.echo(
             f"  test: {result.test}, {result.n} renders, {result.n_tests} {'tiles' if (result.tile or 1) > 1 else 'pixels'} tested at the reported level, max |t| = {result.statistic:.3g}, "
