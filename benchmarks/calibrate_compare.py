@@ -1,6 +1,6 @@
 """Calibration and power of the regression gate ``compare``, by seeded simulation (prints its tables).
 
-Standalone: ``python benchmarks/calibrate_compare.py [--quick]``. The tables
+Standalone: ``python benchmarks/calibrate_compare.py [--quick] [--only ratio|timing|gate]``. The tables
 are recorded in ``docs/ci.md`` (compare section).
 
 - Different tails at equal ``E[MSE]`` (N = 40, alpha 0.05): a heavy side
@@ -10,6 +10,13 @@ are recorded in ``docs/ci.md`` (compare section).
   improvement) and the ratio interval's coverage.
 - A change that adds fireflies (the candidate's MSE gets rare large terms).
 - Twice the variance at N = 60 (power).
+- Timing (``--only timing``, issue 21), through
+  :func:`ese_toolkit.gates.timing.ratio_gate` (the mode and ratio stage
+  ``compare`` runs): unbiased pairs at equal spp whose times come from two
+  runs (means 0.17 s and 0.25 s, 40% spread), in both orders, with the
+  default mode and with equal time forced (the old default); 4 against 16
+  spp with times proportional to spp (equal time by default); a renderer
+  twice as slow at equal noise, equal time forced.
 - The whole gate's false alarms (ratio test and bias check at alpha/2 each)
   on the toy ``pt`` against itself with its exact reference, and on pairs of
   Mitsuba 1-spp Cornell-box sets against a high-spp reference.
@@ -26,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["light_mse", "heavy_mse", "firefly_mse", "ratio_table", "gate_table", "main"]
+__all__ = ["light_mse", "heavy_mse", "firefly_mse", "ratio_table", "timing_table", "gate_table", "main"]
 
 _PIXELS = 256
 
@@ -77,6 +84,46 @@ def ratio_table(*, trials: int = 1000, n_boot: int = 1000, seed: int = 0) -> lis
     for i, (name, gb, gc, n, truth, alpha) in enumerate(cases):
         res = _one(gb, gc, n, n, truth, alpha, trials, seed + 101 * i, n_boot)
         rows.append({"case": name, "N": n, "alpha": alpha, "true ratio": truth, **res})
+    return rows
+
+
+def _times(rng: np.random.Generator, n: int, mean: float, cv: float = 0.4) -> np.ndarray:
+    """``n`` render times: gamma with mean ``mean`` and coefficient of variation ``cv``."""
+    k = 1.0 / (cv * cv)
+    return rng.gamma(k, mean / k, n)
+
+
+def _timing_case(spp_b: float, spp_c: float, t_b: float, t_c: float, equal_time: bool | None, n: int, alpha: float, trials: int, seed: int,
+                 n_boot: int) -> dict[str, float]:
+    """``trials`` seeded pairs through ``ratio_gate``: per-render MSE ``light_mse / spp``, times around ``t_b``, ``t_c`` (40% spread)."""
+    from ese_toolkit.gates.timing import ratio_gate
+
+    rng = np.random.default_rng(seed)
+    c: Counter[str] = Counter()
+    for t in range(trials):
+        mb, mc = light_mse(rng, n) / spp_b, light_mse(rng, n) / spp_c
+        g = ratio_gate(mb, mc, baseline_time=_times(rng, n, t_b), candidate_time=_times(rng, n, t_c), baseline_spp=np.full(n, spp_b),
+                       candidate_spp=np.full(n, spp_c), equal_time=equal_time, alpha=alpha, seed=t, n_boot=n_boot)
+        c[g.verdict] += 1
+        c["equal time"] += g.equal_time
+        c["timing warned"] += any("two runs" in w or "differs" in w for w in g.warnings)
+    return {k: c[k] / trials for k in ("equal time", "pass", "regression", "improvement", "inconclusive", "timing warned")}
+
+
+def timing_table(*, trials: int = 200, n_boot: int = 1000, seed: int = 7) -> list[dict[str, object]]:
+    """Rows: case, mode asked, N, alpha, the true ratio of the metric, the share decided in equal time, verdict rates, and timing warnings."""
+    cases = [
+        ("equal spp (4), times from two runs 0.17 s / 0.25 s", 4, 4, 0.17, 0.25, None, 1.0),
+        ("equal spp (4), times from two runs 0.25 s / 0.17 s", 4, 4, 0.25, 0.17, None, 1.0),
+        ("the same, equal time forced (the old default)", 4, 4, 0.17, 0.25, True, 1.0),
+        ("4 vs 16 spp, times proportional to spp", 4, 16, 0.17, 0.68, None, 1.0),
+        ("16 vs 4 spp, times proportional to spp", 16, 4, 0.68, 0.17, None, 1.0),
+        ("2x slower at equal noise (4 spp), equal time", 4, 4, 0.17, 0.34, True, 2.0),
+    ]
+    rows = []
+    for i, (name, sb, sc, tb, tc, et, truth) in enumerate(cases):
+        res = _timing_case(sb, sc, tb, tc, et, 40, 0.01, trials, seed + 37 * i, n_boot)
+        rows.append({"case": name, "mode": {None: "default", True: "--equal-time"}[et], "N": 40, "alpha": 0.01, "true ratio": truth, **res})
     return rows
 
 
@@ -157,11 +204,13 @@ def _print(rows: list[dict[str, object]], title: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description="calibration of ese compare")
     p.add_argument("--quick", action="store_true")
-    p.add_argument("--only", choices=("ratio", "gate"), default=None)
+    p.add_argument("--only", choices=("ratio", "timing", "gate"), default=None)
     a = p.parse_args(argv)
     t0 = time.time()
     if a.only in (None, "ratio"):
         _print(ratio_table(trials=60 if a.quick else 1000), "ratio test (mse_ratio_test + ratio_verdict), seeded trials")
+    if a.only in (None, "timing"):
+        _print(timing_table(trials=20 if a.quick else 200), "timing: the mode and the ratio test (ratio_gate), 40 renders a side, 40% time spread, alpha 0.01")
     if a.only in (None, "gate"):
         _print(gate_table(trials=5 if a.quick else 100), "whole gate (compare: ratio test and bias check at alpha/2 each), alpha 0.01")
     print(f"\n({time.time() - t0:.0f} s)")

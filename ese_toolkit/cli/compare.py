@@ -22,8 +22,14 @@ bootstrap interval and one-sided test (each set resampled on its own, so
 sets whose MSE distributions differ in shape are compared correctly). When a
 set's MSE values are too skewed for its number of renders to trust the
 verdict, the gate says "inconclusive" and how many renders would settle it.
-In equal-time mode (automatic when both sets know their
-render times) the metric is E[MSE] x mean time, the inverse efficiency. The
+Equal samples (metric E[MSE]) is the default when both sets' spp are known
+and equal, or a set lacks render times; equal time (metric E[MSE] x mean
+time, the inverse efficiency, with each render's MSE and time resampled
+together) when the spp differ or are unknown and both sets know every
+render's time, or with --equal-time. The time ratio is always reported on
+its own ("timing measured in two runs"), with warnings when times spread
+widely or come from two runs. Sides analysed against different references
+(by pixel digest) are refused unless --allow-different-references. The
 Error Spectrum Ensemble bands are compared band by band in low, mid and high
 frequencies to say where the change is. With a reference the candidate is
 also checked for bias (on its renders, re-read for a saved analysis); the
@@ -45,9 +51,10 @@ def compare_cli(
     candidate: str = typer.Argument(..., help="Candidate: a render folder or a saved analysis folder."),
     reference: Optional[Path] = typer.Option(None, "--reference", "-r", help="Reference image: analyses render folders against it and checks the candidate for bias. Default: reference.exr beside renders/, else none (MSE then is variance around each set's mean)."),
     alpha: float = typer.Option(0.01, "--alpha", help="False-alarm level of the whole gate for an unchanged renderer (the ratio test and the bias check each get alpha/2)."),
-    equal_time: Optional[bool] = typer.Option(None, "--equal-time/--equal-samples", help="Compare E[MSE] x mean render time (equal time) or E[MSE] (equal samples). Default: equal time when both sets know every render's time."),
+    equal_time: Optional[bool] = typer.Option(None, "--equal-time/--equal-samples", help="Compare E[MSE] x mean render time (equal time) or E[MSE] (equal samples). Default: equal samples when both sets' spp are known and equal or a set lacks times; else equal time."),
     confidence: float = typer.Option(0.95, "--confidence", help="Coverage of the ratio's and the bands' intervals."),
     inconclusive: str = typer.Option("fail", "--inconclusive", help="'fail' (default: exit 3) or 'pass' (exit 0) when the gate cannot reach a calibrated verdict."),
+    allow_different_references: bool = typer.Option(False, "--allow-different-references", help="Compare sets analysed against different references (by pixel digest) instead of refusing them (exit 2)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap and permutation resampling (results are reproducible)."),
     color: str = typer.Option("luminance", "--color", help="'luminance' or 'rgb' (for render folders)."),
     layer: Optional[str] = typer.Option(None, "--layer", help="EXR layer or part to read."),
@@ -58,14 +65,28 @@ def compare_cli(
     json_path: Optional[Path] = typer.Option(None, "--json", help="Write the verdict as JSON to this file."),
     save_dir: Optional[Path] = typer.Option(None, "--save-dir", help="When the gate fails, write the verdict, the band table and a plot here (for CI artifacts)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the verdict line."),
+    sequential: bool = typer.Option(False, "--sequential", help="Each run into the same --save-dir is one look at growing render sets (either side may grow), tested at its share of --alpha (alpha x 6/(pi^2 k^2) at look k), so re-comparing after INCONCLUSIVE keeps the false-alarm rate at alpha. Needs --save-dir (state: sequential.json). docs/ci.md, 'Sequential looks'."),
+    spending: str = typer.Option("basel", "--spending", help="With --sequential: how alpha is spent over looks, 'basel' (alpha x 6/(pi^2 k^2), default) or 'geometric' (alpha / 2^k)."),
 ) -> None:
     from ..gates import compare
+
+    plan = None
+    if sequential:  # one look of a sequence: the level is this look's share of alpha (ese_toolkit.gates.sequential)
+        from ..errors import InputError
+        from ..gates.sequential import begin_look
+
+        if save_dir is None:
+            raise InputError("--sequential needs --save-dir DIR, the folder where the looks are recorded (DIR/sequential.json)")
+        settings = {"equal_time": equal_time, "confidence": confidence, "seed": seed, "color": color, "layer": layer, "channels": channels,
+                    "reference_layer": reference_layer, "reference_channels": reference_channels}
+        plan = begin_look(save_dir, {"baseline": baseline, "candidate": candidate}, gate="compare", alpha=alpha, spending=spending,
+                          settings=settings, references=(reference,))
 
     result = compare(
         baseline,
         candidate,
         reference=reference,
-        alpha=alpha,
+        alpha=plan.alpha_look if plan is not None else alpha,
         equal_time=equal_time,
         confidence=confidence,
         seed=seed,
@@ -76,6 +97,7 @@ def compare_cli(
         reference_channels=parse_channels(reference_channels),
         workers=workers,
         inconclusive=inconclusive,
+        allow_different_references=allow_different_references,
         save_dir=save_dir,
     )
     if json_path is not None:
@@ -85,6 +107,10 @@ def compare_cli(
     if result.is_inconclusive and result.verdict != "inconclusive":
         head += " + INCONCLUSIVE BIAS CHECK"
     typer.echo(f"{head}: {result.messages[0]}")
+    if plan is not None:
+        from ..gates.sequential import finish_look
+
+        typer.echo(f"  {finish_look(plan, save_dir, result, verdict_paths=(json_path,))[1]}")
     if not quiet:
         typer.echo(f"  {result.metric}: baseline {result.baseline:.6g} ({result.n_baseline} renders), candidate {result.candidate:.6g} ({result.n_candidate} renders)")
         for m in result.messages[1:]:

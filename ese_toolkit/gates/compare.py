@@ -2,18 +2,35 @@
 
 The method
 ----------
-- The metric ``E`` is the expected MSE ``mean_n MSE_n``; in equal-time
-  mode ``E[MSE] x mean render time`` (the inverse efficiency, so a
-  renderer that is twice as noisy but four times as fast passes).
+- The mode (:func:`~ese_toolkit.gates.timing.comparison_mode`): **equal
+  samples**, metric ``E = mean_n MSE_n`` (raw MSE), when both sides' spp
+  are known and equal, or when a side lacks a render's time; **equal
+  time**, metric ``E = mean_n MSE_n x mean_n t_n`` (the inverse
+  efficiency, so a renderer twice as noisy but four times as fast passes),
+  when the spp differ or are unknown and both sides know every render's
+  time, or when ``equal_time=True``. The messages and the JSON say which
+  and why (``mode``, ``mode_reason``).
+- The time ratio (mean time, candidate / baseline) is reported on its own
+  whenever both sides have times, with its own interval, as "timing
+  measured in two runs" (:func:`~ese_toolkit.gates.timing.time_ratio`);
+  warnings when the times spread widely, differ at the same spp, or come
+  from two runs and decide the verdict
+  (:func:`~ese_toolkit.gates.timing.timing_warnings`).
 - :func:`~ese_toolkit.gates.ratio.mse_ratio_test` gives ``E_c / E_b``
   with a ``confidence`` interval and one-sided p-values (bootstrap-t of
   the log ratio, each set resampled on its own, valid when the two MSE
-  distributions differ in shape).
+  distributions differ in shape). In equal-time mode each render's
+  ``(MSE, time)`` pair is resampled (and permuted) as one, so the interval
+  and the test carry the times' own noise [2]_.
 - Verdict (:func:`~ese_toolkit.gates.ratio.ratio_verdict`) at
   ``alpha_ratio``: ``"regression"``, ``"improvement"``, ``"pass"``, or
   ``"inconclusive"`` when a side's MSE values are too skewed for its
   number of renders to trust that verdict, with how many renders would
   settle it.
+- The two sides must have been analysed against the same reference, by the
+  decoded reference's pixel digest
+  (:func:`~ese_toolkit.gates.sides.check_references`), unless
+  ``allow_different_references``.
 - The ESE bands [1]_ compared band by band in three frequency ranges
   (:data:`FREQUENCY_RANGES`); descriptive, they say where a change is.
 - With a reference (given, found beside the candidate's renders, or
@@ -30,20 +47,23 @@ References
 ----------
 .. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error of
    Light Transport Algorithms. CGF 38(4), EGSR 2019.
+.. [2] A. C. Davison, D. V. Hinkley. Bootstrap Methods and their
+   Application, ch. 2-3 (the ratio of two means of paired data, resampled
+   as pairs; studentized intervals). Cambridge University Press, 1997.
 """
 
 from __future__ import annotations
 
 import json
-import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from os import PathLike
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .. import __version__
 from .._json import jsonable
 from .._validate import check_choice, check_probability
 from ..color import COLOR_MODES
@@ -52,8 +72,10 @@ from ..parallel import import_in_background
 from .bands import FREQUENCY_RANGES, bands_table
 from .check import check
 from .plots import plot_compare
-from .ratio import N_BOOT, RatioTest, SideTail, mse_ratio_test, ratio_verdict
+from .ratio import N_BOOT, SideTail
 from .result import CheckResult, input_label, save_failure
+from .sides import as_analysis, check_pair, check_references, dependence, input_record, is_saved_analysis
+from .timing import RatioGate, TimeRatio, ratio_gate
 
 __all__ = ["FREQUENCY_RANGES", "INCONCLUSIVE_POLICIES", "CompareResult", "compare"]
 
@@ -78,7 +100,14 @@ class CompareResult:
     ``None``; ``alpha_ratio``, ``alpha_bias``: the levels of the two parts
     (``alpha / 2`` each when the bias check runs); ``failed``: what the exit
     code acts on (regression, biased candidate, or inconclusive unless
-    ``inconclusive == "pass"``).
+    ``inconclusive == "pass"``); ``mode_reason``: why equal samples or equal
+    time (:func:`~ese_toolkit.gates.timing.comparison_mode`); ``timing``:
+    the time ratio, "timing measured in two runs"
+    (:class:`~ese_toolkit.gates.timing.TimeRatio`, ``None`` without times);
+    ``warnings``: what makes the verdict less trustworthy than its p-value
+    (timing, unverified or different references); ``inputs``, ``reference``:
+    the two sides and the reference (path, pixel digest, how it was
+    verified); ``toolkit_version``.
     """
 
     ratio: float
@@ -106,6 +135,12 @@ class CompareResult:
     inconclusive: str = "fail"
     baseline_tail: SideTail | None = None
     candidate_tail: SideTail | None = None
+    mode_reason: str = ""
+    timing: TimeRatio | None = None
+    warnings: tuple[str, ...] = ()
+    inputs: dict[str, Any] | None = None
+    reference: dict[str, Any] | None = None
+    toolkit_version: str = __version__
 
     @property
     def biased(self) -> bool:
@@ -144,6 +179,8 @@ class CompareResult:
                 "inconclusive": self.inconclusive,
                 "metric": self.metric,
                 "equal_time": self.equal_time,
+                "mode": "equal time" if self.equal_time else "equal samples",
+                "mode_reason": self.mode_reason,
                 "ratio": self.ratio,
                 "low": self.low,
                 "high": self.high,
@@ -159,8 +196,13 @@ class CompareResult:
                 "worse_bands": self.worse_bands(),
                 "better_bands": self.better_bands(),
                 "bands": self.bands.to_dict(orient="records"),
+                "timing": None if self.timing is None else self.timing.to_dict(),
                 "bias": None if self.bias is None else self.bias.to_dict(),
+                "warnings": list(self.warnings),
                 "messages": list(self.messages),
+                "inputs": self.inputs,
+                "reference": self.reference,
+                "toolkit_version": self.toolkit_version,
             }
         )
 
@@ -180,82 +222,6 @@ class CompareResult:
 def _bias_verdict(bias: CheckResult) -> str:
     v = getattr(bias, "verdict", None)
     return v if isinstance(v, str) else ("unbiased" if bias.passed else "biased")
-
-
-def _is_saved(x: Any) -> bool:
-    from ..io.discovery import is_pathlike
-
-    return is_pathlike(x) and (Path(str(x)) / "summary.json").is_file() and (Path(str(x)) / "radial.npz").is_file()
-
-
-def _as_analysis(x: Any, reference: Any, *, role: str, color, layer, channels, reference_layer, reference_channels, workers, messages: list[str]):
-    """An Analysis with raw (not time-normalised) MSE and radial, and whether renders are at hand."""
-    from ..analysis import Analysis, SkipWarning, analyze, load
-    from ..analysis.layout import LayoutWarning
-    from ..independence import IndependenceWarning
-
-    if isinstance(x, Analysis):
-        an, renders = x, False
-    elif _is_saved(x):
-        an, renders = load(x), False
-    else:
-        with warnings.catch_warnings(record=True) as caught:
-            for category in (SkipWarning, LayoutWarning, IndependenceWarning):
-                warnings.simplefilter("always", category)
-            try:
-                an = analyze(x, reference, time_normalize=False, color=color, layer=layer, channels=channels, reference_layer=reference_layer,
-                             reference_channels=reference_channels, workers=workers, examples=False)
-            except InputError as exc:
-                raise InputError(f"{role}: {exc}") from None
-        for w in caught:
-            if issubclass(w.category, (SkipWarning, LayoutWarning, IndependenceWarning)):
-                messages.append(f"{role}: {w.message}")
-        renders = True
-    scale = float(an.options.get("time_scale") or 1.0) if an.options.get("time_normalized") else 1.0
-    return an, renders, scale
-
-
-def _dependence(an_b, an_c) -> str:
-    """Why the ratio cannot be trusted when a side's renders are not independent (:mod:`ese_toolkit.independence`), else ``""``."""
-    for role, an in (("baseline", an_b), ("candidate", an_c)):
-        ind = an.options.get("independence") or {}
-        if ind.get("independent") is False:
-            return f"the {role}'s {ind.get('message', 'renders are not independent (same seed?)')}"
-    return ""
-
-
-def _check_pair(an_b, an_c, messages: list[str]) -> None:
-    if (an_b.width, an_b.height) != (an_c.width, an_c.height):
-        raise InputError(f"baseline is {an_b.width}x{an_b.height} but candidate is {an_c.width}x{an_c.height}")
-    for key in ("convention", "color", "relative"):
-        vb, vc = an_b.options.get(key), an_c.options.get(key)
-        if vb != vc:
-            raise InputError(f"baseline and candidate were analysed with different {key}: {vb!r} vs {vc!r}")
-    rl_b = an_b.options.get("reference") == "mean of the renders"
-    rl_c = an_c.options.get("reference") == "mean of the renders"
-    if rl_b != rl_c:
-        messages.append("one set's MSE is against a reference, the other's against the mean of its own renders: the ratio mixes MSE with variance")
-    elif rl_b:
-        messages.append("no reference: each set's MSE is against the mean of its own renders (variance only; bias is invisible)")
-
-
-def _equal_time(equal_time: bool | None, tb: np.ndarray, tc: np.ndarray, nb: int, nc: int, messages: list[str]) -> bool:
-    known_b = tb.size == nb and bool(np.all(np.isfinite(tb)) and np.all(tb > 0))
-    known_c = tc.size == nc and bool(np.all(np.isfinite(tc)) and np.all(tc > 0))
-    which = " and ".join(nm for nm, k in (("baseline", known_b), ("candidate", known_c)) if not k)
-    if equal_time is None:
-        if known_b and known_c:
-            messages.append(f"equal-time comparison (automatic: both sets know their render times): metric E[MSE] x mean time; mean times {tb.mean():.4g} s vs {tc.mean():.4g} s")
-            return True
-        messages.append(f"equal-sample comparison: render times unknown for the {which} (equal-time needs both)")
-        return False
-    if equal_time:
-        if not (known_b and known_c):
-            raise InputError(f"equal_time needs every render's time; unknown for the {which}")
-        messages.append(f"equal-time comparison: metric E[MSE] x mean time; mean times {tb.mean():.4g} s vs {tc.mean():.4g} s")
-        return True
-    messages.append("equal-sample comparison (equal_time off): metric E[MSE]")
-    return False
 
 
 def _saved_renders(an) -> tuple[Any, str]:
@@ -308,7 +274,7 @@ def _early_check(candidate: Any, reference: Any, workers: int | None, check_opts
     from ..io.discovery import discover_renders, is_pathlike
     from ..parallel import start, submit
 
-    if isinstance(candidate, Analysis) or _is_saved(candidate) or not is_pathlike(candidate) or (workers is not None and workers <= 1):
+    if isinstance(candidate, Analysis) or is_saved_analysis(candidate) or not is_pathlike(candidate) or (workers is not None and workers <= 1):
         return None
     ref = reference
     if ref is None:
@@ -342,7 +308,7 @@ def _bias_result(early: tuple[Any, Any, Any] | None, source: tuple[Any, Any], ch
     return bias
 
 
-def _checked(alpha, confidence, color, inconclusive, equal_time, seed) -> tuple[float, float]:
+def _checked(alpha, confidence, color, inconclusive, equal_time, seed, allow) -> tuple[float, float]:
     """Validated ``(alpha, confidence)``; the other options checked."""
     alpha = check_probability("alpha", alpha)
     confidence = check_probability("confidence", confidence)
@@ -350,6 +316,8 @@ def _checked(alpha, confidence, color, inconclusive, equal_time, seed) -> tuple[
     check_choice("inconclusive", inconclusive, INCONCLUSIVE_POLICIES)
     if equal_time is not None and not isinstance(equal_time, (bool, np.bool_)):
         raise InputError(f"equal_time must be True, False or None; got {equal_time!r}")
+    if not isinstance(allow, (bool, np.bool_)):
+        raise InputError(f"allow_different_references must be True or False; got {allow!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise InputError(f"seed must be an integer; got {seed!r}")
     return alpha, confidence
@@ -372,6 +340,7 @@ def compare(
     workers: int | None = None,
     n_boot: int = N_BOOT,
     inconclusive: str = "fail",
+    allow_different_references: bool = False,
     save_dir: str | PathLike | None = None,
 ) -> CompareResult:
     """Is the candidate renderer worse than the baseline? (the regression gate).
@@ -379,9 +348,8 @@ def compare(
     Each side is a render folder (or anything :func:`ese_toolkit.analysis.analyze`
     reads, e.g. an N x H x W array), a folder saved by ``ese analyze --out``
     (read with :func:`ese_toolkit.analysis.load`, so a baseline is analysed
-    once and reused) or an :class:`~ese_toolkit.analysis.Analysis`.
-
-    The method is in the module's docstring (:mod:`ese_toolkit.gates.compare`).
+    once and reused) or an :class:`~ese_toolkit.analysis.Analysis`. The
+    method is in the module's docstring (:mod:`ese_toolkit.gates.compare`).
 
     Parameters
     ----------
@@ -395,10 +363,11 @@ def compare(
     alpha
         False-alarm level of the whole gate for an unchanged, unbiased renderer.
     equal_time
-        Compare ``E[MSE] x mean time``. ``None``: when both sets know every
-        render's time.
+        ``True``: compare ``E[MSE] x mean time``; ``False``: ``E[MSE]``;
+        ``None``: equal samples when both sides' spp are known and equal or a
+        side lacks times, else equal time.
     confidence
-        Coverage of the ratio's and the bands' intervals.
+        Coverage of the ratio's, the time ratio's and the bands' intervals.
     seed
         Bootstrap seed (results are reproducible).
     color, layer, channels, workers
@@ -412,6 +381,9 @@ def compare(
     inconclusive
         ``"fail"`` (default): an inconclusive gate fails (``failed``);
         ``"pass"``: it passes.
+    allow_different_references
+        Compare sides analysed against different references (by pixel
+        digest) instead of refusing them.
     save_dir
         When given and the gate fails, write the JSON verdict, the band
         table and a plot there (names prefixed with the candidate's name and
@@ -429,10 +401,10 @@ def compare(
     >>> base = analyze(ref + rng.normal(0, 0.1, (30, 16, 16)), ref, workers=1, examples=False)
     >>> cand = analyze(ref + rng.normal(0, 0.2, (30, 16, 16)), ref, workers=1, examples=False)
     >>> r = compare(base, cand, n_boot=1000)
-    >>> r.verdict, round(r.ratio, 1), r.failed
-    ('regression', 4.0, True)
+    >>> r.verdict, round(r.ratio, 1), r.failed, r.equal_time
+    ('regression', 4.0, True, False)
     """
-    alpha, confidence = _checked(alpha, confidence, color, inconclusive, equal_time, seed)
+    alpha, confidence = _checked(alpha, confidence, color, inconclusive, equal_time, seed, allow_different_references)
     channels = tuple(channels) if channels is not None else None
     messages: list[str] = []
     ref_opts = {"reference_layer": reference_layer, "reference_channels": tuple(reference_channels) if reference_channels is not None else None}
@@ -441,49 +413,54 @@ def compare(
     early = _early_check(candidate, reference, workers, check_opts)
     # The band table is a DataFrame: import pandas while the sides are analysed, not after (0.35 s).
     import_in_background("pandas")
-    an_b, _, scale_b = _as_analysis(baseline, reference, role="baseline", **opts)
-    an_c, cand_renders, scale_c = _as_analysis(candidate, reference, role="candidate", **opts)
-    _check_pair(an_b, an_c, messages)
-    mb = np.asarray(an_b.mse) / scale_b
-    mc = np.asarray(an_c.mse) / scale_c
-    tb, tc = np.asarray(an_b.time_s, dtype=float), np.asarray(an_c.time_s, dtype=float)
-    equal_time = _equal_time(equal_time, tb, tc, mb.size, mc.size, messages)
+    an_b, _, scale_b = as_analysis(baseline, reference, role="baseline", **opts)
+    an_c, cand_renders, scale_c = as_analysis(candidate, reference, role="candidate", **opts)
+    check_pair(an_b, an_c, messages)
+    ref_warnings: list[str] = []
+    ref_record = check_references(an_b, an_c, allow_different=allow_different_references, messages=ref_warnings)
     source = _bias_source(candidate, an_c, cand_renders, reference, messages)
     a_ratio = alpha / 2 if source is not None else alpha
-    rt, verdict, why = _ratio_stage(an_b, an_c, mb, mc, tb if equal_time else None, tc if equal_time else None, a_ratio,
-                                    confidence=confidence, seed=seed, n_boot=n_boot)
-    mul_b, mul_c = (tb.mean(), tc.mean()) if equal_time else (1.0, 1.0)
+    mb, mc = np.asarray(an_b.mse), np.asarray(an_c.mse)  # raw MSE always; scale_* is the time scale of the radial spectra (bands)
+    gate = _ratio_stage(an_b, an_c, mb, mc, equal_time, a_ratio, confidence=confidence, seed=seed, n_boot=n_boot)
+    rt, warns = gate.test, gate.warnings + tuple(ref_warnings)
+    mul_b, mul_c = (float(np.mean(an_b.time_s)), float(np.mean(an_c.time_s))) if gate.equal_time else (1.0, 1.0)
     bands = bands_table(an_b, an_c, scale_b, scale_c, mul_b, mul_c, confidence=confidence, seed=seed, n_boot=n_boot)
-    metric = "E[MSE] x mean time" if equal_time else "E[MSE]"
-    _summary_messages(messages, rt, verdict, why, bands, metric=metric, confidence=confidence, a_ratio=a_ratio)
+    metric = "E[MSE] x mean time" if gate.equal_time else "E[MSE]"
+    _summary_messages(messages, gate, warns, bands, metric=metric, confidence=confidence, a_ratio=a_ratio)
     bias = None if source is None else _bias_result(early, source, check_opts, messages)
     result = CompareResult(
-        ratio=rt.ratio, low=rt.low, high=rt.high, p_value=rt.p_worse, verdict=verdict, bands=bands, bias=bias,
-        messages=tuple(messages), p_better=rt.p_better, alpha=alpha, confidence=confidence, equal_time=equal_time,
+        ratio=rt.ratio, low=rt.low, high=rt.high, p_value=rt.p_worse, verdict=gate.verdict, bands=bands, bias=bias,
+        messages=tuple(messages), p_better=rt.p_better, alpha=alpha, confidence=confidence, equal_time=gate.equal_time,
         method=rt.method, baseline=rt.baseline, candidate=rt.candidate, n_baseline=rt.n_baseline, n_candidate=rt.n_candidate,
         metric=metric, baseline_mse=mb * mul_b, candidate_mse=mc * mul_c, alpha_ratio=a_ratio,
         alpha_bias=alpha / 2 if bias is not None else None, inconclusive=inconclusive,
-        baseline_tail=rt.baseline_tail, candidate_tail=rt.candidate_tail,
+        baseline_tail=rt.baseline_tail, candidate_tail=rt.candidate_tail, mode_reason=gate.mode, timing=gate.timing, warnings=warns,
+        inputs={"baseline": input_record(baseline, an_b), "candidate": input_record(candidate, an_c)}, reference=ref_record,
     )
     if save_dir is not None and result.failed:
         save_failure(result, save_dir, f"compare-{input_label(candidate) if not hasattr(candidate, 'name') else input_label(candidate.name)}")
     return result
 
 
-def _ratio_stage(an_b, an_c, mb, mc, tb, tc, a_ratio: float, *, confidence: float, seed: int, n_boot: int) -> tuple[RatioTest, str, str]:
-    """The ratio test and its verdict; renders that are not independent make it inconclusive."""
-    rt = mse_ratio_test(mb, mc, baseline_time=tb, candidate_time=tc, confidence=confidence, seed=seed, n_boot=n_boot)
-    verdict, why = ratio_verdict(rt, a_ratio)
-    dependent = _dependence(an_b, an_c)
-    return (rt, "inconclusive", dependent) if dependent else (rt, verdict, why)
+def _ratio_stage(an_b, an_c, mb, mc, equal_time: bool | None, a_ratio: float, *, confidence: float, seed: int, n_boot: int) -> RatioGate:
+    """The mode, the ratio test and its verdict (:func:`~ese_toolkit.gates.timing.ratio_gate`); renders that are not independent make it inconclusive."""
+    gate = ratio_gate(mb, mc, baseline_time=an_b.time_s, candidate_time=an_c.time_s, baseline_spp=an_b.spp, candidate_spp=an_c.spp,
+                      equal_time=equal_time, alpha=a_ratio, confidence=confidence, seed=seed, n_boot=n_boot)
+    dependent = dependence(an_b, an_c)
+    return replace(gate, verdict="inconclusive", why=dependent) if dependent else gate
 
 
-def _summary_messages(messages: list[str], rt: RatioTest, verdict: str, why: str, bands, *, metric: str, confidence: float, a_ratio: float) -> None:
-    messages.insert(
-        0,
-        f"{verdict}: {metric} ratio candidate/baseline = {rt.ratio:.4g}, {confidence:.0%} interval [{rt.low:.4g}, {rt.high:.4g}], "
+def _summary_messages(messages: list[str], gate: RatioGate, warns: tuple[str, ...], bands, *, metric: str, confidence: float, a_ratio: float) -> None:
+    """The verdict line first, then the mode, the time ratio, the warnings; the bands and the tails after the others."""
+    rt, why = gate.test, gate.why
+    head = [
+        f"{gate.verdict}: {metric} ratio candidate/baseline = {rt.ratio:.4g}, {confidence:.0%} interval [{rt.low:.4g}, {rt.high:.4g}], "
         f"one-sided p(worse) = {rt.p_worse:.3g} at alpha = {a_ratio:g}" + (f"; {why}" if why else ""),
-    )
+        gate.mode,
+    ]
+    if gate.timing is not None:
+        head.append(gate.timing.describe() + ("" if gate.equal_time else ", not part of the verdict"))
+    messages[:0] = head + [f"warning: {w}" for w in warns]
     worse = [f"{r.band}/{r.range}" for r in bands.itertuples() if r.worse and r.band != "mean"]
     if worse:
         messages.append("worse in (percentile band/frequency range): " + ", ".join(worse))

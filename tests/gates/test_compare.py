@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from ese_toolkit import __version__
 from ese_toolkit.analysis import analyze
 from ese_toolkit.gates import compare, mse_ratio_test
 
@@ -69,34 +70,58 @@ def test_compare_end_to_end_bands_and_bias(rng, tmp_path):
     assert r2.verdict == "improvement" and not r2.failed
 
 
-def test_compare_equal_time_from_saved_analyses(tmp_path):
+def _timed_folder(root, name, sigma, t, spp, rng, n=24):
     from ese_toolkit.io import write_exr, write_sidecar
 
+    d = root / name
+    (d / "renders").mkdir(parents=True)
+    write_exr(d / "reference.exr", np.full((12, 12, 3), 0.5))
+    for i in range(n):
+        p = d / "renders" / f"r_{i:03d}.exr"
+        write_exr(p, 0.5 + rng.normal(0, sigma, (12, 12, 3)))
+        write_sidecar(p, time_s=t, spp=spp)
+    return d
+
+
+def test_compare_equal_time_from_saved_analyses(tmp_path):
     rng = np.random.default_rng(5)
-
-    def folder(name, sigma, t):
-        d = tmp_path / name
-        (d / "renders").mkdir(parents=True)
-        write_exr(d / "reference.exr", np.full((12, 12, 3), 0.5))
-        for i in range(24):
-            p = d / "renders" / f"r_{i:03d}.exr"
-            write_exr(p, 0.5 + rng.normal(0, sigma, (12, 12, 3)))
-            write_sidecar(p, time_s=t, spp=4)
-        return d
-
-    base = folder("base", 0.1, 1.0)
-    cand = folder("cand", 0.1 * math.sqrt(2), 0.25)  # twice the MSE in a quarter of the time
+    base = _timed_folder(tmp_path, "base", 0.1, 1.0, 16, rng)
+    cand = _timed_folder(tmp_path, "cand", 0.1 * math.sqrt(2), 0.25, 4, rng)  # twice the MSE in a quarter of the time, at other spp
     r = compare(base, cand, workers=1, n_boot=1000)
     assert r.equal_time and r.metric == "E[MSE] x mean time" and r.verdict == "improvement"
+    assert "automatic" in r.mode_reason and "spp differ (16 vs 4 spp)" in r.mode_reason
     assert r.ratio == pytest.approx(0.5, rel=0.15)
+    assert r.timing is not None and r.timing.ratio == pytest.approx(0.25) and r.to_dict()["timing"]["label"] == "timing measured in two runs"
+    assert any("come from two runs" in w for w in r.warnings)
     assert r.bias is not None and r.bias.passed
     r = compare(base, cand, equal_time=False, workers=1, n_boot=1000)
-    assert r.verdict == "regression" and r.ratio == pytest.approx(2.0, rel=0.15)
+    assert r.verdict == "regression" and r.ratio == pytest.approx(2.0, rel=0.15) and "different sample budgets" in r.mode_reason
     # a saved analysis (time-normalised on disk) gives the same ratio as its render folder
     an = analyze(base, workers=1)
     an.save(tmp_path / "base-analysis", plots=False, report=False)
     r2 = compare(tmp_path / "base-analysis", cand, equal_time=False, workers=1, n_boot=1000)
     assert r2.ratio == pytest.approx(r.ratio, rel=1e-5)
+    r3 = compare(tmp_path / "base-analysis", cand, workers=1, n_boot=1000)
+    assert r3.equal_time and r3.ratio == pytest.approx(compare(base, cand, workers=1, n_boot=1000).ratio, rel=1e-5)
+
+
+def test_same_spp_with_times_is_equal_samples_and_reports_the_time_ratio(tmp_path):
+    """Same spp and times on both sides: the verdict is on E[MSE]; the time ratio is its own figure, with a warning."""
+    rng = np.random.default_rng(6)
+    base = _timed_folder(tmp_path, "base", 0.1, 1.0, 4, rng)
+    cand = _timed_folder(tmp_path, "cand", 0.1, 0.5, 4, rng)  # same noise, twice as fast: equal samples says pass
+    r = compare(base, cand, workers=1, n_boot=1000)
+    assert not r.equal_time and r.verdict == "pass" and r.metric == "E[MSE]"
+    assert r.mode_reason.startswith("equal-sample comparison (automatic): both sides at 4 spp")
+    assert r.timing.ratio == pytest.approx(0.5) and r.timing.low == r.timing.high == pytest.approx(0.5)
+    assert any("mean render time differs" in w for w in r.warnings)
+    assert any(m.startswith("time ratio candidate/baseline = 0.5") and "timing measured in two runs" in m for m in r.messages)
+    d = r.to_dict()
+    assert d["mode"] == "equal samples" and d["timing"]["ratio"] == pytest.approx(0.5) and d["warnings"] == list(r.warnings)
+    assert d["inputs"]["baseline"]["path"] == str(base.resolve()) and d["inputs"]["candidate"]["kind"] == "renders"
+    assert d["reference"]["path"] == str(cand / "reference.exr") and d["toolkit_version"] == __version__
+    forced = compare(base, cand, equal_time=True, workers=1, n_boot=1000)
+    assert forced.equal_time and forced.verdict == "improvement" and "rests on the timing of two runs" in forced.mode_reason
 
 
 def test_bias_check_started_early_in_the_pool_equals_the_one_run_after(tmp_path):
