@@ -150,9 +150,9 @@ def test_calibration_sequential_bounded_where_naive_inflates():
     assert seq <= alpha * loops and seq < naive / 2  # three looks at their shares: 7 of 40
 
 
-def _folder(root, x):
+def _folder(root, x, start=0):
     root.mkdir(parents=True, exist_ok=True)
-    for i, img in enumerate(x):
+    for i, img in enumerate(x, start):
         write_exr(root / f"r_{i:03d}.exr", np.repeat(img[:, :, None], 3, axis=2))
     return root
 
@@ -186,3 +186,30 @@ def test_cli_two_looks_into_one_out(tmp_path):
     (d / "r_000.exr").unlink()
     r = runner.invoke(app, ["check", str(d), "-r", str(ref), "--out", str(out), "--sequential"])
     assert r.exit_code == 2 and "r_000.exr" in r.output and "sequence only grows" in r.output, r.output
+
+
+def test_cli_compare_looks_into_save_dir(tmp_path):
+    rng = np.random.default_rng(2)
+    ref = tmp_path / "reference.exr"
+    write_exr(ref, np.ones((16, 16, 3)))
+    base = _folder(tmp_path / "base", rng.normal(1.0, 0.2, (24, 16, 16)))
+    cand = _folder(tmp_path / "cand", rng.normal(1.0, 0.2, (24, 16, 16)))
+    save, js = tmp_path / "seq", tmp_path / "c.json"
+    args = ["compare", str(base), str(cand), "-r", str(ref), "--workers", "1", "--sequential", "--save-dir", str(save), "--json", str(js)]
+    r = runner.invoke(app, args[:-4])
+    assert r.exit_code == 2 and "--sequential needs --save-dir" in r.output, r.output
+    r1 = runner.invoke(app, args)
+    assert r1.exit_code == 0 and r1.output.startswith("PASS"), r1.output
+    v = json.loads(js.read_text())
+    assert (v["look"], v["alpha_total"], v["spending"]) == (1, 0.01, "basel")
+    assert v["alpha_look"] == pytest.approx(0.06 / math.pi**2) == v["alpha"]  # compare ran at the look's level
+    assert v["alpha_ratio"] == pytest.approx(v["alpha_look"] / 2)  # split with the bias check as always
+    state = load_state(save)
+    assert state.gate == "compare" and state.files[0][0].startswith("baseline/") and len(state.files) == 48
+    r2 = runner.invoke(app, args)  # a retried job: the same renders repeat look 1 and spend nothing
+    assert r2.exit_code == r1.exit_code and "repeated, nothing more spent" in r2.output
+    assert load_state(save).looks == 1
+    assert state.decided and state.history[0].verdict == "pass"  # pass is final: more renders are refused
+    _folder(cand, rng.normal(1.0, 0.2, (6, 16, 16)), start=24)
+    r3 = runner.invoke(app, args)
+    assert r3.exit_code == 2 and "decided at look 1 (pass)" in r3.output, r3.output
