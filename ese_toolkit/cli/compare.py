@@ -22,8 +22,14 @@ bootstrap interval and one-sided test (each set resampled on its own, so
 sets whose MSE distributions differ in shape are compared correctly). When a
 set's MSE values are too skewed for its number of renders to trust the
 verdict, the gate says "inconclusive" and how many renders would settle it.
-In equal-time mode (automatic when both sets know their
-render times) the metric is E[MSE] x mean time, the inverse efficiency. The
+Equal samples (metric E[MSE]) is the default when both sets' spp are known
+and equal, or a set lacks render times; equal time (metric E[MSE] x mean
+time, the inverse efficiency, with each render's MSE and time resampled
+together) when the spp differ or are unknown and both sets know every
+render's time, or with --equal-time. The time ratio is always reported on
+its own ("timing measured in two runs"), with warnings when times spread
+widely or come from two runs. Sides analysed against different references
+(by pixel digest) are refused unless --allow-different-references. The
 Error Spectrum Ensemble bands are compared band by band in low, mid and high
 frequencies to say where the change is. With a reference the candidate is
 also checked for bias (on its renders, re-read for a saved analysis); the
@@ -45,9 +51,10 @@ def compare_cli(
     candidate: str = typer.Argument(..., help="Candidate: a render folder or a saved analysis folder."),
     reference: Optional[Path] = typer.Option(None, "--reference", "-r", help="Reference image: analyses render folders against it and checks the candidate for bias. Default: reference.exr beside renders/, else none (MSE then is variance around each set's mean)."),
     alpha: float = typer.Option(0.01, "--alpha", help="False-alarm level of the whole gate for an unchanged renderer (the ratio test and the bias check each get alpha/2)."),
-    equal_time: Optional[bool] = typer.Option(None, "--equal-time/--equal-samples", help="Compare E[MSE] x mean render time (equal time) or E[MSE] (equal samples). Default: equal time when both sets know every render's time."),
+    equal_time: Optional[bool] = typer.Option(None, "--equal-time/--equal-samples", help="Compare E[MSE] x mean render time (equal time) or E[MSE] (equal samples). Default: equal samples when both sets' spp are known and equal or a set lacks times; else equal time."),
     confidence: float = typer.Option(0.95, "--confidence", help="Coverage of the ratio's and the bands' intervals."),
     inconclusive: str = typer.Option("fail", "--inconclusive", help="'fail' (default: exit 3) or 'pass' (exit 0) when the gate cannot reach a calibrated verdict."),
+    allow_different_references: bool = typer.Option(False, "--allow-different-references", help="Compare sets analysed against different references (by pixel digest) instead of refusing them (exit 2)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap and permutation resampling (results are reproducible)."),
     color: str = typer.Option("luminance", "--color", help="'luminance' or 'rgb' (for render folders)."),
     layer: Optional[str] = typer.Option(None, "--layer", help="EXR layer or part to read."),
@@ -90,6 +97,7 @@ def compare_cli(
         reference_channels=parse_channels(reference_channels),
         workers=workers,
         inconclusive=inconclusive,
+        allow_different_references=allow_different_references,
         save_dir=save_dir,
     )
     if json_path is not None:
