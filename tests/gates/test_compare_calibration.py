@@ -2,7 +2,9 @@
 
 The MSE generators are those of benchmarks/calibrate_compare.py (light: chi-square
 MSE of 256 Gaussian pixels; heavy: a log-normal per-render noise scale, tau 0.8),
-re-implemented here so the tests do not import the benchmarks.
+re-implemented here so the tests do not import the benchmarks. The timing cases
+(two-run times at equal spp, 4 vs 16 spp, a renderer twice as slow) go through
+``ratio_gate``, the mode and ratio stage ``compare`` runs.
 """
 
 from __future__ import annotations
@@ -102,3 +104,53 @@ def test_inconclusive_verdict_says_how_many_renders():
     n = int(why.split("about ")[1].split()[0])
     assert n == r.candidate_tail.renders_needed > 40 and "add renders" in why
     assert math.isfinite(r.ratio)
+
+
+# ---------------------------------------------------------------- timing (issue 21), through ratio_gate: the stage compare runs
+
+
+def _times(rng, n, mean, cv=0.4):
+    """Render times of one run: gamma with mean ``mean`` and a 40% spread (as benchmarks/calibrate_compare.py)."""
+    k = 1.0 / (cv * cv)
+    return rng.gamma(k, mean / k, n)
+
+
+def _timing_verdicts(spp_b, spp_c, t_b, t_c, trials, seed, *, equal_time=None, n=40, alpha=0.01):
+    from ese_toolkit.gates.timing import ratio_gate
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for t in range(trials):
+        mb, mc = light(rng, n) / spp_b, light(rng, n) / spp_c
+        g = ratio_gate(mb, mc, baseline_time=_times(rng, n, t_b), candidate_time=_times(rng, n, t_c), baseline_spp=np.full(n, spp_b),
+                       candidate_spp=np.full(n, spp_c), equal_time=equal_time, alpha=alpha, seed=t, n_boot=400)
+        out.append((g.verdict, g.equal_time))
+    return np.array([v for v, _ in out]), np.array([e for _, e in out])
+
+
+def test_two_run_timing_at_equal_spp_gives_no_verdict_by_default():
+    """Unbiased pairs at 4 spp, times from two runs (0.17 s / 0.25 s, 40% spread): the default compares E[MSE].
+
+    The old default (equal time whenever both sides have times) calls nearly every pair a regression
+    (measured 0.965 of 200 in benchmarks/calibrate_compare.py); this test fails under it.
+    """
+    v, et = _timing_verdicts(4, 4, 0.17, 0.25, 60, seed=21)
+    assert not et.any()
+    assert np.isin(v, ["regression", "improvement"]).sum() <= 3, dict(zip(*np.unique(v, return_counts=True)))  # 2 alpha of 60 is 1.2
+    old, et_old = _timing_verdicts(4, 4, 0.17, 0.25, 20, seed=22, equal_time=True)
+    assert et_old.all() and (old == "regression").sum() >= 16
+
+
+def test_equal_time_at_4_vs_16_spp_with_proportional_times_is_calibrated():
+    for spp_b, spp_c, seed in ((4, 16, 23), (16, 4, 24)):
+        v, et = _timing_verdicts(spp_b, spp_c, 0.04 * spp_b, 0.04 * spp_c, 60, seed=seed)
+        assert et.all()  # the spp differ and both sides know their times: equal time
+        assert np.isin(v, ["regression", "improvement"]).sum() <= 3, (spp_b, spp_c, dict(zip(*np.unique(v, return_counts=True))))
+
+
+def test_a_renderer_twice_as_slow_at_equal_noise_is_caught_in_equal_time():
+    v, et = _timing_verdicts(4, 4, 0.17, 0.34, 20, seed=25, equal_time=True)
+    assert et.all() and (v == "regression").sum() >= 19
+    # at equal samples (the default at the same spp) it is the same noise: no regression, the time ratio says it is slower
+    v, et = _timing_verdicts(4, 4, 0.17, 0.34, 20, seed=25)
+    assert not et.any() and (v == "regression").sum() <= 1
