@@ -31,13 +31,22 @@ tested at several scales, each only where the t-test can be trusted:
   catches a small bias spread over every pixel and is immune to pixel
   correlation.
 
-Verdict: ``"biased"`` when any family rejects; else ``"inconclusive"``
+- **Reference precision** (:mod:`.precision`): every difference is shrunk
+  toward 0 by ``reference_precision * |reference|`` before it is divided by
+  its standard error, so the last bits of a float32 reference summed over
+  its spp never make a verdict.
+- **Identical renders** (:mod:`.identical`): N copies of one image are
+  tested as one draw against the reference's own variance when it is known,
+  else the run stops with a setup error; never a pass.
+
+Verdict (:mod:`.verdict`): ``"biased"`` when any family rejects (the head
+line names it, ``rejected_by``); else ``"inconclusive"``
 when the data cannot support a calibrated test (the image mean is too
 skewed at this N, more than :data:`UNCOVERED_SHARE` of the pixels are
 untested at every level, or a reason in ``inconclusive_reasons``), with
 ``renders_needed`` estimated from the measured skewness; else
-``"unbiased"``. The measured false-alarm and power rates are in
-``docs/ci.md`` (``benchmarks/calibrate_gates.py``).
+``"unbiased"``. Every verdict states its coverage per level. The measured
+false-alarm and power rates are in ``docs/ci.md`` (``benchmarks/calibrate_gates.py``).
 
 References
 ----------
@@ -54,6 +63,7 @@ References
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from os import PathLike
 from typing import Any
 
@@ -64,27 +74,19 @@ from ..color import COLOR_MODES
 from ..errors import InputError
 from .constant import constant_log_bound, tile_constant_log_bound
 from .corrections import CORRECTIONS
+from .identical import all_identical, identical_tests, refuse_identical
 from .image import ImageTest, image_mean_test
 from .inputs import ReferenceSet, RenderSet, read_reference_set, read_renders
 from .levels import LevelInput, covered_pixels, test_level
-from .pixel import TESTS
+from .pixel import TESTS, equals_reference, tile_means
+from .precision import ReferenceInfo, reference_info, resolve_precision
 from .result import CheckResult, LevelResult, save_failure
-from .screen import SKEW_RHO
+from .verdict import IMAGE_SHARE, METHOD, UNCOVERED_SHARE, VerdictContext, build_result
 
 __all__ = ["AUTO_LEVELS", "IMAGE_SHARE", "UNCOVERED_SHARE", "METHOD", "check"]
 
 #: Tile sizes ``tile="auto"`` tests, each at a Bonferroni share of alpha (sizes with fewer than 2x2 tiles are dropped).
 AUTO_LEVELS = (1, 2, 4, 8, 16, 32, 64)
-#: Share of alpha given to the whole-image test (the tile levels share the rest).
-IMAGE_SHARE = 0.5
-#: Largest share of pixels no level may test before the verdict is inconclusive.
-UNCOVERED_SHARE = 0.5
-#: The procedure, as named in the results.
-METHOD = (
-    "multi-scale tile t-tests (levels at Bonferroni shares of alpha) screened by pooled skewness "
-    "(Edgeworth tail error <= {rho} at each level's z), constant tiles judged by the non-negativity bound, "
-    "whole-image t-test of the per-render means screened the same way"
-)
 
 
 def check(
@@ -107,8 +109,11 @@ def check(
     reference_layer: str | None = None,
     reference_channels: Sequence[str] | None = None,
     color: str = "luminance",
+    reference_precision: float | None = None,
+    reference_spp: float | None = None,
     save_dir: str | PathLike | None = None,
     progress: Any = False,
+    input_transfer: str | None = None,
 ) -> CheckResult:
     r"""Test whether a set of renders is unbiased against a reference (the bias gate).
 
@@ -160,11 +165,25 @@ def check(
     reference_layer, reference_channels
         What to read from the reference; default: the renders' choice, else
         its only R,G,B layer.
+    reference_precision
+        Relative tolerance of the reference: a difference within
+        ``reference_precision * |reference|`` is not significant. Default:
+        from the reference's storage type and spp
+        (:func:`~ese_toolkit.gates.precision.accumulation_precision`: ``(S + 1) 2^-24``
+        for float32, plus ``2^-11`` for half; ``S`` assumed
+        :data:`~ese_toolkit.gates.precision.UNKNOWN_SPP` when unknown; 0 for float64).
+    reference_spp
+        Samples per pixel of the reference (default: its sidecar or header):
+        sets the default precision, and the self-convergence floor's share
+        explained by the reference's own noise.
     save_dir
         When given and the verdict is not unbiased, write the p-value maps,
         the plot and the JSON verdict there (prefixed, never overwriting).
     progress
         Show a progress bar while reading.
+    input_transfer
+        How 8-bit or sRGB files are decoded: ``"srgb"``, ``"linear"``; ``None``:
+        they are refused (:mod:`ese_toolkit.io.transfer`).
 
     Returns
     -------
@@ -173,7 +192,9 @@ def check(
     Raises
     ------
     InputError
-        Bad arguments, no reference, mismatched sizes, fewer than 2 usable renders.
+        Bad arguments, no reference, mismatched sizes, fewer than 2 usable
+        renders; all renders identical and either equal to the reference or
+        without the reference's variance to test them with.
 
     Examples
     --------
@@ -190,6 +211,9 @@ def check(
     levels, chosen, reference_n = _options(tile, test, reference, reference_std, reference_n, reference_runs)
     if max_value is not None and not (np.isfinite(max_value) and max_value > 0):
         raise InputError(f"max_value must be a positive number; got {max_value!r}")
+    if reference_spp is not None and not (np.isfinite(reference_spp) and reference_spp >= 1):
+        raise InputError(f"reference_spp must be a number of samples >= 1; got {reference_spp!r}")
+    resolve_precision(ReferenceInfo(), reference_precision=reference_precision, reference_spp=None)  # validate early
     opts = {"layer": layer, "channels": tuple(channels) if channels is not None else None, "color": color}
     from ..analysis import Analysis
 
@@ -199,28 +223,84 @@ def check(
             return _bare_analysis(renders, alpha=alpha, correction=correction, test=chosen)
         renders, reference = src
     s = read_renders(renders, reference, levels=levels, progress=progress, find_reference=reference_runs is None,
-                     reference_layer=reference_layer, reference_channels=reference_channels, **opts)
+                     reference_layer=reference_layer, reference_channels=reference_channels, input_transfer=input_transfer, **opts)
     r = read_reference_set(s, reference, reference_std, reference_n, reference_runs, chosen, levels=levels, **opts)
-    blocking = tuple(_diagnostics(s))
+    ref_used = reference_runs if reference_runs is not None else (s.moments.found_reference if reference is None else reference)
+    info = reference_info(ref_used, runs=reference_runs is not None, **(s.reference_args or {"layer": layer, "channels": opts["channels"]}))
+    precision, note = resolve_precision(info, reference_precision=reference_precision, reference_spp=reference_spp)
+    ref_spp = reference_spp if reference_spp is not None else info.spp
+    blocking, identical = _diagnostics(s, r, ref_spp)
+    ctx = VerdictContext(
+        alpha=alpha, correction=correction, test=chosen, screen=screen, reasons=(*blocking, *inconclusive_reasons),
+        blocking=bool(blocking) and not identical, identical=identical, precision=precision, precision_note=note,
+        reference_spp=ref_spp, inputs=_inputs(renders, ref_used, s, reference_runs is not None), reference_digest=info.digest,
+        skipped=tuple(s.moments.skipped),
+    )
     img_share = IMAGE_SHARE if image_test else 0.0
-    results, covered = _test_levels(s, r, levels, alpha=alpha * (1 - img_share), correction=correction, screen=screen, max_value=max_value)
-    img = _image(s, r, alpha * img_share, screen) if image_test else None
-    result = _verdict(s, r, results, covered, img, alpha=alpha, correction=correction, test=chosen, reasons=(*blocking, *inconclusive_reasons), blocking=bool(blocking), screen=screen)
+    if identical:
+        results, covered, img = _identical(s, r, ctx, precision)
+    else:
+        results, covered = _test_levels(s, r, levels, alpha=alpha * (1 - img_share), correction=correction, screen=screen,
+                                        max_value=max_value, precision=precision)
+        img = _image(s, r, alpha * img_share, screen, precision) if image_test else None
+    ctx = replace(ctx, messages=tuple(s.messages))
+    result = build_result(s.n, r.n, s.moments.at_tile(1)[1], results, covered, img, ctx)
     if save_dir is not None and not result.passed:
         save_failure(result, save_dir, f"check-{s.label}")
     return result
 
 
-def _diagnostics(s: RenderSet) -> list[str]:
-    """Independence (an inconclusive reason when violated) and self-convergence (a message) from the read pass."""
+def _diagnostics(s: RenderSet, r: ReferenceSet, ref_spp: float | None) -> tuple[list[str], bool]:
+    """Independence (an inconclusive reason when violated), whether all renders are identical, and the
+    self-convergence message (with the reference's own noise when it is known) from the read pass."""
     from ..independence import independence
     from ..rates import bias_message
 
     pm = s.moments
     ind = independence(pm.digests, pm.pair_index, pm.pair_sq_diff, float(np.sum(pm.variance)), files=pm.names)
     if pm.self_convergence is not None:
-        s.messages.append(bias_message(pm.self_convergence))
-    return [] if ind.independent else [ind.message]
+        noise, how = _reference_noise(s, r, ref_spp)
+        s.messages.append(bias_message(pm.self_convergence, reference_noise=noise, reference_noise_how=how))
+    return ([] if ind.independent else [ind.message]), all_identical(pm.digests)
+
+
+def _reference_noise(s: RenderSet, r: ReferenceSet, ref_spp: float | None) -> tuple[float | None, str]:
+    """The reference's pixel-mean variance: from its own variance when given, else ``v x spp_render / spp_reference``."""
+    rv = r.at(1)[1]
+    if rv is not None and r.n:
+        return float(np.mean(rv)) / r.n, f"its variance over {r.n} samples or runs"
+    spp = s.moments.spp
+    spp = spp[np.isfinite(spp)]
+    if ref_spp is None or not spp.size:
+        return None, ""
+    v = float(np.mean(s.moments.at_tile(1)[1]))
+    sr = float(np.median(spp))
+    return v * sr / ref_spp, f"a render's variance x {sr:g}/{ref_spp:g} spp"
+
+
+def _identical(s: RenderSet, r: ReferenceSet, ctx, precision: float) -> tuple[list[LevelResult], np.ndarray, ImageTest]:
+    """All renders are one image: a setup error, or (the reference's variance known) the prediction tests of :mod:`.identical`."""
+    pm = s.moments
+    c, _, _ = pm.at_tile(1)
+    ref, uv, _ = r.at(1)
+    tol = precision * np.abs(ref)
+    equal = bool(np.all(equals_reference(c, ref) | (np.abs(c - ref) <= tol)))
+    rm = float(np.mean(ref))
+    bias = (float(np.mean(c)) - rm) / rm if rm else float("nan")
+    refuse_identical(pm.n, pm.digests[0], equal=equal, bias=bias, has_variance=uv is not None)
+    level, img = identical_tests(c, ref, uv, r.n, tol=tol, image_tol=precision * np.abs(ref).mean(axis=(0, 1)),
+                                 alpha_pixels=ctx.alpha * (1 - IMAGE_SHARE), alpha_image=ctx.alpha * IMAGE_SHARE, correction=ctx.correction)
+    cov = np.isfinite(level.p_map).all(axis=2)
+    return [replace(level, coverage=float(cov.mean()))], cov, img
+
+
+def _inputs(renders: Any, reference: Any, s: RenderSet, runs: bool) -> dict[str, Any]:
+    """What was tested, for verdict.json: the renders (source, names read) and the reference."""
+    from ..io.discovery import is_pathlike
+
+    src = s.moments.source.get("input") or (str(renders) if is_pathlike(renders) else "arrays")
+    ref = str(reference) if is_pathlike(reference) else ("arrays" if reference is not None else None)
+    return {"renders": str(src), "render_files": list(s.moments.names), "reference": ref, "reference_kind": "runs" if runs else "image"}
 
 
 def _options(tile, test, reference, reference_std, reference_n, reference_runs):
@@ -281,16 +361,18 @@ def _levels_for(levels: Sequence[int], shape: tuple[int, int]) -> list[int]:
     return out or [min(levels)]
 
 
-def _test_levels(s: RenderSet, r: ReferenceSet, levels, *, alpha, correction, screen, max_value) -> tuple[list[LevelResult], np.ndarray]:
-    """Every level's result and the ``H x W`` mask of pixels some level covers."""
+def _test_levels(s: RenderSet, r: ReferenceSet, levels, *, alpha, correction, screen, max_value,
+                 precision: float = 0.0) -> tuple[list[LevelResult], np.ndarray]:
+    """Every level's result (with its coverage) and the ``H x W`` mask of pixels some level covers."""
     pm = s.moments
     m1, v1, g1 = pm.at_tile(1)
     ref1 = r.at(1)[0]
+    abs1 = np.abs(ref1)
     varying = v1 > 0
     logb = None
     if pm.min_value >= 0 and float(np.min(ref1)) >= 0:
         bound = max_value if max_value is not None else max(pm.max_value, r.max_value)
-        logb = constant_log_bound(m1, ref1, pm.n, bound)
+        logb = constant_log_bound(m1, ref1, pm.n, bound, tol=precision * abs1 if precision else None)
     else:
         s.messages.append("negative values: the constant-region bound needs non-negative estimates, constant tiles are not judged")
     ks = _levels_for(levels, s.shape)
@@ -302,15 +384,16 @@ def _test_levels(s: RenderSet, r: ReferenceSet, levels, *, alpha, correction, sc
         const, lb = tile_constant_log_bound(varying, logb if logb is not None else np.zeros(m1.shape), k)
         x = LevelInput(
             k, pm.n, m, v, g, rm, rv, r.n if rv is not None else None, const, lb if logb is not None else None,
-            rg, r.n if rg is not None else None, v1, g1,
+            rg, r.n if rg is not None else None, v1, g1, precision * tile_means(abs1, k) if precision else None,
         )
         res, cov = test_level(x, alpha=alpha_k, correction=correction, screen=screen)
-        results.append(res)
-        covered |= covered_pixels(cov, k, s.shape)
+        pix = covered_pixels(cov, k, s.shape)
+        results.append(replace(res, coverage=float(pix.mean())))
+        covered |= pix
     return results, covered
 
 
-def _image(s: RenderSet, r: ReferenceSet, alpha: float, screen: bool) -> ImageTest:
+def _image(s: RenderSet, r: ReferenceSet, alpha: float, screen: bool, precision: float = 0.0) -> ImageTest:
     from .image import image_mean_skewness
 
     pm = s.moments
@@ -319,106 +402,5 @@ def _image(s: RenderSet, r: ReferenceSet, alpha: float, screen: bool) -> ImageTe
         _, v1, g1 = pm.at_tile(1)
         g = image_mean_skewness(pm.image_means, v1, g1)
     rn = r.n if r.image_var is not None else None
-    return image_mean_test(pm.image_means, r.image_mean, reference_variance=r.image_var, reference_n=rn, skewness=g, alpha=alpha)
-
-
-def _reasons(s: RenderSet, results, covered, img, extra) -> tuple[list[str], int | None]:
-    """Why the data cannot support a calibrated verdict, and how many renders would settle it."""
-    reasons, needs = [str(x) for x in extra], []  # the one place outside reasons (e.g. independence) enter
-    if img is not None and not img.testable:
-        reasons.append(
-            f"the whole-image mean is too skewed for a calibrated test at N = {s.n} (pooled skewness {img.skewness:.3g}); "
-            f"about {img.renders_needed} renders (or {img.renders_needed / s.n:.2g}x the samples per render) would settle it"
-        )
-        needs.append(img.renders_needed)
-    h, w = s.shape
-    unc = int((~covered).sum())
-    if unc > UNCOVERED_SHARE * h * w:
-        cand = [lv for lv in results if lv.renders_needed]
-        best = min(cand, key=lambda lv: lv.renders_needed) if cand else None
-        hint = (
-            f"; about {best.renders_needed} renders (or {best.renders_needed / s.n:.2g}x the samples per render) would make the {best.tile}x{best.tile} tiles testable"
-            if best else ""
-        )
-        reasons.append(f"{unc} of {h * w} pixels ({unc / (h * w):.1%}) are untested at every tile level (too skewed for N = {s.n}, or constant and undecided by the bound){hint}")
-        if best:
-            needs.append(best.renders_needed)
-    return reasons, (max(needs) if needs else None)
-
-
-def _primary(results: list[LevelResult], biased: bool) -> LevelResult:
-    """The level whose maps are reported: the most significant when biased, else the finest tested."""
-    if biased:
-        return min(results, key=lambda lv: lv.p_value / lv.alpha)
-    return next((lv for lv in results if lv.n_tested), results[0])
-
-
-def _level_line(lv: LevelResult) -> str:
-    word = "tiles" if lv.tile > 1 else "pixels"
-    size = f"{lv.tile}x{lv.tile} " if lv.tile > 1 else ""
-    return (
-        f"{size}{word}: {lv.n_tested} of {lv.n_elements} t-tested, {lv.n_constant} constant judged by the bound, "
-        f"{lv.untestable} too skewed (pooled |g| 99th pct {lv.skewness:.3g}, z {lv.z:.2f}); "
-        f"{lv.failing} fail, smallest corrected p = {lv.p_value:.3g} at alpha {lv.alpha:.3g}"
-    )
-
-
-def _verdict(s, r, results, covered, img, *, alpha, correction, test, reasons, screen, blocking=False) -> CheckResult:
-    # ``blocking``: the tests' assumptions fail (renders not independent): no verdict but inconclusive.
-    fams = [(lv.p_value, lv.alpha) for lv in results]
-    if img is not None and img.testable:
-        fams.append((img.p_value, alpha * IMAGE_SHARE))
-    biased = any(p < a for p, a in fams)
-    p_global = min(1.0, min(p * alpha / a for p, a in fams)) if fams else 1.0
-    why, need = _reasons(s, results, covered, img, reasons)
-    verdict = "inconclusive" if blocking else "biased" if biased else ("inconclusive" if why else "unbiased")
-    lv = _primary(results, biased)
-    failing = sum(x.failing for x in results)
-    n_judged = sum(x.n_tested + x.n_constant for x in results)
-    head = f"{verdict}: {failing} elements fail over {len(results)} tile level(s) ({correction} within each level)"
-    if blocking:  # the counts mean nothing when the renders are copies of each other
-        head = f"inconclusive: the renders are not independent, so no test can be trusted (as if independent: {failing} elements fail over {len(results)} tile level(s))"
-    if img is not None:
-        head += f"; whole-image mean {img.relative_bias:+.3%} vs reference, p = {img.p_value:.3g}" + ("" if img.testable else " (too skewed to trust)")
-    messages = [head] + [f"inconclusive: {x}" for x in why] + [_level_line(x) for x in results] + s.messages
-    unc = int((~covered).sum())
-    if unc and not any("untested at every tile level" in x for x in why):
-        messages.append(f"{unc} of {covered.size} pixels are untested at every tile level (too skewed, or constant and undecided); only the whole-image test covers them")
-    if not screen:
-        messages.append("screen off: every varying element is t-tested; on skewed Monte Carlo noise this false-alarms far above alpha")
-    pm = s.moments
-    v1 = pm.at_tile(1)[1]
-    p_lv = lv.p_map[np.isfinite(lv.p_map)]
-    return CheckResult(
-        verdict=verdict,
-        statistic=lv.statistic,
-        p_value=float(p_global),
-        correction=correction,
-        alpha=alpha,
-        n_tests=lv.n_tested + lv.n_constant,
-        failing_share=failing / n_judged if n_judged else 0.0,
-        messages=tuple(messages),
-        p_map=lv.p_map,
-        p_adjusted=lv.p_adjusted,
-        test=test,
-        tile=lv.tile,
-        n=pm.n,
-        n_reference=r.n,
-        failing=failing,
-        pixel_p_value=min(1.0, min(x.p_value * alpha / x.alpha for x in results)),
-        raw_failing_share=float((p_lv < alpha).mean()) if p_lv.size else 0.0,
-        zero_variance=int((~(v1 > 0)).sum()),
-        zero_variance_failing=sum(x.failing for x in results if x.n_constant),
-        image_p_value=None if img is None else img.p_value,
-        image_statistic=None if img is None else img.statistic,
-        image_bias=None if img is None else img.relative_bias,
-        skipped=tuple(pm.skipped),
-        t_map=lv.t_map,
-        method=METHOD.format(rho=SKEW_RHO) + f"; {test}",
-        levels=tuple(results),
-        inconclusive_reasons=tuple(why),
-        renders_needed=need,
-        uncovered=int((~covered).sum()),
-        image_skewness=None if img is None else img.skewness,
-        image_testable=None if img is None else img.testable,
-    )
+    tol = precision * np.abs(r.at(1)[0]).mean(axis=(0, 1)) if precision else None
+    return image_mean_test(pm.image_means, r.image_mean, reference_variance=r.image_var, reference_n=rn, skewness=g, alpha=alpha, tolerance=tol)

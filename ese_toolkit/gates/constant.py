@@ -22,12 +22,16 @@ import numpy as np
 
 from .accumulate import tile_sums
 from .pixel import equals_reference
+from .precision import shrink_difference
 
 __all__ = ["constant_log_bound", "tile_constant_log_bound"]
 
 
-def constant_log_bound(value: np.ndarray, reference: np.ndarray, n: int, bound: float) -> np.ndarray:
+def constant_log_bound(value: np.ndarray, reference: np.ndarray, n: int, bound: float, *, tol: np.ndarray | float | None = None) -> np.ndarray:
     """``log`` of the bound on ``P(all n renders at value)`` per element (0 where value equals the reference).
+
+    ``tol``: the reference's precision (:mod:`.precision`); the value is
+    moved toward the reference by it first (0 within it).
 
     Examples
     --------
@@ -35,8 +39,10 @@ def constant_log_bound(value: np.ndarray, reference: np.ndarray, n: int, bound: 
     >>> np.exp(lb).round(4).tolist()
     [0.0029, 0.5239, 1.0]
     """
-    c = np.asarray(value, dtype=np.float64)
-    r = np.broadcast_to(np.asarray(reference, dtype=np.float64), c.shape)
+    r = np.asarray(reference, dtype=np.float64)
+    c0 = np.asarray(value, dtype=np.float64)
+    r = np.broadcast_to(r, c0.shape)
+    c = r + shrink_difference(c0 - r, tol) if tol is not None else c0
     b = max(float(bound), float(np.nanmax(r)) if r.size else 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         above = n * np.log(np.where(c > 0, np.maximum(r, 0.0) / c, 1.0))

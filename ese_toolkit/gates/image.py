@@ -83,11 +83,14 @@ def image_mean_test(
     reference_n: int | None = None,
     skewness: np.ndarray | None = None,
     alpha: float = 0.01,
+    tolerance: np.ndarray | float | None = None,
 ) -> ImageTest:
     """t-test (or Welch's) of the ``N x c`` per-render image means against the reference's image mean.
 
     With ``skewness`` (per channel, e.g. :func:`image_mean_skewness`) the
     test is screened at the z of ``alpha`` (:mod:`ese_toolkit.gates.screen`).
+    ``tolerance`` (per channel): the reference's precision, by which the
+    difference is shrunk first (:func:`~ese_toolkit.gates.precision.shrink_difference`).
 
     Examples
     --------
@@ -98,7 +101,7 @@ def image_mean_test(
     im = Moments()
     for row in np.asarray(image_means, dtype=np.float64):
         im.add(row)
-    ti, pi, _, _ = t_test(im.mean, im.variance, im.n, reference_mean, reference_variance, reference_n if reference_variance is not None else None)
+    ti, pi, _, _ = t_test(im.mean, im.variance, im.n, reference_mean, reference_variance, reference_n if reference_variance is not None else None, tolerance)
     pi = np.asarray(pi, dtype=float).ravel()
     j = int(np.argmin(pi))
     refm = float(np.asarray(reference_mean).ravel()[j])

@@ -31,7 +31,8 @@ class LevelInput:
     ``pixel_var``/``pixel_skew`` the per-pixel moments the tile skewness is
     also pooled from;
     ``constant``/``constant_log_bound`` flag the tiles whose every pixel is
-    constant over the renders and their summed log bound.
+    constant over the renders and their summed log bound;
+    ``ref_tol`` is the reference's precision per tile (:mod:`.precision`).
     """
 
     tile: int
@@ -48,6 +49,7 @@ class LevelInput:
     ref_n_runs: int | None = None
     pixel_var: np.ndarray | None = None
     pixel_skew: np.ndarray | None = None
+    ref_tol: np.ndarray | None = None
 
 
 def _screen(x: LevelInput, z: float, screen: bool) -> tuple[np.ndarray, np.ndarray | None]:
@@ -65,7 +67,7 @@ def _screen(x: LevelInput, z: float, screen: bool) -> tuple[np.ndarray, np.ndarr
 
 def test_level(x: LevelInput, *, alpha: float, correction: str, screen: bool = True) -> tuple[LevelResult, np.ndarray]:
     """Test one level; return its :class:`LevelResult` and the element mask it covers (tested or equal)."""
-    t, p, zero, equal = t_test(x.mean, x.var, x.n, x.ref, x.ref_var, x.ref_n)
+    t, p, zero, equal = t_test(x.mean, x.var, x.n, x.ref, x.ref_var, x.ref_n, x.ref_tol)
     z = z_for(alpha, x.mean.size)
     ok, g = _screen(x, z, screen)
     const = zero & x.constant & ~equal & (x.constant_log_bound is not None)

@@ -32,6 +32,7 @@ from ..errors import InputError
 from ..prefetch import Failed, prefetch
 from ..stats import Moments
 from .accumulate import moments_add, scalar_planes, tile_pyramid, tile_sums
+from .precision import shrink_difference
 
 __all__ = [
     "TESTS",
@@ -152,6 +153,9 @@ def pixel_moments(
     channels: Sequence[str] | None = None,
     progress: Any = False,
     reference: np.ndarray | None = None,
+    transfer: str | None = None,
+    not_render: Any = None,
+    reference_digest: str | None = None,
 ) -> PixelMoments:
     """Stream a render set once into per-pixel moments (renders are never all in memory).
 
@@ -181,6 +185,11 @@ def pixel_moments(
         The reference in the colour mode (``H x W x c``), when known: the
         renders' self-convergence against it is measured in the same pass
         (:class:`ese_toolkit.rates.SelfConvergenceAccumulator`).
+    transfer
+        How 8-bit/sRGB files are decoded (:mod:`ese_toolkit.io.transfer`); ``None``: they are skipped.
+    not_render, reference_digest
+        The reference's path and pixel digest: a render at that path or with
+        those pixels is the reference, and is skipped and named.
 
     Raises
     ------
@@ -198,15 +207,15 @@ def pixel_moments(
     check_choice("color", color, COLOR_MODES)
     k = 1 if tile is None else check_positive_int("tile", tile)
     channels = tuple(channels) if channels is not None else None
-    items, found_ref, info = items_and_reference(renders, None)
+    items, found_ref, info = items_and_reference(renders, None, not_render=not_render)
     sizes = [k] + [check_positive_int("tile", t) for t in also_tiles if t != k]
     accs = {kk: Moments(third=skewness) for kk in dict.fromkeys(sizes)}
     pix = accs[k]
-    loop = _ReadLoop(shape, color, layer, channels, reference)
+    loop = _ReadLoop(shape, color, layer, channels, reference, reference_digest)
     advance, close = progress_callback(progress, len(items), "reading renders")
     try:
         # The next renders are decoded in a thread while this one is reduced (same order, same numbers).
-        for it, got in prefetch(functools.partial(load_planes, layer=layer, channels=channels), items):
+        for it, got in prefetch(functools.partial(load_planes, layer=layer, channels=channels, transfer=transfer), items):
             y = loop.read(it, got)
             if y is not None:
                 for kk, t in tile_pyramid(y, tuple(accs), counts=loop.counts).items():
@@ -243,8 +252,9 @@ def pixel_moments(
 class _ReadLoop:
     """One render at a time: read its planes, validate, reduce to the colour mode, and record what is not moments."""
 
-    def __init__(self, shape, color: str, layer, channels, reference) -> None:
+    def __init__(self, shape, color: str, layer, channels, reference, reference_digest: str | None = None) -> None:
         self.shape, self.color, self.layer, self.channels = shape, color, layer, channels
+        self.reference_digest = reference_digest
         self.n_ch: int | None = None
         self.names: list[str] = []
         self.times: list[float] = []
@@ -261,7 +271,7 @@ class _ReadLoop:
         ``got``: what :func:`~ese_toolkit.analysis.read.load_planes` returned for it
         (through :func:`~ese_toolkit.prefetch.prefetch`).
         """
-        from ..analysis.read import Skip, validate_planes
+        from ..analysis.read import Skip, reference_skip, validate_planes
 
         try:
             if isinstance(got, Failed):
@@ -270,6 +280,9 @@ class _ReadLoop:
             if self.shape is None:
                 self.shape = planes[0].shape
             validate_planes(planes, tuple(self.shape), None)
+            digest = self.diag.digest(planes)
+            if (why := reference_skip(digest, self.reference_digest)) is not None:
+                raise Skip(why)
             y = scalar_planes(planes, self.color)
             if self.n_ch is None:
                 self.n_ch = y.shape[2]
@@ -280,7 +293,7 @@ class _ReadLoop:
             return None
         self.means.append(y.mean(axis=(0, 1)))
         self.lo, self.hi = min(self.lo, float(y.min())), max(self.hi, float(y.max()))
-        self.diag.add(planes, y)
+        self.diag.add(planes, y, digest)
         self.names.append(it.name)
         self.times.append(np.nan if t is None else float(t))
         self.spps.append(np.nan if s is None else float(s))
@@ -302,8 +315,8 @@ class _Diagnostics:
         self.prev: np.ndarray | None = None
         self.selfconv = None if reference is None else SelfConvergenceAccumulator(np.asarray(reference, dtype=np.float64))
 
-    def add(self, planes: tuple[np.ndarray, ...], y: np.ndarray) -> None:
-        self.digests.append(self.digest(planes))
+    def add(self, planes: tuple[np.ndarray, ...], y: np.ndarray, digest: str | None = None) -> None:
+        self.digests.append(self.digest(planes) if digest is None else digest)
         if self.prev is not None:
             d = y - self.prev
             r = d.reshape(-1)
@@ -323,8 +336,13 @@ class _Diagnostics:
         }
 
 
-def t_test(mean, var, n, ref, ref_var=None, ref_n=None):
+def t_test(mean, var, n, ref, ref_var=None, ref_n=None, tol=None):
     """t, df and two-sided p per element; zero-variance elements are decided exactly.
+
+    ``tol`` (per element, or ``None``) is the reference's own precision
+    (:mod:`.precision`): the difference is shrunk toward 0 by it before it is
+    divided by its standard error, and a zero-variance element within it
+    equals the reference.
 
     (Johnson's 1978 skewness-corrected t was tried for skewed pixels: it
     added the noise of the sample skewness to t and broke the calibration on
@@ -342,9 +360,9 @@ def t_test(mean, var, n, ref, ref_var=None, ref_n=None):
         with np.errstate(divide="ignore", invalid="ignore"):
             df = se2 * se2 / (v1 * v1 / (n - 1) + v2 * v2 / (ref_n - 1))
         df = np.where(np.isfinite(df), df, float(min(n, ref_n) - 1))
-    diff = mean - ref
+    diff = shrink_difference(mean - ref, tol)
     zero = ~(se2 > 0)
-    equal = zero & equals_reference(mean, ref)
+    equal = zero & (equals_reference(mean, ref) | (diff == 0))
     num = diff
     with np.errstate(divide="ignore", invalid="ignore"):
         t = num / np.sqrt(se2)

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -14,7 +15,7 @@ from .._json import jsonable
 from .corrections import CORRECTION_NAMES
 from .pixel import TESTS
 
-__all__ = ["RULE", "VERDICTS", "LevelResult", "CheckResult", "unique_prefix", "save_failure", "input_label"]
+__all__ = ["RULE", "VERDICTS", "LevelResult", "CheckResult", "unique_prefix", "save_failure", "input_label", "format_p"]
 
 
 VERDICTS = ("unbiased", "biased", "inconclusive")
@@ -29,7 +30,8 @@ class LevelResult:
     ``untestable`` varying tiles were too skewed; ``z`` is the two-sided
     per-test z of the share; ``skewness`` the 99th percentile of the pooled
     ``|g|``; ``renders_needed`` how many renders (at the same spp) would make
-    99% of the varying tiles testable.
+    99% of the varying tiles testable; ``coverage`` the share of the image's
+    pixels this level tested (t-tested, or equal to the reference).
     """
 
     tile: int
@@ -47,10 +49,16 @@ class LevelResult:
     p_map: np.ndarray
     p_adjusted: np.ndarray
     t_map: np.ndarray
+    coverage: float = float("nan")
+
+    @property
+    def name(self) -> str:
+        """``"pixels"`` or ``"KxK tiles"``."""
+        return "pixels" if self.tile == 1 else f"{self.tile}x{self.tile} tiles"
 
     def to_dict(self) -> dict[str, Any]:
         """The level's numbers (no arrays)."""
-        keys = ("tile", "alpha", "z", "n_elements", "n_tested", "n_constant", "untestable", "p_value", "failing", "statistic", "skewness", "renders_needed")
+        keys = ("tile", "alpha", "z", "n_elements", "n_tested", "n_constant", "untestable", "p_value", "failing", "statistic", "skewness", "renders_needed", "coverage")
         return {k: getattr(self, k) for k in keys}
 
 
@@ -91,6 +99,18 @@ class CheckResult:
     uncovered
         Pixels that no level could test (too skewed everywhere, or constant
         and undecided by the bound).
+    rejected_by
+        The families that rejected (``"pixels"``, ``"KxK tiles"``,
+        ``"whole image"``); empty unless biased.
+    coverage
+        Share of the pixels tested at each level (``"1"``, ``"2"``, ...), at
+        any level (``"any"``), and the rule for untested area (``"rule"``).
+    reference_precision, reference_spp
+        The relative tolerance the differences were shrunk by
+        (:mod:`~ese_toolkit.gates.precision`) and the reference's spp when known.
+    inputs, reference_digest, toolkit_version
+        What was tested (renders, reference), the reference's pixel digest
+        (:func:`ese_toolkit.independence.pixel_digest`) and the toolkit version.
     messages
         What a reader needs to know (skipped renders, untestable regions, ...).
     p_map, p_adjusted, t_map
@@ -129,11 +149,31 @@ class CheckResult:
     uncovered: int = 0
     image_skewness: float | None = None
     image_testable: bool | None = None
+    rejected_by: tuple[str, ...] = ()
+    coverage: Mapping[str, Any] = field(default_factory=dict)
+    reference_precision: float = 0.0
+    reference_spp: float | None = None
+    inputs: Mapping[str, Any] = field(default_factory=dict)
+    reference_digest: str | None = None
+    toolkit_version: str = ""
 
     @property
     def passed(self) -> bool:
         """``verdict == "unbiased"``."""
         return self.verdict == "unbiased"
+
+    def summary_line(self) -> str:
+        """One line with the reported map's level, its largest ``|t|``, the whole-image t and the global p."""
+        lv = next((x for x in self.levels if x.tile == self.tile), None)
+        if lv is not None and lv.n_tested:
+            where = f"map at {lv.name}: {self.n_tests} tested, max |t| = {self.statistic:.3g}"
+        else:
+            where = f"map at {lv.name if lv is not None else 'pixels'}: no element t-tested"
+        img = "" if self.image_statistic is None else f", whole-image t = {self.image_statistic:.3g}"
+        return (
+            f"test: {self.test}, {self.n} renders; {where}{img}; global p = {format_p(self.p_value)} (alpha {self.alpha:g}); "
+            f"failing share {self.failing_share:.3%}"
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON verdict (no arrays)."""
@@ -153,6 +193,13 @@ class CheckResult:
                 "correction": self.correction,
                 "correction_description": CORRECTION_NAMES[self.correction],
                 "rule": RULE,
+                "rejected_by": list(self.rejected_by),
+                "coverage": dict(self.coverage),
+                "reference_precision": self.reference_precision,
+                "reference_spp": self.reference_spp,
+                "inputs": dict(self.inputs),
+                "reference_digest": self.reference_digest,
+                "toolkit_version": self.toolkit_version,
                 "n_renders": self.n,
                 "n_reference": self.n_reference,
                 "tile": self.tile,
@@ -206,6 +253,17 @@ RULE = (
     "the whole-image mean at alpha/2; inconclusive when no family rejects but the whole-image test is too skewed to trust, "
     "more than half of the pixels are untested at every level, or an external reason applies; else unbiased"
 )
+
+
+def format_p(p: float) -> str:
+    """A p-value for a message: ``3.2e-05``; ``< 1e-300`` when it underflowed to 0.
+
+    Examples
+    --------
+    >>> format_p(0.0), format_p(3.21e-5)
+    ('< 1e-300', '3.21e-05')
+    """
+    return "< 1e-300" if p < 1e-300 else f"{p:.3g}"
 
 
 def unique_prefix(out: Path, stem: str) -> str:

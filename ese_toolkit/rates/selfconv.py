@@ -219,13 +219,41 @@ class SelfConvergence:
         return bias_message(self)
 
 
-def bias_message(sc: SelfConvergence) -> str:
-    """The self-convergence verdict as one message line (for the CI gates)."""
+def bias_message(sc: SelfConvergence, *, reference_noise: float | None = None, reference_noise_how: str = "") -> str:
+    """The self-convergence verdict as one message line (for the CI gates).
+
+    ``b^2`` includes the reference's own noise: ``E[(mean of k renders -
+    reference)^2] = d^2 + Var(reference) + v/k``. With ``reference_noise``
+    (the pixel-mean variance of the reference, e.g. ``v x spp_render /
+    spp_reference`` for a reference rendered like the renders, or ``q^2 / n``
+    from its std image; ``reference_noise_how`` says which) a floor whose
+    interval reaches down to it is reported as "the renders are as converged
+    as the reference", not as bias.
+
+    Examples
+    --------
+    >>> from ese_toolkit.stats import Interval
+    >>> sc = SelfConvergence(np.array([1.0, 2.0, 4.0]), np.array([1.06, 0.56, 0.31]), np.array([16, 8, 4]),
+    ...                      Interval(0.06, 0.05, 0.07, 0.95, "jackknife", 16), 1.0, "levels off at b^2", 16)
+    >>> "as converged as the reference" in bias_message(sc, reference_noise=0.0625, reference_noise_how="v x 256/4096 spp")
+    True
+    """
     b = sc.bias2
     share = b.value / sc.mse[0] if sc.mse[0] > 0 else float("nan")
+    verdict = sc.verdict
+    tail = ""
+    if reference_noise is not None and np.isfinite(reference_noise):
+        how = f" ({reference_noise_how})" if reference_noise_how else ""
+        if sc.levels_off and b.low <= reference_noise:
+            verdict = "levels off at the reference's own noise: the renders are as converged as the reference"
+            tail = f"; the reference's noise accounts for {reference_noise:.3g}{how}, not a bias"
+        elif sc.levels_off:
+            tail = f"; the reference's noise accounts for only {reference_noise:.3g}{how}: b^2 beyond it {b.value - reference_noise:.3g}"
+        else:
+            tail = f"; the reference's noise is {reference_noise:.3g}{how}"
     return (
-        f"self-convergence ({sc.n} renders, k = 1..{int(sc.ks[-1])}): {sc.verdict}; "
-        f"b^2 = {b.value:.3g} [{b.low:.3g}, {b.high:.3g}] ({b.confidence:.0%}), {share:.1%} of E[MSE_1]"
+        f"self-convergence ({sc.n} renders, k = 1..{int(sc.ks[-1])}): {verdict}; "
+        f"b^2 = {b.value:.3g} [{b.low:.3g}, {b.high:.3g}] ({b.confidence:.0%}), {share:.1%} of E[MSE_1]{tail}"
     )
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ese_toolkit.errors import InputError
 from ese_toolkit.gates import check
 
 
@@ -14,12 +15,38 @@ def _exponential(n: int, seed: int, scale: float = 1.0) -> tuple[np.ndarray, np.
     return scale * rng.exponential(2.0, (n, 32, 32)), ref
 
 
-def test_identical_renders_are_inconclusive_not_biased():
+def test_identical_renders_without_the_reference_variance_are_a_setup_error():
     x, ref = _exponential(24, 0)
     copies = np.repeat(x[:1], 24, axis=0)  # a seed left fixed: every render the same
-    r = check(copies, ref)
-    assert r.verdict == "inconclusive" and not r.passed
-    assert any("not independent" in m and "array_0000" in m for m in r.messages)
+    with pytest.raises(InputError, match="all 24 renders are identical .*reference_std"):
+        check(copies, ref)
+    with pytest.raises(InputError, match="all 24 renders are identical .*equal to the reference"):
+        check(np.repeat(ref[None] * (1 + 1e-8), 24, axis=0), ref)  # copies of the reference (to its last bits): never a pass
+
+
+def test_black_renders_against_a_positive_reference_with_its_variance_are_biased():
+    # issue 21: a renderer that writes black. 16 runs of the reference give its variance (Welch's path)
+    rng = np.random.default_rng(7)
+    runs = rng.exponential(2.0, (16, 32, 32))
+    black = np.zeros((24, 32, 32))
+    r = check(black, reference_runs=runs)
+    assert r.verdict == "biased" and r.rejected_by and "whole image" in r.rejected_by
+    assert r.messages[0].startswith("biased: all 24 renders are identical") and r.image_bias == pytest.approx(-1.0)
+    # the same from a std image and its sample count; the 4x4 block of the map is where the reference is brightest
+    ref = np.full((32, 32), 2.0)
+    r2 = check(black, ref, reference_std=np.full((32, 32), 2.0), reference_n=4096)
+    assert r2.verdict == "biased" and r2.image_statistic < -30  # z = -2 / (2 sqrt(1 + 1/4096) / 32) = -32
+    assert r2.image_statistic == pytest.approx(-2.0 / (2.0 * np.sqrt(1 + 1 / 4096) / 32), rel=1e-9)
+
+
+def test_identical_unbiased_renders_are_not_called_biased_by_the_prediction_test():
+    # a fixed seed on an unbiased renderer: one draw of unit variance q^2 is within the prediction interval
+    rng = np.random.default_rng(8)
+    verdicts = []
+    for _ in range(40):
+        one = rng.normal(1.0, 0.5, (16, 16))
+        verdicts.append(check(np.repeat(one[None], 8, axis=0), np.ones((16, 16)), reference_std=np.full((16, 16), 0.5), reference_n=1000).verdict)
+    assert verdicts.count("biased") <= 2 and "unbiased" not in verdicts  # never a pass: inconclusive (not independent)
 
 
 def test_a_few_repeated_renders_block_a_biased_verdict():
