@@ -37,7 +37,7 @@ import _calibration_data as data  # noqa: E402
 
 from ese_toolkit.gates import check  # noqa: E402
 
-__all__ = ["Row", "check_rows", "run_row", "register", "render_mitsuba_cache", "main"]
+__all__ = ["Row", "check_rows", "run_row", "register", "render_mitsuba_cache", "sequential_calibration", "main"]
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Extra sections (title, rows function) run after check's, e.g. compare's.
@@ -192,7 +192,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--cache", type=Path, default=data.MITSUBA_CACHE, help="folder of the cached Mitsuba sets")
     ap.add_argument("--render", action="store_true", help="render missing Mitsuba sets into --cache first")
     ap.add_argument("--out", type=Path, default=None, help="append the tables to this file as they come")
+    ap.add_argument("--sequential", action="store_true", help="run only the sequential looks' table (calibrate_sequential.py)")
     a = ap.parse_args(argv)
+    if a.sequential:
+        return sequential_calibration(a.quick, alpha=a.alpha, out=a.out)
     out = a.out.open("a") if a.out else None
 
     def emit(s: str) -> None:
@@ -217,6 +220,13 @@ def main(argv: list[str] | None = None) -> None:
         for row in fn(a.quick):
             emit(_line(run_row(row, alpha=a.alpha)))
     emit(f"\nelapsed: {time.perf_counter() - t0:.0f} s")
+
+
+def sequential_calibration(quick: bool = False, *, alpha: float = 0.01, out: Path | None = None) -> None:
+    """The sequential looks' table: 200 loops of up to 5 looks on unbiased sets (``benchmarks/calibrate_sequential.py``)."""
+    import calibrate_sequential
+
+    calibrate_sequential.main([*(["--quick"] if quick else []), "--alpha", str(alpha), *(["--out", str(out)] if out else [])])
 
 
 if __name__ == "__main__":
