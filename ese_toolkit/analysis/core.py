@@ -56,7 +56,7 @@ from ..spectra import full_from_streaming
 from ..stats import INTERVAL_METHODS, Moments, expected_mse_interval
 from .kernel import DIGEST_METHOD
 from ..independence import apply_independence
-from .layout import resolve_layout
+from .layout import LayoutWarning, mixed_inputs, resolve_layout
 from .read import Item, Skip, first_reasons, items_and_reference, load_item, probe_shape, read_reference_image
 from .reduce import Chunk, ChunkResult
 from .result import Analysis, load
@@ -92,6 +92,7 @@ def analyze(
     warn: bool = True,
     cache_dir: str | PathLike | None = None,
     fresh: bool = False,
+    input_transfer: str | None = None,
 ) -> Analysis:
     """Analyse a set of short independent renders against a reference.
 
@@ -143,6 +144,10 @@ def analyze(
         cache; ignored for arrays. ``options["cache"]`` says what was reused.
     fresh
         Ignore what ``cache_dir`` holds (and overwrite it).
+    input_transfer
+        How 8-bit or sRGB files (PNG, JPEG, 8-bit TIFF) are decoded: ``"srgb"``
+        (the sRGB EOTF), ``"linear"`` (as stored); ``None``: they are refused
+        (:mod:`ese_toolkit.io.transfer`). Float files are never transformed.
 
     Returns
     -------
@@ -172,7 +177,7 @@ def analyze(
         raise InputError(f"need at least 2 renders; got {len(items)}")
     chunks = _chunks(items)
     layout = resolve_layout(items, reference, layer=layer, channels=channels, reference_layer=reference_layer,
-                            reference_channels=reference_channels, color=color, warn=warn)
+                            reference_channels=reference_channels, color=color, warn=warn, input_transfer=input_transfer)
     cache = open_cache(cache_dir, fresh, items, info)
     runner = {"workers": workers, "dask": dask, "cache": cache, "idents": identities(items, cache), "progress": progress, "ledger": CrashLedger()}
     ref, res, state = _passes(reference, items, chunks, layout, runner, color=color, rel=rel, convention=convention)
@@ -182,6 +187,7 @@ def analyze(
     scale, time_normalize = _time_scale(res.time_s, time_normalize)
     options = _options(info, ref, layout, cache, len(items), name=name, convention=convention, rel=rel, time_normalize=time_normalize, scale=scale,
                        color=color, borders=borders, confidence=confidence, interval=interval, fresh=fresh)
+    options["mixed"] = _mixed(res, warn=warn)
     pixels = res.pixels if reference is not None else ref.pixels
     result = _result(res, pixels, skipped, ref.shape, scale, options, confidence=confidence, interval=interval, borders=borders)
     if examples:
@@ -252,6 +258,14 @@ def _skipped(ref: _Reference, res: ChunkResult, n_items: int, *, warn: bool) -> 
         for nm, why in skipped:
             warnings.warn(f"skipped {nm}: {why}", SkipWarning, stacklevel=3)
     return skipped
+
+
+def _mixed(res: ChunkResult, *, warn: bool) -> dict[str, Any] | None:
+    """What the used renders mix (formats, spp, known times: :func:`.layout.mixed_inputs`), with one :class:`LayoutWarning`."""
+    mixed, note = mixed_inputs(res.name, res.spp, res.time_s)
+    if note is not None and warn:
+        warnings.warn(note, LayoutWarning, stacklevel=3)
+    return mixed
 
 
 def _checked(convention, color, interval, confidence, borders, relative, workers, channels):
@@ -339,6 +353,7 @@ def _reference(reference: Any, items: Sequence[Item], chunks: Sequence[Chunk], *
     """The reference read from its file or array, or the renders' mean (pass 1)."""
     if reference is not None:
         got = read_reference_image(reference, **layout.reference_args)
+        layout.check_reference_size(got.pixels.shape, got.label)
         return _Reference(to_scalar(got.pixels, color), got.label, tuple(got.pixels.shape[:2]), layout.n_channels, digest=got.digest)
     shape, n_ch = probe_shape(items, **common)[0], layout.n_channels
     out = _Reference(np.empty(0), "mean of the renders", tuple(shape), n_ch)
@@ -431,7 +446,7 @@ def _examples(result: Analysis, items: Sequence[Item], idx: list[int], state: di
     order = np.argsort(result.mse, kind="stable")
     picks = {"lowest": order[0], "median": order[len(order) // 2], "highest": order[-1]}
     out = {}
-    load = functools.partial(load_item, layer=state["layer"], channels=state["channels"])
+    load = functools.partial(load_item, layer=state["layer"], channels=state["channels"], transfer=state.get("transfer"))
     # the next pick is decoded in a thread while this one's error image is made
     for key, got in prefetch(lambda kk: load(items[idx[picks[kk]]]), list(picks)):
         if isinstance(got, Failed):

@@ -10,6 +10,7 @@ in ``docs/inputs.md``.
 from __future__ import annotations
 
 import warnings
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +21,7 @@ import numpy as np
 from ..errors import InputError, ReadError
 from .read import Item, first_reasons
 
-__all__ = ["Layout", "LayoutWarning", "resolve_layout", "STORAGE_SAMPLE"]
+__all__ = ["Layout", "LayoutWarning", "resolve_layout", "mixed_inputs", "STORAGE_SAMPLE"]
 
 
 class LayoutWarning(UserWarning):
@@ -57,6 +58,13 @@ class Layout:
         Renders stored with a compression that loses information for their pixel type.
     default_name
         A label from the renderer's metadata, else ``parent/child`` of the renders' folder.
+    transfer
+        How non-linear (8-bit, sRGB) files are decoded, a key of
+        :data:`ese_toolkit.io.transfer.INPUT_TRANSFERS`; ``None``: they are refused.
+    render_size
+        ``(height, width)`` of the renders when the first and last agree, else ``None``.
+    formats
+        ``((file ending, number of renders), ...)``.
     """
 
     layer: str | None = None
@@ -70,17 +78,35 @@ class Layout:
     pixel_type: str = ""
     lossy: int = 0
     default_name: str | None = None
+    transfer: str | None = None
+    render_size: tuple[int, int] | None = None
+    formats: tuple[tuple[str, int], ...] = ()
     notes: tuple[str, ...] = field(default=(), compare=False)
 
     @property
     def render_args(self) -> dict[str, Any]:
-        """``layer=`` and ``channels=`` for :func:`load_item`."""
-        return {"layer": self.layer, "channels": self.channels}
+        """``layer=``, ``channels=`` and ``transfer=`` for :func:`load_item`."""
+        return {"layer": self.layer, "channels": self.channels, "transfer": self.transfer}
 
     @property
     def reference_args(self) -> dict[str, Any]:
-        """``layer=`` and ``channels=`` for :func:`read_reference`."""
-        return {"layer": self.reference_layer, "channels": self.reference_channels}
+        """``layer=``, ``channels=`` and ``transfer=`` for :func:`read_reference`."""
+        return {"layer": self.reference_layer, "channels": self.reference_channels, "transfer": self.transfer}
+
+    def check_reference_size(self, shape: tuple[int, ...], label: str) -> None:
+        """``InputError`` naming the reference when its ``(height, width)`` is not the renders' (:attr:`render_size`).
+
+        Examples
+        --------
+        >>> Layout(render_size=(128, 128)).check_reference_size((64, 64), "ref.exr")
+        Traceback (most recent call last):
+        ...
+        ese_toolkit.errors.InputError: reference ref.exr is 64x64 but the renders are 128x128 (width x height)
+        """
+        h, w = int(shape[0]), int(shape[1])
+        if self.render_size is not None and (h, w) != tuple(self.render_size):
+            rh, rw = self.render_size
+            raise InputError(f"reference {label} is {w}x{h} but the renders are {rw}x{rh} (width x height)")
 
     @property
     def quantity(self) -> str:
@@ -115,6 +141,8 @@ class Layout:
             "pixel_type": self.pixel_type or None,
             "lossy_storage": self.lossy,
             "default_name": self.default_name,
+            "input_transfer": self.transfer,
+            "formats": dict(self.formats) or None,
         }
 
 
@@ -184,6 +212,8 @@ def _render_layout(items: Sequence[Item], *, layer, channels, follow: tuple[str,
 
     reasons: dict[int, tuple[str, str]] = {}
     for it in items:
+        if it.skip is not None:  # the reference, by its path
+            continue
         try:
             groups, _ = read_layers(it.path)
             if layer is not None or channels is not None or follow is None:
@@ -213,7 +243,7 @@ def _storage(items: Sequence[Item]) -> tuple[list[tuple[str, str]], int]:
     """(name, compression) of the render files (all, or :data:`STORAGE_SAMPLE` evenly spaced), and how many were looked at."""
     from ..io import read_layers
 
-    files = [it for it in items if it.path is not None]
+    files = [it for it in items if it.path is not None and it.skip is None]
     if len(files) > STORAGE_SAMPLE:
         files = [files[i] for i in np.linspace(0, len(files) - 1, STORAGE_SAMPLE).round().astype(int)]
     out = []
@@ -238,8 +268,38 @@ def _default_name(item: Item, header: dict[str, Any], spp: float | None) -> str:
     return f"{folder.parent.name}/{folder.name}" if folder.parent.name else folder.name
 
 
-def _inspect(items: Sequence[Item], first: Item, key: str, ch: tuple[str, ...]) -> tuple[str, dict[str, Any], Any, dict[str, int], dict[str, int], list[str]]:
-    """Pixel type, header and spp of the first render; compressions of all; lossy counts; the notes to warn with."""
+def _size_and_linearity(items: Sequence[Item], first: Item, img: Any, transfer: str | None) -> tuple[int, int] | None:
+    """The renders' ``(height, width)`` when the first and last render agree (else ``None``); ``InputError`` for non-linear renders.
+
+    A first render that is not linear (8-bit, sRGB: :func:`ese_toolkit.io.transfer.encoding_of`)
+    stops the run with one line unless ``transfer`` names its decoding.
+    """
+    from ..io import read_header
+    from ..io.transfer import encoding_of
+
+    if img is None:
+        return None
+    why = encoding_of(img)
+    if why is not None and transfer is None:
+        raise InputError(
+            f"the renders are not linear radiance: {first.name} is {why}; name their decoding with --input-transfer srgb "
+            "(decode the sRGB curve) or --input-transfer linear (the values are linear as stored), or give float EXR renders"
+        )
+    size = (img.height, img.width)
+    last = next((it for it in reversed(items) if it.path is not None and it.skip is None), first)
+    if last is first:
+        return size
+    try:
+        dw = read_header(last.path).get("dataWindow")
+        other = (int(dw[1][1] - dw[0][1] + 1), int(dw[1][0] - dw[0][0] + 1))
+    except Exception:  # no readable header or data window: no pre-check
+        return None
+    return size if other == size else None
+
+
+def _inspect(items: Sequence[Item], first: Item, key: str, ch: tuple[str, ...],
+             transfer: str | None = None) -> tuple[str, dict[str, Any], Any, dict[str, int], dict[str, int], list[str], tuple[int, int] | None]:
+    """Pixel type, header and spp of the first render; compressions of all; lossy counts; the notes to warn with; the renders' size."""
     from ..io import read_image
     from ..io.exr import LOSSY_COMPRESSIONS
     from ..io.metadata import render_metadata
@@ -250,7 +310,8 @@ def _inspect(items: Sequence[Item], first: Item, key: str, ch: tuple[str, ...]) 
         meta = render_metadata(first.path, img.attributes, layer=key)
         pixel_type, header = img.pixel_type, img.attributes
     except ReadError:
-        pixel_type, header, meta = "", {}, render_metadata(first.path)
+        img, pixel_type, header, meta = None, "", {}, render_metadata(first.path)
+    size = _size_and_linearity(items, first, img, transfer)
     if meta.ignored:
         notes.append(f"{first.name}: ignored header values that do not parse: {'; '.join(meta.ignored)}")
     counts: dict[str, int] = {}
@@ -265,7 +326,7 @@ def _inspect(items: Sequence[Item], first: Item, key: str, ch: tuple[str, ...]) 
             f"({', '.join(f'{c}: {k}' for c, k in lossy.items())}; {pixel_type or 'unknown'} pixels): "
             "compression error adds to (or hides) the rendering error; store renders with ZIP, PIZ or no compression"
         )
-    return pixel_type, header, meta.spp, counts, lossy, notes
+    return pixel_type, header, meta.spp, counts, lossy, notes, size
 
 
 def resolve_layout(
@@ -278,6 +339,7 @@ def resolve_layout(
     reference_channels: Sequence[str] | None = None,
     color: str = "luminance",
     warn: bool = True,
+    input_transfer: str | None = None,
 ) -> Layout:
     """Fix the layer and channels of a run once, before any render is analysed.
 
@@ -302,11 +364,16 @@ def resolve_layout(
     and float, B44 for half, PXR24 for float) and one when the first render's
     time or spp header values do not parse.
 
+    Non-linear inputs (8-bit or sRGB-tagged: :mod:`ese_toolkit.io.transfer`)
+    are refused unless ``input_transfer`` (``"srgb"`` or ``"linear"``) names
+    their decoding; every read of the run then uses it
+    (:attr:`Layout.render_args`, :attr:`Layout.reference_args`).
+
     Raises
     ------
     InputError
-        An unusable reference, no render with the asked channels, or channels
-        that do not fit the colour mode.
+        An unusable reference, no render with the asked channels, channels
+        that do not fit the colour mode, or non-linear renders without ``input_transfer``.
 
     Examples
     --------
@@ -315,6 +382,9 @@ def resolve_layout(
     >>> lay.n_channels, lay.quantity
     (3, 'luminance')
     """
+    from ..io.transfer import check_transfer
+
+    transfer = check_transfer(input_transfer)
     channels = tuple(channels) if channels is not None else None
     reference_channels = tuple(reference_channels) if reference_channels is not None else None
     ref_key, ref_ch, ref_n, ref_default = _reference_layout(
@@ -327,7 +397,7 @@ def resolve_layout(
         n = ref_n if ref_n is not None else (None if first is None else 1 if first.ndim == 2 else int(first.shape[2]))
         if color == "luminance" and n not in (None, 1, 3):
             raise InputError(f"luminance is computed from 3 channels (R,G,B) or one; the arrays have {n}: pass color='rgb' to use every channel")
-        return Layout(n_channels=n, color=color, resolved_from="reference" if ref_n is not None else "first array")
+        return Layout(n_channels=n, color=color, resolved_from="reference" if ref_n is not None else "first array", transfer=transfer)
     follow = ref_ch if (ref_default and not (color == "luminance" and ref_ch == ("Y",))) else None
     first, key, ch = _render_layout(items, layer=layer, channels=channels, follow=follow)
     ch = _for_color(ch, color, "renders'")
@@ -336,7 +406,7 @@ def resolve_layout(
             f"the reference has {len(ref_ch)} channels ({','.join(ref_ch)}), the renders {len(ch)} ({','.join(ch)}); "
             "choose matching ones with --channels/--reference-channels"
         )
-    pixel_type, header, spp, counts, lossy, notes = _inspect(items, first, key, ch)
+    pixel_type, header, spp, counts, lossy, notes, size = _inspect(items, first, key, ch, transfer)
     if warn:
         for note in notes:
             warnings.warn(note, LayoutWarning, stacklevel=3)
@@ -352,5 +422,46 @@ def resolve_layout(
         pixel_type=pixel_type,
         lossy=sum(lossy.values()),
         default_name=_default_name(first, header, spp),
+        transfer=transfer,
+        render_size=size,
+        formats=tuple(sorted(Counter(it.path.suffix.lower() for it in items if it.path is not None and it.skip is None).items())),
         notes=tuple(notes),
     )
+
+
+def mixed_inputs(names: Sequence[str], spp: Sequence[float], time_s: Sequence[float]) -> tuple[dict[str, Any] | None, str | None]:
+    """What is mixed among the used renders (file formats, samples per pixel, known times), and the one warning line.
+
+    A set that mixes them is rarely one configuration run many times (a
+    reference or a render of another run among the renders); the analysis
+    warns once and records the counts (``options["mixed"]``).
+
+    Examples
+    --------
+    >>> mixed, note = mixed_inputs(["a.exr", "b.exr", "c.png"], [4, 4, float("nan")], [0.1, 0.2, float("nan")])
+    >>> mixed["formats"], mixed["times_known"]
+    ({'.exr': 2, '.png': 1}, 2)
+    >>> note.split(":")[0]
+    'mixed inputs among the 3 renders'
+    >>> mixed_inputs(["a.exr", "b.exr"], [4, 4], [0.1, 0.2])
+    (None, None)
+    """
+    formats = Counter(Path(n).suffix.lower() for n in names if Path(n).suffix)
+    s, t = np.asarray(spp, dtype=np.float64), np.asarray(time_s, dtype=np.float64)
+    counts = Counter("unknown" if not np.isfinite(x) else f"{x:g}" for x in s)
+    known_t = int(np.sum(np.isfinite(t) & (t > 0)))
+    mixed: dict[str, Any] = {}
+    parts = []
+    if len(formats) > 1:
+        mixed["formats"] = dict(sorted(formats.items()))
+        parts.append("formats " + ", ".join(f"{k}: {v}" for k, v in mixed["formats"].items()))
+    if len(counts) > 1 and set(counts) != {"unknown"}:
+        mixed["spp"] = dict(counts)
+        parts.append("spp " + ", ".join(f"{k}: {v}" for k, v in counts.items()))
+    if 0 < known_t < len(t):
+        mixed["times_known"] = known_t
+        parts.append(f"render times known for {known_t} of {len(t)} (nothing is time-normalised without every render's time)")
+    if not mixed:
+        return None, None
+    return mixed, (f"mixed inputs among the {len(names)} renders: {'; '.join(parts)}; "
+                   "a set should be one configuration rendered many times (is a reference or another run's render among them?)")

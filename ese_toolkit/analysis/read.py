@@ -251,11 +251,11 @@ def read_reference(reference: Any, *, layer, channels, transfer: str | None = No
     return ref.pixels, ref.label
 
 
-def probe_shape(items: Sequence[Item], *, layer, channels) -> tuple[tuple[int, int], int]:
+def probe_shape(items: Sequence[Item], *, layer, channels, transfer: str | None = None) -> tuple[tuple[int, int], int]:
     """Size and channel count of the first readable render (reference-less mode)."""
     for it in items:
         try:
-            px, _, _ = load_item(it, layer=layer, channels=channels)
+            px, _, _ = load_item(it, layer=layer, channels=channels, transfer=transfer)
         except Skip:
             continue
         if np.all(np.isfinite(px)):

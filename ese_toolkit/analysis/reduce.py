@@ -262,14 +262,14 @@ def _rows_from_arrays(d: Mapping[str, np.ndarray], items: tuple[Item, ...]) -> C
     return r
 
 
-def _usable(it: Item, res: ChunkResult, crashed: Mapping[int, str], *, layer, channels, shape, n_channels):
+def _usable(it: Item, res: ChunkResult, crashed: Mapping[int, str], *, layer, channels, shape, n_channels, transfer: str | None = None):
     """``(planes, time, spp)`` of one item, or ``None`` after recording why it is skipped."""
     if it.index in crashed:
         res.skipped.append((it.index, it.name, crashed[it.index]))
         return None
     mark(it.index)
     try:
-        planes, t, spp = load_planes(it, layer=layer, channels=channels)
+        planes, t, spp = load_planes(it, layer=layer, channels=channels, transfer=transfer)
         validate_planes(planes, shape, n_channels)
     except Skip as s:
         res.skipped.append((it.index, it.name, str(s)))
@@ -277,7 +277,7 @@ def _usable(it: Item, res: ChunkResult, crashed: Mapping[int, str], *, layer, ch
     return planes, t, spp
 
 
-def mean_chunk(chunk: Chunk, *, layer, channels, shape, n_channels, crashed: Mapping[int, str] | None = None,
+def mean_chunk(chunk: Chunk, *, layer, channels, shape, n_channels, transfer: str | None = None, crashed: Mapping[int, str] | None = None,
                spill: str | None = None, spill_color: str = "luminance") -> ChunkResult:
     """Pass 1 (reference-less): accumulate the renders' pixel moments.
 
@@ -289,7 +289,7 @@ def mean_chunk(chunk: Chunk, *, layer, channels, shape, n_channels, crashed: Map
     pixels = Shifted()
     kept: dict[str, list[Any]] = {"y": [], "digest": [], "time_s": [], "spp": []}
     for it in chunk.items:
-        got = _usable(it, res, crashed or {}, layer=layer, channels=channels, shape=shape, n_channels=n_channels)
+        got = _usable(it, res, crashed or {}, layer=layer, channels=channels, shape=shape, n_channels=n_channels, transfer=transfer)
         if got is None:
             continue
         res.index.append(it.index)
@@ -375,6 +375,7 @@ def error_chunk(
     relative: str | None,
     convention: str,
     accumulate_pixels: bool,
+    transfer: str | None = None,
     crashed: Mapping[int, str] | None = None,
     spill: str | None = None,
     reference_digest: str | None = None,
@@ -399,7 +400,7 @@ def error_chunk(
                 continue
             digest = got[3]
         else:
-            got = _usable(it, res, crashed or {}, layer=layer, channels=channels, shape=shape, n_channels=n_channels)
+            got = _usable(it, res, crashed or {}, layer=layer, channels=channels, shape=shape, n_channels=n_channels, transfer=transfer)
             if got is None:
                 continue
             digest = pixel_digest(got[0])

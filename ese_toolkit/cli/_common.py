@@ -8,7 +8,7 @@ from typing import Any, TypeVar
 
 import typer
 
-__all__ = ["guarded", "fail", "echo_err"]
+__all__ = ["guarded", "fail", "echo_err", "parse_channels", "input_transfer_option", "INPUT_TRANSFER_HELP"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -60,3 +60,14 @@ def parse_channels(text: str | None) -> tuple[str, ...] | None:
     return parts
 
 
+#: Help of ``--input-transfer`` (analyze, check, compare, convergence; :mod:`ese_toolkit.io.transfer`).
+INPUT_TRANSFER_HELP = (
+    "How 8-bit or sRGB files (PNG, JPEG, 8-bit TIFF) are decoded: 'srgb' (the sRGB curve, to linear) or 'linear' "
+    "(the values are linear as stored). Default: such files are refused, since the method needs linear radiance. "
+    "Float files (EXR, PFM, HDR) are never transformed."
+)
+
+
+def input_transfer_option() -> Any:
+    """The ``--input-transfer`` option every command that reads renders shares."""
+    return typer.Option(None, "--input-transfer", help=INPUT_TRANSFER_HELP)

@@ -9,7 +9,7 @@ from typing import Optional
 
 import typer
 
-from ._common import guarded, parse_channels
+from ._common import guarded, input_transfer_option, parse_channels
 from .app import app
 
 __all__ = ["check_cli"]
@@ -65,6 +65,7 @@ def check_cli(
     channels: Optional[str] = typer.Option(None, "--channels", help="Channels within the layer, e.g. 'R,G,B'."),
     reference_layer: Optional[str] = typer.Option(None, "--reference-layer", help="Layer of the reference. Default: the renders' --layer, else the reference's only R,G,B layer."),
     reference_channels: Optional[str] = typer.Option(None, "--reference-channels", help="Channels of the reference. Default: the renders' channels."),
+    input_transfer: Optional[str] = input_transfer_option(),
     out: Path = typer.Option(Path("ese-check"), "--out", "-o", help="Output folder for the p-value map, the plot and verdict.json (created; never inside the input)."),
     json_path: Optional[Path] = typer.Option(None, "--json", help="Also write the JSON verdict to this file."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the verdict line."),
@@ -104,6 +105,7 @@ def check_cli(
         reference_channels=parse_channels(reference_channels),
         color=color,
         progress=not quiet and sys.stderr.isatty(),
+        input_transfer=input_transfer,
     )
     refuse_input_folder(out, _input_dirs(renders, reference_runs))
     paths = result.save(out)

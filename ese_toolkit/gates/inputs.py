@@ -42,33 +42,39 @@ class RenderSet:
 
 
 def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progress: Any, layer, channels, color,
-                 reference_layer=None, reference_channels=None, find_reference: bool = True) -> RenderSet:
+                 reference_layer=None, reference_channels=None, find_reference: bool = True, input_transfer: str | None = None) -> RenderSet:
     """Stream the renders once into moments (with skewness) at every size in ``levels``.
 
     The layer and channels are resolved once for the run
     (:func:`ese_toolkit.analysis.layout.resolve_layout`); the reference (given,
     or found beside the renders when ``find_reference``) is read first so the
-    same pass measures the renders' self-convergence against it.
+    same pass measures the renders' self-convergence against it. A render
+    that is the reference (its path or its pixels) is skipped and named; a
+    set of mixed formats or spp gets one message (:func:`~ese_toolkit.analysis.layout.mixed_inputs`);
+    ``input_transfer`` decodes 8-bit/sRGB files (:mod:`ese_toolkit.io.transfer`).
     """
-    from ..analysis.layout import resolve_layout
-    from ..analysis.read import items_and_reference, read_reference
+    from ..analysis.layout import mixed_inputs, resolve_layout
+    from ..analysis.read import items_and_reference, read_reference_image
 
     items, found, _ = items_and_reference(renders, reference if (reference is not None or find_reference) else None)
     if not find_reference:
         found = reference
     lay = resolve_layout(items, found, layer=layer, channels=channels, reference_layer=reference_layer,
-                         reference_channels=reference_channels, color=color, warn=False)
-    ref_px = shape0 = ref_s = None
+                         reference_channels=reference_channels, color=color, warn=False, input_transfer=input_transfer)
+    ref_px = shape0 = ref_s = digest = None
     if found is not None:
-        ref_px, _ = read_reference(found, **lay.reference_args)
+        got = read_reference_image(found, **lay.reference_args)
+        lay.check_reference_size(got.pixels.shape, got.label)
+        ref_px, digest = got.pixels, got.digest
         shape0 = ref_px.shape[:2]
         try:
             ref_s = _scalar_image(ref_px, color)
         except ValueError:
             ref_s = None  # reported by read_reference_set
     pm = pixel_moments(renders, shape=shape0, color=color, tile=1, also_tiles=levels, skewness=True, layer=lay.layer,
-                       channels=lay.channels, progress=progress, reference=ref_s)
-    return RenderSet(pm, input_label(renders), ref_px, [f"skipped {nm}: {why}" for nm, why in pm.skipped])
+                       channels=lay.channels, progress=progress, reference=ref_s, transfer=lay.transfer, not_render=found, reference_digest=digest)
+    note = mixed_inputs(pm.names, pm.spp, pm.time_s)[1]
+    return RenderSet(pm, input_label(renders), ref_px, [f"skipped {nm}: {why}" for nm, why in pm.skipped] + ([note] if note else []))
 
 
 def scalar_std(std: np.ndarray, color: str) -> np.ndarray:

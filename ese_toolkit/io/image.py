@@ -91,6 +91,17 @@ def _defaults(names: Sequence[str]) -> tuple[str, ...] | None:
     return None
 
 
+def _only_layer_with(groups: dict[str, list[str]], channels: Sequence[str] | None) -> list[str]:
+    """``[the only layer with channels]`` (default: R,G,B), or ``[]``: where an unprefixed layer is asked of a file that has none.
+
+    A file whose channels are ``beauty.R/G/B/A`` and ``depth.Z`` is read from
+    ``beauty`` when a run's layout is the unprefixed ``R,G,B``, as the reference already is.
+    """
+    want = set(channels) if channels is not None else {"R", "G", "B"}
+    found = [g for g, names in groups.items() if want <= set(names)]
+    return found if len(found) == 1 else []
+
+
 def select_group(
     groups: dict[str, list[str]],
     *,
@@ -102,6 +113,8 @@ def select_group(
 
     The default is the unprefixed layer's ``R,G,B`` (or ``Y``); else the only
     layer that has them; else a layer whose name ends in ``Combined`` (Blender).
+    ``layer=""`` (unprefixed) of a file without unprefixed channels reads its
+    only layer with ``channels`` (default R,G,B), if there is exactly one.
     Errors list what the file has.
     """
     if layer is not None:
@@ -109,6 +122,8 @@ def select_group(
             matches = [layer]
         else:
             matches = [g for g in groups if layer and (g.endswith("." + layer) or g.split("/")[0] == layer)]
+        if not matches and layer == "":
+            matches = _only_layer_with(groups, channels)
         if not matches:
             asked = repr(layer) if layer else "without a layer prefix"
             raise ReadError(f"{what}: no channels {asked}; the file has {_describe(groups)}" if not layer
