@@ -8,6 +8,7 @@ Modules: :mod:`.pixel` (streaming per-element moments, tiles, t-tests),
 :mod:`.image` (whole-image tests), :mod:`.corrections` (multiple testing),
 :mod:`.result` (:class:`CheckResult`), :mod:`.check` (:func:`check`),
 :mod:`.ratio` (:func:`mse_ratio_test`), :mod:`.compare` (:func:`compare`),
+:mod:`.sequential` (alpha spending over repeated looks, ``--sequential``),
 :mod:`.plots`.
 
 References
@@ -26,8 +27,13 @@ from .corrections import CORRECTIONS, correct
 from .pixel import TESTS, PixelMoments, pixel_moments, tile_means
 from .ratio import COMPARE_VERDICTS, RatioTest, SideTail, mse_ratio_test, ratio_verdict, shape_test, side_tail
 from .result import VERDICTS, CheckResult, LevelResult
+from .sequential import SPENDING, SequentialState, load_state, spend
 
 __all__ = [
+    "SPENDING",
+    "SequentialState",
+    "load_state",
+    "spend",
     "CORRECTIONS",
     "TESTS",
     "FREQUENCY_RANGES",
