@@ -343,51 +343,34 @@ def compare(
     allow_different_references: bool = False,
     save_dir: str | PathLike | None = None,
 ) -> CompareResult:
-    """Is the candidate renderer worse than the baseline? (the regression gate).
-
-    Each side is a render folder (or anything :func:`ese_toolkit.analysis.analyze`
-    reads, e.g. an N x H x W array), a folder saved by ``ese analyze --out``
-    (read with :func:`ese_toolkit.analysis.load`, so a baseline is analysed
-    once and reused) or an :class:`~ese_toolkit.analysis.Analysis`. The
-    method is in the module's docstring (:mod:`ese_toolkit.gates.compare`).
+    """Is the candidate renderer worse than the baseline? (the regression gate; the method is in the module's docstring).
 
     Parameters
     ----------
     baseline, candidate
-        Render folders, saved analysis folders, or Analysis objects.
+        Render folders (or anything :func:`ese_toolkit.analysis.analyze`
+        reads), folders saved by ``ese analyze --out`` (so a baseline is
+        analysed once and reused), or :class:`~ese_toolkit.analysis.Analysis` objects.
     reference
-        Reference image used to analyse render folders and for the bias
-        check. Without one, a render folder's own ``reference.exr`` is used,
-        else the mean of its renders (then MSE is variance only and bias is
-        invisible; the messages say so).
+        Reference for render folders and the bias check. Default: a render
+        folder's own ``reference.exr``, else the mean of its renders (MSE is
+        then variance only; the messages say so).
     alpha
         False-alarm level of the whole gate for an unchanged, unbiased renderer.
     equal_time
         ``True``: compare ``E[MSE] x mean time``; ``False``: ``E[MSE]``;
         ``None``: equal samples when both sides' spp are known and equal or a
         side lacks times, else equal time.
-    confidence
-        Coverage of the ratio's, the time ratio's and the bands' intervals.
-    seed
-        Bootstrap seed (results are reproducible).
-    color, layer, channels, workers
+    confidence, seed, n_boot
+        Coverage of the intervals; seed and replicates of the resampling.
+    color, layer, channels, reference_layer, reference_channels, workers
         Passed to :func:`ese_toolkit.analysis.analyze` for render folders.
-    reference_layer, reference_channels
-        What to read from the reference; default: the renders' choice, else
-        its only R,G,B layer. Renders that are not independent (same seed)
-        make the verdict inconclusive.
-    n_boot
-        Bootstrap replicates.
     inconclusive
-        ``"fail"`` (default): an inconclusive gate fails (``failed``);
-        ``"pass"``: it passes.
+        ``"fail"`` (default) or ``"pass"``: what an inconclusive gate does.
     allow_different_references
-        Compare sides analysed against different references (by pixel
-        digest) instead of refusing them.
+        Compare sides analysed against different references (by pixel digest) instead of refusing them.
     save_dir
-        When given and the gate fails, write the JSON verdict, the band
-        table and a plot there (names prefixed with the candidate's name and
-        a counter).
+        When the gate fails, write the JSON verdict, the band table and a plot there.
 
     Returns
     -------
@@ -411,35 +394,50 @@ def compare(
     opts = {"color": color, "layer": layer, "channels": channels, "workers": workers, "messages": messages, **ref_opts}
     check_opts = {"alpha": alpha / 2, "color": color, "layer": layer, "channels": channels, **ref_opts}
     early = _early_check(candidate, reference, workers, check_opts)
-    # The band table is a DataFrame: import pandas while the sides are analysed, not after (0.35 s).
-    import_in_background("pandas")
+    import_in_background("pandas")  # the band table is a DataFrame: import pandas while the sides are analysed (0.35 s)
+    an_b, an_c, cand_renders, scales, ref_record, ref_warnings = _sides(baseline, candidate, reference, opts, allow_different_references)
+    source = _bias_source(candidate, an_c, cand_renders, reference, messages)
+    bias_run = (early, source, check_opts) if source is not None else None
+    result = _decide(an_b, an_c, scales, bias_run, messages, ref_warnings, equal_time=equal_time, alpha=alpha,
+                     confidence=confidence, seed=seed, n_boot=n_boot, inconclusive=inconclusive,
+                     inputs={"baseline": input_record(baseline, an_b), "candidate": input_record(candidate, an_c)}, reference=ref_record)
+    if save_dir is not None and result.failed:
+        save_failure(result, save_dir, f"compare-{input_label(candidate) if not hasattr(candidate, 'name') else input_label(candidate.name)}")
+    return result
+
+
+def _sides(baseline: Any, candidate: Any, reference: Any, opts: dict[str, Any], allow_different: bool) -> tuple:
+    """Both sides as analyses, checked as a pair: ``(an_b, an_c, candidate renders at hand, radial scales, reference record, warnings)``."""
     an_b, _, scale_b = as_analysis(baseline, reference, role="baseline", **opts)
     an_c, cand_renders, scale_c = as_analysis(candidate, reference, role="candidate", **opts)
-    check_pair(an_b, an_c, messages)
+    check_pair(an_b, an_c, opts["messages"])
     ref_warnings: list[str] = []
-    ref_record = check_references(an_b, an_c, allow_different=allow_different_references, messages=ref_warnings)
-    source = _bias_source(candidate, an_c, cand_renders, reference, messages)
-    a_ratio = alpha / 2 if source is not None else alpha
-    mb, mc = np.asarray(an_b.mse), np.asarray(an_c.mse)  # raw MSE always; scale_* is the time scale of the radial spectra (bands)
+    ref_record = check_references(an_b, an_c, allow_different=allow_different, messages=ref_warnings)
+    return an_b, an_c, cand_renders, (scale_b, scale_c), ref_record, tuple(ref_warnings)
+
+
+def _decide(an_b, an_c, scales: tuple[float, float], bias_run: tuple | None, messages: list[str], ref_warnings: tuple[str, ...], *,
+            equal_time: bool | None, alpha: float, confidence: float, seed: int, n_boot: int, inconclusive: str,
+            inputs: dict[str, Any], reference: dict[str, Any]) -> CompareResult:
+    """The ratio stage, the bands, the messages and the bias check (``bias_run``: ``(early, source, check options)`` or ``None``) as a result."""
+    a_ratio = alpha / 2 if bias_run is not None else alpha
+    mb, mc = np.asarray(an_b.mse), np.asarray(an_c.mse)  # raw MSE always; scales are the time scales of the radial spectra (bands)
     gate = _ratio_stage(an_b, an_c, mb, mc, equal_time, a_ratio, confidence=confidence, seed=seed, n_boot=n_boot)
-    rt, warns = gate.test, gate.warnings + tuple(ref_warnings)
+    rt, warns = gate.test, gate.warnings + ref_warnings
     mul_b, mul_c = (float(np.mean(an_b.time_s)), float(np.mean(an_c.time_s))) if gate.equal_time else (1.0, 1.0)
-    bands = bands_table(an_b, an_c, scale_b, scale_c, mul_b, mul_c, confidence=confidence, seed=seed, n_boot=n_boot)
+    bands = bands_table(an_b, an_c, scales[0], scales[1], mul_b, mul_c, confidence=confidence, seed=seed, n_boot=n_boot)
     metric = "E[MSE] x mean time" if gate.equal_time else "E[MSE]"
     _summary_messages(messages, gate, warns, bands, metric=metric, confidence=confidence, a_ratio=a_ratio)
-    bias = None if source is None else _bias_result(early, source, check_opts, messages)
-    result = CompareResult(
+    bias = None if bias_run is None else _bias_result(*bias_run, messages)
+    return CompareResult(
         ratio=rt.ratio, low=rt.low, high=rt.high, p_value=rt.p_worse, verdict=gate.verdict, bands=bands, bias=bias,
         messages=tuple(messages), p_better=rt.p_better, alpha=alpha, confidence=confidence, equal_time=gate.equal_time,
         method=rt.method, baseline=rt.baseline, candidate=rt.candidate, n_baseline=rt.n_baseline, n_candidate=rt.n_candidate,
         metric=metric, baseline_mse=mb * mul_b, candidate_mse=mc * mul_c, alpha_ratio=a_ratio,
         alpha_bias=alpha / 2 if bias is not None else None, inconclusive=inconclusive,
         baseline_tail=rt.baseline_tail, candidate_tail=rt.candidate_tail, mode_reason=gate.mode, timing=gate.timing, warnings=warns,
-        inputs={"baseline": input_record(baseline, an_b), "candidate": input_record(candidate, an_c)}, reference=ref_record,
+        inputs=inputs, reference=reference,
     )
-    if save_dir is not None and result.failed:
-        save_failure(result, save_dir, f"compare-{input_label(candidate) if not hasattr(candidate, 'name') else input_label(candidate.name)}")
-    return result
 
 
 def _ratio_stage(an_b, an_c, mb, mc, equal_time: bool | None, a_ratio: float, *, confidence: float, seed: int, n_boot: int) -> RatioGate:

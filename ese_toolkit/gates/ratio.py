@@ -8,6 +8,10 @@ References
    testing. Biometrics 47(2), 1991 (resample the pivot, centred at the estimate).
 .. [3] E. Chung, J. P. Romano. Exact and asymptotically robust permutation
    tests. Annals of Statistics 41(2), 2013.
+.. [4] A. C. Davison, D. V. Hinkley. Bootstrap Methods and their
+   Application, ch. 2-3 (a ratio of means of paired observations,
+   resampled as pairs; the delta-method variance for the studentized
+   interval). Cambridge University Press, 1997.
 """
 
 from __future__ import annotations
@@ -268,6 +272,18 @@ def mse_ratio_test(
       different shapes. (The bootstrap-t alone rejects 3-6 times too often
       at alpha = 0.005 on skewed MSE at N = 32-40, e.g. the toy path tracer
       against itself.)
+
+    - Equal time (times given): a render's ``(MSE_n, t_n)`` is one unit.
+      ``theta`` adds ``log mean t``; ``se^2`` adds ``var(t) / (N tbar^2)``
+      and ``2 cov(MSE, t) / (N mbar tbar)`` (the delta method for
+      ``log(mbar tbar)``); the bootstrap draws render indices and takes both
+      values of each, and the permutation test relabels whole pairs, so the
+      interval and both p-values carry the times' own noise and their
+      correlation with the MSE [4]_. The permutation test stays exact for two
+      sides whose ``(MSE, time)`` pairs have one distribution; when they
+      differ (4 against 16 spp at proportional times) the bootstrap-t
+      carries the verdict (measured: 0.015 and 0.010 wrong verdicts of 200
+      at alpha 0.01, ``benchmarks/calibrate_compare.py --only timing``).
 
     On very skewed values any test of the mean is off at small N;
     :class:`SideTail` of each side and :func:`shape_test` say when
