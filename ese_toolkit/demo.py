@@ -4,7 +4,9 @@
 and ``mcmc`` (primary-sample-space Metropolis, PSSMLT) with the bundled C toy
 integrator, analyses both against the exact reference, and writes a
 side-by-side report: both ensembles in one figure, both SDpp images on a
-shared scale, and a table of RMSE, s and t. It reproduces the poster's
+shared scale, and a table of RMSE, s and t (raw MSE) with ``E[MSE] x mean
+time`` (MSE·s, the equal-time figure). The spectra are time-normalised (power
+x s), so the two ensembles compare at equal render time. It reproduces the poster's
 reading: MCMC puts more error at low frequencies (correlated pixels), MC is
 flat.
 
@@ -96,7 +98,8 @@ def run_demo(
     -------
     DemoResult
         ``table`` has one row per algorithm: ``algorithm, n, rmse, s, t,
-        expected_mse, low, high, low_high_ratio``.
+        expected_mse, low, high`` (raw MSE), ``mse_x_mean_time`` (MSE·s, NaN
+        without times), ``low_high_ratio``.
     """
     import pandas as pd
 
@@ -118,7 +121,7 @@ def run_demo(
             root / algo, algorithm=algo, runs=runs, spp=spp, width=width, height=height,
             seed=seed, workers=workers, progress=progress, overwrite=True,
         )
-        res = analyze(folder, name=algo, workers=workers, progress=progress)
+        res = analyze(folder, name=algo, workers=workers, progress=progress)  # times known: equal-time spectra, the poster's
         res.save(root / f"analysis-{algo}")
         analyses.append(res)
         e = res.expected_mse
@@ -133,6 +136,7 @@ def run_demo(
                 "expected_mse": e.value,
                 "low": e.low,
                 "high": e.high,
+                "mse_x_mean_time": res.mse_x_mean_time.value if res.mse_x_mean_time is not None else float("nan"),
                 "low_high_ratio": low_high_ratio(res),
             }
         )

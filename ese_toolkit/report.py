@@ -4,11 +4,15 @@ One file, no network references: the figures are embedded (base64 PNG, or
 SVG as a data URI), the style sheet is inline. It holds
 
 - a summary table: N, ``E[MSE]`` with its interval and the interval's method,
-  RMSE, s and t (the paper's caption numbers), and, for several analyses,
-  each one's ``E[MSE]`` relative to the first;
+  RMSE, s and t (the paper's caption numbers, all raw MSE), ``E[MSE] x mean
+  time`` (MSE·s, with its interval) where times are known, and, for several
+  analyses, each one's ``E[MSE]`` relative to the first;
+- a units note: what is raw and which analyses' spectra, SDpp and error
+  images are time-normalised (x s, x sqrt(s));
 - the figures of :mod:`ese_toolkit.plots`, each with a caption saying how to
   read it; several analyses share one ESE axis, one convergence axis and one
-  SDpp colour scale;
+  SDpp colour scale (time-normalised and raw spectra or SDpp are not drawn
+  together);
 - the files that were skipped, and why;
 - provenance: the options of each analysis, the toolkit version, the input
   folder, the file counts and the dates.
@@ -127,7 +131,8 @@ def _data_uri(data: bytes, fmt: str) -> str:
 
 
 #: Options that change the units of E[MSE]: values differing between analyses cannot share an axis or a ratio.
-UNIT_OPTIONS = {"time_normalized": "time-normalised (MSE x s) and raw (MSE)", "relative": "relative and absolute (or differently relative)"}
+#: (E[MSE] is the raw MSE in every analysis: time normalisation changes the units of the spectra, SDpp and error images only.)
+UNIT_OPTIONS = {"relative": "relative and absolute (or differently relative)"}
 
 
 def mixed_units(analyses: Sequence[Any]) -> str | None:
@@ -136,9 +141,9 @@ def mixed_units(analyses: Sequence[Any]) -> str | None:
     Examples
     --------
     >>> class A:
-    ...     def __init__(self, t): self.options = {"time_normalized": t, "relative": False}
-    >>> mixed_units([A(True), A(True)]) is None, mixed_units([A(True), A(False)])
-    (True, 'it mixes time-normalised (MSE x s) and raw (MSE) analyses')
+    ...     def __init__(self, r): self.options = {"time_normalized": True, "relative": r}
+    >>> mixed_units([A(False), A(False)]) is None, mixed_units([A("paper"), A(False)])
+    (True, 'it mixes relative and absolute (or differently relative) analyses')
     """
     a0 = analyses[0]
     for key, what in UNIT_OPTIONS.items():
@@ -157,7 +162,7 @@ def _figures(analyses: Sequence[Any], *, assets: Path | None, fmt: str, dpi: flo
         if kind == "errors" and not all(all(k in a.examples for k in ("lowest", "median", "highest")) for a in analyses):
             continue
         if kind == "convergence" and mixed:
-            out.append((kind, f"error:the predicted E[MSE] lines cannot share one axis: {mixed}; analyse all with the same --time-normalize and --relative settings"))
+            out.append((kind, f"error:the predicted E[MSE] lines cannot share one axis: {mixed}; analyse all with the same --relative setting"))
             continue
         if assets is not None and len(analyses) == 1 and (assets / f"{kind}.{fmt}").is_file():
             out.append((kind, _data_uri((assets / f"{kind}.{fmt}").read_bytes(), fmt)))
@@ -185,6 +190,9 @@ def _summary_table(analyses: Sequence[Any]) -> str:
     ci = f"{conf.pop():.0%} interval" if len(conf) == 1 else "interval"
     head = ["algorithm", "N", "size", "E[MSE]", ci, "interval method", "RMSE", "s", "t (spp &times; s)"]
     mixed = mixed_units(analyses) if many else None
+    timed = any(a.mse_x_mean_time is not None for a in analyses)
+    if timed:
+        head += ["E[MSE] &times; mean t (MSE&middot;s)", f"its {ci}"]
     if many:
         head.append(f"E[MSE] / {_esc(analyses[0].name)}")
     head.append("skipped")
@@ -203,6 +211,8 @@ def _summary_table(analyses: Sequence[Any]) -> str:
             f"<td class='num'>{_num(a.rmse_sd)}</td>",
             f"<td class='num'>{_t(a)}</td>",
         ]
+        if timed:
+            cells += _timed_cells(a)
         if many and mixed:
             cells.append(f"<td class='num' title='{_esc(mixed)}'>&ndash;</td>")
         elif many:
@@ -221,18 +231,41 @@ def _summary_table(analyses: Sequence[Any]) -> str:
             notes.append(f"<div class='note independence'>&#9888; {_esc(a.name)}: {_esc(ind.get('message'))}</div>")
         if not a.expected_mse.reliable and ind.get("independent") is not False:
             notes.append(f"<div class='note'>&#9888; {_esc(a.name)}: the E[MSE] interval may not hold: {_esc(a.expected_mse.note)}</div>")
-    units = []
-    if any(a.options.get("time_normalized") for a in analyses):
-        units.append("Errors are time-normalised (multiplied by sqrt(mean render time)): MSE values are MSE &times; seconds, "
-                     "comparable at equal render time; RMSE and s are in the same units.")
+    units = [_units_note(analyses, timed=timed)]
     if any(a.options.get("relative") for a in analyses):
         units.append("Errors are relative to the reference (see the error form under provenance).")
     unit_html = "".join(f"<p class='sub'>{u}</p>" for u in units)
     if mixed:
         unit_html += (f"<div class='note' id='mixed-units'>&#9888; The E[MSE] values are not in one unit: {_esc(mixed)}. "
                       "No ratio to the first analysis is given and no convergence plot is drawn; "
-                      "analyse all with the same --time-normalize and --relative settings to compare them.</div>")
+                      "analyse all with the same --relative setting to compare them.</div>")
     return table + "<h3>Captions (paper form)</h3>" + caps + "".join(notes) + unit_html
+
+
+def _timed_cells(a: Any) -> list[str]:
+    """The ``E[MSE] x mean time`` cells of one analysis's row (dashes without times)."""
+    iv = a.mse_x_mean_time
+    if iv is None:
+        return ["<td class='num' title='not every render has a time'>&ndash;</td>", "<td class='num'>&ndash;</td>"]
+    return [f"<td class='num'>{_num(iv.value)}</td>",
+            f"<td class='num' title='{_esc(iv.method)}'>[{_num(iv.low)}, {_num(iv.high)}]" + ("" if iv.reliable else " &#9888;") + "</td>"]
+
+
+def _units_note(analyses: Sequence[Any], *, timed: bool) -> str:
+    """What is raw and what is time-normalised, per analysis (never one claim for all when they differ)."""
+    out = "E[MSE], its interval, RMSE, s and the captions are the plain (raw) MSE of each analysis, not time-normalised."
+    if timed:
+        out += (" E[MSE] &times; mean t is the equal-time figure (the inverse efficiency, MSE&middot;s): "
+                "mean over renders of MSE times mean render time; its interval linearises the product over the (MSE, time) pairs.")
+    tn = [a for a in analyses if a.options.get("time_normalized")]
+    if tn:
+        names = "all analyses" if len(tn) == len(analyses) else ", ".join(_esc(a.name) for a in tn)
+        scales = ", ".join(f"{_esc(a.name)}: {_num(a.spectrum_scale, '.3g')} s" for a in tn)
+        out += (f" The spectra, ensemble, SDpp and example error images of {names} are time-normalised "
+                f"(errors multiplied by sqrt(mean render time); {scales}): power in units &times; s, SDpp and errors &times; &radic;s.")
+        if len(tn) < len(analyses):
+            out += " Those of the others are raw, so the two kinds are not drawn on one axis or colour scale."
+    return out
 
 
 def _figures_html(figs: Sequence[tuple[str, str]], n: int) -> str:
@@ -269,8 +302,9 @@ _PROVENANCE = (
     ("quantity", "error computed on"),
     ("relative", "relative error"),
     ("error_form", "error form"),
-    ("time_normalized", "time normalised"),
+    ("time_normalized", "spectra time-normalised"),
     ("time_scale", "time scale (s)"),
+    ("time_normalization", "time normalisation"),
     ("borders", "band borders (%)"),
     ("confidence", "confidence"),
     ("interval_method", "interval method"),

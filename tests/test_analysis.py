@@ -90,7 +90,9 @@ def test_time_normalisation_and_relative(tmp_path, rng):
     plain = ese.analyze(paths, tmp_path / "ref.exr", time_normalize=False, workers=1)
     timed = ese.analyze(paths, tmp_path / "ref.exr", workers=1)
     assert timed.options["time_normalized"]
-    np.testing.assert_allclose(timed.mse, plain.mse * 4.5, rtol=1e-12)  # mean time of 1..8 s
+    np.testing.assert_allclose(timed.mse, plain.mse, rtol=1e-12)  # the MSE is raw (issue 21)
+    np.testing.assert_allclose(timed.radial, plain.radial * 4.5, rtol=1e-12)  # the spectra: x mean time of 1..8 s
+    assert timed.mse_x_mean_time.value == pytest.approx(plain.expected_mse.value * 4.5, rel=1e-12)
     assert timed.mean_spp == 4 and "t: 4x4.5s" in timed.caption
     rel = ese.analyze(paths, tmp_path / "ref.exr", relative=True, time_normalize=False, workers=1)
     np.testing.assert_allclose(rel.mse, plain.mse / (2.0 + 1e-3) ** 2, rtol=1e-5)

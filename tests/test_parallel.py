@@ -93,7 +93,7 @@ def test_results_identical_for_any_worker_count(tmp_path):
     from ese_toolkit.io import read_image
 
     y = np.stack([read_image(p).pixels.astype(np.float64) @ LUMINANCE for p in sorted((folder / "renders").glob("*.exr"))]) - ref @ LUMINANCE
-    np.testing.assert_allclose(runs[0].mse, (y**2).mean(axis=(1, 2)) * runs[0].options["time_scale"], rtol=1e-12)
+    np.testing.assert_allclose(runs[0].mse, (y**2).mean(axis=(1, 2)), rtol=1e-12)  # raw MSE, time-normalised or not
 
 
 def test_plain_script_without_main_guard_works(tmp_path):

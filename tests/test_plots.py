@@ -132,9 +132,9 @@ def test_convergence_is_the_proxy_prediction_in_plain_mse(toy, plain):
         x, y = np.asarray(line.get_xdata()), np.asarray(line.get_ydata())
         t = a.mean_time_s
         assert x[0] == pytest.approx(t)
-        raw = a.mse.mean() / a.options["time_scale"]  # plain MSE of one short render
+        raw = a.mse.mean()  # plain MSE of one short render (raw in a time-normalised analysis too)
         np.testing.assert_allclose(y, raw * t / x)  # E / k at budget k t
-        np.testing.assert_allclose(y, [p.value / a.options["time_scale"] for p in a.proxy_prediction(x / t)])
+        np.testing.assert_allclose(y, [p.value for p in a.proxy_prediction(x / t)])
     assert _by_gid(plots.plot_convergence(pt, budget="samples"), "convergence:pt").get_xdata()[0] == pytest.approx(2)
     a = plain["normalized"]
     line = _by_gid(plots.plot_convergence(a), f"convergence:{a.name}")  # auto: no times or spp -> renders

@@ -26,10 +26,10 @@ def toy(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def zero():
-    """Every render equal to the reference: zero error everywhere."""
+    """Every render equal to the reference (their own mean: a render equal to a given reference is skipped as the reference): zero error everywhere."""
     ref = np.full((10, 14), 0.5)
     with pytest.warns(Warning):  # identical renders are flagged as not independent
-        return analyze([ref.copy() for _ in range(5)], ref, name="zero", workers=1)
+        return analyze([ref.copy() for _ in range(5)], None, name="zero", workers=1)
 
 
 def _drawn(fig):

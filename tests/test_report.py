@@ -109,22 +109,54 @@ def test_incomparable_analyses_say_why_instead_of_failing(toy):
     _assert_self_contained(text)
 
 
-def test_mixed_units_no_convergence_plot_and_no_ratio(toy):
-    """Issue 11 item 9: time-normalised and raw analyses share neither the convergence axis nor an E[MSE] ratio."""
+def test_mixed_time_normalisation_keeps_raw_ratio_and_refuses_shared_spectra(toy):
+    """Issue 21: E[MSE] is raw in both, so the ratio and the convergence axis stay; the spectra and SDpp of a
+    time-normalised and a raw analysis are not drawn on one axis, and the units note names which is which."""
     d = toy["mcmc"].options["input_dir"]
     raw = analyze(d, name="mcmc-raw", workers=1, time_normalize=False, examples=False)
     timed = toy["mcmc"]
     assert timed.options["time_normalized"] and not raw.options["time_normalized"]
+    assert raw.expected_mse.value == pytest.approx(timed.expected_mse.value, rel=1e-12)
     text = render_report([timed, raw])
     figs = re.findall(r"<figure[^>]*>(.*?)</figure>", text, flags=re.S)
     conv = [f for f in figs if "Predicted convergence" in f][0]
-    assert "<img" not in conv and "not drawn" in conv and "time-normalised" in conv
+    assert "<img" in conv  # one raw E[MSE] axis
+    for heading in ("Error Spectrum Ensemble", "Standard deviation per pixel", "Mean 2D error power spectrum"):
+        fig = [f for f in figs if heading in f][0]
+        assert "<img" not in fig and "not drawn" in fig and "time normalisation differs" in fig, heading
     table = re.search(r"<table id='summary'>.*?</table>", text, flags=re.S).group(0)
     rows = re.findall(r"<tr>(.*?)</tr>", table, flags=re.S)[1:]
-    assert all(r.rstrip().split("<td")[-2].count("&ndash;") == 1 for r in rows)  # the ratio column, before "skipped"
+    ratio = [re.sub(r"<[^>]+>", "", r.rstrip().split("<td")[-2].split(">", 1)[1]) for r in rows]
+    assert [float(v) for v in ratio] == pytest.approx([1.0, 1.0], rel=1e-3)  # same renders, same raw E[MSE]
+    assert "id='mixed-units'" not in text and "Errors are time-normalised" not in text
+    note = re.search(r"E\[MSE\], its interval, RMSE, s and the captions are the plain \(raw\) MSE[^<]*", text).group(0)
+    assert "of mcmc are time-normalised" in note and "Those of the others are raw" in note
+    same = render_report([timed, toy["pt"]])  # both time-normalised: everything drawn, the note says all
+    assert "<img id='fig-ese'" in same and "<img id='fig-convergence'" in same and "of all analyses are time-normalised" in same
+
+
+def test_mixed_relative_has_no_ratio_and_no_convergence(toy):
+    """Relative and absolute E[MSE] are in different units: no ratio, no shared convergence axis."""
+    d = toy["mcmc"].options["input_dir"]
+    rel = analyze(d, name="mcmc-rel", workers=1, relative=True, examples=False)
+    text = render_report([toy["mcmc"], rel])
+    figs = re.findall(r"<figure[^>]*>(.*?)</figure>", text, flags=re.S)
+    conv = [f for f in figs if "Predicted convergence" in f][0]
+    assert "<img" not in conv and "not drawn" in conv and "relative" in conv
     assert "id='mixed-units'" in text and "not in one unit" in text
-    same = render_report([timed, toy["pt"]])  # both time-normalised: ratio and convergence drawn
-    assert "id='mixed-units'" not in same and "<img id='fig-convergence'" in same
+
+
+def test_summary_table_has_raw_mse_and_mse_x_mean_time(toy):
+    a = toy["pt"]
+    text = render_report([a], figures=False)
+    table = re.search(r"<table id='summary'>.*?</table>", text, flags=re.S).group(0)
+    assert "E[MSE] &times; mean t (MSE&middot;s)" in table
+    cells = [re.sub(r"<[^>]+>", "", c) for c in re.findall(r"<td[^>]*>(.*?)</td>", table, flags=re.S)]
+    raw = float(np.mean(a.mse))
+    assert float(cells[3]) == pytest.approx(raw, rel=1e-3)
+    assert float(cells[9]) == pytest.approx(raw * float(np.mean(a.time_s)), rel=1e-3)
+    caption = re.search(r"<div class='caption mono'>(.*?)</div>", text).group(1)
+    assert f"RMSE: {np.sqrt(raw):.3g}" in caption
 
 
 def test_not_independent_is_said_once(toy):

@@ -23,9 +23,16 @@ Estimators (named again in ``summary.json``):
 - power spectra, radial averages and the ensemble bands
   (:mod:`ese_toolkit.spectra`, :mod:`ese_toolkit.ensemble`).
 
-Time normalisation multiplies every ``e_n`` by ``sqrt(mean render time)``;
-as all of the above are quadratic (or root-quadratic) in ``e``, it is applied
-exactly after the pass.
+``MSE_n``, ``E[MSE]``, ``RMSE`` and ``s`` are always the plain MSE (what
+idiff or imgtool report, averaged over the renders). When every render's time
+is known, ``E[MSE] x mean time`` (MSE·s, the inverse efficiency) is reported
+under its own name (:attr:`Analysis.mse_x_mean_time`).
+
+Time normalisation (``time_normalize``) multiplies ``e_n`` by
+``sqrt(mean render time)`` for the spectra, the ensemble, SDpp and the
+example error images only (power in units x s, SDpp in units x sqrt(s)); as
+they are quadratic (or root-quadratic) in ``e``, it is applied exactly after
+the pass.
 
 References
 ----------
@@ -113,8 +120,10 @@ def analyze(
         ``False``; ``True`` for the paper's ``e / (Y_ref + 1e-3)``; or a key of
         :data:`ese_toolkit.color.RELATIVE_FORMS`.
     time_normalize
-        Multiply errors by ``sqrt(mean render time)``; ``None``: when every
-        render's time is known.
+        Multiply the errors of the spectra, the ensemble, SDpp and the example
+        error images by ``sqrt(mean render time)`` (power x s, the paper's
+        equal-time figures); ``None``: when every render's time is known.
+        ``mse``, ``expected_mse``, ``rmse`` and ``rmse_sd`` are raw either way.
     borders
         Percentile borders of the ensemble bands.
     confidence
@@ -387,17 +396,20 @@ def _method_options(convention: str, quantity: str, rel: str | None, time_normal
     error_desc = f"e_n = {y}(render_n) - {y}(reference)" + (" with Y the Rec. 709 luminance of R,G,B" if quantity == "luminance" else "")
     if rel:
         error_desc += f", relative: {RELATIVE_FORMS[rel][0]} with d the difference and r the reference"
-    if time_normalize:
-        error_desc += f", times sqrt(mean render time) = sqrt({scale:.6g} s)"
-    return {
+    out = {
         "convention": convention,
         "convention_description": CONVENTIONS[convention].description,
         "color": color,
         "relative": rel or False,
         "time_normalized": time_normalize,
         "time_scale": scale,
+        "raw_mse": True,
         "error_form": error_desc,
     }
+    if time_normalize:
+        out["time_normalization"] = (f"spectra, ensemble, SDpp and example error images: e_n times sqrt(mean render time) = sqrt({scale:.6g} s) "
+                                     "(power x s, SDpp x sqrt(s)); MSE_n, E[MSE], RMSE and s are raw")
+    return out
 
 
 def _result(res: ChunkResult, pixels: Moments, skipped, shape, scale: float, options: dict[str, Any], *, confidence, interval, borders) -> Analysis:
@@ -406,7 +418,7 @@ def _result(res: ChunkResult, pixels: Moments, skipped, shape, scale: float, opt
     from ..spectra import radial_frequencies
 
     convention = options["convention"]
-    mse = np.asarray(res.mse) * scale
+    mse = np.asarray(res.mse)  # raw: the headline numbers are never time-normalised
     radial = np.vstack(res.radial) * scale
     freqs = radial_frequencies(shape[0], shape[1], convention=convention)
     em = expected_mse_interval(mse, confidence=confidence, method=interval)

@@ -8,7 +8,9 @@ References
 
 from __future__ import annotations
 
+import functools
 import json
+import math
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
@@ -18,7 +20,8 @@ import numpy as np
 
 from .._json import jsonable
 from ..errors import EseError, InputError
-from ..stats import Interval
+from ..stats import INTERVAL_METHODS, Interval
+from .efficiency import EFFICIENCY_UNIT, MSE_TIME_UNIT, efficiency, mse_x_mean_time
 from .read import refuse_input_folder
 
 __all__ = ["Analysis", "load"]
@@ -41,6 +44,12 @@ class Analysis:
     ``[0, 0]`` for ``normalized``, centred for ``paper``), ``time_s`` and
     ``spp`` per render (NaN where unknown), ``examples`` (error images of the
     lowest-, median- and highest-MSE renders) and ``options`` (provenance).
+
+    ``mse``, ``expected_mse``, ``rmse`` and ``rmse_sd`` are always the plain
+    (raw) MSE. With ``options["time_normalized"]``, ``radial``, ``ese``,
+    ``power_image`` and ``sdpp_image ** 2`` (and the example error images,
+    squared) carry the factor :attr:`spectrum_scale`, the mean render time
+    (units x s). The equal-time figure is :attr:`mse_x_mean_time` (MSE·s).
 
     For the independence assessment (:mod:`ese_toolkit.independence`):
     ``digests`` (a hash of each used render's decoded pixels, in the order
@@ -97,6 +106,27 @@ class Analysis:
         return float(s.mean()) if s.size == self.n and self.n else None
 
     @property
+    def spectrum_scale(self) -> float:
+        """The factor the spectra, ``ese``, ``power_image`` and ``sdpp_image ** 2`` carry: the mean time (s) when time-normalised, else 1."""
+        o = self.options
+        return float(o.get("time_scale") or 1.0) if o.get("time_normalized") else 1.0
+
+    @functools.cached_property
+    def mse_x_mean_time(self) -> Interval | None:
+        """``E[MSE] x mean render time`` in MSE·s with its interval (:mod:`.efficiency`); ``None`` unless every render's time is known."""
+        if self.mean_time_s is None or self.n < 2 or not np.all(self.time_s > 0):
+            return None
+        method = self.options.get("interval_method")
+        return mse_x_mean_time(self.mse, self.time_s, confidence=self.expected_mse.confidence,
+                               method=method if method in INTERVAL_METHODS else "bootstrap-t")
+
+    @property
+    def efficiency(self) -> float | None:
+        """``1 / (E[MSE] x mean time)`` in 1/(MSE·s), as :mod:`ese_toolkit.rates` defines it; ``None`` without times."""
+        iv = self.mse_x_mean_time
+        return None if iv is None else efficiency(iv)[0]
+
+    @property
     def caption(self) -> str:
         """The paper's caption form: ``NAME (RMSE: x, s: y, t: SPPxSECs)``."""
         t = ""
@@ -140,6 +170,8 @@ class Analysis:
         }
         if self.mean_time_s is not None:
             d["time_s"] = self.mean_time_s
+        d.update(self._timed_figures())
+        d["units"] = self.units()
         if self.mean_spp is not None:
             d["spp"] = self.mean_spp
         d["caption"] = self.caption
@@ -149,6 +181,8 @@ class Analysis:
             "expected_mse": "E[MSE] = mean_n MSE_n (Celarek et al. 2019, estimate C); interval: " + self.expected_mse.method,
             "rmse": "sqrt(E[MSE])",
             "rmse_sd": "s = std_n(sqrt(MSE_n)), N-1 denominator",
+            **({"mse_x_mean_time": self.mse_x_mean_time.method, "efficiency": "1 / (E[MSE] x mean time)"} if self.mse_x_mean_time else {}),
+            **({"time_normalization": o["time_normalization"]} if o.get("time_normalized") and o.get("time_normalization") else {}),
             "sdpp": "SDpp = sqrt(mean_n e_n^2) per pixel, against the reference",
             "std_image": "per-pixel sample standard deviation of the renders (N-1)",
             "spectrum": o.get("convention_description"),
@@ -160,6 +194,33 @@ class Analysis:
         if o.get("independence") is not None:
             d["independence"] = o["independence"]
         return d
+
+    def units(self) -> dict[str, str]:
+        """The unit of each reported quantity (``summary.json: units``): raw MSE for the headline, x s where time-normalised."""
+        mse = "relative MSE" if self.options.get("relative") else "MSE"
+        tn = bool(self.options.get("time_normalized"))
+        out = {
+            "expected_mse": mse + " (raw, not time-normalised)",
+            "rmse": f"sqrt({mse})",
+            "radial": "error power" + (" x s" if tn else ""),
+            "ese": "error power" + (" x s" if tn else ""),
+            "spectrum": "error power" + (" x s" if tn else ""),
+            "sdpp": "error" + (" x sqrt(s)" if tn else ""),
+            "error_images": "error" + (" x sqrt(s)" if tn else ""),
+        }
+        if self.mse_x_mean_time is not None:
+            out["mse_x_mean_time"] = MSE_TIME_UNIT if mse == "MSE" else f"{mse}·s"
+            out["efficiency"] = EFFICIENCY_UNIT
+        return out
+
+    def _timed_figures(self) -> dict[str, Any]:
+        """``mse_x_mean_time`` (with interval and unit) and ``efficiency`` for ``summary.json``; empty without times."""
+        iv = self.mse_x_mean_time
+        if iv is None:
+            return {}
+        eff, lo, hi = efficiency(iv)
+        return {"mse_x_mean_time": iv.to_dict(), "mse_x_mean_time_unit": MSE_TIME_UNIT,
+                "efficiency": eff, "efficiency_interval": [lo, hi], "efficiency_unit": EFFICIENCY_UNIT}
 
     # Persistence -------------------------------------------------------------
     def save(self, out_dir: str | PathLike, *, plots: bool = True, report: bool = True) -> Path:
@@ -182,6 +243,8 @@ class Analysis:
         out.mkdir(parents=True, exist_ok=True)
         (out / "summary.json").write_text(json.dumps(jsonable(self.summary()), indent=2) + "\n")
         table = {"file": self.files, "mse": self.mse, "rmse": np.sqrt(self.mse)}
+        if self.mean_time_s is not None:
+            table["mse_x_mean_time"] = self.mse * self.mean_time_s
         if np.isfinite(self.time_s).any():
             table["time_s"] = self.time_s
         if np.isfinite(self.spp).any():
@@ -307,7 +370,12 @@ def load(path: str | PathLike) -> Analysis:
         imgs = {k: read_image(d / f"{k}.exr").pixels.astype(np.float64) for k in ("mean", "std", "sdpp", "spectrum")}
     except (OSError, ValueError, KeyError, EseError) as exc:
         raise InputError(f"{d} holds a damaged analysis: {exc}") from None
-    em = s["expected_mse"]
+    em = Interval(**{k: (v if v is not None else float("nan")) for k, v in s["expected_mse"].items()})
+    mse, rmse, rmse_sd = table["mse"].to_numpy(dtype=float), float(s["rmse"]), float(s["rmse_sd"])
+    old = _old_time_scale(s, options, d)
+    if old != 1.0:  # saved before the headline was raw: undo the time normalisation of the MSE numbers
+        mse, em, rmse, rmse_sd = mse / old, em.scaled(1.0 / old), rmse / math.sqrt(old), rmse_sd / math.sqrt(old)
+    options = {**options, "raw_mse": True}
     spec = imgs["spectrum"][:, :, 0]
     if s.get("convention") != "paper":
         spec = np.fft.ifftshift(spec)
@@ -325,10 +393,10 @@ def load(path: str | PathLike) -> Analysis:
         height=int(s["height"]),
         files=[str(x) for x in table["file"]],
         skipped=[(x["file"], x["reason"]) for x in s.get("skipped", [])],
-        mse=table["mse"].to_numpy(dtype=float),
-        expected_mse=Interval(**{k: (v if v is not None else float("nan")) for k, v in em.items()}),
-        rmse=float(s["rmse"]),
-        rmse_sd=float(s["rmse_sd"]),
+        mse=mse,
+        expected_mse=em,
+        rmse=rmse,
+        rmse_sd=rmse_sd,
         frequencies=npz["frequency"],
         radial=npz["radial"],
         ese=ese_df,
@@ -342,6 +410,25 @@ def load(path: str | PathLike) -> Analysis:
         examples=ex,
         **ind,
     )
+
+
+def _old_time_scale(summary: dict[str, Any], options: dict[str, Any], folder: Path) -> float:
+    """The factor an analysis saved before the raw headline multiplied its MSE numbers by (1 for a newer or raw one).
+
+    Older analyses have no ``raw_mse`` option; when time-normalised, their
+    ``mse``, ``expected_mse``, ``rmse`` and ``rmse_sd`` were multiplied by
+    ``time_scale`` (``rmse`` by its root).
+    """
+    if options.get("raw_mse") or not (options.get("time_normalized") or summary.get("time_normalized")):
+        return 1.0
+    scale = options.get("time_scale", (summary.get("provenance") or {}).get("time_scale"))
+    try:
+        scale = float(scale)
+    except (TypeError, ValueError):
+        raise InputError(f"{folder} is a time-normalised analysis that records no time_scale: its raw MSE cannot be recovered") from None
+    if not (math.isfinite(scale) and scale > 0):
+        raise InputError(f"{folder} records an unusable time_scale {scale!r}")
+    return scale
 
 
 def _load_independence(d: Path) -> dict[str, Any]:

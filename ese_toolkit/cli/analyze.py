@@ -27,15 +27,21 @@ def parse_borders(text: str) -> tuple[float, ...]:
 
 
 def print_summary(result, out: Path | None = None) -> None:
-    """One readable block: E[MSE] with its interval, RMSE, s, skipped files."""
+    """One readable block: E[MSE] (raw) with its interval, RMSE, s, E[MSE] x mean time with its unit, the spectra's units, skipped files."""
     e = result.expected_mse
     typer.echo(f"{result.name}: {result.n} renders, {result.width}x{result.height}, {result.options.get('convention')} spectra, {result.options.get('color')}")
-    typer.echo(f"  E[MSE] = {e.value:.6g}   {e.confidence:.0%} interval [{e.low:.6g}, {e.high:.6g}]  ({e.method})")
+    typer.echo(f"  E[MSE] = {e.value:.6g}   {e.confidence:.0%} interval [{e.low:.6g}, {e.high:.6g}]  (raw MSE, mean over renders; {e.method})")
     if not e.reliable:
         typer.echo(f"  warning: {e.note}")
     typer.echo(f"  RMSE = {result.rmse:.6g}   s = {result.rmse_sd:.6g}   caption: {result.caption}")
+    t = result.mse_x_mean_time
+    if t is not None:
+        typer.echo(f"  E[MSE] x mean time = {t.value:.6g} MSE\u00b7s   {t.confidence:.0%} interval [{t.low:.6g}, {t.high:.6g}]  "
+                   f"(mean time {result.mean_time_s:.4g} s; efficiency 1/(E[MSE] t) = {result.efficiency:.4g} 1/(MSE\u00b7s); "
+                   "interval over the (MSE, time) pairs)")
     if result.options.get("time_normalized"):
-        typer.echo(f"  errors time-normalised by sqrt({result.options['time_scale']:.4g} s): MSE values are MSE x t")
+        typer.echo(f"  spectra, ESE, SDpp and error images time-normalised by sqrt({result.spectrum_scale:.4g} s): power x s, SDpp x sqrt(s) "
+                   "(--no-time-normalize: raw)")
     if result.skipped:
         typer.echo(f"  skipped {len(result.skipped)} file(s); reasons in summary.json")
     if out is not None:
@@ -64,12 +70,12 @@ def analyze_cli(
     convention: str = typer.Option("normalized", help="Spectrum convention: 'normalized' (|FFT|^2/(HW), flat at sigma^2 for white noise, any aspect) or 'paper' (Celarek et al. 2019: square crop, unnormalised, polar resampling)."),
     color: str = typer.Option("luminance", help="'luminance' (Y = 0.212671 R + 0.715160 G + 0.072169 B, the paper's) or 'rgb' (squared error averaged over R, G, B)."),
     relative: Optional[str] = typer.Option(None, help="Relative error: 'paper' (e/(Y_ref+1e-3)), 'simpleimageio' (d^2/(r^2+0.01)) or 'pbrt' (d^2/(r+0.01)^2). Default: absolute error."),
-    time_normalize: Optional[bool] = typer.Option(None, "--time-normalize/--no-time-normalize", help="Multiply errors by sqrt(mean render time) so MSE is MSE x t (equal-time comparable). Default: on when every render's time is known."),
+    time_normalize: Optional[bool] = typer.Option(None, "--time-normalize/--no-time-normalize", help="Multiply the errors of the spectra, ESE, SDpp and error images by sqrt(mean render time) (power x s: the paper's equal-time figures). E[MSE], RMSE and renders.csv mse stay raw; E[MSE] x mean time (MSE·s) is printed beside them whenever every render's time is known. Default: on when every render's time is known."),
     borders: str = typer.Option("10,20,50,80,90", help="Percentile borders of the ensemble bands."),
     confidence: float = typer.Option(0.95, help="Coverage of the E[MSE] interval."),
     interval: str = typer.Option("bootstrap-t", help="E[MSE] interval: 'bootstrap-t' (studentized; holds up on heavy-tailed MSE), 'bca', 'percentile' or 'normal'."),
     workers: Optional[int] = typer.Option(None, help="Local worker processes that decode and reduce renders in parallel (with --dask local: the cluster's processes). Default: all cores. The numbers do not depend on it."),
-    dask: Optional[str] = typer.Option(None, help="Run on Dask: 'local' (a LocalCluster of --workers processes) or the address of a running scheduler, tcp://host:8786 (its workers need ese-toolkit and the renders on a shared path). Needs the dask extra: pip install 'ese-toolkit[dask]'."),
+    dask: Optional[str] = typer.Option(None, help="Run on Dask: 'local' (a LocalCluster of --workers processes) or the address of a running scheduler, tcp://host:8786 (its workers need ese-toolkit and the renders on a shared path). Needs the dask extra: pip install 'ese-toolkit\\[dask]'."),
     cache: bool = typer.Option(True, "--cache/--no-cache", help="Keep each chunk's result in OUT/.ese-cache as it is computed, so an interrupted run resumes and renders added later are folded in without recomputing the rest. A changed file or option invalidates only what it affects."),
     fresh: bool = typer.Option(False, "--fresh", help="Ignore what the cache holds and recompute everything (the cache is rewritten)."),
     layer: Optional[str] = typer.Option(None, help="EXR layer or part to read, e.g. 'ViewLayer.Combined'. Default: unprefixed R,G,B (or Y), else the only RGB layer."),
@@ -84,7 +90,8 @@ def analyze_cli(
     """Analyse many short independent renders of one algorithm against a reference.
 
     Computes per-render MSE, E[MSE] with a named confidence interval, RMSE and s
-    (the paper's caption numbers), mean/std/SDpp images, error power spectra with
+    (the paper's caption numbers, raw MSE), E[MSE] x mean time (MSE·s) when
+    every render's time is known, mean/std/SDpp images, error power spectra with
     radial averages, and the Error Spectrum Ensemble bands. Broken files are
     skipped and named with their reason.
 

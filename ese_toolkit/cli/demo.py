@@ -41,12 +41,13 @@ def demo_cli(
     res = run_demo(out, runs=runs, spp=spp, width=size, height=size, seed=seed, workers=workers, progress=not quiet and sys.stderr.isatty())
     typer.echo(f"ese demo: {runs} short renders each of pt and mcmc, {size}x{size}, {spp} spp  ({time.perf_counter() - start:.1f} s)")
     typer.echo("")
-    typer.echo(f"  {'algorithm':<10} {'N':>5} {'RMSE':>10} {'s':>10} {'t (spp x time)':>16} {'E[MSE] 95% interval':>28} {'low/high power':>15}")
+    typer.echo(f"  {'algorithm':<10} {'N':>5} {'RMSE':>10} {'s':>10} {'t (spp x time)':>16} {'E[MSE] 95% interval':>28} {'E[MSE] x t (MSE·s)':>19} {'low/high power':>15}")
     for _, r in res.table.iterrows():
         iv = f"[{r['low']:.3g}, {r['high']:.3g}]"
-        typer.echo(f"  {r['algorithm']:<10} {r['n']:>5} {r['rmse']:>10.4g} {r['s']:>10.4g} {r['t']:>16} {iv:>28} {r['low_high_ratio']:>15.2f}")
+        typer.echo(f"  {r['algorithm']:<10} {r['n']:>5} {r['rmse']:>10.4g} {r['s']:>10.4g} {r['t']:>16} {iv:>28} {r['mse_x_mean_time']:>19.4g} {r['low_high_ratio']:>15.2f}")
     typer.echo("")
-    typer.echo("  RMSE = sqrt(E[MSE]); s = std of per-render RMSE; errors are time-normalised (MSE x t).")
+    typer.echo("  RMSE = sqrt(E[MSE]); s = std of per-render RMSE (raw MSE); E[MSE] x t: E[MSE] x mean render time, the equal-time figure;")
+    typer.echo("  the spectra (and low/high power) are time-normalised: power x s.")
     typer.echo("  low/high power: mean error power below 0.05 over above 0.25 cycles/pixel (1 = flat).")
     typer.echo(f"  figure: {res.figure}")
     typer.echo(f"  report: {res.report.resolve()}")

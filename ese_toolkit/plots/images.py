@@ -102,6 +102,7 @@ def plot_sdpp_grid(analyses: Any, *, vmax: float | None = None, cmap: str = "mag
     matplotlib.figure.Figure
     """
     items = as_list(analyses)
+    check_comparable(items, "images")  # one colour scale: raw and x sqrt(s) SDpp never share it
     top = _sdpp_vmax(items, vmax)
     n = len(items)
     w = figure_width(width, "column" if n <= 2 else "double")
@@ -157,6 +158,7 @@ def plot_errors(analyses: Any, *, vmax: float | None = None, cmap: str = "RdBu_r
         missing = [k for k in keys if k not in a.examples]
         if missing:
             raise InputError(f"{a.name!r} holds no {', '.join(missing)} error image(s); analyse with examples=True")
+    check_comparable(items, "images")
     imgs = [[display_image(a.examples[k], rms=False) for k in keys] for a in items]
     if vmax is None:
         allv = np.concatenate([np.abs(x).ravel() for row in imgs for x in row])

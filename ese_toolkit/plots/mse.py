@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from .style import as_list, check_comparable, color_of, column_axes, log_or_note, place_legend, positive, styled, units
+from .style import as_list, check_comparable, color_of, column_axes, log_or_note, place_legend, positive, styled
 
 __all__ = ["plot_mse"]
 
@@ -23,7 +23,8 @@ def plot_mse(analyses: Any, *, ax: Any = None, width: str | float | None = None)
     Parameters
     ----------
     analyses
-        One or more analyses (same convention and time normalisation).
+        One or more analyses (same relative-error setting; the MSE is raw in
+        every analysis, time-normalised or not).
     ax
         Axes to draw into; default: a new figure.
     width
@@ -34,7 +35,7 @@ def plot_mse(analyses: Any, *, ax: Any = None, width: str | float | None = None)
     matplotlib.figure.Figure
     """
     items = as_list(analyses)
-    check_comparable(items)
+    check_comparable(items, "mse")
     ax, own = column_axes(ax, width)
     for i, a in enumerate(items):
         c = color_of(i)
@@ -50,7 +51,7 @@ def plot_mse(analyses: Any, *, ax: Any = None, width: str | float | None = None)
     log_or_note(ax, np.concatenate([np.asarray(a.mse, dtype=float) for a in items]))
     ax.set_xlim(0, 100)
     ax.set_xlabel("renders, sorted by MSE (percentile)")
-    ax.set_ylabel("MSE" + (" \u00d7 s" if units(items[0]) else ""))
+    ax.set_ylabel(("relative " if items[0].options.get("relative") else "") + "MSE (raw)")
     ax.grid(True, which="major", linewidth=0.3, alpha=0.5)
     e0 = items[0].expected_mse
     place_legend(ax, own, title=f"dashed: E[MSE]; shaded: its {e0.confidence:.0%} interval\n({e0.method}); dotted: band borders")

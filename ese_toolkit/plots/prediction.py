@@ -16,10 +16,6 @@ from .style import BUDGETS, COLORS, as_list, color_of, column_axes, figure_width
 __all__ = ["plot_convergence", "plot_error_expectation"]
 
 
-def _time_scale(analysis: Any) -> float:
-    return float(analysis.options.get("time_scale") or 1.0) if analysis.options.get("time_normalized") else 1.0
-
-
 def _resolve_budget(analyses: Sequence[Any], budget: str) -> str:
     check_choice("budget", budget, BUDGETS)
     if budget == "auto":
@@ -57,7 +53,7 @@ def plot_convergence(
     confidence band ``[low / k, high / k]``. With ``budget="seconds"`` the
     lines of several algorithms answer the equal-time question the paper
     replaces (which algorithm is better after T seconds), without equal-time
-    renders. Time-normalised analyses are converted back to plain MSE. The
+    renders. The E[MSE] is the plain MSE in every analysis. The
     prediction is only as good as the 1/k rate: biased or merely consistent
     algorithms (MCMC with a finite-budget normalisation) converge slower.
 
@@ -99,10 +95,9 @@ def plot_convergence(
         c = color_of(i)
         x = np.geomspace(b, x_max, 64)
         pred = a.proxy_prediction(x / b)
-        ts = _time_scale(a)
-        v = np.array([p.value for p in pred]) / ts
-        lo = np.array([p.low for p in pred]) / ts
-        hi = np.array([p.high for p in pred]) / ts
+        v = np.array([p.value for p in pred])
+        lo = np.array([p.low for p in pred])
+        hi = np.array([p.high for p in pred])
         ax.fill_between(x, lo, hi, color=c, alpha=0.2, linewidth=0)
         ax.plot(x, v, color=c, linewidth=1.4, label=a.name, gid=f"convergence:{a.name}")
         ax.plot([b], [v[0]], "o", color=c, markersize=3)
@@ -110,7 +105,7 @@ def plot_convergence(
     log_axis(ax.xaxis)
     log_or_note(ax, [a.expected_mse.value for a in items])
     ax.set_xlabel(BUDGETS[kind])
-    ax.set_ylabel("predicted expected MSE")
+    ax.set_ylabel("predicted expected MSE (raw)")
     ax.grid(True, which="major", linewidth=0.3, alpha=0.5)
     conf = items[0].expected_mse.confidence
     place_legend(ax, own, title=f"proxy prediction E[MSE] / k, {conf:.0%} band; dot: one short render")

@@ -21,7 +21,7 @@ from .layout import legend_below
 __all__ = [
     "BAND_PAIRS", "FIGURE_WIDTHS", "FIGURE_FORMATS", "BUDGETS", "COLORS", "STYLE", "ZERO_NOTE",
     "styled", "figure_width", "axes_height", "new_figure", "column_axes", "as_list", "place_legend", "color_of",
-    "check_comparable", "positive", "log_axis", "log_or_note", "units", "power_label", "display_image",
+    "check_comparable", "COMPARABLE", "positive", "log_axis", "log_or_note", "units", "power_label", "display_image",
     "plain_math", "TIMES_SQRT_S",
 ]
 
@@ -151,12 +151,21 @@ def color_of(i: int) -> str:
     return COLORS[i % len(COLORS)]
 
 
-def check_comparable(analyses: Sequence[Any]) -> None:
-    """Curves on one axis must share the spectrum convention and the time normalisation."""
+#: What must agree between analyses drawn on one axis: ``quantity -> ((option, what it is), ...)``.
+#: The MSE is raw in every analysis (time normalisation touches the spectra, SDpp and error images only).
+COMPARABLE = {
+    "spectra": (("convention", "spectrum convention"), ("time_normalized", "time normalisation")),
+    "images": (("time_normalized", "time normalisation"),),
+    "mse": (("relative", "relative error"),),
+}
+
+
+def check_comparable(analyses: Sequence[Any], quantity: str = "spectra") -> None:
+    """Curves or images on one axis or colour scale must share the options that set their unit (:data:`COMPARABLE`)."""
     a0 = analyses[0]
     for a in analyses[1:]:
-        for key, what in (("convention", "spectrum convention"), ("time_normalized", "time normalisation")):
-            if a.options.get(key) != a0.options.get(key):
+        for key, what in COMPARABLE[quantity]:
+            if (a.options.get(key) or False) != (a0.options.get(key) or False):
                 raise InputError(
                     f"cannot draw {a0.name!r} and {a.name!r} on one axis: their {what} differs "
                     f"({a0.options.get(key)!r} vs {a.options.get(key)!r}); analyse both with the same --{key.replace('_', '-')} setting"
@@ -258,6 +267,7 @@ def log_or_note(ax: Any, values: Any, *, axis: str = "y") -> bool:
 
 
 def units(analysis: Any) -> str:
+    """``" x s"`` when the analysis's spectra, SDpp and error images are time-normalised, else ``""`` (its MSE is raw either way)."""
     return " x s" if analysis.options.get("time_normalized") else ""
 
 

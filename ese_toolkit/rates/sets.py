@@ -98,7 +98,7 @@ def read_set(
     ref_label = a.options.get("reference")
     if ref_label in (None, "mean of the renders"):
         raise InputError(f"{path}: no reference (pass --reference, or put reference.exr beside the renders); convergence is measured against one")
-    scale = float(a.options.get("time_scale", 1.0)) if a.options.get("time_normalized") else 1.0
+    scale = a.spectrum_scale  # the spectra's time normalisation; mse is raw
     if renders is None and a.options.get("input_dir") and Path(a.options["input_dir"]).is_dir():
         renders = a.options["input_dir"]
     return RenderSet(
@@ -106,7 +106,7 @@ def read_set(
         label=a.name,
         width=a.width,
         height=a.height,
-        mse=np.asarray(a.mse, dtype=np.float64) / scale,
+        mse=np.asarray(a.mse, dtype=np.float64),
         bands=band_powers(np.asarray(a.radial, dtype=np.float64) / scale, np.asarray(a.frequencies)),
         spp=a.mean_spp,
         time_s=a.mean_time_s,

@@ -30,7 +30,8 @@ def test_every_output_file(render_folder, tmp_path):
     assert s["n_renders"] == 12 and s["n_skipped"] == 0 and s["spp"] == 4
     assert s["reference"].endswith("reference.exr") and s["time_normalized"] is True
     table = pd.read_csv(out / "renders.csv")
-    assert list(table.columns) == ["file", "mse", "rmse", "time_s", "spp"]
+    assert list(table.columns) == ["file", "mse", "rmse", "mse_x_mean_time", "time_s", "spp"]
+    np.testing.assert_allclose(table.mse_x_mean_time, table.mse * table.time_s.mean())
     np.testing.assert_allclose(table.rmse, np.sqrt(table.mse))
     ese_df = pd.read_csv(out / "ese.csv")
     assert {"band", "lo", "hi", "frequency", "power"} <= set(ese_df.columns)
@@ -102,8 +103,9 @@ def test_paper_convention_and_rgb(render_folder, tmp_path):
     assert r.exit_code == 0, r.output
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert s["convention"] == "paper" and s["color"] == "rgb"
-    # white noise sigma=0.1 per channel, time-normalised by the mean time 1.055 s
-    assert s["expected_mse"]["value"] == pytest.approx(0.01 * 1.055, rel=0.05)
+    # white noise sigma=0.1 per channel: the raw MSE; times the mean time 1.055 s beside it
+    assert s["expected_mse"]["value"] == pytest.approx(0.01, rel=0.05)
+    assert s["mse_x_mean_time"]["value"] == pytest.approx(s["expected_mse"]["value"] * 1.055, rel=1e-3)
 
 
 def test_help_teaches():
@@ -147,3 +149,79 @@ def test_no_plots_draws_nothing(render_folder, tmp_path):
     assert not list(out.glob("*.png"))
     html = (out / "report.html").read_text()
     assert "<img " not in html and "no-figures" in html and "E[MSE]" in html
+
+
+def _timed_folder(root, times, rng, *, shape=(12, 10, 3), sigma=(0.05, 0.2)):
+    """Renders whose noise level varies per render, with their times in the file name; and the reference."""
+    root.mkdir()
+    ref = rng.uniform(0.2, 1.0, shape)
+    write_exr(root / "reference.exr", ref)
+    (root / "renders").mkdir()
+    imgs = []
+    for i, t in enumerate(times):
+        img = ref + rng.normal(0.0, rng.uniform(*sigma), shape)
+        write_exr(root / "renders" / f"x{i:02d}_sampleBudget_4_timeBudget_{t}.exr", img)
+        imgs.append(img)
+    return ref, imgs
+
+
+def _plain_mse(ref, imgs):
+    """The raw MSE as idiff/imgtool would average it: Rec. 709 luminance, mean over pixels of (x - ref)^2, mean over renders."""
+    w = np.array([0.212671, 0.715160, 0.072169])
+    y_ref = _read_back(ref) @ w
+    return np.array([np.mean((_read_back(x) @ w - y_ref) ** 2) for x in imgs])
+
+
+def _read_back(a):
+    return np.asarray(a, dtype=np.float32).astype(np.float64)  # the EXRs hold float32 (write_exr's default)
+
+
+@pytest.mark.parametrize("timed", [True, False])
+def test_headline_is_the_raw_mse_with_or_without_times(tmp_path, timed):
+    """Issue 21: E[MSE], renders.csv mse, RMSE, the console and the caption are the plain MSE; E[MSE] x mean time has its own line."""
+    rng = np.random.default_rng(21)
+    times = [round(t, 2) for t in rng.uniform(0.1, 0.6, 24)] if timed else []
+    folder = tmp_path / "set"
+    if timed:
+        ref, imgs = _timed_folder(folder, times, rng)
+    else:
+        folder.mkdir()
+        ref = rng.uniform(0.2, 1.0, (12, 10, 3))
+        write_exr(folder / "reference.exr", ref)
+        (folder / "renders").mkdir()
+        imgs = [ref + rng.normal(0.0, rng.uniform(0.05, 0.2), ref.shape) for _ in range(24)]
+        for i, img in enumerate(imgs):
+            write_exr(folder / "renders" / f"x{i:02d}.exr", img)
+    plain = _plain_mse(ref, imgs)
+    out = tmp_path / "out"
+    r = _run("analyze", folder, "--out", out, "--workers", 1, "--no-plots")
+    assert r.exit_code == 0, r.output
+    s = json.loads((out / "summary.json").read_text())
+    table = pd.read_csv(out / "renders.csv")
+    np.testing.assert_allclose(table.mse, plain, rtol=1e-9)
+    assert s["expected_mse"]["value"] == pytest.approx(plain.mean(), rel=1e-9)
+    assert s["rmse"] == pytest.approx(np.sqrt(plain.mean()), rel=1e-9)
+    assert f"E[MSE] = {plain.mean():.6g}" in r.output and f"RMSE = {np.sqrt(plain.mean()):.6g}" in r.output
+    assert f"RMSE: {np.sqrt(plain.mean()):.3g}" in s["caption"]
+    assert s["units"]["expected_mse"].startswith("MSE (raw")
+    if timed:
+        t_bar = float(np.mean(times))
+        assert s["time_normalized"] is True and s["time_s"] == pytest.approx(t_bar, rel=1e-9)
+        assert s["mse_x_mean_time"]["value"] == pytest.approx(plain.mean() * t_bar, rel=1e-9)
+        assert s["mse_x_mean_time_unit"] == "MSE\u00b7s" and s["efficiency_unit"] == "1/(MSE\u00b7s)"
+        assert s["efficiency"] == pytest.approx(1.0 / (plain.mean() * t_bar), rel=1e-9)
+        lo, hi = s["mse_x_mean_time"]["low"], s["mse_x_mean_time"]["high"]
+        assert lo < plain.mean() * t_bar < hi and "delta-method" in s["mse_x_mean_time"]["method"]
+        np.testing.assert_allclose(table.mse_x_mean_time, plain * t_bar, rtol=1e-9)
+        assert f"E[MSE] x mean time = {plain.mean() * t_bar:.6g} MSE\u00b7s" in r.output
+        assert "spectra, ESE, SDpp and error images time-normalised" in r.output and "power x s" in r.output
+        assert s["units"]["radial"] == "error power x s" and s["units"]["sdpp"] == "error x sqrt(s)"
+        # the spectra are the ones time-normalised: the mean band's total power is E[MSE] x mean time (Parseval)
+        radial = np.load(out / "radial.npz")["radial"]
+        raw = _run("analyze", folder, "--out", tmp_path / "raw", "--workers", 1, "--no-plots", "-q", "--no-time-normalize")
+        assert raw.exit_code == 0, raw.output
+        np.testing.assert_allclose(radial, np.load(tmp_path / "raw" / "radial.npz")["radial"] * t_bar, rtol=1e-9)
+        assert json.loads((tmp_path / "raw" / "summary.json").read_text())["expected_mse"]["value"] == pytest.approx(plain.mean(), rel=1e-9)
+    else:
+        assert "mse_x_mean_time" not in s and "efficiency" not in s and "mse_x_mean_time" not in table
+        assert "E[MSE] x mean time" not in r.output and "time-normalised" not in r.output
