@@ -74,7 +74,7 @@ from .check import check
 from .plots import plot_compare
 from .ratio import N_BOOT, SideTail
 from .result import CheckResult, input_label, save_failure
-from .sides import as_analysis, check_pair, check_references, dependence, input_record, is_saved_analysis
+from .sides import analysed_apart, as_analysis, check_pair, check_references, dependence, input_record, is_saved_analysis
 from .timing import RatioGate, TimeRatio, ratio_gate
 
 __all__ = ["FREQUENCY_RANGES", "INCONCLUSIVE_POLICIES", "CompareResult", "compare"]
@@ -342,6 +342,7 @@ def compare(
     inconclusive: str = "fail",
     allow_different_references: bool = False,
     save_dir: str | PathLike | None = None,
+    input_transfer: str | None = None,
 ) -> CompareResult:
     """Is the candidate renderer worse than the baseline? (the regression gate; the method is in the module's docstring).
 
@@ -371,6 +372,9 @@ def compare(
         Compare sides analysed against different references (by pixel digest) instead of refusing them.
     save_dir
         When the gate fails, write the JSON verdict, the band table and a plot there.
+    input_transfer
+        How 8-bit or sRGB render files are decoded (``"srgb"``, ``"linear"``);
+        ``None``: they are refused (:mod:`ese_toolkit.io.transfer`).
 
     Returns
     -------
@@ -390,7 +394,8 @@ def compare(
     alpha, confidence = _checked(alpha, confidence, color, inconclusive, equal_time, seed, allow_different_references)
     channels = tuple(channels) if channels is not None else None
     messages: list[str] = []
-    ref_opts = {"reference_layer": reference_layer, "reference_channels": tuple(reference_channels) if reference_channels is not None else None}
+    ref_opts = {"reference_layer": reference_layer, "reference_channels": tuple(reference_channels) if reference_channels is not None else None,
+                "input_transfer": input_transfer}
     opts = {"color": color, "layer": layer, "channels": channels, "workers": workers, "messages": messages, **ref_opts}
     check_opts = {"alpha": alpha / 2, "color": color, "layer": layer, "channels": channels, **ref_opts}
     early = _early_check(candidate, reference, workers, check_opts)
@@ -423,7 +428,8 @@ def _decide(an_b, an_c, scales: tuple[float, float], bias_run: tuple | None, mes
     a_ratio = alpha / 2 if bias_run is not None else alpha
     mb, mc = np.asarray(an_b.mse), np.asarray(an_c.mse)  # raw MSE always; scales are the time scales of the radial spectra (bands)
     gate = _ratio_stage(an_b, an_c, mb, mc, equal_time, a_ratio, confidence=confidence, seed=seed, n_boot=n_boot)
-    rt, warns = gate.test, gate.warnings + ref_warnings
+    apart = analysed_apart(an_b, an_c) if gate.equal_time else ""
+    rt, warns = gate.test, gate.warnings + ((apart,) if apart else ()) + ref_warnings
     mul_b, mul_c = (float(np.mean(an_b.time_s)), float(np.mean(an_c.time_s))) if gate.equal_time else (1.0, 1.0)
     bands = bands_table(an_b, an_c, scales[0], scales[1], mul_b, mul_c, confidence=confidence, seed=seed, n_boot=n_boot)
     metric = "E[MSE] x mean time" if gate.equal_time else "E[MSE]"

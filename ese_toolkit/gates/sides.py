@@ -10,6 +10,8 @@
   reference's path and file size, and the messages say the references
   could not be verified.
 - :func:`input_record`: what the JSON verdict records about a side.
+- :func:`analysed_apart`: the two sides were analysed an hour or more apart
+  (``options["date"]``), so their renders were not timed in one job.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from typing import Any
 
 from ..errors import InputError
 
-__all__ = ["NO_REFERENCE", "as_analysis", "check_pair", "check_references", "dependence", "input_record", "is_saved_analysis"]
+__all__ = ["NO_REFERENCE", "analysed_apart", "as_analysis", "check_pair", "check_references", "dependence", "input_record", "is_saved_analysis"]
 
 #: The reference label of an analysis made without a reference.
 NO_REFERENCE = "mean of the renders"
@@ -34,7 +36,7 @@ def is_saved_analysis(x: Any) -> bool:
 
 
 def as_analysis(x: Any, reference: Any, *, role: str, color, layer, channels, reference_layer, reference_channels, workers,
-                messages: list[str]) -> tuple[Any, bool, float]:
+                messages: list[str], input_transfer: str | None = None) -> tuple[Any, bool, float]:
     """``(analysis, renders_at_hand, scale)``: ``analysis.mse`` is raw MSE; the raw radial spectra are ``analysis.radial / scale``."""
     from ..analysis import Analysis, SkipWarning, analyze, load
     from ..analysis.layout import LayoutWarning
@@ -50,7 +52,7 @@ def as_analysis(x: Any, reference: Any, *, role: str, color, layer, channels, re
                 warnings.simplefilter("always", category)
             try:
                 an = analyze(x, reference, time_normalize=False, color=color, layer=layer, channels=channels, reference_layer=reference_layer,
-                             reference_channels=reference_channels, workers=workers, examples=False)
+                             reference_channels=reference_channels, workers=workers, examples=False, input_transfer=input_transfer)
             except InputError as exc:
                 raise InputError(f"{role}: {exc}") from None
         for w in caught:
@@ -149,3 +151,30 @@ def input_record(x: Any, an) -> dict[str, Any]:
         kind, path = "arrays", None
     o = an.options
     return {"path": path, "kind": kind, "input": o.get("input"), "renders_dir": o.get("renders_dir"), "n": int(an.n)}
+
+
+def analysed_apart(an_b, an_c, *, hours: float = 1.0) -> str:
+    """A warning when the two analyses' dates (``options["date"]``) are ``hours`` or more apart, else ``""``.
+
+    Renders are timed when rendered, and no host or date is recorded with
+    a render's time; two analyses made far apart (a cached baseline) are
+    evidence that the renders come from two runs.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace as NS
+    >>> analysed_apart(NS(options={"date": "2026-12-10T08:00:00+00:00"}), NS(options={"date": "2026-12-18T12:00:00+00:00"}))[:38]
+    'the baseline was analysed 196 h before'
+    """
+    import datetime as dt
+
+    try:
+        db, dc = (dt.datetime.fromisoformat(str(an.options.get("date"))) for an in (an_b, an_c))
+        gap = (dc - db).total_seconds() / 3600
+    except (TypeError, ValueError):
+        return ""
+    if abs(gap) < hours:
+        return ""
+    first, second = ("baseline", "candidate") if gap > 0 else ("candidate", "baseline")
+    return (f"the {first} was analysed {abs(gap):.0f} h before the {second} ({an_b.options.get('date')} vs {an_c.options.get('date')}): "
+            "their renders were most likely timed in two runs")

@@ -22,7 +22,9 @@ Warnings (:func:`timing_warnings`): a side's times spread widely
 (coefficient of variation over :data:`CV_WARN`); the mean time differs at
 the same spp; and, whenever equal time decides, that the two sides' times
 come from two runs (no host or date is recorded with a render's time, so
-they cannot be shown to come from one job on one machine).
+they cannot be shown to come from one job on one machine;
+:func:`~ese_toolkit.gates.sides.analysed_apart` adds when the two analyses
+were made hours apart).
 
 References
 ----------

@@ -99,3 +99,17 @@ def test_no_reference_on_either_side_is_not_a_reference_mismatch():
     assert any("mean of its own renders" in m for m in r.messages)
     assert r.inputs["baseline"]["kind"] == "analysis" and r.inputs["baseline"]["path"] is None
     assert math.isfinite(r.ratio)
+
+
+def test_analyses_made_hours_apart_warn_that_times_come_from_two_runs(tmp_path):
+    a = analyze(_scene(tmp_path, "a", 0.5, seed=1), workers=1, examples=False)
+    b = analyze(_scene(tmp_path, "b", 0.5, seed=2), workers=1, examples=False)
+    timed = lambda an, spp, date: dataclasses.replace(  # noqa: E731
+        an, time_s=np.full(an.n, 0.1 * spp), spp=np.full(an.n, float(spp)), options={**an.options, "date": date})
+    old, new = "2026-12-10T08:00:00+00:00", "2026-12-18T12:00:00+00:00"
+    r = compare(timed(a, 4, old), timed(b, 16, new), n_boot=300)
+    assert r.equal_time and any("analysed 196 h before the candidate" in w for w in r.warnings), r.warnings
+    r = compare(timed(a, 4, new), timed(b, 16, new), n_boot=300)
+    assert r.equal_time and not any("analysed" in w for w in r.warnings)
+    r = compare(timed(a, 4, old), timed(b, 4, new), n_boot=300)  # equal samples: the dates do not matter to the verdict
+    assert not r.equal_time and not any("analysed" in w for w in r.warnings)
