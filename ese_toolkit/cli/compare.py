@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from ._common import guarded, parse_channels
+from ._common import guarded, input_transfer_option, parse_channels
 from .app import app
 
 __all__ = ["compare_cli"]
@@ -62,6 +62,7 @@ def compare_cli(
     reference_layer: Optional[str] = typer.Option(None, "--reference-layer", help="Layer of the reference. Default: the renders' --layer, else the reference's only R,G,B layer."),
     reference_channels: Optional[str] = typer.Option(None, "--reference-channels", help="Channels of the reference. Default: the renders' channels."),
     workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes for analysing render folders. Default: all cores."),
+    input_transfer: Optional[str] = input_transfer_option(),
     json_path: Optional[Path] = typer.Option(None, "--json", help="Write the verdict as JSON to this file."),
     save_dir: Optional[Path] = typer.Option(None, "--save-dir", help="When the gate fails, write the verdict, the band table and a plot here (for CI artifacts)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the verdict line."),
@@ -99,6 +100,7 @@ def compare_cli(
         inconclusive=inconclusive,
         allow_different_references=allow_different_references,
         save_dir=save_dir,
+        input_transfer=input_transfer,
     )
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)

@@ -26,10 +26,11 @@ def _check_sets(sets: Sequence[RenderSet]) -> None:
             raise InputError(f"the sets differ in size: {first.path} is {first.width}x{first.height}, {s.path} is {s.width}x{s.height}")
 
 
-def _self_convergence(largest: RenderSet, *, color: str, layer, channels, confidence: float) -> Any:
+def _self_convergence(largest: RenderSet, *, color: str, layer, channels, confidence: float, input_transfer: str | None = None) -> Any:
     if largest.renders is None or largest.n < MIN_RENDERS_SELF or largest.reference is None:
         return None
-    return self_convergence(largest.renders, largest.reference, color=color, layer=layer, channels=channels, confidence=confidence)
+    return self_convergence(largest.renders, largest.reference, color=color, layer=layer, channels=channels, confidence=confidence,
+                            input_transfer=input_transfer)
 
 
 def convergence(
@@ -49,6 +50,7 @@ def convergence(
     workers: int | None = None,
     label: str | None = None,
     progress: Any = False,
+    input_transfer: str | None = None,
 ) -> Convergence:
     """Measure how one algorithm converges from render sets at increasing budgets.
 
@@ -77,6 +79,9 @@ def convergence(
     self_check
         Also run the self-convergence of the largest set (a second pass over
         its renders; needs the render files).
+    input_transfer
+        How 8-bit or sRGB render files are decoded (``"srgb"``, ``"linear"``);
+        ``None``: they are refused (:mod:`ese_toolkit.io.transfer`).
 
     Returns
     -------
@@ -108,7 +113,8 @@ def convergence(
     sets = list(sets)
     if len(sets) < 2:
         raise InputError(f"convergence needs render sets at 2 or more budgets; got {len(sets)}")
-    data = [read_set(s, reference=reference, color=color, layer=layer, channels=channels, workers=workers, progress=progress) for s in sets]
+    data = [read_set(s, reference=reference, color=color, layer=layer, channels=channels, workers=workers, progress=progress,
+                     input_transfer=input_transfer) for s in sets]
     _check_sets(data)
     axis, b = choose_budget(data, budget, budgets)
     order = np.argsort(b, kind="stable")
@@ -117,7 +123,8 @@ def convergence(
     rate = fit_rate(b, reps, confidence=confidence, method=method)
     bands = _band_rates(b, reps, confidence=confidence, method=method)
     rows, mse_method = _set_rows(data, b, proxy_check(b, reps, confidence=confidence, method=method), confidence=confidence)
-    sc = _self_convergence(data[-1], color=color, layer=layer, channels=channels, confidence=confidence) if self_check else None
+    sc = _self_convergence(data[-1], color=color, layer=layer, channels=channels, confidence=confidence,
+                           input_transfer=input_transfer) if self_check else None
     mname = RATE_INTERVALS[method].format(b=n_boot)
     return Convergence(
         beta=Interval(rate.value, rate.low, rate.high, confidence, mname, int(sum(d.n for d in data))),

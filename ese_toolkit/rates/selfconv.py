@@ -301,6 +301,7 @@ def self_convergence(
     layer: str | None = None,
     channels: Any = None,
     confidence: float = 0.95,
+    input_transfer: str | None = None,
 ) -> SelfConvergence:
     """Self-convergence of one render folder (or list of paths or arrays) against a reference, in one streaming pass.
 
@@ -312,6 +313,8 @@ def self_convergence(
         A path or an array; ``None``: the reference found beside the renders.
     color
         ``"luminance"`` or ``"rgb"`` (see :func:`ese_toolkit.color.to_scalar`).
+    input_transfer
+        How 8-bit or sRGB files are decoded (:mod:`ese_toolkit.io.transfer`); ``None``: they are refused.
 
     Raises
     ------
@@ -332,12 +335,12 @@ def self_convergence(
     items, ref, _ = items_and_reference(renders, reference)
     if ref is None:
         raise InputError("self-convergence needs a reference (--reference, or reference.exr beside the renders): without one it estimates nothing")
-    ref_px, _ = read_reference(ref, layer=layer, channels=channels)
+    ref_px, _ = read_reference(ref, layer=layer, channels=channels, transfer=input_transfer)
     acc = SelfConvergenceAccumulator(to_scalar(ref_px, color))
     n_ch = ref_px.shape[2] if color == "rgb" else None
     for it in items:
         try:
-            px, _, _ = load_item(it, layer=layer, channels=channels)
+            px, _, _ = load_item(it, layer=layer, channels=channels, transfer=input_transfer)
             validate_pixels(px, ref_px.shape[:2], n_ch)
         except Skip:
             continue

@@ -73,6 +73,7 @@ def read_set(
     channels: Sequence[str] | None = None,
     workers: int | None = None,
     progress: Any = False,
+    input_transfer: str | None = None,
 ) -> RenderSet:
     """One :class:`RenderSet` from a render folder (analysed here), a saved analysis folder, or an ``Analysis``.
 
@@ -91,7 +92,8 @@ def read_set(
         a, path = _analysis.load(source), str(source)
     else:
         a = _analysis.analyze(
-            source, reference, color=color, time_normalize=False, examples=False, layer=layer, channels=channels, workers=workers, progress=progress
+            source, reference, color=color, time_normalize=False, examples=False, layer=layer, channels=channels, workers=workers, progress=progress,
+            input_transfer=input_transfer,
         )
         path = str(source) if isinstance(source, (str, PathLike)) else str(a.options.get("input", "renders"))
         renders = source

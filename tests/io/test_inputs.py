@@ -309,3 +309,22 @@ def test_beauty_depth_reference(scene):
     b = analyze(tmp_path / "clean", tmp_path / "ref.exr", workers=1, examples=False)
     np.testing.assert_array_equal(a.mse, b.mse)
     assert a.options["reference_layer"] == "beauty"
+
+
+def test_input_transfer_reaches_compare_and_convergence(scene):
+    tmp_path, ref, _ = scene
+    rng = np.random.default_rng(8)
+    for name, sigma in (("s1", 0.08), ("s4", 0.04)):
+        (tmp_path / name).mkdir()
+        for i in range(8):
+            _write_srgb_png(np.clip(ref + rng.normal(0, sigma, ref.shape), 0, 1), tmp_path / name / f"r{i}.png")
+    a, b, ref_path = tmp_path / "s1", tmp_path / "s4", tmp_path / "ref.exr"
+    conv = ("convergence", a, b, "--reference", ref_path, "--budgets", "1,4", "--no-self", "--no-plots", "--workers", 1, "-q")
+    cmp = ("compare", a, b, "--reference", ref_path, "--workers", 1, "-q")
+    for args in (conv + ("--out", tmp_path / "c0"), cmp):
+        r = _run(*args)
+        assert r.exit_code == 2 and "--input-transfer srgb" in r.output, r.output
+    r = _run(*conv, "--out", tmp_path / "c1", "--input-transfer", "srgb")
+    assert r.exit_code == 0, r.output
+    r = _run(*cmp, "--input-transfer", "srgb")
+    assert r.exit_code in (0, 1, 3) and "not linear" not in r.output, r.output
