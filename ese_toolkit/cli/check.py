@@ -52,6 +52,8 @@ def check_cli(
     reference_std: Optional[Path] = typer.Option(None, "--reference-std", help="Per-pixel standard deviation of the reference's samples (e.g. std.exr of `ese analyze`); enables Welch's t-test. Needs --reference-n."),
     reference_n: Optional[int] = typer.Option(None, "--reference-n", help="How many samples (runs) the reference averages; with --reference-std."),
     reference_runs: Optional[str] = typer.Option(None, "--reference-runs", help="A folder of independent reference runs: their mean is the reference and their variance enters Welch's t-test exactly."),
+    reference_precision: Optional[float] = typer.Option(None, "--reference-precision", help="Relative precision of the reference: a difference within it x |reference| is never significant. Default: from its storage and spp, (S + 1) x 2^-24 for a float32 film summed over S spp (+ 2^-11 for half; S = 16384 assumed when unknown; 0 for float64). docs/ci.md."),
+    reference_spp: Optional[float] = typer.Option(None, "--reference-spp", help="Samples per pixel of the reference. Default: its sidecar or header. Sets the default --reference-precision and the self-convergence floor the reference's own noise explains."),
     alpha: float = typer.Option(0.01, "--alpha", help="Chance that an unbiased set fails (the false-alarm rate of the gate)."),
     correction: str = typer.Option("sidak", "--correction", help="Multiple-testing correction: 'sidak' (familywise, default), 'bh' (Benjamini-Hochberg, false discovery rate) or 'bonferroni'."),
     test: str = typer.Option("auto", "--test", help="'auto' (Welch when the reference's variance is given, else t), 't' or 'welch'."),
@@ -104,6 +106,8 @@ def check_cli(
         reference_layer=reference_layer,
         reference_channels=parse_channels(reference_channels),
         color=color,
+        reference_precision=reference_precision,
+        reference_spp=reference_spp,
         progress=not quiet and sys.stderr.isatty(),
         input_transfer=input_transfer,
     )
@@ -119,10 +123,7 @@ def check_cli(
 
         typer.echo(f"  {finish_look(plan, out, result, verdict_paths=(paths['verdict'], json_path))[1]}")
     if not quiet:
-        typer.echo(
-            f"  test: {result.test}, {result.n} renders, {result.n_tests} {'tiles' if (result.tile or 1) > 1 else 'pixels'} tested at the reported level, max |t| = {result.statistic:.3g}, "
-            f"global p = {result.p_value:.3g} (alpha {result.alpha:g}), reported level {result.tile}x{result.tile}, failing share {result.failing_share:.3%}"
-        )
+        typer.echo(f"  {result.summary_line()}")
         for m in result.messages[1:]:
             typer.echo(f"  {m}")
         typer.echo(f"  wrote {paths['verdict'].parent}/ ({', '.join(p.name for p in paths.values())})")

@@ -258,9 +258,16 @@ def _diagnostics(s: RenderSet, r: ReferenceSet, ref_spp: float | None) -> tuple[
 
     pm = s.moments
     ind = independence(pm.digests, pm.pair_index, pm.pair_sq_diff, float(np.sum(pm.variance)), files=pm.names)
+    noise, how = _reference_noise(s, r, ref_spp)
     if pm.self_convergence is not None:
-        noise, how = _reference_noise(s, r, ref_spp)
-        s.messages.append(bias_message(pm.self_convergence, reference_noise=noise, reference_noise_how=how))
+        margin = 2.0 * np.sqrt(2.0 / max(pm.mean.size, 1))  # two sd of the realized mean square over the pixels
+        s.messages.append(bias_message(pm.self_convergence, reference_noise=noise, reference_noise_how=how, reference_noise_margin=margin))
+    v = float(np.mean(pm.at_tile(1)[1]))
+    if noise is not None and r.at(1)[1] is None and v > 0 and noise > 0.1 * v / pm.n:
+        s.messages.append(
+            f"the reference's own noise ({how}) is {noise / (v / pm.n):.2g}x the variance of the renders' mean, but the one-sample "
+            "t-test takes the reference as exact: give its variance (reference_std with reference_n, or reference_runs) for Welch's test"
+        )
     return ([] if ind.independent else [ind.message]), all_identical(pm.digests)
 
 

@@ -31,6 +31,7 @@ class RenderSet:
     label: str
     ref_px: np.ndarray | None
     messages: list[str] = field(default_factory=list)
+    reference_args: dict[str, Any] = field(default_factory=dict)  # layer/channels the reference was read with
 
     @property
     def n(self) -> int:
@@ -74,7 +75,8 @@ def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progres
     pm = pixel_moments(renders, shape=shape0, color=color, tile=1, also_tiles=levels, skewness=True, layer=lay.layer,
                        channels=lay.channels, progress=progress, reference=ref_s, transfer=lay.transfer, not_render=found, reference_digest=digest)
     note = mixed_inputs(pm.names, pm.spp, pm.time_s)[1]
-    return RenderSet(pm, input_label(renders), ref_px, [f"skipped {nm}: {why}" for nm, why in pm.skipped] + ([note] if note else []))
+    return RenderSet(pm, input_label(renders), ref_px, [f"skipped {nm}: {why}" for nm, why in pm.skipped] + ([note] if note else []),
+                     {"layer": lay.reference_layer, "channels": lay.reference_channels})
 
 
 def scalar_std(std: np.ndarray, color: str) -> np.ndarray:

@@ -37,7 +37,8 @@ def plot_check(result: Any, path: Path) -> None:
     word = "tile" if (result.tile or 1) > 1 else "pixel"
     ax1.set_xlabel(f"per-{word} p-value (uncorrected)")
     ax1.set_ylabel("count")
-    ax1.set_title(f"{result.verdict}: {result.failing} fail over all levels; {result.n_tests} {word}s tested here ({result.correction})", fontsize=9)
+    why = f"rejected by the {', '.join(result.rejected_by)}" if result.rejected_by else f"{result.failing} fail over all levels"
+    ax1.set_title(f"{result.verdict}: {why}; {result.n_tests} {word}s tested here ({result.correction})", fontsize=9)
     ax1.legend(loc="upper right")
     with np.errstate(divide="ignore"):
         lp = -np.log10(np.maximum(result.p_map.min(axis=2), 1e-300))

@@ -228,7 +228,8 @@ class CheckResult:
         )
 
     def save(self, out_dir: str | PathLike, *, prefix: str = "") -> dict[str, Path]:
-        """Write ``{prefix}p_map.exr`` (raw p; ``p_adjusted.exr`` too), ``{prefix}p_hist.png`` and ``{prefix}verdict.json``."""
+        """Write ``{prefix}p_map.exr`` (raw p; ``p_adjusted.exr`` too), ``{prefix}t_map.exr`` (signed t: where the mean is off, and which way),
+        ``{prefix}p_hist.png`` and ``{prefix}verdict.json``."""
         from ..io import write_exr
         from .plots import plot_check
 
@@ -237,11 +238,13 @@ class CheckResult:
         paths = {
             "p_map": out / f"{prefix}p_map.exr",
             "p_adjusted": out / f"{prefix}p_adjusted.exr",
+            "t_map": out / f"{prefix}t_map.exr",
             "plot": out / f"{prefix}p_hist.png",
             "verdict": out / f"{prefix}verdict.json",
         }
         write_exr(paths["p_map"], self.p_map)
         write_exr(paths["p_adjusted"], self.p_adjusted)
+        write_exr(paths["t_map"], self.t_map if self.t_map is not None else np.full(self.p_map.shape, np.nan))
         plot_check(self, paths["plot"])
         paths["verdict"].write_text(json.dumps(self.to_dict(), indent=2, ensure_ascii=False) + "\n")
         return paths
@@ -251,7 +254,9 @@ RULE = (
     "biased when any family rejects at its share of alpha: each tile level's elements (t-tests that pass the pooled-skewness "
     "screen, and constant tiles judged by their non-negativity bound, corrected within the level) at alpha/(2L), "
     "the whole-image mean at alpha/2; inconclusive when no family rejects but the whole-image test is too skewed to trust, "
-    "more than half of the pixels are untested at every level, or an external reason applies; else unbiased"
+    "more than half of the pixels are untested at every level (the same rule for every set; coverage per level in 'coverage'), "
+    "or an external reason applies; else unbiased. Differences within reference_precision x |reference| are never significant; "
+    "identical renders are tested as one draw against the reference's own variance, or refused"
 )
 
 

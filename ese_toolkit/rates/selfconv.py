@@ -219,7 +219,8 @@ class SelfConvergence:
         return bias_message(self)
 
 
-def bias_message(sc: SelfConvergence, *, reference_noise: float | None = None, reference_noise_how: str = "") -> str:
+def bias_message(sc: SelfConvergence, *, reference_noise: float | None = None, reference_noise_how: str = "",
+                 reference_noise_margin: float = 0.0) -> str:
     """The self-convergence verdict as one message line (for the CI gates).
 
     ``b^2`` includes the reference's own noise: ``E[(mean of k renders -
@@ -227,8 +228,10 @@ def bias_message(sc: SelfConvergence, *, reference_noise: float | None = None, r
     (the pixel-mean variance of the reference, e.g. ``v x spp_render /
     spp_reference`` for a reference rendered like the renders, or ``q^2 / n``
     from its std image; ``reference_noise_how`` says which) a floor whose
-    interval reaches down to it is reported as "the renders are as converged
-    as the reference", not as bias.
+    interval reaches down to it (times ``1 + reference_noise_margin``: the
+    reference's *realized* noise is a mean over ``P`` pixels, relative sd
+    ``sqrt(2 / P)``) is reported as "the renders are as converged as the
+    reference", not as bias.
 
     Examples
     --------
@@ -244,7 +247,7 @@ def bias_message(sc: SelfConvergence, *, reference_noise: float | None = None, r
     tail = ""
     if reference_noise is not None and np.isfinite(reference_noise):
         how = f" ({reference_noise_how})" if reference_noise_how else ""
-        if sc.levels_off and b.low <= reference_noise:
+        if sc.levels_off and b.low <= reference_noise * (1.0 + reference_noise_margin):
             verdict = "levels off at the reference's own noise: the renders are as converged as the reference"
             tail = f"; the reference's noise accounts for {reference_noise:.3g}{how}, not a bias"
         elif sc.levels_off:

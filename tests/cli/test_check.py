@@ -120,3 +120,81 @@ def test_constant_region_below_the_reference_with_max_value(tmp_path):
     assert res.exit_code == 1 and res.output.startswith("BIASED"), res.output
     v = json.loads((tmp_path / "o" / "verdict.json").read_text())
     assert v["zero_variance"]["failing"] > 0 and any(lv["n_constant"] for lv in v["levels"])
+
+
+# ------------------------------------------------------------------ issue 21
+
+
+def _black(root, n=12):
+    """A renderer that writes black: n identical all-zero renders against a positive reference and its std image."""
+    (root / "renders").mkdir(parents=True)
+    ref = np.full((16, 16, 3), 0.5)
+    write_exr(root / "reference.exr", ref)
+    write_exr(root.parent / "std.exr", np.full((16, 16, 3), 0.5))
+    for i in range(n):
+        write_exr(root / "renders" / f"r_{i:03d}.exr", np.zeros_like(ref))
+    return root
+
+
+def test_black_renders_are_biased_with_the_reference_variance_and_a_setup_error_without(tmp_path):
+    d = _black(tmp_path / "k")
+    r = _run("check", d, "--reference-std", tmp_path / "std.exr", "--reference-n", 4096, "--out", tmp_path / "o1")
+    assert r.exit_code == 1 and r.output.startswith("BIASED: all 12 renders are identical"), r.output
+    v = json.loads((tmp_path / "o1" / "verdict.json").read_text())
+    assert v["verdict"] == "biased" and "whole image" in v["rejected_by"] and v["image_test"]["relative_bias"] == -1.0
+    for extra in ((), ("--inconclusive", "pass")):  # never a pass, whatever --inconclusive says
+        r = _run("check", d, "--out", tmp_path / "o2", *extra)
+        assert r.exit_code == 2, r.output
+        lines = [ln for ln in r.output.splitlines() if ln.strip()]
+        assert len(lines) == 1 and lines[0].startswith("ese: error: all 12 renders are identical"), r.output
+
+
+def _deterministic(root, offset):
+    """Renders that agree to 1e-9 and a float32 reference ``offset`` (relative) off, as a float32 film leaves it."""
+    r = np.random.default_rng(4)
+    (root / "renders").mkdir(parents=True)
+    ref = np.full((16, 16, 3), 0.4154547)
+    write_exr(root / "reference.exr", (ref * (1 + offset)).astype(np.float32))
+    for i in range(24):
+        x = ref + r.normal(0, 1e-9, ref.shape)
+        x[:, 8:] = 1.0 + r.normal(0, 0.1, (16, 8, 3))
+        write_exr(root / "renders" / f"r_{i:03d}.exr", x)
+    ref[:, 8:] = 1.0
+    write_exr(root / "reference.exr", (ref * np.where(np.arange(16) < 8, 1 + offset, 1.0)[None, :, None]).astype(np.float32))
+    return root
+
+
+def test_reference_precision_and_spp_options(tmp_path):
+    from ese_toolkit.independence import pixel_digest
+
+    d = _deterministic(tmp_path / "d", 1e-4)
+    r = _run("check", d, "--out", tmp_path / "o1")
+    assert r.exit_code == 0 and r.output.startswith("UNBIASED"), r.output
+    assert "reference precision: differences within 0.000977" in r.output and "coverage (share of pixels tested)" in r.output
+    v = json.loads((tmp_path / "o1" / "verdict.json").read_text())
+    assert v["reference_precision"] == (16384 + 1) * 2.0**-24 and v["reference_spp"] is None
+    assert v["coverage"]["any"] == 1.0 and "rule" in v["coverage"] and v["rejected_by"] == []
+    assert v["inputs"]["reference"].endswith("reference.exr") and len(v["inputs"]["render_files"]) == 24
+    assert v["reference_digest"] == pixel_digest(read_image(d / "reference.exr").planes) and v["toolkit_version"]
+    r = _run("check", d, "--out", tmp_path / "o2", "--reference-spp", "256")  # (256 + 1) 2^-24 = 1.5e-5 < 1e-4
+    assert r.exit_code == 1 and r.output.startswith("BIASED: rejected by the"), r.output
+    assert json.loads((tmp_path / "o2" / "verdict.json").read_text())["reference_spp"] == 256
+    r = _run("check", d, "--out", tmp_path / "o3", "--reference-precision", "0")
+    assert r.exit_code == 1, r.output
+    r = _run("check", d, "--out", tmp_path / "o4", "--reference-precision", "-1")
+    assert r.exit_code == 2 and "reference_precision" in r.output
+
+
+def test_a_whole_image_rejection_tells_one_story(tmp_path):
+    # lognormal renders too skewed for most tiles at N = 24, 3% too dark everywhere: only the image mean rejects
+    r = np.random.default_rng(6)
+    (tmp_path / "s" / "renders").mkdir(parents=True)
+    write_exr(tmp_path / "s" / "reference.exr", np.ones((32, 32, 3)))
+    for i in range(24):
+        write_exr(tmp_path / "s" / "renders" / f"r_{i:03d}.exr", np.repeat(0.85 * r.lognormal(0, 1.0, (32, 32, 1)) / np.exp(0.5), 3, axis=2))
+    res = _run("check", tmp_path / "s", "--out", tmp_path / "o")
+    assert res.exit_code == 1 and res.output.startswith("BIASED"), res.output
+    assert "0 elements fail" not in res.output and "max |t| = 0," not in res.output and "global p = 0 " not in res.output
+    assert "\n  inconclusive:" not in res.output
+    v = json.loads((tmp_path / "o" / "verdict.json").read_text())
+    assert v["rejected_by"] and (tmp_path / "o" / "t_map.exr").is_file()

@@ -396,3 +396,151 @@ def test_constant_tile_bound_multiplies_over_its_pixels():
     const, lsum = tile_constant_log_bound(varying, lb, 2)
     assert const[:, :, 0].tolist() == [[False, True], [True, True]]
     np.testing.assert_allclose(np.exp(lsum[1, 1, 0]), 0.5**4)
+
+
+# ------------------------------------------------------- reference precision (issue 21)
+
+
+def _deterministic_half(rng, bias=0.0, ref_offset=1e-6):
+    """32x32: the left half deterministic (renders agree to 1e-9), the right half N(1, 0.2); a float32 reference
+    whose deterministic pixels are ``ref_offset`` (relative) off, as a float32 film summed over many spp leaves them."""
+    v = 0.4154547
+    x = rng.normal(1.0, 0.2, (32, 32, 32))
+    x[:, :, :16] = v + rng.normal(0, 1e-9, (32, 32, 16))
+    ref = np.ones((32, 32))
+    ref[:, :16] = v * (1 + ref_offset)
+    return x * (1 + bias), ref.astype(np.float32)
+
+
+def test_a_difference_within_the_references_float32_precision_is_not_a_bias():
+    rng = np.random.default_rng(101)
+    x, ref = _deterministic_half(rng)
+    r = check(x, ref)
+    assert r.verdict == "unbiased", r.messages
+    assert r.reference_precision == pytest.approx((16384 + 1) * 2.0**-24)  # float32 of unknown spp
+    assert any(m.startswith("reference precision:") and "float32" in m for m in r.messages)
+    # the same data with the reference taken as exact: the last bits make a verdict (t ~ 1e-6 * 0.4 / 2e-10 = 2000)
+    exact = check(x, ref, reference_precision=0.0)
+    assert exact.verdict == "biased" and "pixels" in exact.rejected_by
+    # a real 1% bias, on the deterministic pixels and the noisy ones, is still biased
+    assert check(*_deterministic_half(rng, bias=0.01)).verdict == "biased"
+    xb, refb = _deterministic_half(rng)
+    xb[:, :, 16:] *= 1.01
+    assert check(xb, refb).verdict == "biased"
+
+
+def test_the_tolerance_follows_the_references_spp_from_its_sidecar(tmp_path):
+    from ese_toolkit.io import write_exr
+    from ese_toolkit.io.metadata import write_sidecar
+
+    rng = np.random.default_rng(102)
+    x, ref = _deterministic_half(rng, ref_offset=1e-4)  # beyond (256 + 1) u = 1.5e-5, within (16384 + 1) u = 9.8e-4
+    write_exr(tmp_path / "ref.exr", ref)
+    assert check(x, tmp_path / "ref.exr").verdict == "unbiased"  # spp unknown: S = 16384 assumed
+    write_sidecar(tmp_path / "ref.exr", spp=256)
+    r = check(x, tmp_path / "ref.exr")
+    assert r.verdict == "biased" and r.reference_spp == 256 and r.reference_precision == pytest.approx(257 * 2.0**-24)
+    assert check(x, tmp_path / "ref.exr", reference_spp=32000).verdict == "unbiased"
+    assert check(x, tmp_path / "ref.exr", reference_precision=2e-4).reference_precision == 2e-4
+    assert check(x, ref.astype(np.float64)).reference_precision == 0.0  # a float64 array is exact
+    with pytest.raises(ValueError, match="reference_precision"):
+        check(x, ref, reference_precision=-1.0)
+    with pytest.raises(ValueError, match="reference_spp"):
+        check(x, ref, reference_spp=0)
+
+
+def test_reference_precision_keeps_the_calibration_and_shrinks_t_by_the_tolerance(rng):
+    # noisy pixels: shrinking d by 1e-3 x |ref| moves t by 1e-3 / se (se = 0.2 / sqrt(20)): the p-map equals scipy's
+    # t-test on the shrunk difference
+    from scipy import stats
+
+    ref = np.ones((8, 8))
+    x = ref + 0.05 + rng.normal(0, 0.2, (20, 8, 8))
+    r = check(x, ref, tile=1, screen=False, image_test=False, reference_precision=1e-3)
+    m, s = x.mean(0), x.std(0, ddof=1) / np.sqrt(20)
+    d = np.sign(m - 1) * np.maximum(np.abs(m - 1) - 1e-3, 0)
+    np.testing.assert_allclose(r.p_map[:, :, 0], 2 * stats.t.sf(np.abs(d / s), 19), rtol=1e-9)
+
+
+# ------------------------------------------------------------- one story per verdict
+
+
+def test_biased_never_comes_with_zero_elements_fail_and_the_map_locates_a_darkened_region():
+    # issue 21: a 16x16 region 30% darker on skewed (lognormal) noise: no tile level rejects, the whole image does
+    rng = np.random.default_rng(111)
+    hits = 0
+    for trial in range(5):
+        x = rng.lognormal(0, 1.2, (32, 64, 64)) / np.exp(0.72)
+        i, j = rng.integers(0, 48, 2)
+        x[:, i : i + 16, j : j + 16] *= 0.7
+        r = check(x, np.ones((64, 64)))
+        assert r.verdict == "biased" and r.rejected_by, r.messages
+        head = r.messages[0]
+        assert "0 elements fail" not in head and not any(m.startswith("inconclusive") for m in r.messages)
+        if r.rejected_by == ("whole image",):
+            assert head.startswith("biased: the whole-image mean is off") and f"map at {r.tile}x{r.tile} tiles" in head
+            assert r.tile == max(lv.tile for lv in r.levels if lv.n_tested)  # the coarsest t-tested level
+        else:
+            assert head.startswith(f"biased: rejected by the {r.rejected_by[0]}")
+        assert "max |t| = 0," not in r.summary_line() and "global p = 0 " not in r.summary_line()
+        k = r.tile
+        a, b = np.unravel_index(np.nanargmax(-r.t_map[:, :, 0]), r.t_map.shape[:2])  # most negative t: too dark
+        hits += (a * k < i + 16 and (a + 1) * k > i) and (b * k < j + 16 and (b + 1) * k > j)
+    assert hits == 5
+
+
+def test_every_verdict_states_its_coverage_and_the_same_rule(rng):
+    ref = np.ones((16, 16))
+    x = ref + rng.normal(0, 0.2, (20, 16, 16))
+    x[:, :4] = 1.0  # constant and equal: covered
+    x[:, 4:8] = 1.0 + 1e-3  # constant, unlike the reference, too close for the bound: untested
+    r = check(x, ref, tile=1, screen=False)
+    assert r.levels[0].coverage == pytest.approx(0.75) and r.coverage["1"] == pytest.approx(0.75)
+    assert r.coverage["any"] == pytest.approx(0.75) and "more than 50%" in r.coverage["rule"]
+    lines = [m for m in r.messages if m.startswith("coverage")]
+    assert len(lines) == 1 and "pixels 75.0%" in lines[0]
+    g = check(ref + rng.normal(0, 0.2, (20, 16, 16)), ref)
+    skew = check(rng.lognormal(0.0, 1.5, (4, 16, 16)) / math.exp(1.125), ref)
+    rules = {m.split("rule: ", 1)[1] for res in (r, g, skew) for m in res.messages if m.startswith("coverage")}
+    assert len(rules) == 1 and g.verdict == "unbiased" and skew.verdict == "inconclusive"
+    d = g.to_dict()
+    assert set(d["coverage"]) == {"1", "2", "4", "8", "any", "rule"} and d["rejected_by"] == []
+    assert d["toolkit_version"] and d["inputs"]["reference"] == "arrays" and len(d["reference_digest"]) == 32
+
+
+# ------------------------------------------------------- self-convergence vs the reference's noise
+
+
+def _spp_folder(root, *, bias=1.0, n=16, seed=121, ref_spp=4096):
+    """Renders at 256 spp and a reference at ``ref_spp`` of the same per-sample noise (sigma 1), with sidecars."""
+    from ese_toolkit.io import write_exr
+    from ese_toolkit.io.metadata import write_sidecar
+
+    rng = np.random.default_rng(seed)
+    (root / "renders").mkdir(parents=True)
+    truth = np.full((64, 64, 1), 2.0)
+    write_exr(root / "reference.exr", truth + rng.normal(0, 1 / np.sqrt(ref_spp), truth.shape))
+    write_sidecar(root / "reference.exr", spp=ref_spp)
+    for k in range(n):
+        p = root / "renders" / f"r_{k:03d}.exr"
+        write_exr(p, bias * truth + rng.normal(0, 1 / 16, truth.shape))
+        write_sidecar(p, spp=256)
+    return root
+
+
+def test_a_floor_the_references_noise_explains_is_not_bias(tmp_path):
+    d = _spp_folder(tmp_path / "a")
+    r = check(d)
+    sc = [m for m in r.messages if m.startswith("self-convergence")]
+    assert len(sc) == 1 and "as converged as the reference" in sc[0] and "256/4096" in sc[0], sc
+    assert r.reference_spp == 4096
+    assert any("Welch" in m and "reference's own noise" in m for m in r.messages)  # 16 x 256 / 4096 = 1x the mean's variance
+    # the reference's spp unknown (no sidecar, not given): the same floor is reported as levelling off, unexplained
+    (d / "reference.json").unlink()
+    sc = [m for m in check(d).messages if m.startswith("self-convergence")][0]
+    assert "levels off at b^2" in sc and "as converged" not in sc
+    # given on the command line instead of the sidecar
+    assert "as converged as the reference" in [m for m in check(d, reference_spp=4096).messages if m.startswith("self-convergence")][0]
+    # a real 3% bias levels off far above the reference's noise
+    sc = [m for m in check(_spp_folder(tmp_path / "b", bias=1.03)).messages if m.startswith("self-convergence")][0]
+    assert "accounts for only" in sc and "as converged" not in sc
