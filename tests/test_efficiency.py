@@ -178,3 +178,15 @@ def test_compare_of_an_old_saved_analysis_uses_its_raw_mse(timed, tmp_path):
     from_renders = compare(root, other, equal_time=False, workers=1, n_boot=400)
     from_old = compare(old, other, equal_time=False, workers=1, n_boot=400)
     assert from_old.ratio == pytest.approx(from_renders.ratio, rel=1e-6)
+
+
+def test_mse_x_mean_time_is_unreliable_when_the_renders_are_not_independent(tmp_path):
+    import shutil
+
+    root, _, _ = _folder(tmp_path / "dup", np.random.default_rng(8), n=12)
+    first = sorted((root / "renders").glob("*.exr"))[0]
+    for i in range(4):  # the same render again under other names (same seed): the independence check marks E[MSE]
+        shutil.copy(first, root / "renders" / f"z{i}_sampleBudget_4_timeBudget_0.{i + 2}.exr")
+    a = ese.analyze(root, workers=1, examples=False, warn=False)
+    assert a.options["independence"]["independent"] is False and not a.expected_mse.reliable
+    assert not a.mse_x_mean_time.reliable and "not independent" in a.mse_x_mean_time.note

@@ -11,7 +11,7 @@ from __future__ import annotations
 import functools
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -117,8 +117,13 @@ class Analysis:
         if self.mean_time_s is None or self.n < 2 or not np.all(self.time_s > 0):
             return None
         method = self.options.get("interval_method")
-        return mse_x_mean_time(self.mse, self.time_s, confidence=self.expected_mse.confidence,
-                               method=method if method in INTERVAL_METHODS else "bootstrap-t")
+        iv = mse_x_mean_time(self.mse, self.time_s, confidence=self.expected_mse.confidence,
+                             method=method if method in INTERVAL_METHODS else "bootstrap-t")
+        ind = self.options.get("independence") or {}
+        if ind.get("independent") is False:  # as the E[MSE] interval (ese_toolkit.independence.mark_interval)
+            why = str(ind.get("message") or "renders are not independent")
+            iv = replace(iv, reliable=False, note=f"{iv.note}; {why}" if iv.note else why)
+        return iv
 
     @property
     def efficiency(self) -> float | None:
