@@ -158,8 +158,8 @@ def reference_skip(digest: str, reference_digest: str | None) -> str | None:
 def items_and_reference(renders: Any, reference: Any, *, not_render: Any = None) -> tuple[list[Item], Any, dict[str, Any]]:
     """The render items, the reference (given, or found beside the renders) and what describes the input.
 
-    A file at the reference's path (or at ``not_render``'s, a reference the
-    caller reads itself) is never a render: its item carries
+    A file at the path of the reference the run reads (``not_render``, when
+    the caller reads it itself; else the reference given or found) is never a render: its item carries
     ``skip="is the reference (same path)"`` and is skipped and named like a broken file.
     """
     from ..io import discover_renders
@@ -184,7 +184,8 @@ def items_and_reference(renders: Any, reference: Any, *, not_render: Any = None)
     found = discover_renders(renders)
     if reference is None and found.reference is not None:
         reference = found.reference
-    refs = {Path(str(x)).resolve() for x in (reference, not_render) if is_pathlike(x)}
+    used = not_render if not_render is not None else reference  # the reference the run reads
+    refs = {Path(str(used)).resolve()} if is_pathlike(used) else set()
     items = [Item(i, p.name, path=p.absolute(), skip=SAME_PATH if p.resolve() in refs else None) for i, p in enumerate(found.paths)]
     info["input"] = found.source
     if is_pathlike(renders) and Path(str(renders)).is_dir():

@@ -4,6 +4,8 @@ A folder contributes its image files, sorted by name; other files (sidecars,
 logs) are ignored. A folder in the layout ``ese render`` writes
 (``reference.exr`` beside ``renders/``) is read as it is: the renders come from
 ``renders/`` and, unless another is given, the reference is ``reference.exr``.
+A flat folder's one ``reference.<ext>`` among other images is found as the
+reference too (and, being the reference, is never analysed as a render).
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ class RenderSet:
     """What :func:`discover_renders` found.
 
     ``paths`` are in input order (folders: by name); ``reference`` is the
-    reference found beside a render folder, if any; ``source`` describes the input.
+    reference found beside a render folder (or as its one ``reference.<ext>``
+    among the images, which stays in ``paths``), if any; ``source`` describes the input.
     """
 
     paths: tuple[Path, ...]
@@ -69,7 +72,8 @@ def discover_renders(renders: str | PathLike | Sequence[str | PathLike]) -> Rend
             paths = here
             if not paths:
                 raise InputError(f"no image files ({', '.join(IMAGE_EXTENSIONS)}) in {p}")
-            return RenderSet(tuple(paths), None, str(p))
+            named = [q for q in paths if q.stem.lower() == "reference"]
+            return RenderSet(tuple(paths), named[0] if len(named) == 1 and len(paths) > 1 else None, str(p))
         if any(c in text for c in "*?["):
             paths = sorted((Path(m) for m in _glob.glob(text) if Path(m).is_file()), key=lambda q: q.name)
             if not paths:

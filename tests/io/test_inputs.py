@@ -328,3 +328,18 @@ def test_input_transfer_reaches_compare_and_convergence(scene):
     assert r.exit_code == 0, r.output
     r = _run(*cmp, "--input-transfer", "srgb")
     assert r.exit_code in (0, 1, 3) and "not linear" not in r.output, r.output
+
+
+def test_a_flat_folders_reference_file_is_the_reference(scene):
+    """``ese analyze folder`` with ``reference.exr`` among the renders: it is found as the reference, not analysed as a render."""
+    tmp_path, _, _ = scene
+    d = tmp_path / "flat"
+    shutil.copytree(tmp_path / "clean", d)
+    shutil.copy(tmp_path / "ref.exr", d / "reference.exr")
+    clean = analyze(tmp_path / "clean", tmp_path / "ref.exr", workers=1, examples=False)
+    with pytest.warns(UserWarning, match="reference.exr: is the reference"):
+        got = analyze(d, workers=1, examples=False)
+    assert got.options["reference"].endswith("reference.exr") and got.n == 12
+    assert got.expected_mse.value == clean.expected_mse.value
+    r = _run("check", d, "--out", tmp_path / "chk")
+    assert "skipped reference.exr: is the reference (same path)" in r.output and r.exit_code in (0, 3), r.output
