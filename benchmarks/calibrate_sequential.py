@@ -45,11 +45,17 @@ from ese_toolkit.gates.sequential import new_state, next_look, outcome, record, 
 
 __all__ = ["KINDS", "SCHEDULES", "run_loop", "sequential_table", "main"]
 
-#: Unbiased pixel noise the loops run on (``_calibration_data.PIXELS``).
-KINDS = ("exponential", "fireflies", "zero_inflated")
+#: Unbiased pixel noise the loops run on (``_calibration_data.PIXELS``, and ``lognormal``: exp(N(0, 1)), skewness 6.2).
+KINDS = ("exponential", "lognormal", "fireflies", "zero_inflated")
 #: Look-size schedules.
 SCHEDULES = ("doubling", "asks")
 _ARMS = ("sequential", "naive", "every look")
+
+
+def _pixels(kind: str, n: int, rng: np.random.Generator, shape) -> tuple[np.ndarray, np.ndarray]:
+    if kind == "lognormal":
+        return np.exp(rng.normal(0.0, 1.0, (n, *shape))), np.full(shape, math.exp(0.5))
+    return data.pixel_set(kind, n, rng, shape=shape)
 
 
 def _next_size(n: int, result, schedule: str, cap: int) -> int:
@@ -85,7 +91,7 @@ def _row(kind: str, schedule: str, arm: str, *, loops: int, alpha: float, looks:
     t0 = time.perf_counter()
     res = []
     for _ in range(loops):
-        x, ref = data.pixel_set(kind, cap, rng, shape=shape)
+        x, ref = _pixels(kind, cap, rng, shape)
         res.append(run_loop(x, ref, alpha=alpha, arm=arm, schedule=schedule, looks=looks, first=first, cap=cap))
     alarms = sum(r["alarm"] for r in res)
     open_end = sum(r["verdicts"][-1] == "inconclusive" for r in res)
@@ -105,14 +111,14 @@ _HEAD = (
 
 
 def sequential_table(emit, *, quick: bool = False, alpha: float = 0.01, loops: int = 200, looks: int = 5, first: int = 16,
-                     cap: int = 256, shape=(16, 16), kinds=KINDS) -> None:
+                     cap: int = 256, shape=(16, 16), kinds=KINDS, arms=_ARMS) -> None:
     """Emit the sequential looks' calibration table (``quick``: 10 loops, one noise)."""
     if quick:
         loops, kinds = 10, kinds[:1]
     emit(f"\n### Sequential looks: {loops} loops of up to {looks} looks, N_1 = {first}, cap {cap}, {shape[0]}x{shape[1]}, alpha = {alpha:g}\n\n{_HEAD}")
     for kind in kinds:
         for schedule in SCHEDULES:
-            for arm in _ARMS:
+            for arm in arms:
                 emit(_row(kind, schedule, arm, loops=loops, alpha=alpha, looks=looks, first=first, cap=cap, shape=shape))
 
 
@@ -124,6 +130,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--looks", type=int, default=5)
     ap.add_argument("--cap", type=int, default=256, help="most renders a loop may reach")
     ap.add_argument("--kinds", default=",".join(KINDS), help="comma-separated noise kinds")
+    ap.add_argument("--arms", default=",".join(_ARMS), help="comma-separated arms: " + ", ".join(_ARMS))
     ap.add_argument("--out", type=Path, default=None, help="append the table to this file as it comes")
     a = ap.parse_args(argv)
     out = a.out.open("a") if a.out else None
@@ -136,7 +143,8 @@ def main(argv: list[str] | None = None) -> None:
 
     t0 = time.perf_counter()
     emit(f"## sequential looks ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {platform.processor() or platform.machine()}, {'quick' if a.quick else 'full'})")
-    sequential_table(emit, quick=a.quick, alpha=a.alpha, loops=a.loops, looks=a.looks, cap=a.cap, kinds=tuple(a.kinds.split(",")))
+    sequential_table(emit, quick=a.quick, alpha=a.alpha, loops=a.loops, looks=a.looks, cap=a.cap, kinds=tuple(a.kinds.split(",")),
+                     arms=tuple(a.arms.split(",")))
     emit(f"\nelapsed: {time.perf_counter() - t0:.0f} s")
 
 
