@@ -77,25 +77,8 @@ from .._validate import check_choice, check_positive_int, check_probability
 from ..errors import InputError
 
 __all__ = [
-    "SPENDING",
-    "STATE_FILE",
-    "FORMAT",
-    "Look",
-    "SequentialState",
-    "LookPlan",
-    "spend",
-    "spent",
-    "new_state",
-    "next_look",
-    "record",
-    "load_state",
-    "save_state",
-    "render_files",
-    "reference_digest",
-    "begin_look",
-    "outcome",
-    "finish_look",
-    "look_fields",
+    "SPENDING", "STATE_FILE", "FORMAT", "Look", "SequentialState", "LookPlan", "spend", "spent", "new_state", "next_look",
+    "record", "load_state", "save_state", "render_files", "reference_digest", "begin_look", "outcome", "finish_look", "look_fields",
 ]
 
 #: The state's file name in the out folder.
