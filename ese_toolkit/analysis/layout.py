@@ -364,10 +364,8 @@ def resolve_layout(
     and float, B44 for half, PXR24 for float) and one when the first render's
     time or spp header values do not parse.
 
-    Non-linear inputs (8-bit or sRGB-tagged: :mod:`ese_toolkit.io.transfer`)
-    are refused unless ``input_transfer`` (``"srgb"`` or ``"linear"``) names
-    their decoding; every read of the run then uses it
-    (:attr:`Layout.render_args`, :attr:`Layout.reference_args`).
+    Non-linear renders (8-bit, sRGB: :mod:`ese_toolkit.io.transfer`) are refused unless
+    ``input_transfer`` (``"srgb"``, ``"linear"``) names their decoding, which every read then uses.
 
     Raises
     ------
@@ -410,23 +408,11 @@ def resolve_layout(
     if warn:
         for note in notes:
             warnings.warn(note, LayoutWarning, stacklevel=3)
-    return Layout(
-        layer=key,
-        channels=ch,
-        n_channels=len(ch),
-        reference_layer=ref_key,
-        reference_channels=ref_ch,
-        color=color,
-        resolved_from=first.name,
-        compression=tuple(sorted(counts.items())),
-        pixel_type=pixel_type,
-        lossy=sum(lossy.values()),
-        default_name=_default_name(first, header, spp),
-        transfer=transfer,
-        render_size=size,
-        formats=tuple(sorted(Counter(it.path.suffix.lower() for it in items if it.path is not None and it.skip is None).items())),
-        notes=tuple(notes),
-    )
+    formats = Counter(it.path.suffix.lower() for it in items if it.path is not None and it.skip is None)
+    return Layout(layer=key, channels=ch, n_channels=len(ch), reference_layer=ref_key, reference_channels=ref_ch, color=color,
+                  resolved_from=first.name, compression=tuple(sorted(counts.items())), pixel_type=pixel_type, lossy=sum(lossy.values()),
+                  default_name=_default_name(first, header, spp), transfer=transfer, render_size=size, formats=tuple(sorted(formats.items())),
+                  notes=tuple(notes))
 
 
 def mixed_inputs(names: Sequence[str], spp: Sequence[float], time_s: Sequence[float]) -> tuple[dict[str, Any] | None, str | None]:
