@@ -166,16 +166,12 @@ def check(
         What to read from the reference; default: the renders' choice, else
         its only R,G,B layer.
     reference_precision
-        Relative tolerance of the reference: a difference within
-        ``reference_precision * |reference|`` is not significant. Default:
-        from the reference's storage type and spp
-        (:func:`~ese_toolkit.gates.precision.accumulation_precision`: ``(S + 1) 2^-24``
-        for float32, plus ``2^-11`` for half; ``S`` assumed
-        :data:`~ese_toolkit.gates.precision.UNKNOWN_SPP` when unknown; 0 for float64).
+        A difference within ``reference_precision * |reference|`` is not
+        significant. Default: from the reference's storage and spp
+        (:func:`~ese_toolkit.gates.precision.accumulation_precision`).
     reference_spp
-        Samples per pixel of the reference (default: its sidecar or header):
-        sets the default precision, and the self-convergence floor's share
-        explained by the reference's own noise.
+        The reference's spp (default: its sidecar or header), for the default
+        precision and the reference's noise in the self-convergence floor.
     save_dir
         When given and the verdict is not unbiased, write the p-value maps,
         the plot and the JSON verdict there (prefixed, never overwriting).
@@ -206,14 +202,8 @@ def check(
     'biased'
     """
     alpha = check_probability("alpha", alpha)
-    check_choice("correction", correction, CORRECTIONS)
-    check_choice("color", color, COLOR_MODES)
+    _check_scalars(correction, color, max_value, reference_spp, reference_precision)
     levels, chosen, reference_n = _options(tile, test, reference, reference_std, reference_n, reference_runs)
-    if max_value is not None and not (np.isfinite(max_value) and max_value > 0):
-        raise InputError(f"max_value must be a positive number; got {max_value!r}")
-    if reference_spp is not None and not (np.isfinite(reference_spp) and reference_spp >= 1):
-        raise InputError(f"reference_spp must be a number of samples >= 1; got {reference_spp!r}")
-    resolve_precision(ReferenceInfo(), reference_precision=reference_precision, reference_spp=None)  # validate early
     opts = {"layer": layer, "channels": tuple(channels) if channels is not None else None, "color": color}
     from ..analysis import Analysis
 
@@ -230,12 +220,9 @@ def check(
     precision, note = resolve_precision(info, reference_precision=reference_precision, reference_spp=reference_spp)
     ref_spp = reference_spp if reference_spp is not None else info.spp
     blocking, identical = _diagnostics(s, r, ref_spp)
-    ctx = VerdictContext(
-        alpha=alpha, correction=correction, test=chosen, screen=screen, reasons=(*blocking, *inconclusive_reasons),
-        blocking=bool(blocking) and not identical, identical=identical, precision=precision, precision_note=note,
-        reference_spp=ref_spp, inputs=_inputs(renders, ref_used, s, reference_runs is not None), reference_digest=info.digest,
-        skipped=tuple(s.moments.skipped),
-    )
+    ctx = VerdictContext(alpha, correction, chosen, screen, (*blocking, *inconclusive_reasons), bool(blocking) and not identical,
+                         identical, precision, note, ref_spp, _inputs(renders, ref_used, s, reference_runs is not None), info.digest,
+                         skipped=tuple(s.moments.skipped))
     img_share = IMAGE_SHARE if image_test else 0.0
     if identical:
         results, covered, img = _identical(s, r, ctx, precision)
@@ -308,6 +295,17 @@ def _inputs(renders: Any, reference: Any, s: RenderSet, runs: bool) -> dict[str,
     src = s.moments.source.get("input") or (str(renders) if is_pathlike(renders) else "arrays")
     ref = str(reference) if is_pathlike(reference) else ("arrays" if reference is not None else None)
     return {"renders": str(src), "render_files": list(s.moments.names), "reference": ref, "reference_kind": "runs" if runs else "image"}
+
+
+def _check_scalars(correction, color, max_value, reference_spp, reference_precision) -> None:
+    """Validate the options that are one value each."""
+    check_choice("correction", correction, CORRECTIONS)
+    check_choice("color", color, COLOR_MODES)
+    if max_value is not None and not (np.isfinite(max_value) and max_value > 0):
+        raise InputError(f"max_value must be a positive number; got {max_value!r}")
+    if reference_spp is not None and not (np.isfinite(reference_spp) and reference_spp >= 1):
+        raise InputError(f"reference_spp must be a number of samples >= 1; got {reference_spp!r}")
+    resolve_precision(ReferenceInfo(), reference_precision=reference_precision, reference_spp=None)
 
 
 def _options(tile, test, reference, reference_std, reference_n, reference_runs):
