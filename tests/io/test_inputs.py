@@ -108,6 +108,7 @@ def test_reference_digest_names_the_reference(scene):
     assert isinstance(a.options["reference_digest"], str) and len(a.options["reference_digest"]) == 32
     assert c.options["reference_digest"] != a.options["reference_digest"]
     assert none.options["reference_digest"] is None  # the renders' mean is no fixed reference
+    assert a.summary()["provenance"]["reference_digest"] == a.options["reference_digest"]
 
 
 # -- 3. mixed sets --------------------------------------------------------------------------------
