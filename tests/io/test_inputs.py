@@ -344,3 +344,12 @@ def test_a_flat_folders_reference_file_is_the_reference(scene):
     assert got.expected_mse.value == clean.expected_mse.value
     r = _run("check", d, "--out", tmp_path / "chk")
     assert "skipped reference.exr: is the reference (same path)" in r.output and r.exit_code in (0, 3), r.output
+
+
+def test_the_cache_keys_on_the_transfer(png_scene, tmp_path):
+    """A rerun into the same cache with another decoding recomputes (the transfer is part of every chunk's key)."""
+    base, ref, _, d = png_scene
+    kw = {"workers": 1, "examples": False, "cache_dir": tmp_path / "cache"}
+    a = analyze(d, base / "ref.exr", input_transfer="srgb", **kw)
+    b = analyze(d, base / "ref.exr", input_transfer="linear", **kw)
+    assert b.options["cache"]["reused"] == 0 and b.expected_mse.value > 10 * a.expected_mse.value
