@@ -140,6 +140,8 @@ def test_mixed_spp_warns_once_and_is_recorded(tmp_path):
     assert a.options["mixed"] == {"spp": {"4": 6, "4096": 1}}
     plain = analyze(sorted(d.iterdir())[:6], tmp_path / "ref.exr", workers=1, examples=False)
     assert plain.options["mixed"] is None
+    r = _run("analyze", d, "--reference", tmp_path / "ref.exr", "--out", tmp_path / "o", "--workers", 1, "--no-plots", "-q")
+    assert r.exit_code == 0 and r.output.count("mixed inputs among the 7 renders") == 1, r.output
 
 
 def test_png_among_timed_exrs_says_why_nothing_is_time_normalised(scene):
