@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -188,3 +190,24 @@ def test_save_analysis_plots_and_bad_arguments(toy, plain, tmp_path):
         plots.make_figure("pie", a)
     with pytest.raises(InputError, match="Analysis"):
         plots.plot_ese([np.zeros(3)])
+
+
+def test_units_are_drawn_per_quantity_and_raw_and_time_normalised_never_share_an_axis(toy, plain):
+    """Issue 21: the MSE axes are raw MSE; spectra and SDpp of a time-normalised analysis say x s / x sqrt(s);
+    raw and time-normalised spectra or SDpp are refused on one axis or colour scale (the MSE plot takes both)."""
+    pt = toy["pt"]
+    raw = analyze(pt.options["input_dir"], name="pt-raw", workers=1, time_normalize=False, examples=False)
+    assert pt.options["time_normalized"] and not raw.options["time_normalized"]
+    fig = plots.plot_mse([pt, raw])
+    assert fig.axes[0].get_ylabel() == "MSE (raw)"
+    np.testing.assert_allclose(_by_gid(fig, "mse:pt").get_ydata(), _by_gid(fig, "mse:pt-raw").get_ydata(), rtol=1e-12)
+    assert "\u00d7 s" in plots.plot_ese(pt).axes[0].get_ylabel() and "\u00d7 s" not in plots.plot_ese(raw).axes[0].get_ylabel()
+    assert plots.plot_convergence([pt, raw]).axes[0].get_ylabel() == "predicted expected MSE (raw)"
+    labels = [ax.get_ylabel() for ax in plots.plot_sdpp_grid(pt).axes] + [ax.get_ylabel() for ax in plots.plot_sdpp(pt).axes]
+    assert any("\u00d7\u221as" in lb for lb in labels)
+    assert not any("\u221as" in ax.get_ylabel() for ax in plots.plot_sdpp_grid(raw).axes)
+    for draw in (plots.plot_ese, plots.plot_sdpp_grid, plots.plot_spectrum):
+        with pytest.raises(InputError, match="time normalisation differs"):
+            draw([pt, raw])
+    with pytest.raises(InputError, match="time normalisation differs"):
+        plots.plot_errors([pt, dataclasses.replace(raw, examples=pt.examples)])
