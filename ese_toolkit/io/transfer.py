@@ -1,7 +1,7 @@
 """How stored values map to linear radiance: refusing non-linear inputs unless their decoding is named.
 
 The method needs linear radiance: EXR, PFM, HDR and float TIFF store it.
-8-bit (and other integer-coded) files and files OpenImageIO tags as sRGB or
+8- and 16-bit integer files and files OpenImageIO tags as sRGB or
 gamma-encoded (PNG, JPEG, 8-bit TIFF) store display values; comparing them
 raw with a linear reference gives an E[MSE] off by an order of magnitude. Such
 a file is refused (:class:`~ese_toolkit.errors.ReadError`) unless the caller
@@ -61,8 +61,9 @@ INPUT_TRANSFERS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
     "linear": _linear,
 }
 
-#: Integer pixel types (OpenImageIO's ``spec.format`` names); their values are display-coded unless tagged linear.
-_INTEGER = ("uint8", "int8", "uint16", "int16", "uint32", "int32", "uint", "int")
+#: 8- and 16-bit integer pixel types (OpenImageIO's ``spec.format`` names): display-coded unless tagged linear.
+#: (EXR's 32-bit ``uint`` channels hold ids and counts, not display values; they are left as they are.)
+_INTEGER = ("uint8", "int8", "uint16", "int16")
 
 
 def check_transfer(transfer: str | None) -> str | None:
@@ -97,7 +98,7 @@ def encoding_of(img: Image) -> str | None:
     if not (tagged_display or (integer and not tagged_linear)):
         return None
     bits = {"uint8": "8-bit", "int8": "8-bit", "uint16": "16-bit", "int16": "16-bit"}
-    kind = f"{bits.get(integer[0], 'integer')} ({integer[0]})" if integer else (img.pixel_type or "unknown type")
+    kind = f"{bits[integer[0]]} ({integer[0]})" if integer else (img.pixel_type or "unknown type")
     return f"{kind}, colour space {space}" if space else f"{kind}, no colour space named"
 
 

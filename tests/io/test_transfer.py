@@ -62,3 +62,14 @@ def test_check_transfer():
     assert check_transfer(None) is None and check_transfer("sRGB") == "srgb" and check_transfer("linear") == "linear"
     with pytest.raises(InputError, match="one of srgb, linear"):
         check_transfer("rec709")
+
+
+def test_tags_decide_over_pixel_types():
+    from ese_toolkit.io import Image
+
+    px = np.zeros((1, 1, 3), np.float32)
+    rgb = ("R", "G", "B")
+    assert encoding_of(Image.from_pixels(px, rgb, pixel_type="uint")) is None  # EXR uint channels: ids and counts
+    assert encoding_of(Image.from_pixels(px, rgb, pixel_type="uint16", attributes={"oiio:ColorSpace": "lin_rec709_scene"})) is None
+    assert encoding_of(Image.from_pixels(px, rgb, pixel_type="float", attributes={"oiio:ColorSpace": "sRGB"})) == "float, colour space sRGB"
+    assert encoding_of(Image.from_pixels(px, rgb, pixel_type="uint16")) == "16-bit (uint16), no colour space named"
