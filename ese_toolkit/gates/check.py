@@ -189,8 +189,8 @@ def check(
     ------
     InputError
         Bad arguments, no reference, mismatched sizes, fewer than 2 usable
-        renders; all renders identical and either equal to the reference or
-        without the reference's variance to test them with.
+        renders; all renders identical, unless the reference's variance
+        rejects them as one draw (then ``"biased"``).
 
     Examples
     --------
@@ -232,6 +232,8 @@ def check(
         img = _image(s, r, alpha * img_share, screen, precision) if image_test else None
     ctx = replace(ctx, messages=tuple(s.messages))
     result = build_result(s.n, r.n, s.moments.at_tile(1)[1], results, covered, img, ctx)
+    if identical and result.verdict != "biased":  # copies of one render never pass, whatever --inconclusive says
+        refuse_identical(s.n, s.moments.digests[0], equal=False, bias=img.relative_bias, has_variance=True, z=img.statistic)
     if save_dir is not None and not result.passed:
         save_failure(result, save_dir, f"check-{s.label}")
     return result
@@ -347,6 +349,8 @@ def _analysis_source(an, reference) -> tuple[Any, Any] | None:
 
 def _bare_analysis(an, *, alpha: float, correction: str, test: str) -> CheckResult:
     """An analysis without its renders: mean and std cannot be screened for skewness, so say so."""
+    from .. import __version__
+
     why = (
         "a saved analysis holds per-pixel mean and std only, and its renders are not at hand: "
         "the skewness screen and the constant-region bound need the renders; run check on the render folder"
@@ -357,7 +361,7 @@ def _bare_analysis(an, *, alpha: float, correction: str, test: str) -> CheckResu
         messages=(f"inconclusive: {why}",), p_map=empty, p_adjusted=empty, test=test, tile=None, n=an.n, n_reference=None,
         failing=0, pixel_p_value=1.0, raw_failing_share=0.0, zero_variance=0, zero_variance_failing=0, image_p_value=None,
         image_statistic=None, image_bias=None, skipped=tuple(an.skipped), t_map=empty, method="none (no renders)",
-        inconclusive_reasons=(why,),
+        inconclusive_reasons=(why,), toolkit_version=__version__,
     )
 
 

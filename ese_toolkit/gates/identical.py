@@ -17,6 +17,8 @@ is a conservative prediction z-test (Student on ``n - 1`` degrees of freedom),
 per pixel and for the whole-image mean (``q^2`` summed over pixels, as for
 independent pixels). A black render against a positive reference has an
 image-mean z of about ``sqrt(H W)`` times the reference's signal-to-noise.
+Copies the test does not reject are refused too: identical renders are
+never a pass.
 """
 
 from __future__ import annotations
@@ -44,9 +46,15 @@ def all_identical(digests: tuple[str, ...]) -> bool:
     return len(digests) >= 2 and len(set(digests)) == 1
 
 
-def refuse_identical(n: int, digest: str, *, equal: bool, bias: float, has_variance: bool) -> None:
-    """Raise the setup error for identical renders (equal to the reference, or no reference variance to test them with)."""
+def refuse_identical(n: int, digest: str, *, equal: bool, bias: float, has_variance: bool, z: float | None = None) -> None:
+    """Raise the setup error for identical renders: equal to the reference, no reference variance to test them
+    with, or (``z``: the prediction test ran) not rejected by it, which is no pass either."""
     head = f"all {n} renders are identical (one pixel digest, {digest[:12]}...: a seed left fixed, one file copied, or a constant output)"
+    if z is not None:
+        raise InputError(
+            f"{head}; as one draw they are within the reference's own noise (whole-image mean {bias:+.3%}, prediction z = {z:.3g}), "
+            "which is no pass: render with independent seeds"
+        )
     if equal:
         raise InputError(f"{head} and equal to the reference: nothing varies, so nothing is tested; render with independent seeds")
     if not has_variance:

@@ -147,6 +147,12 @@ def test_black_renders_are_biased_with_the_reference_variance_and_a_setup_error_
         assert r.exit_code == 2, r.output
         lines = [ln for ln in r.output.splitlines() if ln.strip()]
         assert len(lines) == 1 and lines[0].startswith("ese: error: all 12 renders are identical"), r.output
+    # copies of one unbiased render (a fixed seed) are within the reference's noise: still no pass
+    one = 0.5 + np.random.default_rng(1).normal(0, 0.02, (16, 16, 3))
+    for f in (d / "renders").iterdir():
+        write_exr(f, one)
+    r = _run("check", d, "--reference-std", tmp_path / "std.exr", "--reference-n", 4096, "--out", tmp_path / "o3", "--inconclusive", "pass")
+    assert r.exit_code == 2 and "within the reference's own noise" in r.output, r.output
 
 
 def _deterministic(root, offset):

@@ -40,13 +40,17 @@ def test_black_renders_against_a_positive_reference_with_its_variance_are_biased
 
 
 def test_identical_unbiased_renders_are_not_called_biased_by_the_prediction_test():
-    # a fixed seed on an unbiased renderer: one draw of unit variance q^2 is within the prediction interval
+    # a fixed seed on an unbiased renderer: one draw of unit variance q^2 is within the prediction interval,
+    # so no BIASED verdict, and no pass either: the setup error says the renders are copies
     rng = np.random.default_rng(8)
-    verdicts = []
+    biased = refused = 0
     for _ in range(40):
         one = rng.normal(1.0, 0.5, (16, 16))
-        verdicts.append(check(np.repeat(one[None], 8, axis=0), np.ones((16, 16)), reference_std=np.full((16, 16), 0.5), reference_n=1000).verdict)
-    assert verdicts.count("biased") <= 2 and "unbiased" not in verdicts  # never a pass: inconclusive (not independent)
+        try:
+            biased += check(np.repeat(one[None], 8, axis=0), np.ones((16, 16)), reference_std=np.full((16, 16), 0.5), reference_n=1000).verdict == "biased"
+        except InputError as exc:
+            refused += "all 8 renders are identical" in str(exc) and "within the reference's own noise" in str(exc)
+    assert biased <= 2 and biased + refused == 40
 
 
 def test_a_few_repeated_renders_block_a_biased_verdict():
