@@ -311,11 +311,14 @@ def test_tilepath_renders_are_pixel_identical_despite_distinct_seeds():
     assert stack[0].std() > 0  # a real image, not a blank
 
 
-def test_check_is_inconclusive_on_identical_renders():
+def test_check_refuses_identical_renders():
+    # issue 21: copies of one image are never a pass; without the reference's variance they are a setup error
+    from ese_toolkit.errors import InputError
+
     _needs(LUX / "tilepath_identical")
     folder = LUX / "tilepath_identical"
-    r = check(folder / "renders", folder / "reference.exr")
-    assert r.verdict == "inconclusive" and not r.passed
+    with pytest.raises(InputError, match="all 8 renders are identical"):
+        check(folder / "renders", folder / "reference.exr")
     a = _analyze(folder)
     ind = a.options["independence"]
     assert not ind["independent"] and ind["n_duplicates"] == a.n - 1
