@@ -98,14 +98,22 @@ def _row(kind: str, schedule: str, arm: str, *, loops: int, alpha: float, looks:
     done = [r["sizes"][-1] for r in res if r["verdicts"][-1] != "inconclusive"]
     first_inc = sum(r["verdicts"][0] == "inconclusive" for r in res)
     mean_n = f"{np.mean(done):.1f}" if done and arm != "every look" else "-"
+    top = _upper(alarms, loops)
     return (
-        f"| {kind} | {schedule} | {arm} | {loops} | {alarms} ({alarms / loops:.1%}) | {first_inc} ({first_inc / loops:.0%}) | "
+        f"| {kind} | {schedule} | {arm} | {loops} | {alarms} ({alarms / loops:.1%}, <= {top:.1%}) | {first_inc} ({first_inc / loops:.0%}) | "
         f"{open_end} ({open_end / loops:.1%}) | {np.mean([len(r['sizes']) for r in res]):.2f} | {mean_n} | {time.perf_counter() - t0:.0f} s |"
     )
 
 
+def _upper(k: int, n: int, level: float = 0.95) -> float:
+    """Clopper-Pearson one-sided upper confidence bound of a rate seen ``k`` times in ``n``."""
+    from scipy.stats import beta
+
+    return 1.0 if k >= n else float(beta.ppf(level, k + 1, n - k))
+
+
 _HEAD = (
-    "| noise | schedule | arm | loops | false alarms (biased at some look) | inconclusive at look 1 | inconclusive at the end | "
+    "| noise | schedule | arm | loops | false alarms (biased at some look; 95% upper bound) | inconclusive at look 1 | inconclusive at the end | "
     "mean looks | mean renders to a verdict | time |\n|---|---|---|---|---|---|---|---|---|---|"
 )
 

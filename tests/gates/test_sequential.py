@@ -213,3 +213,18 @@ def test_cli_compare_looks_into_save_dir(tmp_path):
     _folder(cand, rng.normal(1.0, 0.2, (6, 16, 16)), start=24)
     r3 = runner.invoke(app, args)
     assert r3.exit_code == 2 and "decided at look 1 (pass)" in r3.output, r3.output
+
+
+def test_outcome_final_verdicts():
+    from types import SimpleNamespace as NS
+
+    from ese_toolkit.gates.sequential import outcome
+
+    assert outcome(NS(verdict="inconclusive")) == ("inconclusive", False)
+    assert outcome(NS(verdict="unbiased")) == ("unbiased", True) and outcome(NS(verdict="biased")) == ("biased", True)
+    cmp = lambda v, biased=False, inc=False: NS(verdict=v, biased=biased, is_inconclusive=inc or v == "inconclusive")  # noqa: E731
+    assert outcome(cmp("pass")) == ("pass", True)
+    assert outcome(cmp("inconclusive")) == ("inconclusive", False)
+    assert outcome(cmp("pass", inc=True)) == ("pass + inconclusive bias check", False)  # the bias check may still settle
+    assert outcome(cmp("regression", inc=True)) == ("regression + inconclusive bias check", True)  # a rejection is final
+    assert outcome(cmp("inconclusive", biased=True)) == ("inconclusive + biased candidate", True)
