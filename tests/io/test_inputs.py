@@ -268,7 +268,8 @@ def test_one_odd_render_still_blames_itself(scene):
     """A single render of another size is skipped with its reason; the reference is not blamed."""
     tmp_path, ref, renders = scene
     write_exr(tmp_path / "clean" / "r00.exr", renders[0][:8])
-    a = analyze(tmp_path / "clean", tmp_path / "ref.exr", workers=1, examples=False)
+    with pytest.warns(UserWarning, match="r00.exr: wrong size"):
+        a = analyze(tmp_path / "clean", tmp_path / "ref.exr", workers=1, examples=False)
     assert a.n == 11 and dict(a.skipped)["r00.exr"].startswith("wrong size: 24x8")
 
 
