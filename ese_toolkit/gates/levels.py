@@ -104,7 +104,7 @@ def test_level(x: LevelInput, *, alpha: float, correction: str, screen: bool = T
         renders_needed=need,
         p_map=pv,
         p_adjusted=adj,
-        t_map=tt,
+        t_map=np.where(x.var > 0, t, np.nan),  # descriptive where untested: where the mean is off, and which way
     )
     return result, ok | (zero & equal)
 

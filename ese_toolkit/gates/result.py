@@ -31,7 +31,9 @@ class LevelResult:
     per-test z of the share; ``skewness`` the 99th percentile of the pooled
     ``|g|``; ``renders_needed`` how many renders (at the same spp) would make
     99% of the varying tiles testable; ``coverage`` the share of the image's
-    pixels this level tested (t-tested, or equal to the reference).
+    pixels this level tested (t-tested, or equal to the reference). ``p_map``
+    is NaN where untested; ``t_map`` holds every varying element's t
+    (descriptive where untested).
     """
 
     tile: int
@@ -114,8 +116,10 @@ class CheckResult:
     messages
         What a reader needs to know (skipped renders, untestable regions, ...).
     p_map, p_adjusted, t_map
-        Raw and corrected p-values and t of the reported level, ``H' x W' x c``
-        (NaN where untested).
+        Raw and corrected p-values of the reported level, ``H' x W' x c`` (NaN
+        where untested), and the signed t of its every varying element
+        (descriptive where untested: it shows where the mean is off; NaN where
+        the renders do not vary).
     """
 
     verdict: str

@@ -468,7 +468,7 @@ def test_reference_precision_keeps_the_calibration_and_shrinks_t_by_the_toleranc
 def test_biased_never_comes_with_zero_elements_fail_and_the_map_locates_a_darkened_region():
     # issue 21: a 16x16 region 30% darker on skewed (lognormal) noise: no tile level rejects, the whole image does
     rng = np.random.default_rng(111)
-    hits = 0
+    hits = image_only = 0
     for trial in range(5):
         x = rng.lognormal(0, 1.2, (32, 64, 64)) / np.exp(0.72)
         i, j = rng.integers(0, 48, 2)
@@ -478,6 +478,7 @@ def test_biased_never_comes_with_zero_elements_fail_and_the_map_locates_a_darken
         head = r.messages[0]
         assert "0 elements fail" not in head and not any(m.startswith("inconclusive") for m in r.messages)
         if r.rejected_by == ("whole image",):
+            image_only += 1
             assert head.startswith("biased: the whole-image mean is off") and f"map at {r.tile}x{r.tile} tiles" in head
             assert r.tile == max(lv.tile for lv in r.levels if lv.n_tested)  # the coarsest t-tested level
         else:
@@ -486,7 +487,7 @@ def test_biased_never_comes_with_zero_elements_fail_and_the_map_locates_a_darken
         k = r.tile
         a, b = np.unravel_index(np.nanargmax(-r.t_map[:, :, 0]), r.t_map.shape[:2])  # most negative t: too dark
         hits += (a * k < i + 16 and (a + 1) * k > i) and (b * k < j + 16 and (b + 1) * k > j)
-    assert hits == 5
+    assert hits == 5 and image_only >= 1  # located by the t map of the level that rejected, or of the coarsest t-tested one
 
 
 def test_every_verdict_states_its_coverage_and_the_same_rule(rng):
