@@ -64,7 +64,7 @@ from ..stats import INTERVAL_METHODS, Moments, expected_mse_interval
 from .kernel import DIGEST_METHOD
 from ..independence import apply_independence
 from .layout import LayoutWarning, mixed_inputs, resolve_layout
-from .read import Item, Skip, first_reasons, items_and_reference, load_item, probe_shape, read_reference_image
+from .read import SAME_PIXELS, Item, Skip, first_reasons, items_and_reference, load_item, probe_shape, read_reference_image
 from .reduce import Chunk, ChunkResult
 from .result import Analysis, load
 from .runner import CrashLedger, identities, open_cache, run_pass
@@ -250,10 +250,23 @@ def _passes(reference: Any, items: Sequence[Item], chunks: Sequence[Chunk], layo
         extra = {"spill": spill} if spill is not None else {}
         description = "analysing" if reference is not None else "pass 2/2: errors"
         res, ref.cache_stats["error"] = run_pass("error", chunks, {**state, **extra}, description=description, **runner)
+        if _all_reference(res):  # a deterministic set: every render has the reference's pixels, so they are renders
+            state["reference_digest"] = None
+            res, ref.cache_stats["error"] = run_pass("error", chunks, {**state, **extra}, description=description, **runner)
     finally:
         if spill is not None:
             shutil.rmtree(spill, ignore_errors=True)
     return ref, res, state
+
+
+def _all_reference(res: ChunkResult) -> bool:
+    """Whether the error pass skipped every render, at least two, for having the reference's pixels.
+
+    Such a set is a deterministic renderer's (zero error), not the reference
+    copied among the renders: it is analysed with the pixel match off.
+    """
+    same = [why for _, _, why in res.skipped if why == SAME_PIXELS]
+    return not res.mse and len(same) >= 2 and len(same) == len(res.skipped)
 
 
 def _skipped(ref: _Reference, res: ChunkResult, n_items: int, *, warn: bool) -> list[tuple[str, str]]:
