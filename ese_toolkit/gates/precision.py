@@ -155,6 +155,8 @@ def reference_info(reference: Any, *, layer: str | None = None, channels: Any = 
     if reference is None:
         return ReferenceInfo()
     if runs:
+        if isinstance(reference, np.ndarray) or (isinstance(reference, (list, tuple)) and reference and not is_pathlike(reference[0])):
+            return ReferenceInfo(_dtype_of_array(reference if isinstance(reference, np.ndarray) else reference[0]))
         first = _first_run(reference)
         if first is None:
             return ReferenceInfo(dtype="double")

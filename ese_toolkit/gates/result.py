@@ -175,7 +175,7 @@ class CheckResult:
             where = f"map at {lv.name if lv is not None else 'pixels'}: no element t-tested"
         img = "" if self.image_statistic is None else f", whole-image t = {self.image_statistic:.3g}"
         return (
-            f"test: {self.test}, {self.n} renders; {where}{img}; global p = {format_p(self.p_value)} (alpha {self.alpha:g}); "
+            f"test: {self.test}, {self.n} renders; {where}{img}; global p {format_p(self.p_value)} (alpha {self.alpha:g}); "
             f"failing share {self.failing_share:.3%}"
         )
 
@@ -265,14 +265,14 @@ RULE = (
 
 
 def format_p(p: float) -> str:
-    """A p-value for a message: ``3.2e-05``; ``< 1e-300`` when it underflowed to 0.
+    """A p-value's relation for a message, after ``p``: ``= 3.2e-05``, or ``< 1e-300`` when it underflowed to 0.
 
     Examples
     --------
     >>> format_p(0.0), format_p(3.21e-5)
-    ('< 1e-300', '3.21e-05')
+    ('< 1e-300', '= 3.21e-05')
     """
-    return "< 1e-300" if p < 1e-300 else f"{p:.3g}"
+    return "< 1e-300" if p < 1e-300 else f"= {p:.3g}"
 
 
 def unique_prefix(out: Path, stem: str) -> str:

@@ -98,7 +98,7 @@ def _level_line(lv: LevelResult) -> str:
     return (
         f"{lv.name}: {lv.n_tested} of {lv.n_elements} t-tested, {lv.n_constant} constant judged by the bound, "
         f"{lv.untestable} too skewed (pooled |g| 99th pct {lv.skewness:.3g}, z {lv.z:.2f}); "
-        f"{lv.failing} fail, smallest corrected p = {format_p(lv.p_value)} at alpha {lv.alpha:.3g}; {lv.coverage:.1%} of the pixels tested"
+        f"{lv.failing} fail, smallest corrected p {format_p(lv.p_value)} at alpha {lv.alpha:.3g}; {lv.coverage:.1%} of the pixels tested"
     )
 
 
@@ -118,7 +118,7 @@ def _coverage_line(results: Sequence[LevelResult], covered: np.ndarray) -> str:
 def _head(verdict: str, rejecting, img_rejects: bool, lv: LevelResult, img: ImageTest | None, ctx: VerdictContext, n: int,
           n_levels: int, failing: int) -> str:
     img_part = "" if img is None else (
-        f"whole-image mean {img.relative_bias:+.3%} vs reference, p = {format_p(img.p_value)}" + ("" if img.testable else " (too skewed to trust)")
+        f"whole-image mean {img.relative_bias:+.3%} vs reference, p {format_p(img.p_value)}" + ("" if img.testable else " (too skewed to trust)")
     )
     if ctx.blocking:  # the counts mean nothing when the renders are copies of each other
         return f"inconclusive: the renders are not independent, so no test can be trusted (as if independent: {failing} elements fail)" + (f"; {img_part}" if img_part else "")
@@ -132,13 +132,13 @@ def _head(verdict: str, rejecting, img_rejects: bool, lv: LevelResult, img: Imag
         also = [x.name for x in rejecting if x is not first] + (["whole image"] if img_rejects else [])
         return (
             f"biased: rejected by the {first.name} ({first.failing} of {first.n_tested + first.n_constant} fail, "
-            f"smallest corrected p = {format_p(first.p_value)} at alpha {first.alpha:.3g})"
+            f"smallest corrected p {format_p(first.p_value)} at alpha {first.alpha:.3g})"
             + (f"; also rejected by the {', '.join(also)}" if also else "") + (f"; {img_part}" if img_part else "")
         )
     if verdict == "biased":
         where = f"map at {lv.name}" if lv.n_tested else "no tile level is t-testable, the map shows no element"
         return (
-            f"biased: the whole-image mean is off ({img.relative_bias:+.3%} vs reference, t = {img.statistic:.3g}, p = {format_p(img.p_value)} "
+            f"biased: the whole-image mean is off ({img.relative_bias:+.3%} vs reference, t = {img.statistic:.3g}, p {format_p(img.p_value)} "
             f"at alpha {ctx.alpha * IMAGE_SHARE:.3g}); no tile level rejects; {where}"
         )
     lead = f"{verdict}: no family rejects ({n_levels} tile level(s), {ctx.correction} within each level, and the whole image)"

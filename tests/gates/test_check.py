@@ -545,3 +545,15 @@ def test_a_floor_the_references_noise_explains_is_not_bias(tmp_path):
     # a real 3% bias levels off far above the reference's noise
     sc = [m for m in check(_spp_folder(tmp_path / "b", bias=1.03)).messages if m.startswith("self-convergence")][0]
     assert "accounts for only" in sc and "as converged" not in sc
+
+
+def test_reference_precision_applies_to_reference_runs_in_welchs_test():
+    # deterministic pixels: the renders agree to 1e-9, 16 float32 reference runs all show the value 1e-6 too high
+    rng = np.random.default_rng(103)
+    x, ref = _deterministic_half(rng)
+    runs = np.repeat(ref[None], 16, axis=0) + np.where(np.arange(32) < 16, 0.0, 1.0)[None, None, :] * rng.normal(0, 0.2, (16, 32, 32))
+    runs = runs.astype(np.float32)
+    r = check(x, reference_runs=runs)
+    assert r.test == "welch" and r.verdict == "unbiased", r.messages
+    assert r.reference_precision == pytest.approx((16384 + 1) * 2.0**-24)
+    assert check(x, reference_runs=runs, reference_precision=0.0).verdict == "biased"
