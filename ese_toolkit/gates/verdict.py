@@ -95,9 +95,10 @@ def _reported(results: Sequence[LevelResult], rejecting: Sequence[LevelResult], 
 
 
 def _level_line(lv: LevelResult) -> str:
+    skew = f"pooled |g| 99th pct {lv.skewness:.3g}, " if np.isfinite(lv.skewness) else ""
     return (
         f"{lv.name}: {lv.n_tested} of {lv.n_elements} t-tested, {lv.n_constant} constant judged by the bound, "
-        f"{lv.untestable} too skewed (pooled |g| 99th pct {lv.skewness:.3g}, z {lv.z:.2f}); "
+        f"{lv.untestable} too skewed ({skew}z {lv.z:.2f}); "
         f"{lv.failing} fail, smallest corrected p {format_p(lv.p_value)} at alpha {lv.alpha:.3g}; {lv.coverage:.1%} of the pixels tested"
     )
 
