@@ -19,6 +19,20 @@ carries a large negative t, which is exactly the false alarm to avoid.
 cumulants: the third cumulant and variance of independent values add), where
 the neighbours did sample the tail.
 
+Pooling alone underestimates a tail that lives in a few pixels (a point
+light's glossy path, a silhouette at 1 spp): averaged over a block of 256
+pixels, one pixel's skewness of 5 is 0.02, and a block edge can separate a
+pixel from the neighbours that did catch its tail. So the default rule
+(:data:`DEFAULT_RULE`, ``"pooled+tail"``) also bounds each element's
+skewness below by the largest *own* sample skewness in a window centred on
+it (:func:`neighbourhood_tail`), less the largest such value that normal
+noise reaches in that window with chance :data:`TAIL_Q`: a neighbour that
+caught a rare bright sample (own skewness near its maximum ``sqrt(N)``)
+marks the elements around it untestable at that level, which missed the
+same kind of tail with high probability. The rules are a small registry,
+:data:`SKEW_RULES`; :func:`use_rule` switches the default for calibration
+runs (``benchmarks/calibrate_suite.py``).
+
 References
 ----------
 .. [1] P. Hall. Inverting an Edgeworth expansion. Annals of Statistics 11(2),
@@ -26,23 +40,52 @@ References
    asymmetrical populations. JASA 73(363), 1978.
 .. [2] D. D. Boos, J. M. Hughes-Oliver. How large does n have to be for Z and
    t intervals? The American Statistician 54(2), 2000.
+.. [3] R. B. D'Agostino. Transformation to normality of the null distribution
+   of g1. Biometrika 57(3), 1970.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 
 import numpy as np
 
 from .accumulate import tile_sums
 
-__all__ = ["SKEW_RHO", "POOL", "tail_factor", "z_for", "pooled_skewness", "shrink", "skew_testable", "renders_needed"]
+__all__ = [
+    "SKEW_RHO",
+    "POOL",
+    "TAIL_Q",
+    "SKEW_RULES",
+    "DEFAULT_RULE",
+    "tail_factor",
+    "z_for",
+    "pooled_skewness",
+    "neighbourhood_tail",
+    "normal_skewness_max",
+    "use_rule",
+    "shrink",
+    "skew_testable",
+    "renders_needed",
+]
 
 #: Largest tolerated first-order relative error of the t-test's tail (calibrated
 #: by ``benchmarks/calibrate_gates.py``; see docs/ci.md).
 SKEW_RHO = 1.0
 #: Side, in pixels, of the neighbourhood the skewness is pooled over (at least the tile itself).
 POOL = 16
+#: Chance that a window of elements with normal noise raises :func:`neighbourhood_tail` above 0.
+TAIL_Q = 0.01
+#: Rule name -> description: how an element's skewness for the screen is estimated.
+SKEW_RULES: dict[str, str] = {
+    "pooled": "the skewness pooled over the element's enclosing POOL x POOL-pixel block (pixel cumulants, elements' own)",
+    "pooled+tail": "the pooled skewness, bounded below by the largest own skewness in a centred window less its normal-noise level",
+}
+#: The rule :func:`pooled_skewness` applies (switch it with :func:`use_rule`).
+DEFAULT_RULE = "pooled+tail"
+_RULE = [DEFAULT_RULE]
 
 
 def tail_factor(z: float) -> float:
@@ -82,6 +125,7 @@ def pooled_skewness(
     pixel_variance: np.ndarray | None = None,
     pixel_skewness: np.ndarray | None = None,
     pool: int = POOL,
+    rule: str | None = None,
 ) -> np.ndarray:
     """Per element of a ``k x k`` tile level, the skewness pooled over its enclosing ``pool x pool``-pixel neighbourhood.
 
@@ -104,11 +148,18 @@ def pooled_skewness(
     (``sqrt(6 / n)`` per element, averaged over the block). Zero-variance elements do not enter;
     a block without any variance gives NaN.
 
+    With ``rule`` ``"pooled+tail"`` (default: :data:`DEFAULT_RULE`, see
+    :func:`use_rule`), where :func:`neighbourhood_tail` is larger than that
+    magnitude, it replaces it (positive: a missed bright tail); ``"pooled"``
+    is the block estimate alone.
+
     Examples
     --------
     >>> v = np.ones((4, 4, 1)); g = np.zeros((4, 4, 1)); g[0, 0] = 4.0
-    >>> round(float(pooled_skewness(v, g, n=10**6, pool=2)[1, 1, 0]), 3)
+    >>> round(float(pooled_skewness(v, g, n=10**6, pool=2, rule="pooled")[1, 1, 0]), 3)
     1.0
+    >>> round(float(pooled_skewness(v, g, n=10**6, pool=2)[1, 1, 0]), 3)  # the neighbour's own tail
+    3.992
     """
     var = np.asarray(variance, dtype=np.float64)
     ok = var > 0
@@ -131,7 +182,99 @@ def pooled_skewness(
     out = est[0]
     for e in est[1:]:
         out = np.where(np.abs(e) > np.abs(out), e, out)
-    return _expand(np.where(cnt > 0, out, np.nan), b, shape)
+    out = _expand(np.where(cnt > 0, out, np.nan), b, shape)
+    rule = _RULE[0] if rule is None else rule
+    if rule not in SKEW_RULES:
+        raise ValueError(f"rule must be one of {', '.join(SKEW_RULES)}; got {rule!r}")
+    if rule == "pooled+tail":
+        tail = neighbourhood_tail(var, skewness, n=n, k=k, pool=pool)
+        out = np.where(np.isfinite(out) & (tail > np.abs(np.nan_to_num(out))), tail, out)
+    return out
+
+
+def neighbourhood_tail(variance: np.ndarray, skewness: np.ndarray, *, n: int, k: int = 1, pool: int = POOL) -> np.ndarray:
+    """The largest own sample skewness of the varying elements in a window centred on each element, less its normal-noise level.
+
+    The window is ``2 r + 1`` elements square with ``r = pool // (2 k)``
+    (about ``pool`` pixels across, clipped at the image's edges; for tiles
+    of ``pool / 2`` pixels or more, the element alone: its own tail). From it is subtracted the level that the largest ``|g|`` of
+    ``m = (2 r + 1)^2`` normal samples of ``n`` exceeds with chance
+    :data:`TAIL_Q`: ``sqrt(6 / n) z`` with ``z`` the two-sided Šidák
+    quantile of ``TAIL_Q`` over ``m`` (:func:`z_for`). Negative results
+    are 0. An element whose ``n`` values hold one rare bright sample has
+    an own skewness near ``(n - 2) / sqrt(n - 1)``; its neighbours, which
+    most likely missed the same kind of tail and look unskewed, inherit it.
+
+    Examples
+    --------
+    >>> v = np.ones((8, 8, 1)); g = np.zeros((8, 8, 1)); g[4, 4] = 5.4
+    >>> t = neighbourhood_tail(v, g, n=32, k=2, pool=8)
+    >>> round(float(t[3, 3, 0]), 2), float(t[0, 0, 0])
+    (3.66, 0.0)
+    """
+    from scipy import ndimage
+
+    var = np.asarray(variance, dtype=np.float64)
+    g = np.where(var > 0, np.abs(np.nan_to_num(np.asarray(skewness, dtype=np.float64))), 0.0)
+    r = pool // (2 * max(int(k), 1))
+    w = 2 * r + 1
+    size = (w, w) + (1,) * (g.ndim - 2)
+    local = ndimage.maximum_filter(g, size=size, mode="constant", cval=0.0)
+    return np.maximum(local - normal_skewness_max(n, w * w), 0.0)
+
+
+def normal_skewness_max(n: int, m: int, *, q: float | None = None) -> float:
+    """The level that the largest ``|G1|`` of ``m`` independent normal samples of size ``n`` exceeds with chance ``q``.
+
+    ``G1`` is the adjusted sample skewness (:attr:`ese_toolkit.stats.Moments.skewness`);
+    ``q`` defaults to :data:`TAIL_Q`. D'Agostino's transform of ``g1`` to a
+    standard normal ``Z`` [3]_ is inverted at the two-sided Šidák quantile
+    of ``q`` over ``m``. Below ``n = 8`` (where the transform does not
+    hold) it is ``sqrt(n)``, the largest ``|G1|`` any sample reaches.
+
+    Examples
+    --------
+    >>> round(normal_skewness_max(32, 1), 2), round(normal_skewness_max(32, 289), 2)
+    (1.14, 2.2)
+    """
+    n = int(n)
+    if n < 8:
+        return math.sqrt(max(n, 0))
+    z = z_for(TAIL_Q if q is None else q, m)
+    b2 = 3.0 * (n * n + 27 * n - 70) * (n + 1) * (n + 3) / ((n - 2.0) * (n + 5) * (n + 7) * (n + 9))
+    w2 = -1.0 + math.sqrt(2.0 * (b2 - 1.0))
+    delta, a = 1.0 / math.sqrt(0.5 * math.log(w2)), math.sqrt(2.0 / (w2 - 1.0))
+    g1 = a * math.sinh(z / delta) / math.sqrt((n + 1) * (n + 3) / (6.0 * (n - 2)))
+    return g1 * math.sqrt(n * (n - 1)) / (n - 2)
+
+
+@contextlib.contextmanager
+def use_rule(rule: str) -> Iterator[None]:
+    """Within the block, :func:`pooled_skewness` applies ``rule`` (a key of :data:`SKEW_RULES`) by default.
+
+    For calibration runs that compare the rules on the same renders; not
+    thread-safe.
+
+    Examples
+    --------
+    >>> with use_rule("pooled"):
+    ...     _RULE[0]
+    'pooled'
+    """
+    if rule not in SKEW_RULES:
+        raise ValueError(f"rule must be one of {', '.join(SKEW_RULES)}; got {rule!r}")
+    from . import levels
+
+    # this module's state and that of the copy the levels call (pytest's importlib mode can load a second copy)
+    states = {id(st): st for st in (_RULE, levels.pooled_skewness.__globals__["_RULE"])}.values()
+    old = [st[0] for st in states]
+    for st in states:
+        st[0] = rule
+    try:
+        yield
+    finally:
+        for st, o in zip(states, old):
+            st[0] = o
 
 
 def shrink(g: np.ndarray, margin: np.ndarray | float) -> np.ndarray:
