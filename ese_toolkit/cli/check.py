@@ -86,7 +86,8 @@ def check_cli(
         from ..gates.sequential import begin_look
 
         settings = {"test": test, "correction": correction, "tile": tile, "screen": screen, "image_test": image_test, "max_value": max_value, "color": color,
-                    "layer": layer, "channels": channels, "reference_layer": reference_layer, "reference_channels": reference_channels, "reference_n": reference_n}
+                    "layer": layer, "channels": channels, "reference_layer": reference_layer, "reference_channels": reference_channels, "reference_n": reference_n,
+                    "reference_precision": reference_precision, "reference_spp": reference_spp, "input_transfer": input_transfer}
         plan = begin_look(out, renders, gate="check", alpha=alpha, spending=spending, settings=settings, references=(reference, reference_std, reference_runs))
     result = check(
         renders,
