@@ -79,7 +79,7 @@ def compare_cli(
         if save_dir is None:
             raise InputError("--sequential needs --save-dir DIR, the folder where the looks are recorded (DIR/sequential.json)")
         settings = {"equal_time": equal_time, "confidence": confidence, "seed": seed, "color": color, "layer": layer, "channels": channels,
-                    "reference_layer": reference_layer, "reference_channels": reference_channels}
+                    "reference_layer": reference_layer, "reference_channels": reference_channels, "input_transfer": input_transfer}
         plan = begin_look(save_dir, {"baseline": baseline, "candidate": candidate}, gate="compare", alpha=alpha, spending=spending,
                           settings=settings, references=(reference,))
 
