@@ -228,3 +228,16 @@ def test_outcome_final_verdicts():
     assert outcome(cmp("pass", inc=True)) == ("pass + inconclusive bias check", False)  # the bias check may still settle
     assert outcome(cmp("regression", inc=True)) == ("regression + inconclusive bias check", True)  # a rejection is final
     assert outcome(cmp("inconclusive", biased=True)) == ("inconclusive + biased candidate", True)
+
+
+def test_render_files_of_a_saved_analysis_are_its_pixel_digests(tmp_path):
+    from ese_toolkit.analysis import analyze
+
+    rng = np.random.default_rng(4)
+    d = _folder(tmp_path / "runs", rng.normal(1.0, 0.2, (6, 16, 16)))
+    an = analyze(d, np.ones((16, 16, 3)), workers=1, examples=False)
+    an.save(tmp_path / "an", plots=False, report=False)
+    saved = render_files(tmp_path / "an", prefix="baseline/")
+    assert [n for n, _ in saved] == [f"baseline/r_{i:03d}.exr" for i in range(6)]
+    assert [dg for _, dg in saved] == [f"pixels:{x}" for x in an.digests] == [dg for _, dg in render_files(an, prefix="baseline/")]
+    assert len(set(saved)) == 6  # six different renders, six digests
