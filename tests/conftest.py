@@ -34,3 +34,9 @@ def make_folder(root: Path, *, n: int = 12, shape=(24, 32), sigma: float = 0.1, 
 @pytest.fixture
 def render_folder(tmp_path: Path) -> Path:
     return make_folder(tmp_path / "set")
+
+
+@pytest.fixture(autouse=True)
+def _no_job_summary(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Tests run in GitHub Actions must not append to its job summary (``ese check``/``compare`` do when it is set)."""
+    monkeypatch.delenv("GITHUB_STEP_SUMMARY", raising=False)

@@ -8,7 +8,7 @@ from typing import Any, TypeVar
 
 import typer
 
-__all__ = ["guarded", "fail", "echo_err", "parse_channels", "input_transfer_option", "INPUT_TRANSFER_HELP"]
+__all__ = ["guarded", "fail", "echo_err", "parse_channels", "input_transfer_option", "INPUT_TRANSFER_HELP", "ci_outputs"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -71,3 +71,12 @@ INPUT_TRANSFER_HELP = (
 def input_transfer_option() -> Any:
     """The ``--input-transfer`` option every command that reads renders shares."""
     return typer.Option(None, "--input-transfer", help=INPUT_TRANSFER_HELP)
+
+
+def ci_outputs(result: Any, *, junit: Any = None, inconclusive: str = "fail") -> None:
+    """Write ``--junit FILE`` and append the job summary when ``$GITHUB_STEP_SUMMARY`` is set (:mod:`ese_toolkit.ci`)."""
+    from ..ci import append_step_summary, write_junit
+
+    if junit is not None:
+        write_junit(result, junit, inconclusive=inconclusive)
+    append_step_summary(result, inconclusive=inconclusive)

@@ -9,7 +9,7 @@ from typing import Optional
 
 import typer
 
-from ._common import guarded, input_transfer_option, parse_channels
+from ._common import ci_outputs, guarded, input_transfer_option, parse_channels
 from .app import app
 
 __all__ = ["check_cli"]
@@ -70,7 +70,9 @@ def check_cli(
     input_transfer: Optional[str] = input_transfer_option(),
     out: Path = typer.Option(Path("ese-check"), "--out", "-o", help="Output folder for the p-value map, the plot and verdict.json (created; never inside the input)."),
     json_path: Optional[Path] = typer.Option(None, "--json", help="Also write the JSON verdict to this file."),
+    junit: Optional[Path] = typer.Option(None, "--junit", help="Also write JUnit XML to this file: one testcase, the bias check (<failure> when biased, <skipped> when inconclusive with --inconclusive pass)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the verdict line."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Also print the per-level table (tiles tested, skewness, failing), coverage and every note."),
     sequential: bool = typer.Option(False, "--sequential", help="Each run into the same --out is one look at a growing render set, tested at its share of --alpha (alpha x 6/(pi^2 k^2) at look k), so re-checking after INCONCLUSIVE keeps the false-alarm rate at alpha. State: OUT/sequential.json. docs/ci.md, 'Sequential looks'."),
     spending: str = typer.Option("basel", "--spending", help="With --sequential: how alpha is spent over looks, 'basel' (alpha x 6/(pi^2 k^2), default) or 'geometric' (alpha / 2^k)."),
 ) -> None:
@@ -117,6 +119,7 @@ def check_cli(
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)
         json_path.write_text(json.dumps(result.to_dict(), indent=2, ensure_ascii=False) + "\n")
+    ci_outputs(result, junit=junit, inconclusive=inconclusive)
     head = result.messages[0]
     typer.echo(f"{result.verdict.upper()}: {head.split(': ', 1)[1] if head.startswith(result.verdict + ': ') else head}")
     if plan is not None:
@@ -125,13 +128,22 @@ def check_cli(
         typer.echo(f"  {finish_look(plan, out, result, verdict_paths=(paths['verdict'], json_path))[1]}")
     if not quiet:
         typer.echo(f"  {result.summary_line()}")
-        for m in result.messages[1:]:
-            typer.echo(f"  {m}")
-        typer.echo(f"  wrote {paths['verdict'].parent}/ ({', '.join(p.name for p in paths.values())})")
+        if verbose:
+            for m in result.messages[1:]:
+                typer.echo(f"  {m}")
+        typer.echo(f"  wrote {paths['verdict'].parent}/ ({', '.join(p.name for p in paths.values())})" + _more(result, verbose, junit))
     if result.verdict == "biased":
         raise typer.Exit(1)
     if result.verdict == "inconclusive" and inconclusive == "fail":
         raise typer.Exit(3)
+
+
+def _more(result, verbose: bool, junit: Optional[Path]) -> str:
+    """The end of the last line: the JUnit file, skipped renders, and where the rest is."""
+    tail = f", {junit}" if junit is not None else ""
+    if result.skipped:
+        tail += f"; {len(result.skipped)} render{'s' if len(result.skipped) != 1 else ''} skipped"
+    return tail + ("" if verbose else "; --verbose for the per-level table")
 
 
 def _parse_tile(text: str) -> int | str:

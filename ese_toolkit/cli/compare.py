@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from ._common import guarded, input_transfer_option, parse_channels
+from ._common import ci_outputs, guarded, input_transfer_option, parse_channels
 from .app import app
 
 __all__ = ["compare_cli"]
@@ -65,22 +65,27 @@ def compare_cli(
     input_transfer: Optional[str] = input_transfer_option(),
     json_path: Optional[Path] = typer.Option(None, "--json", help="Write the verdict as JSON to this file."),
     save_dir: Optional[Path] = typer.Option(None, "--save-dir", help="When the gate fails, write the verdict, the band table and a plot here (for CI artifacts)."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Always (pass or fail) write verdict.json (inputs, reference digest, toolkit version), bands.csv and report.html (both sides side by side, the band table and the bias check) to this folder (created; never inside an input)."),
+    junit: Optional[Path] = typer.Option(None, "--junit", help="Also write JUnit XML to this file: testcases 'ratio test' and 'bias check' (<failure> when one fails, <skipped> when inconclusive with --inconclusive pass)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the verdict line."),
-    sequential: bool = typer.Option(False, "--sequential", help="Each run into the same --save-dir is one look at growing render sets (either side may grow), tested at its share of --alpha (alpha x 6/(pi^2 k^2) at look k), so re-comparing after INCONCLUSIVE keeps the false-alarm rate at alpha. Needs --save-dir (state: sequential.json). docs/ci.md, 'Sequential looks'."),
+    sequential: bool = typer.Option(False, "--sequential", help="Each run into the same --out (or --save-dir) is one look at growing render sets (either side may grow), tested at its share of --alpha (alpha x 6/(pi^2 k^2) at look k), so re-comparing after INCONCLUSIVE keeps the false-alarm rate at alpha. Needs --out (or --save-dir): the state is OUT/sequential.json. docs/ci.md, 'Sequential looks'."),
     spending: str = typer.Option("basel", "--spending", help="With --sequential: how alpha is spent over looks, 'basel' (alpha x 6/(pi^2 k^2), default) or 'geometric' (alpha / 2^k)."),
 ) -> None:
     from ..gates import compare
 
+    if out is not None:
+        _refuse_inside(out, baseline, candidate)
     plan = None
     if sequential:  # one look of a sequence: the level is this look's share of alpha (ese_toolkit.gates.sequential)
         from ..errors import InputError
         from ..gates.sequential import begin_look
 
-        if save_dir is None:
-            raise InputError("--sequential needs --save-dir DIR, the folder where the looks are recorded (DIR/sequential.json)")
+        seq_dir = out if out is not None else save_dir  # the looks are recorded in the folder compare always writes, else --save-dir
+        if seq_dir is None:
+            raise InputError("--sequential needs --out DIR (or --save-dir DIR), the folder where the looks are recorded (DIR/sequential.json)")
         settings = {"equal_time": equal_time, "confidence": confidence, "seed": seed, "color": color, "layer": layer, "channels": channels,
                     "reference_layer": reference_layer, "reference_channels": reference_channels, "input_transfer": input_transfer}
-        plan = begin_look(save_dir, {"baseline": baseline, "candidate": candidate}, gate="compare", alpha=alpha, spending=spending,
+        plan = begin_look(seq_dir, {"baseline": baseline, "candidate": candidate}, gate="compare", alpha=alpha, spending=spending,
                           settings=settings, references=(reference,))
 
     result = compare(
@@ -105,23 +110,48 @@ def compare_cli(
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)
         json_path.write_text(json.dumps(result.to_dict(), indent=2, ensure_ascii=False) + "\n")
+    ci_outputs(result, junit=junit, inconclusive=inconclusive)
+    written = _write_out(result, out) if out is not None else []
     head = result.verdict.upper() + (" + BIASED CANDIDATE" if result.biased else "")
     if result.is_inconclusive and result.verdict != "inconclusive":
         head += " + INCONCLUSIVE BIAS CHECK"
-    typer.echo(f"{head}: {result.messages[0]}")
+    first = result.messages[0]
+    typer.echo(f"{head}: {first[len(result.verdict) + 2:] if first.startswith(result.verdict + ': ') else first}")
     if plan is not None:
         from ..gates.sequential import finish_look
 
-        typer.echo(f"  {finish_look(plan, save_dir, result, verdict_paths=(json_path,))[1]}")
+        seq_paths = (json_path, out / "verdict.json" if out is not None else None)
+        typer.echo(f"  {finish_look(plan, seq_dir, result, verdict_paths=seq_paths)[1]}")
     if not quiet:
         typer.echo(f"  {result.metric}: baseline {result.baseline:.6g} ({result.n_baseline} renders), candidate {result.candidate:.6g} ({result.n_candidate} renders)")
         for m in result.messages[1:]:
             typer.echo(f"  {m}")
         mean = result.bands[result.bands["band"] == "mean"]
         typer.echo("  mean power ratio by frequency: " + ", ".join(f"{r.range} {r.ratio:.3g} [{r.low:.3g}, {r.high:.3g}]" for r in mean.itertuples()))
-        if json_path is not None:
-            typer.echo(f"  wrote {json_path}")
+        files = [str(p) for p in (json_path, junit) if p is not None] + [str(p) for p in written]
+        if files:
+            typer.echo(f"  wrote {', '.join(files)}")
     if result.verdict == "regression" or result.biased:
         raise typer.Exit(1)
     if result.failed:
         raise typer.Exit(3)
+
+
+def _refuse_inside(out: Path, *sides: str) -> None:
+    """Refuse an ``--out`` inside either side's folder (inputs are never written to)."""
+    from ..analysis.read import refuse_input_folder
+
+    for side in sides:
+        if Path(side).is_dir():
+            refuse_input_folder(out, {"input_dir": str(Path(side).resolve())})
+
+
+def _write_out(result, out: Path) -> list[Path]:
+    """verdict.json, bands.csv and report.html of ``result`` in ``out``."""
+    from ..ci import write_compare_report
+
+    out.mkdir(parents=True, exist_ok=True)
+    verdict = out / "verdict.json"
+    verdict.write_text(json.dumps(result.to_dict(), indent=2, ensure_ascii=False) + "\n")
+    result.bands.to_csv(out / "bands.csv", index=False)
+    return [verdict, out / "bands.csv", write_compare_report(result, out / "report.html")]

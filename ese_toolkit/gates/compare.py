@@ -107,7 +107,8 @@ class CompareResult:
     ``warnings``: what makes the verdict less trustworthy than its p-value
     (timing, unverified or different references); ``inputs``, ``reference``:
     the two sides and the reference (path, pixel digest, how it was
-    verified); ``toolkit_version``.
+    verified); ``toolkit_version``; ``analyses``: the baseline's and the
+    candidate's :class:`~ese_toolkit.analysis.Analysis` (for the report).
     """
 
     ratio: float
@@ -141,6 +142,7 @@ class CompareResult:
     inputs: dict[str, Any] | None = None
     reference: dict[str, Any] | None = None
     toolkit_version: str = __version__
+    analyses: tuple[Any, Any] | None = None
 
     @property
     def biased(self) -> bool:
@@ -304,8 +306,18 @@ def _bias_result(early: tuple[Any, Any, Any] | None, source: tuple[Any, Any], ch
     bv = _bias_verdict(bias)
     word = {"unbiased": "candidate unbiased", "biased": "candidate BIASED"}.get(bv, f"candidate bias check {bv.upper()}")
     a = check_opts["alpha"]
-    messages.append(f"{word} against the reference (bias check at alpha/2 = {a:g}: p = {bias.p_value:.3g}, {bias.failing} pixels fail)")
+    messages.append(f"{word} against the reference (bias check at alpha/2 = {a:g}: p = {bias.p_value:.3g}; {_failing_text(bias)})")
     return bias
+
+
+def _failing_text(bias: CheckResult) -> str:
+    """Which elements failed, per tile level (``16x16 tiles: 1 of 4 fail``), or ``none fail``."""
+    parts = [f"{lv.name}: {lv.failing} of {lv.n_elements} fail" for lv in bias.levels if lv.failing]
+    if "whole image" in bias.rejected_by:
+        parts.append("the whole-image mean rejected")
+    if not parts and bias.failing:
+        parts.append(f"{bias.failing} element{'s' if bias.failing != 1 else ''} fail{'' if bias.failing != 1 else 's'}")
+    return ", ".join(parts) or "none fail"
 
 
 def _checked(alpha, confidence, color, inconclusive, equal_time, seed, allow) -> tuple[float, float]:
@@ -442,7 +454,7 @@ def _decide(an_b, an_c, scales: tuple[float, float], bias_run: tuple | None, mes
         metric=metric, baseline_mse=mb * mul_b, candidate_mse=mc * mul_c, alpha_ratio=a_ratio,
         alpha_bias=alpha / 2 if bias is not None else None, inconclusive=inconclusive,
         baseline_tail=rt.baseline_tail, candidate_tail=rt.candidate_tail, mode_reason=gate.mode, timing=gate.timing, warnings=warns,
-        inputs=inputs, reference=reference,
+        inputs=inputs, reference=reference, analyses=(an_b, an_c),
     )
 
 

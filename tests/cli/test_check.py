@@ -174,7 +174,7 @@ def test_reference_precision_and_spp_options(tmp_path):
     from ese_toolkit.independence import pixel_digest
 
     d = _deterministic(tmp_path / "d", 1e-4)
-    r = _run("check", d, "--out", tmp_path / "o1")
+    r = _run("check", d, "--out", tmp_path / "o1", "--verbose")
     assert r.exit_code == 0 and r.output.startswith("UNBIASED"), r.output
     assert "reference precision: differences within 0.000977" in r.output and "coverage (share of pixels tested)" in r.output
     v = json.loads((tmp_path / "o1" / "verdict.json").read_text())
@@ -204,3 +204,23 @@ def test_a_whole_image_rejection_tells_one_story(tmp_path):
     assert "\n  inconclusive:" not in res.output
     v = json.loads((tmp_path / "o" / "verdict.json").read_text())
     assert v["rejected_by"] and (tmp_path / "o" / "t_map.exr").is_file()
+
+
+# ------------------------------------------------------------------ issue 19
+
+
+def test_quiet_default_three_lines_and_verbose_table(tmp_path):
+    d = _biased(tmp_path / "b")
+    r = _run("check", d / "renders", "--reference", d / "reference.exr", "--out", tmp_path / "o1")
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 1 and len(lines) <= 3 and lines[0].startswith("BIASED: rejected by"), r.output
+    assert "global p" in lines[1] and "--verbose" in lines[-1] and "2x2 tiles:" not in r.output
+    v = _run("check", d / "renders", "--reference", d / "reference.exr", "--out", tmp_path / "o2", "--verbose")
+    vlines = [ln for ln in v.output.splitlines() if ln.strip()]
+    assert v.exit_code == 1 and vlines[0] == lines[0] and len(vlines) > 6
+    levels = json.loads((tmp_path / "o2" / "verdict.json").read_text())["levels"]
+    for lv in levels:  # one line per tile level, with its counts
+        name = "pixels" if lv["tile"] == 1 else f"{lv['tile']}x{lv['tile']} tiles"
+        assert any(x.strip().startswith(f"{name}: {lv['n_tested']} of {lv['n_elements']} t-tested") for x in vlines), (name, v.output)
+    q = _run("check", d / "renders", "--reference", d / "reference.exr", "--out", tmp_path / "o3", "-q")
+    assert [ln for ln in q.output.splitlines() if ln.strip()] == lines[:1]
