@@ -4,7 +4,7 @@ One file, no network references: the figures are embedded (base64 PNG, or
 SVG as a data URI), the style sheet is inline. It holds
 
 - a summary table: N, ``E[MSE]`` with its interval and the interval's method,
-  RMSE, s and t (the paper's caption numbers, all raw MSE), ``E[MSE] x mean
+  its split ``bias2 + variance`` (:mod:`ese_toolkit.analysis.bias`), RMSE, s and t (the paper's caption numbers, all raw MSE), ``E[MSE] x mean
   time`` (MSE·s, with its interval) where times are known, and, for several
   analyses, each one's ``E[MSE]`` relative to the first;
 - a units note: what is raw and which analyses' spectra, SDpp and error
@@ -188,7 +188,7 @@ def _summary_table(analyses: Sequence[Any]) -> str:
     e0 = analyses[0].expected_mse.value
     conf = {a.expected_mse.confidence for a in analyses}
     ci = f"{conf.pop():.0%} interval" if len(conf) == 1 else "interval"
-    head = ["algorithm", "N", "size", "E[MSE]", ci, "interval method", "RMSE", "s", "t (spp &times; s)"]
+    head = ["algorithm", "N", "size", "E[MSE]", ci, "interval method", "bias&sup2;", "its interval", "variance", "RMSE", "s", "t (spp &times; s)"]
     mixed = mixed_units(analyses) if many else None
     timed = any(a.mse_x_mean_time is not None for a in analyses)
     if timed:
@@ -207,6 +207,7 @@ def _summary_table(analyses: Sequence[Any]) -> str:
             f"<td class='num'>{_num(e.value)}</td>",
             f"<td class='num'>[{_num(e.low)}, {_num(e.high)}]" + ("" if e.reliable else " &#9888;") + "</td>",
             f"<td title='{_esc(e.method)}'>{_esc(a.options.get('interval_method') or e.method)}</td>",
+            *_split_cells(a),
             f"<td class='num'>{_num(a.rmse)}</td>",
             f"<td class='num'>{_num(a.rmse_sd)}</td>",
             f"<td class='num'>{_t(a)}</td>",
@@ -242,6 +243,14 @@ def _summary_table(analyses: Sequence[Any]) -> str:
     return table + "<h3>Captions (paper form)</h3>" + caps + "".join(notes) + unit_html
 
 
+def _split_cells(a: Any) -> list[str]:
+    """The bias² (with its interval) and variance cells of one analysis's row: they sum to E[MSE]."""
+    b2, var = a.bias_variance
+    return [f"<td class='num bias2'>{_num(b2.value)}</td>",
+            f"<td class='num' title='{_esc(b2.method)}'>[{_num(b2.low)}, {_num(b2.high)}]</td>",
+            f"<td class='num variance'>{_num(var)}</td>"]
+
+
 def _timed_cells(a: Any) -> list[str]:
     """The ``E[MSE] x mean time`` cells of one analysis's row (dashes without times)."""
     iv = a.mse_x_mean_time
@@ -253,7 +262,10 @@ def _timed_cells(a: Any) -> list[str]:
 
 def _units_note(analyses: Sequence[Any], *, timed: bool) -> str:
     """What is raw and what is time-normalised, per analysis (never one claim for all when they differ)."""
-    out = "E[MSE], its interval, RMSE, s and the captions are the plain (raw) MSE of each analysis, not time-normalised."
+    out = ("E[MSE], its interval, RMSE, s and the captions are the plain (raw) MSE of each analysis, not time-normalised. "
+           "E[MSE] = bias&sup2; + variance: variance is the pixel mean of s&sup2; (the per-pixel sample variance of the error, N&minus;1), "
+           "bias&sup2; the pixel mean of (mean render &minus; reference)&sup2; &minus; s&sup2;/N (unbiased for the squared bias, "
+           "so it scatters around 0 for an unbiased set; normal interval from the U-statistic variance).")
     if timed:
         out += (" E[MSE] &times; mean t is the equal-time figure (the inverse efficiency, MSE&middot;s): "
                 "mean over renders of MSE times mean render time; its interval linearises the product over the (MSE, time) pairs.")

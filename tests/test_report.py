@@ -154,7 +154,10 @@ def test_summary_table_has_raw_mse_and_mse_x_mean_time(toy):
     cells = [re.sub(r"<[^>]+>", "", c) for c in re.findall(r"<td[^>]*>(.*?)</td>", table, flags=re.S)]
     raw = float(np.mean(a.mse))
     assert float(cells[3]) == pytest.approx(raw, rel=1e-3)
-    assert float(cells[9]) == pytest.approx(raw * float(np.mean(a.time_s)), rel=1e-3)
+    assert float(cells[12]) == pytest.approx(raw * float(np.mean(a.time_s)), rel=1e-3)
+    b2, var = a.bias_variance
+    assert float(cells[6]) == pytest.approx(b2.value, rel=1e-3) and float(cells[8]) == pytest.approx(var, rel=1e-3)
+    assert float(cells[6]) + float(cells[8]) == pytest.approx(raw, rel=2e-3)
     caption = re.search(r"<div class='caption mono'>(.*?)</div>", text).group(1)
     assert f"RMSE: {np.sqrt(raw):.3g}" in caption
 

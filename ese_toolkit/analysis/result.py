@@ -21,6 +21,7 @@ import numpy as np
 from .._json import jsonable
 from ..errors import EseError, InputError
 from ..stats import INTERVAL_METHODS, Interval
+from .bias import BIAS2_METHOD, VARIANCE_METHOD
 from .efficiency import EFFICIENCY_UNIT, MSE_TIME_UNIT, efficiency, mse_x_mean_time
 from .read import refuse_input_folder
 
@@ -87,6 +88,8 @@ class Analysis:
     pair_index: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
     pair_sq_diff: np.ndarray = field(default_factory=lambda: np.zeros(0))
     error_variance_sum: float = float("nan")
+    #: Sum over pixel elements of ((mean error)^2 - s^2/N) x s^2 (raw): the plug-in for the bias2 interval (:mod:`.bias`).
+    error_bias_noise_sum: float = float("nan")
 
     # Convenience -------------------------------------------------------------
     @property
@@ -124,6 +127,15 @@ class Analysis:
             why = str(ind.get("message") or "renders are not independent")
             iv = replace(iv, reliable=False, note=f"{iv.note}; {why}" if iv.note else why)
         return iv
+
+    @functools.cached_property
+    def bias_variance(self) -> tuple[Interval, float]:
+        """``(bias2, variance)``: the split of ``E[MSE]`` (:mod:`.bias`); ``bias2 + variance == expected_mse.value`` exactly."""
+        from .bias import bias_variance
+
+        return bias_variance(self.expected_mse.value, self.error_variance_sum, int(np.size(self.sdpp_image)), n=self.n, mse=self.mse,
+                             pair_index=self.pair_index, pair_sq_diff=self.pair_sq_diff, bias_noise_sum=self.error_bias_noise_sum,
+                             confidence=self.expected_mse.confidence)
 
     @property
     def efficiency(self) -> float | None:
@@ -173,6 +185,10 @@ class Analysis:
             "rmse": self.rmse,
             "rmse_sd": self.rmse_sd,
         }
+        b2, var = self.bias_variance
+        d["bias2"] = {"value": b2.value, "low": b2.low, "high": b2.high, "confidence": b2.confidence, "method": b2.method,
+                      "bias_noise_sum": self.error_bias_noise_sum}
+        d["variance"] = {"value": var}
         if self.mean_time_s is not None:
             d["time_s"] = self.mean_time_s
         d.update(self._timed_figures())
@@ -185,6 +201,8 @@ class Analysis:
             "error": o.get("error_form"),
             "expected_mse": "E[MSE] = mean_n MSE_n (Celarek et al. 2019, estimate C); interval: " + self.expected_mse.method,
             "rmse": "sqrt(E[MSE])",
+            "bias2": BIAS2_METHOD,
+            "variance": VARIANCE_METHOD + "; bias2 + variance = E[MSE]",
             "rmse_sd": "s = std_n(sqrt(MSE_n)), N-1 denominator",
             **({"mse_x_mean_time": self.mse_x_mean_time.method, "efficiency": "1 / (E[MSE] x mean time)"} if self.mse_x_mean_time else {}),
             **({"time_normalization": o["time_normalization"]} if o.get("time_normalized") and o.get("time_normalization") else {}),
@@ -207,6 +225,8 @@ class Analysis:
         tn = bool(self.options.get("time_normalized"))
         out = {
             "expected_mse": mse + " (raw, not time-normalised)",
+            "bias2": mse + " (raw)",
+            "variance": mse + " (raw)",
             "rmse": f"sqrt({mse})",
             "radial": "error power" + (" x s" if tn else ""),
             "ese": "error power" + (" x s" if tn else ""),
@@ -414,8 +434,14 @@ def load(path: str | PathLike) -> Analysis:
         spp=table["spp"].to_numpy(dtype=float) if "spp" in table else nan.copy(),
         options={**options, "loaded_from": str(d)},
         examples=ex,
+        error_bias_noise_sum=float(_or_nan((s.get("bias2") or {}).get("bias_noise_sum"))),
         **ind,
     )
+
+
+def _or_nan(x: Any) -> Any:
+    """``x``, or NaN for a missing (``None``) number of summary.json."""
+    return float("nan") if x is None else x
 
 
 def _old_time_scale(summary: dict[str, Any], options: dict[str, Any], folder: Path) -> float:
