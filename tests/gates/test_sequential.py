@@ -197,7 +197,7 @@ def test_cli_compare_looks_into_save_dir(tmp_path):
     save, js = tmp_path / "seq", tmp_path / "c.json"
     args = ["compare", str(base), str(cand), "-r", str(ref), "--workers", "1", "--sequential", "--save-dir", str(save), "--json", str(js)]
     r = runner.invoke(app, args[:-4])
-    assert r.exit_code == 2 and "--sequential needs --save-dir" in r.output, r.output
+    assert r.exit_code == 2 and "--sequential needs --out DIR (or --save-dir DIR)" in r.output, r.output
     r1 = runner.invoke(app, args)
     assert r1.exit_code == 0 and r1.output.startswith("PASS"), r1.output
     v = json.loads(js.read_text())
@@ -241,3 +241,16 @@ def test_render_files_of_a_saved_analysis_are_its_pixel_digests(tmp_path):
     assert [n for n, _ in saved] == [f"baseline/r_{i:03d}.exr" for i in range(6)]
     assert [dg for _, dg in saved] == [f"pixels:{x}" for x in an.digests] == [dg for _, dg in render_files(an, prefix="baseline/")]
     assert len(set(saved)) == 6  # six different renders, six digests
+
+
+def test_cli_compare_records_looks_in_out(tmp_path):
+    rng = np.random.default_rng(2)
+    ref = tmp_path / "reference.exr"
+    write_exr(ref, np.ones((16, 16, 3)))
+    base = _folder(tmp_path / "base", rng.normal(1.0, 0.2, (24, 16, 16)))
+    cand = _folder(tmp_path / "cand", rng.normal(1.0, 0.2, (24, 16, 16)))
+    out = tmp_path / "gate"
+    r = runner.invoke(app, ["compare", str(base), str(cand), "-r", str(ref), "--workers", "1", "--sequential", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    v = json.loads((out / "verdict.json").read_text())
+    assert v["look"] == 1 and v["alpha"] == pytest.approx(v["alpha_look"]) and load_state(out).looks == 1
