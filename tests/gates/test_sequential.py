@@ -130,7 +130,7 @@ def _loops(loops, sizes, alpha, *, seed=11):
             files = render_files(x[:n])
             k, a = next_look(state, files)
             sv.append(check(x[:n], ref, alpha=a).verdict == "biased")
-            nv.append(check(x[:n], ref, alpha=alpha).verdict == "biased")
+            nv.append(any(nv) or check(x[:n], ref, alpha=alpha).verdict == "biased")  # once alarmed, the loop counts
             state = record(state, files, verdict="biased" if sv[-1] else "unbiased", final=False)
         assert [lk.alpha_look for lk in state.history] == [spend(k, alpha) for k in (1, 2, 3)]
         naive, seq, first = naive + any(nv), seq + any(sv), first + nv[0]
