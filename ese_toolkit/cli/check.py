@@ -125,7 +125,9 @@ def check_cli(
     if plan is not None:
         from ..gates.sequential import finish_look
 
-        typer.echo(f"  {finish_look(plan, out, result, verdict_paths=(paths['verdict'], json_path))[1]}")
+        look_line = finish_look(plan, out, result, verdict_paths=(paths["verdict"], json_path))[1]
+        if not quiet:
+            typer.echo(f"  {look_line}")
     if not quiet:
         typer.echo(f"  {result.summary_line()}")
         if verbose:
