@@ -121,7 +121,9 @@ def compare_cli(
         from ..gates.sequential import finish_look
 
         seq_paths = (json_path, out / "verdict.json" if out is not None else None)
-        typer.echo(f"  {finish_look(plan, seq_dir, result, verdict_paths=seq_paths)[1]}")
+        look_line = finish_look(plan, seq_dir, result, verdict_paths=seq_paths)[1]
+        if not quiet:
+            typer.echo(f"  {look_line}")
     if not quiet:
         typer.echo(f"  {result.metric}: baseline {result.baseline:.6g} ({result.n_baseline} renders), candidate {result.candidate:.6g} ({result.n_candidate} renders)")
         for m in result.messages[1:]:
