@@ -132,9 +132,19 @@ def test_plain_math(tex, plain):
     assert plain_math(tex) == plain
 
 
-@pytest.mark.parametrize("lims", [(1.0, 1000.0), (2.7e-3, 2.9e-3), (1e-12, 3e-5), (0.5, 40.0)])
-def test_log_ticks_are_matplotlibs_inside_the_view(lims):
-    """The in-view locator drops only ticks outside the view; the labels read as matplotlib's mathtext ones."""
+def _label_value(text: str) -> float:
+    """A plain tick label (``2×10⁻²``, ``10³``, ``0.0028``) read back as a number."""
+    sup = str.maketrans("\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079\u207b", "0123456789-")
+    t = text.replace("\u2212", "-")
+    if "10" not in t or "\u00d7" not in t and not any(c in t for c in "\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079\u207b"):
+        return float(t)
+    mant, _, power = t.rpartition("10")
+    return float(mant.rstrip("\u00d7") or 1.0) * 10.0 ** int(power.translate(sup))
+
+
+@pytest.mark.parametrize("lims", [(1.0, 1000.0), (2.7e-3, 2.9e-3), (1e-12, 3e-5), (0.5, 40.0), (0.08, 0.3), (7e-3, 0.12), (1e-4, 0.2)])
+def test_log_ticks_inside_the_view_and_enough_labels(lims):
+    """Ticks only inside the view; at least two labelled ticks at any span (0.08-0.3 had none above 0.1); labels say their value."""
     from matplotlib.figure import Figure
 
     ours, stock = Figure().add_subplot(), Figure().add_subplot()
@@ -143,21 +153,19 @@ def test_log_ticks_are_matplotlibs_inside_the_view(lims):
         ax.set_ylim(*lims)
     log_axis(ours.yaxis)
     lo, hi = lims
-    for minor in (False, True):
-        mine = ours.yaxis.get_ticklocs(minor=minor)
-        theirs = np.asarray(stock.yaxis.get_ticklocs(minor=minor))
-        theirs = theirs[(theirs >= lo * (1 - 1e-9)) & (theirs <= hi * (1 + 1e-9))]
-        np.testing.assert_allclose(mine, theirs)
-        assert np.all((mine >= lo * (1 - 1e-9)) & (mine <= hi * (1 + 1e-9)))
+    minor, major = ours.yaxis.get_ticklocs(minor=True), ours.yaxis.get_ticklocs()
+    for locs in (minor, major):
+        assert np.all((locs >= lo * (1 - 1e-9)) & (locs <= hi * (1 + 1e-9)))
     ours.figure.canvas.draw()
-    stock.figure.canvas.draw()
-    labelled = 0
-    for minor in (False, True):
-        want = {t.get_position()[1]: plain_math(t.get_text()) for t in stock.yaxis.get_ticklabels(minor=minor)}
-        got = {t.get_position()[1]: t.get_text() for t in ours.yaxis.get_ticklabels(minor=minor)}
-        assert all(want[y] == s for y, s in got.items())
-        labelled += sum(bool(s) for s in got.values())
-    assert labelled >= 2  # some of them are labelled
+    labels = {t.get_position()[1]: t.get_text() for t in ours.yaxis.get_ticklabels() if t.get_text()}
+    assert len(labels) >= 2, labels
+    assert len(labels) <= 12  # not crowded
+    for y, text in labels.items():
+        assert "$" not in text and _label_value(text) == pytest.approx(y, rel=1e-6), text
+    assert not any(t.get_text() for t in ours.yaxis.get_ticklabels(minor=True))
+    if np.log10(hi / lo) >= 2.5:  # wide spans keep matplotlib's decade ticks
+        stock_major = np.asarray(stock.yaxis.get_ticklocs())
+        np.testing.assert_allclose(major, stock_major[(stock_major >= lo * (1 - 1e-9)) & (stock_major <= hi * (1 + 1e-9))])
 
 
 def test_zero_error_figures_keep_their_note_inside(zero, tmp_path):

@@ -70,7 +70,10 @@ def plot_sdpp(analysis: Any, *, ax: Any = None, vmax: float | None = None, cmap:
         ax = grid.axes[0][0]
     img = display_image(a.sdpp_image, rms=True)
     im = ax.imshow(img, cmap=cmap, vmin=0.0, vmax=top)
-    ax.set_title(f"SDpp: {a.name}")
+    if grid is not None:
+        grid.title(ax, f"SDpp: {a.name}")
+    else:
+        ax.set_title(f"SDpp: {a.name}")
     ax.set_axis_off()
     if colorbar:
         where = {"cax": grid.cax} if grid is not None else {"ax": ax, "shrink": 0.9}
@@ -115,7 +118,7 @@ def plot_sdpp_grid(analyses: Any, *, vmax: float | None = None, cmap: str = "mag
         img = display_image(a.sdpp_image, rms=True)
         clipped |= bool(img.max() > top)
         im = ax.imshow(img, cmap=cmap, vmin=0.0, vmax=top)
-        ax.set_title(a.name)
+        grid.title(ax, a.name)
         ax.set_axis_off()
     cb = grid.fig.colorbar(im, cax=grid.cax, extend="max" if clipped else "neither")
     cb.ax.tick_params(labelsize=6)
@@ -177,8 +180,8 @@ def plot_errors(analyses: Any, *, vmax: float | None = None, cmap: str = "RdBu_r
             ax = axes[r][c]
             im = ax.imshow(img, cmap=cmap, vmin=-top, vmax=top)
             i = picks[k]
-            name = f"{a.name}: " if len(items) > 1 else ""
-            ax.set_title(f"{name}{k} MSE {a.mse[i]:.3g}\n{a.files[i]}", fontsize=6.5)
+            name = f"{a.name}\n" if len(items) > 1 else ""  # its own line: shortened alone, the MSE line stays whole
+            grid.title(ax, f"{name}{k} MSE {a.mse[i]:.3g}\n{a.files[i]}", fontsize=6.5)
             ax.set_axis_off()
     cb = grid.fig.colorbar(im, cax=grid.cax, extend="both")
     cb.ax.tick_params(labelsize=6)
@@ -225,7 +228,7 @@ def plot_spectrum(analyses: Any, *, cmap: str = "viridis", width: str | float | 
         im = ax.imshow(s if zero else np.where(s > 0, s, np.nan), cmap=cmap, norm=norm, origin="lower", extent=_centred_extent(*s.shape))
         if zero:
             ax.text(0.5, 0.5, ZERO_NOTE, transform=ax.transAxes, ha="center", va="center", fontsize=6.5, color="w", wrap=True, gid="zero-note")
-        ax.set_title(a.name)
+        grid.title(ax, a.name)
         ax.set_xlabel("fx (cycles/pixel)")
         ax.set_ylabel("fy (cycles/pixel)" if ax is axes[0] else "")
     cb = grid.fig.colorbar(im, cax=grid.cax)

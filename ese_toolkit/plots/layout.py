@@ -33,6 +33,9 @@ __all__ = [
     "agg_renderer",
     "decorations",
     "wrap_to",
+    "text_width",
+    "wrap_measured",
+    "ellipsize",
     "legend_below",
     "fit_axes",
     "ImageGrid",
@@ -96,6 +99,72 @@ def wrap_to(text: str, width_in: float, fontsize: float) -> str:
     return "\n".join(textwrap.fill(line, chars) if line else line for line in text.split("\n"))
 
 
+def text_width(text: str, fontsize: float, fig: Any) -> float:
+    """The width in inches of one line of plain ``text`` at ``fontsize`` points, measured with the figure's Agg renderer."""
+    from matplotlib.font_manager import FontProperties
+
+    if not text:
+        return 0.0
+    w, _, _ = agg_renderer(fig).get_text_width_height_descent(text, FontProperties(size=fontsize), ismath=False)
+    return float(w) / fig.dpi
+
+
+#: What replaces the middle of a shortened name.
+ELLIPSIS = "\u2026"
+
+
+def ellipsize(text: str, width_in: float, fontsize: float, fig: Any) -> str:
+    """``text`` whole if it fits in ``width_in`` inches, else its start and end joined by an ellipsis (measured).
+
+    The middle goes, not the end: names that differ only at the end
+    (``... seed set 1)``, ``... seed set 2)``) stay apart. Each line of a
+    multi-line text is shortened on its own.
+    """
+    if "\n" in text:
+        return "\n".join(ellipsize(line, width_in, fontsize, fig) for line in text.split("\n"))
+    if text_width(text, fontsize, fig) <= width_in:
+        return text
+    lo, hi = 0, len(text) - 1
+    while lo < hi:  # the most characters kept that fit
+        mid = (lo + hi + 1) // 2
+        if text_width(_shortened(text, mid), fontsize, fig) <= width_in:
+            lo = mid
+        else:
+            hi = mid - 1
+    return _shortened(text, lo)
+
+
+def _shortened(text: str, keep: int) -> str:
+    """``keep`` characters of ``text``: about 60% from its start, the rest from its end, an ellipsis between."""
+    head = (3 * keep + 4) // 5
+    tail = keep - head
+    return text[:head].rstrip() + ELLIPSIS + (text[len(text) - tail:].lstrip() if tail else "")
+
+
+def wrap_measured(text: str, width_in: float, fontsize: float, fig: Any) -> str:
+    """``text`` wrapped at spaces so that every line fits in ``width_in`` inches (measured; nothing is cut).
+
+    A single word wider than the line is broken after the widest prefix that fits.
+    """
+    out: list[str] = []
+    for para in text.split("\n"):
+        line = ""
+        for word in para.split(" "):
+            cand = f"{line} {word}" if line else word
+            if text_width(cand, fontsize, fig) <= width_in or not line and len(word) <= 1:
+                line = cand
+                continue
+            if line:
+                out.append(line)
+            while len(word) > 1 and text_width(word, fontsize, fig) > width_in:
+                k = max(1, next((i for i in range(len(word) - 1, 0, -1) if text_width(word[:i], fontsize, fig) <= width_in), 1))
+                out.append(word[:k])
+                word = word[k:]
+            line = word
+        out.append(line)
+    return "\n".join(out)
+
+
 def _set_height(fig: Any, height: float) -> None:
     fig.set_size_inches(fig.get_figwidth(), height, forward=False)
 
@@ -117,11 +186,14 @@ def legend_below(fig: Any, ax: Any, *, axes_height: float, title: str | None = N
     """
     width = fig.get_figwidth()
     if title:
-        title = wrap_to(title, width - 2 * PAD - 0.2, _fontsize("legend.title_fontsize"))
+        title = wrap_measured(title, width - 2 * PAD - 0.15, _fontsize("legend.title_fontsize"), fig)
     provisional = axes_height + 1.2
     _set_height(fig, provisional)
     ax.set_position([0.6 / width, 0.7 / provisional, (width - 0.8) / width, axes_height / provisional])
     handles, labels = ax.get_legend_handles_labels()
+    fs = _fontsize("legend.fontsize")
+    # room beside each label: the handle (2 em), its pad (0.8 em) and the legend's border pads (about 1.4 em)
+    labels = [wrap_measured(lb, width - 2 * PAD - 4.4 * fs / 72.0, fs, fig) for lb in labels]
     leg = fig.legend(handles, labels, loc="lower center", alignment="left", title=title, bbox_to_anchor=(0.5, 0.0)) if legend else None
     renderer = agg_renderer(fig)
     m = decorations(ax, renderer)
@@ -160,6 +232,12 @@ class ImageGrid:
     cax: Any  # None without a colour bar
     aspect: float
     cbar_shrink: float = 1.0
+
+    def title(self, ax: Any, text: str, *, fontsize: float | None = None) -> Any:
+        """Set ``ax``'s title, each line shortened with an ellipsis (:func:`ellipsize`) to the panel's width, so neighbours never overlap."""
+        fs = _fontsize("axes.titlesize") if fontsize is None else float(fontsize)
+        width = ax.get_position().width * self.fig.get_figwidth() - 0.02
+        return ax.set_title(ellipsize(text, width, fs, self.fig), fontsize=fs)
 
     def finish(self) -> None:
         """Measure the decorations once and move the axes to their final positions."""

@@ -42,10 +42,10 @@ def plot_mse(analyses: Any, *, ax: Any = None, width: str | float | None = None)
         m = np.sort(np.asarray(a.mse, dtype=float), kind="stable")
         x = 100.0 * (np.arange(m.size) + 0.5) / m.size
         e = a.expected_mse
-        ax.plot(x, positive(m), color=c, marker="o", markersize=2, linewidth=0.8, label=f"{a.name}: MSE_n, N={a.n}", gid=f"mse:{a.name}")
+        ax.plot(x, positive(m), color=c, marker="o", markersize=2, linewidth=0.8, label=f"{a.name} (MSE_n, N={a.n})", gid=f"mse:{a.name}")
         ax.axhspan(e.low, e.high, color=c, alpha=0.15, linewidth=0)
         ax.axhline(e.value, color=c, linestyle="--", linewidth=1.0, gid=f"expected:{a.name}",
-                   label=f"{a.name}: E[MSE] = {e.value:.3g} [{e.low:.3g}, {e.high:.3g}]" + ("" if e.reliable else " (unreliable)"))
+                   label=f"E[MSE] = {e.value:.3g} [{e.low:.3g}, {e.high:.3g}]" + ("" if e.reliable else " (unreliable)"))
     for b in items[0].options.get("borders") or ():
         ax.axvline(float(b), color="0.6", linestyle=":", linewidth=0.6)
     log_or_note(ax, np.concatenate([np.asarray(a.mse, dtype=float) for a in items]))

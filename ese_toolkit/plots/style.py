@@ -209,7 +209,7 @@ def plain_math(label: str) -> str:
 
 
 @functools.cache
-def _log_tickers() -> tuple[type, type]:
+def _log_tickers() -> tuple[type, type, type]:
     from matplotlib.ticker import LogFormatterSciNotation, LogLocator
 
     class PlainLogFormatter(LogFormatterSciNotation):
@@ -233,20 +233,37 @@ def _log_tickers() -> tuple[type, type]:
             lo, hi = sorted(self.axis.get_view_interval())
             return locs[(locs >= lo * (1 - 1e-9)) & (locs <= hi * (1 + 1e-9))]
 
-    return PlainLogFormatter, InViewLogLocator
+    class EnoughLogLocator(InViewLogLocator):
+        """Major ticks at 1, 2 and 5 x 10^k when the view spans under 2.5 decades, 1 to 9 under one decade.
+
+        Matplotlib's default labels only the decades, which leaves an axis
+        spanning 0.08 to 0.3 with a single label (or none).
+        """
+
+        def __call__(self) -> np.ndarray:
+            if self.axis is not None:
+                lo, hi = sorted(self.axis.get_view_interval())
+                decades = math.log10(hi / lo) if lo > 0 and hi > 0 else 10.0
+                self._subs = np.array([1.0]) if decades >= 2.5 else np.array([1.0, 2.0, 5.0]) if decades >= 0.9 else np.arange(1.0, 10.0)
+            return super().__call__()
+
+    return PlainLogFormatter, EnoughLogLocator, InViewLogLocator
 
 
 def log_axis(axis: Any) -> None:
-    """Give a log-scaled ``matplotlib.axis.Axis`` plain-text labels (``10⁻³``) and ticks in the view only.
+    """Give a log-scaled ``matplotlib.axis.Axis`` plain-text labels (``10⁻³``, ``2×10⁻²``), enough of them, and ticks in the view only.
 
-    The ticks and labels are matplotlib's defaults for a log scale; only
-    the rendering (no mathtext) and the ticks computed beyond the view differ.
+    Decades are labelled; under 2.5 decades 2 and 5 x 10^k too, under one
+    decade every 1-9 x 10^k (:class:`EnoughLogLocator`), so every axis has
+    at least two labelled ticks. Minor ticks are not labelled.
     """
-    formatter, locator = _log_tickers()
-    axis.set_major_locator(locator(10.0))
-    axis.set_minor_locator(locator(10.0, None))
-    axis.set_major_formatter(formatter(10.0))
-    axis.set_minor_formatter(formatter(10.0, labelOnlyBase=False))
+    from matplotlib.ticker import NullFormatter
+
+    formatter, major, minor = _log_tickers()
+    axis.set_major_locator(major(10.0))
+    axis.set_minor_locator(minor(10.0, None))
+    axis.set_major_formatter(formatter(10.0, labelOnlyBase=False, minor_thresholds=(math.inf, math.inf)))  # label every major tick
+    axis.set_minor_formatter(NullFormatter())
 
 
 def log_or_note(ax: Any, values: Any, *, axis: str = "y") -> bool:
