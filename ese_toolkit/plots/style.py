@@ -213,10 +213,18 @@ def _log_tickers() -> tuple[type, type, type]:
     from matplotlib.ticker import LogFormatterSciNotation, LogLocator
 
     class PlainLogFormatter(LogFormatterSciNotation):
-        """Matplotlib's log formatter with labels in plain Unicode (no mathtext)."""
+        """Matplotlib's log formatter with labels in plain Unicode (no mathtext); decimals (``0.02``) when every tick lies in [0.01, 1000)."""
+
+        def set_locs(self, locs: Any = None) -> None:
+            self._ese_locs = [] if locs is None else list(locs)
+            super().set_locs(locs)
 
         def __call__(self, x: float, pos: int | None = None) -> str:
-            return plain_math(super().__call__(x, pos))
+            label = super().__call__(x, pos)
+            locs = np.abs(np.asarray(getattr(self, "_ese_locs", None) or [x], dtype=float))
+            if label and np.all((locs >= 0.01 * (1 - 1e-9)) & (locs < 1000.0)):
+                return f"{x:g}"
+            return plain_math(label)
 
     class InViewLogLocator(LogLocator):
         """Matplotlib's log locator returning only the ticks inside the view.

@@ -165,13 +165,10 @@ def _set_rows(data: Sequence[RenderSet], b: np.ndarray, ratios: Sequence[Any], *
 
 
 def _common_label(labels: Sequence[str]) -> str:
-    """The sets' common name prefix without a trailing budget tag (``runs_spp1``, ``runs_spp4`` -> ``runs``)."""
-    import os
-    import re
+    """The sets' common name (:func:`~.result.common_label`: no unclosed bracket, no trailing budget tag)."""
+    from .result import common_label
 
-    prefix = re.sub(r"[\d_\-. ]*$", "", os.path.commonprefix(list(labels)))
-    prefix = re.sub(r"[_\-. ]+(spp|t|time|budget)$", "", prefix, flags=re.I)
-    return prefix or labels[0]
+    return common_label(labels)
 
 
 def _estimators(rate_method: str, mse_method: str) -> dict[str, str]:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from os import PathLike
@@ -16,13 +18,57 @@ from ..errors import InputError
 from ..stats import Interval
 from .selfconv import SelfConvergence
 
-__all__ = ["SetResult", "BandRate", "Convergence", "CSV_COLUMNS", "load_convergence"]
+__all__ = ["SetResult", "BandRate", "Convergence", "CSV_COLUMNS", "load_convergence", "common_label", "tidy_label"]
 
 #: Columns of ``convergence.csv``, one row per set.
 CSV_COLUMNS = (
     "path", "label", "budget", "spp", "time_s", "n", "expected_mse", "low", "high",
     "efficiency", "predicted", "ratio", "ratio_low", "ratio_high", "ratio_excludes_one",
 )
+
+
+def tidy_label(label: str) -> str:
+    """``label`` without an unclosed bracket and what follows it, and without trailing separators.
+
+    Examples
+    --------
+    >>> tidy_label("Blender Cycles ("), tidy_label("Blender Cycles (path tracing, 4 spp)"), tidy_label("runs_")
+    ('Blender Cycles', 'Blender Cycles (path tracing, 4 spp)', 'runs')
+    """
+    out = str(label)
+    for o, c in ("()", "[]", "{}"):
+        while out.count(o) > out.count(c):
+            out = out[: out.rindex(o)]
+    return out.rstrip(" _-.,;:") or str(label)
+
+
+def common_label(labels: Sequence[str]) -> str:
+    """The sets' common name: their common prefix, cut before an unclosed bracket, without a trailing budget tag.
+
+    ``runs_spp1``, ``runs_spp4`` give ``runs``; ``Blender Cycles (1 spp)``,
+    ``Blender Cycles (4 spp)`` give ``Blender Cycles`` (the common prefix
+    ``Blender Cycles (`` ends inside a bracket); names with nothing in
+    common give the first name.
+
+    Examples
+    --------
+    >>> common_label(["runs_spp1", "runs_spp4", "runs_spp16"])
+    'runs'
+    >>> common_label(["Blender Cycles (path tracing, 4 spp, seed set 2)", "Blender Cycles (path tracing, 16 spp, seed set 2)"])
+    'Blender Cycles'
+    >>> common_label(["pt", "bdpt"])
+    'pt'
+    """
+    labels = [str(x) for x in labels]
+    if not labels:
+        return ""
+    prefix = os.path.commonprefix(labels)
+    for o, c in ("()", "[]", "{}"):
+        while prefix.count(o) > prefix.count(c):
+            prefix = prefix[: prefix.rindex(o)]
+    prefix = re.sub(r"[\d_\-.,;: ]*$", "", prefix)
+    prefix = re.sub(r"[_\-. ]+(spp|t|time|budget)$", "", prefix, flags=re.I)
+    return prefix.rstrip(" _-.,;:") or labels[0]
 
 
 @dataclass(frozen=True)
@@ -202,7 +248,7 @@ def _from_dict(d: dict[str, Any]) -> Convergence:
         log_c=_num(d["log_c"]),
         beta_se=_num(d["beta"].get("se")),
         self_convergence=sc,
-        label=str(d.get("label", "")),
+        label=tidy_label(str(d.get("label", ""))) if d.get("label") else "",
         estimators=dict(d.get("estimators", {})),
     )
 
