@@ -41,6 +41,12 @@ __all__ = ["write_report", "render_report", "mixed_units", "REPORT_FIGURES", "FI
 
 #: Figures of the report, in order: ``kind -> (heading, how to read it)``.
 REPORT_FIGURES: dict[str, tuple[str, str]] = {
+    "thumbnails": (
+        "Reference and mean render",
+        "The reference and the mean of each analysis's renders, tone-mapped alike (one exposure, sRGB): a wrong scene, "
+        "camera or exposure shows here first. The reference is read from its file, or rebuilt in luminance as the mean "
+        "render minus the mean error.",
+    ),
     "ese": (
         "Error Spectrum Ensemble",
         "Radially averaged error power against frequency. Renders are sorted by MSE and split into percentile "
@@ -54,7 +60,15 @@ REPORT_FIGURES: dict[str, tuple[str, str]] = {
         "The proxy's prediction of the expected MSE at k times the budget of one short render: E[MSE] / k, "
         "with its confidence band. Read it as an equal-budget comparison without equal-time renders: at a "
         "given budget the lower line wins. It assumes the 1/k rate of an unbiased algorithm; biased or merely "
-        "consistent methods converge more slowly than drawn.",
+        "consistent methods converge more slowly than drawn. Lines are drawn only when analyses are compared, and only for "
+        "sets whose renders vary, are independent and show no bias (bias\u00b2 interval reaching 0); the others keep their dot.",
+    ),
+    "bias": (
+        "Bias",
+        "Top: the mean error (mean render minus reference) per pixel on one symmetric scale, blue below the reference, red "
+        "above; an unbiased set is noise around white, a biased one (clamping, a missing light path) shows structure. "
+        "Bottom: E[MSE] = bias\u00b2 + variance for each analysis: bias\u00b2 (dark, with its interval in black) is what "
+        "more renders never remove, so a set that looks better on E[MSE] but carries bias\u00b2 converges to the wrong image.",
     ),
     "mse": (
         "Per-render MSE",
@@ -111,7 +125,7 @@ dd { margin: 0; overflow-wrap: anywhere; }
 footer { margin-top: 3em; color: var(--muted); font-size: .85em; }
 """
 
-_WIDE = ("errors", "spectrum")
+_WIDE = ("errors", "spectrum", "bias", "thumbnails")
 
 
 def _esc(x: Any) -> str:
@@ -160,6 +174,10 @@ def _figures(analyses: Sequence[Any], *, assets: Path | None, fmt: str, dpi: flo
     mixed = mixed_units(analyses) if len(analyses) > 1 else None
     for kind in REPORT_FIGURES:
         if kind == "errors" and not all(all(k in a.examples for k in ("lowest", "median", "highest")) for a in analyses):
+            continue
+        if kind == "convergence" and len(analyses) == 1:
+            out.append((kind, "error:one analysis: its prediction E[MSE]/k would be a slope -1 line through one point; "
+                              "give two or more analyses to compare them at equal budget"))
             continue
         if kind == "convergence" and mixed:
             out.append((kind, f"error:the predicted E[MSE] lines cannot share one axis: {mixed}; analyse all with the same --relative setting"))
@@ -351,9 +369,23 @@ def _provenance_html(analyses: Sequence[Any]) -> str:
     return "".join(out)
 
 
+def _convergence_html(results: Sequence[Any], *, fmt: str, dpi: float, figures: bool) -> str:
+    """The convergence section (:mod:`ese_toolkit.rates.report`), its figure drawn in memory."""
+    from .rates.report import convergence_section
+
+    uri = None
+    if figures:
+        from .plots import figure_bytes
+        from .rates.plots import plot_convergence_study
+
+        uri = _data_uri(figure_bytes(plot_convergence_study(results), fmt, dpi=dpi), fmt)
+    return convergence_section(results, esc=_esc, num=_num, figure_uri=uri)
+
+
 def render_report(
     analyses: Any,
     *,
+    convergence: Sequence[Any] = (),
     assets: str | PathLike | None = None,
     title: str | None = None,
     figure_format: str = "png",
@@ -364,22 +396,35 @@ def render_report(
     from . import __version__
     from .plots import as_list
 
-    items = as_list(analyses)
+    conv = list(convergence)
+    items = as_list(analyses) if not conv or analyses else []
     check_choice("figure_format", figure_format, FIGURE_EMBEDS)
-    names = ", ".join(a.name for a in items)
-    head = title or (f"Error Spectrum Ensemble: {names}")
+    names = ", ".join([a.name for a in items] + [r.label or "convergence" for r in conv])
+    head = title or (f"Error Spectrum Ensemble: {names}" if items else f"Convergence: {names}")
     now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-    figs = _figures(items, assets=Path(assets) if assets is not None else None, fmt=figure_format, dpi=dpi) if figures else []
+    figs = _figures(items, assets=Path(assets) if assets is not None else None, fmt=figure_format, dpi=dpi) if figures and items else []
     n_skipped = sum(len(a.skipped) for a in items)
+    what = [f"{len(items)} analys{'is' if len(items) == 1 else 'es'}"] if items else []
+    what += [f"{len(conv)} convergence stud{'y' if len(conv) == 1 else 'ies'}"] if conv else []
     body = (
         f"<h1>{_esc(head)}</h1>"
-        f"<p class='sub'>{len(items)} analys{'is' if len(items) == 1 else 'es'} &middot; report written {_esc(now)} by ese-toolkit {_esc(__version__)} "
+        f"<p class='sub'>{' and '.join(what)} &middot; report written {_esc(now)} by ese-toolkit {_esc(__version__)} "
         "&middot; method: Celarek, Jakob, Wimmer, Lehtinen, <i>Quantifying the Error of Light Transport Algorithms</i>, CGF 38(4), EGSR 2019</p>"
-        "<h2>Summary</h2>" + _summary_table(items)
-        + "<h2>Figures</h2>" + (_figures_html(figs, len(items)) if figures else "<p id='no-figures'>Not drawn (written with --no-plots).</p>")
-        + f"<h2>Skipped files ({n_skipped})</h2>" + _skipped_html(items)
-        + "<h2>Provenance</h2>" + _provenance_html(items)
-        + f"<footer>ese-toolkit {_esc(__version__)}. Self-contained: figures are embedded; this file makes no network requests.</footer>"
+    )
+    if items:
+        body += (
+            "<h2>Summary</h2>" + _summary_table(items)
+            + "<h2>Figures</h2>" + (_figures_html(figs, len(items)) if figures else "<p id='no-figures'>Not drawn (written with --no-plots).</p>")
+        )
+    if conv:
+        body += _convergence_html(conv, fmt=figure_format, dpi=dpi, figures=figures)
+    if items:
+        body += (
+            f"<h2>Skipped files ({n_skipped})</h2>" + _skipped_html(items)
+            + "<h2>Provenance</h2>" + _provenance_html(items)
+        )
+    body += (
+        f"<footer>ese-toolkit {_esc(__version__)}. Self-contained: figures are embedded; this file makes no network requests.</footer>"
     )
     return (
         "<!doctype html>\n<html lang='en'><head><meta charset='utf-8'>"
@@ -393,6 +438,7 @@ def write_report(
     analyses: Any,
     path: str | PathLike,
     *,
+    convergence: Sequence[Any] = (),
     assets: str | PathLike | None = None,
     title: str | None = None,
     figure_format: str = "png",
@@ -405,7 +451,8 @@ def write_report(
     ----------
     analyses
         One analysis or several (shown side by side: one ESE axis, one
-        convergence axis, SDpp on a shared scale, one table).
+        convergence axis, SDpp on a shared scale, one table); may be empty
+        when ``convergence`` is given.
     path
         The HTML file to write (its folder is created).
     assets
@@ -422,6 +469,11 @@ def write_report(
     figures
         ``False``: the tables only (no figure is drawn, matplotlib is not
         imported): what ``ese analyze --no-plots`` writes.
+    convergence
+        :class:`~ese_toolkit.rates.Convergence` results (``ese convergence
+        --out`` folders, :func:`~ese_toolkit.rates.load_convergence`): their
+        rates, sets and figure in a section of their own
+        (:mod:`ese_toolkit.rates.report`).
 
     Returns
     -------
@@ -437,9 +489,9 @@ def write_report(
     >>> p = write_report([a], os.path.join(tempfile.mkdtemp(), "report.html"))
     >>> text = p.read_text()
     >>> text.count("<img "), "http://" in text, "E[MSE]" in text
-    (6, False, True)
+    (7, False, True)
     """
-    text = render_report(analyses, assets=assets, title=title, figure_format=figure_format, dpi=dpi, figures=figures)
+    text = render_report(analyses, convergence=convergence, assets=assets, title=title, figure_format=figure_format, dpi=dpi, figures=figures)
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     p.write_text(text, encoding="utf-8")

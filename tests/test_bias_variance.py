@@ -35,6 +35,7 @@ def test_split_is_exact_and_matches_the_plain_formula(color, shape):
     np.testing.assert_allclose(var, np.mean(e.var(axis=0, ddof=1)), rtol=1e-10)
     # the split of the per-render mean: mean_n e_n^2 = ebar^2 + (N-1)/N s^2
     np.testing.assert_allclose(res.expected_mse.value, np.mean(np.square(e)), rtol=1e-12)
+    np.testing.assert_allclose(res.mean_error_image.reshape(e.shape[1:]), e.mean(axis=0), rtol=1e-10, atol=1e-14)  # the bias panel's image
 
 
 def test_unbiased_sets_give_bias2_near_zero_within_its_interval():
@@ -105,5 +106,7 @@ def test_saved_and_loaded_keeps_the_split_and_the_console_prints_it(render_folde
     assert s["bias2"]["low"] <= s["bias2"]["value"] <= s["bias2"]["high"] and "Hoeffding" in s["estimators"]["bias2"]
     line = next(x for x in r.output.splitlines() if "bias\u00b2 =" in x)
     assert f"{s['bias2']['value']:.4g}" in line and f"variance = {s['variance']['value']:.4g}" in line
-    b2, var = load(out).bias_variance
+    back = load(out)
+    b2, var = back.bias_variance
+    assert (out / "mean_error.exr").is_file() and back.mean_error_image.shape[:2] == (back.height, back.width)
     assert (b2.value, b2.low, b2.high, var) == pytest.approx((s["bias2"]["value"], s["bias2"]["low"], s["bias2"]["high"], s["variance"]["value"]), rel=1e-6)

@@ -11,6 +11,7 @@ import pytest
 from ese_toolkit import plots
 from ese_toolkit.analysis import analyze
 from ese_toolkit.errors import InputError
+from ese_toolkit.plots.prediction import prediction_refused
 from ese_toolkit.render.toy import render_folder
 
 
@@ -37,6 +38,13 @@ def _by_gid(fig, gid):
     found = [ln for ax in fig.axes for ln in ax.get_lines() if ln.get_gid() == gid]
     assert len(found) == 1, gid
     return found[0]
+
+
+def _find(fig, gid):
+    """The one artist with this gid, or None."""
+    found = fig.findobj(lambda a: a.get_gid() == gid)
+    assert len(found) <= 1, gid
+    return found[0] if found else None
 
 
 def _images(fig):
@@ -129,7 +137,14 @@ def test_convergence_is_the_proxy_prediction_in_plain_mse(toy, plain):
     fig = plots.plot_convergence([pt, mcmc], budget="seconds", k_max=100)
     ax = fig.axes[0]
     assert ax.get_xscale() == ax.get_yscale() == "log"
+    drawn = 0
     for a in (pt, mcmc):
+        dot = _find(fig, f"dot:{a.name}")
+        assert dot is not None
+        if prediction_refused(a) is not None:
+            assert _find(fig, f"convergence:{a.name}") is None
+            continue
+        drawn += 1
         line = _by_gid(fig, f"convergence:{a.name}")
         x, y = np.asarray(line.get_xdata()), np.asarray(line.get_ydata())
         t = a.mean_time_s
@@ -137,14 +152,32 @@ def test_convergence_is_the_proxy_prediction_in_plain_mse(toy, plain):
         raw = a.mse.mean()  # plain MSE of one short render (raw in a time-normalised analysis too)
         np.testing.assert_allclose(y, raw * t / x)  # E / k at budget k t
         np.testing.assert_allclose(y, [p.value for p in a.proxy_prediction(x / t)])
-    assert _by_gid(plots.plot_convergence(pt, budget="samples"), "convergence:pt").get_xdata()[0] == pytest.approx(2)
+    assert drawn >= 1  # the unbiased path tracer has its line
+    one = plots.plot_convergence(pt, budget="samples")  # one analysis: its dot and a note, no slope -1 line through it
+    assert _find(one, "convergence:pt") is None and _find(one, "single-note") is not None
+    assert _find(one, "dot:pt") is not None
     a = plain["normalized"]
-    line = _by_gid(plots.plot_convergence(a), f"convergence:{a.name}")  # auto: no times or spp -> renders
-    assert line.get_xdata()[0] == 1 and line.get_ydata()[0] == pytest.approx(a.expected_mse.value)
     with pytest.raises(InputError, match="time"):
         plots.plot_convergence(a, budget="seconds")
     with pytest.raises(InputError, match="budget"):
         plots.plot_convergence(a, budget="weeks")
+
+
+def test_convergence_lines_only_where_they_mean_something():
+    """No 1/k line for a biased set (bias^2 interval above 0) nor for identical renders; an unbiased set beside them keeps its line."""
+    rng = np.random.default_rng(4)
+    ref = rng.uniform(0.2, 1.0, (16, 16))
+    fair = analyze([ref + rng.normal(0, 0.2, ref.shape) for _ in range(16)], ref, name="fair", workers=1, warn=False)
+    biased = analyze([ref + 0.1 + rng.normal(0, 0.2, ref.shape) for _ in range(16)], ref, name="biased", workers=1, warn=False)
+    same = ref + rng.normal(0, 0.2, ref.shape)
+    copies = analyze([same.copy() for _ in range(16)], ref, name="copies", workers=1, warn=False)
+    assert prediction_refused(fair) is None
+    assert "biased" in prediction_refused(biased) and "vary" in prediction_refused(copies)
+    fig = plots.plot_convergence([fair, biased, copies])
+    assert _find(fig, "convergence:fair") is not None
+    assert _find(fig, "convergence:biased") is None and _find(fig, "convergence:copies") is None
+    texts = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert any(t.startswith("biased (no line: biased") for t in texts) and any("copies (no line" in t for t in texts)
 
 
 def test_error_expectation_curves():

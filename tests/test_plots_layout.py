@@ -116,7 +116,9 @@ def test_no_mathtext_in_any_label(toy):
     ax = plots.make_figure("convergence", [toy["pt"]]).axes[0]
     ax.figure.canvas.draw()
     labels = [t.get_text() for t in ax.get_yticklabels() if t.get_text()]
-    assert labels and all("10" in s and s[2:] and set(s[2:]) <= set("⁰¹²³⁴⁵⁶⁷⁸⁹⁻") for s in labels), labels
+    powers = set("⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+    # Unicode powers (10⁻³, 2×10⁻³) or, where every tick lies in [0.01, 1000), decimals
+    assert labels and all(("10" in s and set(s[s.rindex("10") + 2:]) <= powers) or float(s) > 0 for s in labels), labels
 
 
 @pytest.mark.parametrize(("tex", "plain"), [
@@ -193,7 +195,7 @@ def test_saved_pngs_are_rgb_at_the_figure_size(toy, tmp_path):
             w, h = fig.get_size_inches() * plots.DEFAULT_DPI
             assert im.size == (int(w), int(h)), p.name  # the figure's size at the default dpi
             assert np.asarray(im).std() > 5, p.name  # something drawn, not a blank page
-    wide = {"errors": 7.0, "ese": 3.4, "mse": 3.4, "convergence": 3.4}
+    wide = {"errors": 7.0, "ese": 3.4, "mse": 3.4, "bias": 3.4, "thumbnails": 3.4}
     for stem, inches in wide.items():
         with Image.open(tmp_path / f"{stem}.png") as im:
             assert im.size[0] == round(inches * plots.DEFAULT_DPI), stem

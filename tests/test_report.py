@@ -91,8 +91,10 @@ def test_single_report_reuses_saved_figures_and_svg(toy, tmp_path):
     save_analysis_plots(pt, tmp_path, kinds=("ese", "mse"), dpi=50)
     text = write_report([pt], tmp_path / "report.html", assets=tmp_path).read_text()
     srcs = _assert_self_contained(text)
-    assert srcs[0] == "data:image/png;base64," + base64.b64encode((tmp_path / "ese.png").read_bytes()).decode()
-    assert "convergence" in text and len(srcs) == len(REPORT_FIGURES)
+    ese_src = re.search(r"<img id='fig-ese' alt='[^']*' src='([^']*)'", text).group(1)
+    assert ese_src == "data:image/png;base64," + base64.b64encode((tmp_path / "ese.png").read_bytes()).decode()
+    # one analysis: no convergence figure (a slope -1 line through one point), a note instead
+    assert "one analysis: its prediction" in text and len(srcs) == len(REPORT_FIGURES) - 1
     svg = render_report(pt, figure_format="svg")
     srcs = _assert_self_contained(svg)
     assert all(s.startswith("data:image/svg+xml;base64,") for s in srcs)

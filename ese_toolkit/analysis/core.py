@@ -462,6 +462,7 @@ def _result(res: ChunkResult, pixels: Moments, skipped, shape, scale: float, opt
         pair_sq_diff=np.asarray(res.pair_sq_diff, dtype=np.float64),
         error_variance_sum=float(err.m2.sum() / (err.n - 1)),
         error_bias_noise_sum=float(np.sum((np.square(err.mean) - err.m2 / (err.n - 1) / err.n) * (err.m2 / (err.n - 1)))),
+        mean_error_image=np.array(err.mean, dtype=np.float64),
     )
 
 

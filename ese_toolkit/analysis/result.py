@@ -90,6 +90,8 @@ class Analysis:
     error_variance_sum: float = float("nan")
     #: Sum over pixel elements of ((mean error)^2 - s^2/N) x s^2 (raw): the plug-in for the bias2 interval (:mod:`.bias`).
     error_bias_noise_sum: float = float("nan")
+    #: The per-pixel mean error ``X̄ - R`` (raw, the error's shape); empty when not known (older saved analyses).
+    mean_error_image: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     # Convenience -------------------------------------------------------------
     @property
@@ -257,7 +259,7 @@ class Analysis:
         (``frequency`` K, ``radial`` N x K, ``files`` N, ``mse`` N: the
         per-render radial averages in input order), ``mean.exr``, ``std.exr``,
         ``sdpp.exr``, ``spectrum.exr`` (mean 2D power, DC centred), the error
-        images ``error_lowest|median|highest.exr``, ``independence.npz``
+        images ``error_lowest|median|highest.exr``, ``mean_error.exr`` (the mean error ``X̄ - R``), ``independence.npz``
         (``digests``, ``pair_index``, ``pair_sq_diff``, ``error_variance_sum``),
         plots and ``report.html`` (with ``plots=False``: no PNG files, and a
         report of the tables only).
@@ -287,6 +289,7 @@ class Analysis:
         )
         spec = self.power_image if self.options.get("convention") == "paper" else np.fft.fftshift(self.power_image)
         images = {"mean": self.mean_image, "std": self.std_image, "sdpp": self.sdpp_image, "spectrum": spec,
+                  **({"mean_error": self.mean_error_image} if self.mean_error_image.size else {}),
                   **{f"error_{k}": img for k, img in self.examples.items()}}
         writing = _write_images(out, images)
         np.savez_compressed(
@@ -410,6 +413,7 @@ def load(path: str | PathLike) -> Analysis:
         f = d / f"error_{k}.exr"
         if f.is_file():
             ex[k] = read_image(f).pixels.astype(np.float64)
+    me = read_image(d / "mean_error.exr").pixels.astype(np.float64) if (d / "mean_error.exr").is_file() else np.zeros((0, 0))
     n = int(s["n_renders"])
     ind = _load_independence(d)
     nan = np.full(n, np.nan)
@@ -435,6 +439,7 @@ def load(path: str | PathLike) -> Analysis:
         options={**options, "loaded_from": str(d)},
         examples=ex,
         error_bias_noise_sum=float(_or_nan((s.get("bias2") or {}).get("bias_noise_sum"))),
+        mean_error_image=me,
         **ind,
     )
 

@@ -27,6 +27,8 @@ The figures:
 - :func:`plot_convergence`: the proxy's predicted ``E[MSE]`` against budget
   (``E / k`` at ``k`` times the budget), log-log, several algorithms.
 - :func:`plot_error_expectation`: the poster's toy integration figure.
+- :func:`plot_bias`: the mean error images and the bias² / variance split of
+  each ``E[MSE]``; :func:`plot_thumbnails`: the reference and the mean renders.
 
 The package is split by figure kind: :mod:`.ese`, :mod:`.images` (SDpp,
 error images, 2D spectrum), :mod:`.mse`, :mod:`.prediction` (proxy
@@ -53,6 +55,7 @@ References
 
 from __future__ import annotations
 
+from .bias import plot_bias, plot_thumbnails
 from .ese import plot_ese
 from .images import plot_errors, plot_sdpp, plot_sdpp_grid, plot_spectrum
 from .mse import plot_mse
@@ -79,6 +82,8 @@ __all__ = [
     "plot_mse",
     "plot_convergence",
     "plot_error_expectation",
+    "plot_bias",
+    "plot_thumbnails",
     "make_figure",
     "save_figure",
     "figure_bytes",

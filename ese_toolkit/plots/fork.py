@@ -27,7 +27,7 @@ __all__ = ["KIND_COST", "CHILD_TIMEOUT", "usable_cpus", "can_fork", "split_by_co
 T = TypeVar("T")
 
 #: Relative cost of drawing and writing each default figure (measured, warm, 512 x 512, 150 dpi).
-KIND_COST = {"ese": 0.08, "sdpp": 0.07, "errors": 0.12, "spectrum": 0.10, "mse": 0.08, "convergence": 0.10}
+KIND_COST = {"ese": 0.08, "sdpp": 0.07, "errors": 0.12, "spectrum": 0.10, "mse": 0.08, "convergence": 0.10, "bias": 0.10, "thumbnails": 0.06}
 
 
 #: Seconds the child may take after this process finished its own part (at least; ten times that part if longer)

@@ -10,10 +10,33 @@ import numpy as np
 
 from .._validate import check_choice
 from ..errors import InputError
-from .layout import fit_axes
+from .layout import fit_axes, wrap_to
 from .style import BUDGETS, COLORS, as_list, color_of, column_axes, figure_width, log_axis, log_or_note, place_legend, positive, styled
 
-__all__ = ["plot_convergence", "plot_error_expectation"]
+__all__ = ["plot_convergence", "plot_error_expectation", "prediction_refused"]
+
+#: Drawn in the convergence figure of a single analysis instead of a line.
+SINGLE_NOTE = "one analysis: its prediction E[MSE]/k is a slope -1 line through its dot; lines are drawn when two or more are compared"
+
+
+def prediction_refused(analysis: Any) -> str | None:
+    """Why the proxy's ``E[MSE] / k`` line means nothing for this analysis (``None`` when it is drawn).
+
+    The rule: no line for renders that do not vary (every render alike:
+    ``variance == 0``) or are not independent (the independence check),
+    nor for a biased set, whose bias² interval (:mod:`ese_toolkit.analysis.bias`)
+    lies above 0: averaging ``k`` of its renders gives ``bias² + variance / k``,
+    which levels off at ``bias²`` instead of falling as ``1 / k``.
+    """
+    ind = analysis.options.get("independence") or {}
+    b2, var = analysis.bias_variance
+    if not var > 0:
+        return "the renders do not vary (identical): nothing converges"
+    if ind.get("independent") is False:
+        return "the renders are not independent"
+    if math.isfinite(b2.low) and b2.low > 0:
+        return f"biased: bias\u00b2 {b2.value:.3g} [{b2.low:.3g}, {b2.high:.3g}] > 0, so E[MSE] levels off instead of falling as 1/k"
+    return None
 
 
 def _resolve_budget(analyses: Sequence[Any], budget: str) -> str:
@@ -57,6 +80,13 @@ def plot_convergence(
     prediction is only as good as the 1/k rate: biased or merely consistent
     algorithms (MCMC with a finite-budget normalisation) converge slower.
 
+    Where it means something (:func:`prediction_refused`): lines are drawn
+    only when two or more analyses are compared, and only for those whose
+    renders vary, are independent and show no bias (their bias² interval
+    reaches 0); the others keep their dot (``E[MSE]`` with its interval)
+    and the legend says why they have no line. A single analysis is its dot
+    and a note.
+
     Parameters
     ----------
     analyses
@@ -93,14 +123,20 @@ def plot_convergence(
     x_max = max(bases) * k_top
     for i, (a, b) in enumerate(zip(items, bases)):
         c = color_of(i)
-        x = np.geomspace(b, x_max, 64)
-        pred = a.proxy_prediction(x / b)
-        v = np.array([p.value for p in pred])
-        lo = np.array([p.low for p in pred])
-        hi = np.array([p.high for p in pred])
-        ax.fill_between(x, lo, hi, color=c, alpha=0.2, linewidth=0)
-        ax.plot(x, v, color=c, linewidth=1.4, label=a.name, gid=f"convergence:{a.name}")
-        ax.plot([b], [v[0]], "o", color=c, markersize=3)
+        e = a.expected_mse
+        why = prediction_refused(a) if len(items) > 1 else None
+        if len(items) > 1 and why is None:
+            x = np.geomspace(b, x_max, 64)
+            pred = a.proxy_prediction(x / b)
+            ax.fill_between(x, [p.low for p in pred], [p.high for p in pred], color=c, alpha=0.2, linewidth=0)
+            ax.plot(x, [p.value for p in pred], color=c, linewidth=1.4, gid=f"convergence:{a.name}")
+        err = [[max(e.value - e.low, 0.0)], [max(e.high - e.value, 0.0)]] if math.isfinite(e.low) and math.isfinite(e.high) else None
+        dot = ax.errorbar([b], [e.value], yerr=err, fmt="o", color=c, markersize=3, capsize=2, label=a.name + (f" (no line: {why})" if why else ""))
+        dot.lines[0].set_gid(f"dot:{a.name}")
+    if len(items) == 1:
+        ax.text(0.5, 0.04, wrap_to(SINGLE_NOTE, 0.8 * ax.figure.get_figwidth(), 6.0), transform=ax.transAxes, ha="center", va="bottom",
+                fontsize=6.0, color="0.3", gid="single-note")
+        ax.set_xlim(bases[0] / 3.0, bases[0] * 3.0)
     ax.set_xscale("log")
     log_axis(ax.xaxis)
     log_or_note(ax, [a.expected_mse.value for a in items])
@@ -108,7 +144,8 @@ def plot_convergence(
     ax.set_ylabel("predicted expected MSE (raw)")
     ax.grid(True, which="major", linewidth=0.3, alpha=0.5)
     conf = items[0].expected_mse.confidence
-    place_legend(ax, own, title=f"proxy prediction E[MSE] / k, {conf:.0%} band; dot: one short render")
+    place_legend(ax, own, title=f"proxy prediction E[MSE] / k, {conf:.0%} band (unbiased, varying, independent sets); "
+                                f"dot: one short render with its E[MSE] interval")
     return ax.figure
 
 

@@ -11,6 +11,7 @@ from typing import Any
 
 from .._validate import check_choice, check_positive_int
 from ..errors import InputError
+from .bias import plot_bias, plot_thumbnails
 from .ese import plot_ese
 from .images import plot_errors, plot_sdpp_grid, plot_spectrum
 from .mse import plot_mse
@@ -53,6 +54,14 @@ def _kind_convergence(items, **kw):
     return plot_convergence(items, budget=kw.get("budget") or "auto", width=kw.get("width"))
 
 
+def _kind_bias(items, **kw):
+    return plot_bias(items, width=kw.get("width"))
+
+
+def _kind_thumbnails(items, **kw):
+    return plot_thumbnails(items, width=kw.get("width"))
+
+
 #: Figure kinds by name (``ese plot --kind``): ``name -> (function(analyses, **options), description)``.
 PLOT_KINDS: dict[str, tuple[Callable[..., Any], str]] = {
     "ese": (_kind_ese, "Error Spectrum Ensemble: band pairs filled, mean thick, all analyses on one axis"),
@@ -60,7 +69,9 @@ PLOT_KINDS: dict[str, tuple[Callable[..., Any], str]] = {
     "errors": (_kind_errors, "lowest-, median- and highest-MSE error images, symmetric diverging scale"),
     "spectrum": (_kind_spectrum, "mean 2D error power spectrum, log scale, DC centred"),
     "mse": (_kind_mse, "sorted per-render MSE with E[MSE] and its interval"),
-    "convergence": (_kind_convergence, "proxy prediction E[MSE]/k against budget, log-log"),
+    "convergence": (_kind_convergence, "proxy prediction E[MSE]/k against budget, log-log (lines for unbiased, varying sets compared)"),
+    "bias": (_kind_bias, "mean error images on one symmetric scale and the bias\u00b2 / variance split of each E[MSE]"),
+    "thumbnails": (_kind_thumbnails, "the reference and the mean render of each analysis, one exposure"),
 }
 
 
@@ -163,7 +174,9 @@ def save_figure(fig: Any, path: str | PathLike, *, dpi: float = DEFAULT_DPI) -> 
 
 
 #: Files :func:`save_analysis_plots` writes (stem -> kind); the report embeds them.
-ANALYSIS_PLOTS = ("ese", "sdpp", "errors", "spectrum", "mse", "convergence")
+#: (No ``convergence``: the prediction of one analysis alone is a slope -1 line through its point; see
+#: :func:`~ese_toolkit.plots.prediction.prediction_refused`.)
+ANALYSIS_PLOTS = ("ese", "sdpp", "errors", "spectrum", "mse", "bias", "thumbnails")
 
 
 def _preload() -> None:

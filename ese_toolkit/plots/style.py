@@ -22,7 +22,7 @@ __all__ = [
     "BAND_PAIRS", "FIGURE_WIDTHS", "FIGURE_FORMATS", "BUDGETS", "COLORS", "STYLE", "ZERO_NOTE",
     "styled", "figure_width", "axes_height", "new_figure", "column_axes", "as_list", "place_legend", "color_of",
     "check_comparable", "COMPARABLE", "positive", "log_axis", "log_or_note", "units", "power_label", "display_image",
-    "plain_math", "TIMES_SQRT_S",
+    "plain_math", "TIMES_SQRT_S", "OPTION_FLAGS",
 ]
 
 #: Filled areas of the ESE plot with the default borders: outer, middle and inner band pairs.
@@ -160,6 +160,10 @@ COMPARABLE = {
 }
 
 
+#: The ``ese analyze`` option that sets each option of :data:`COMPARABLE`.
+OPTION_FLAGS = {"convention": "--convention", "time_normalized": "--time-normalize (or --no-time-normalize)", "relative": "--relative"}
+
+
 def check_comparable(analyses: Sequence[Any], quantity: str = "spectra") -> None:
     """Curves or images on one axis or colour scale must share the options that set their unit (:data:`COMPARABLE`)."""
     a0 = analyses[0]
@@ -168,7 +172,7 @@ def check_comparable(analyses: Sequence[Any], quantity: str = "spectra") -> None
             if (a.options.get(key) or False) != (a0.options.get(key) or False):
                 raise InputError(
                     f"cannot draw {a0.name!r} and {a.name!r} on one axis: their {what} differs "
-                    f"({a0.options.get(key)!r} vs {a.options.get(key)!r}); analyse both with the same --{key.replace('_', '-')} setting"
+                    f"({a0.options.get(key)!r} vs {a.options.get(key)!r}); analyse both with the same {OPTION_FLAGS.get(key, '--' + key.replace('_', '-'))} setting"
                 )
 
 

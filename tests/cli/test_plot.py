@@ -9,6 +9,7 @@ from ese_toolkit.analysis import analyze, load
 from ese_toolkit.cli.app import app
 from ese_toolkit.plots import PLOT_KINDS
 from ese_toolkit.render.toy import render_folder
+from ese_toolkit.report import REPORT_FIGURES
 
 runner = CliRunner()
 
@@ -76,7 +77,7 @@ def test_report_side_by_side_and_single(saved, tmp_path):
     r = _run("report", *saved, "-o", out, "--title", "pt against mcmc")
     assert r.exit_code == 0, r.output
     text = out.read_text()
-    assert "<title>pt against mcmc</title>" in text and text.count("data:image/png;base64,") == 6
+    assert "<title>pt against mcmc</title>" in text and text.count("data:image/png;base64,") == len(REPORT_FIGURES)
     for a in map(load, saved):
         assert a.caption in text
     r = _run("report", saved[0], "-o", tmp_path / "one.html", "--svg")
@@ -91,3 +92,47 @@ def test_help_teaches_the_kinds():
         assert k in r.output
     r = _run("report", "--help")
     assert r.exit_code == 0 and "self-contained" in r.output
+
+
+@pytest.fixture(scope="module")
+def conv_folder(tmp_path_factory):
+    """A folder written as `ese convergence --out` writes it (toy IS at 1, 4, 16 spp, 8 x 8, 12 renders), named Cycles-style."""
+    from ese_toolkit.rates import convergence
+    from ese_toolkit.render.toy import reference, render
+
+    sets = [[render("is", width=8, height=8, spp=s, seed=10_000 * s + k) for k in range(12)] for s in (1, 4, 16)]
+    c = convergence(sets, reference=reference(8, 8), budgets=[1, 4, 16], n_boot=100, workers=1,
+                    label="Blender Cycles (path tracing, seed set 2)")
+    return c.save(tmp_path_factory.mktemp("conv") / "conv", plots=False)
+
+
+def test_plot_and_report_draw_a_convergence_folder(conv_folder, saved, tmp_path):
+    import json
+
+    r = _run("plot", conv_folder, "-o", tmp_path / "c.png", "--dpi", 60)
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
+    r = _run("report", conv_folder, "-o", tmp_path / "c.html")
+    assert r.exit_code == 0, r.output
+    text = (tmp_path / "c.html").read_text()
+    d = json.loads((conv_folder / "convergence.json").read_text())
+    assert "<table id='rates'>" in text and "<table id='convergence-sets'>" in text and "id='fig-convergence-study'" in text
+    assert f"{d['beta']['value']:.3f}" in text and "Blender Cycles (path tracing, seed set 2)" in text
+    assert text.count("<tr>") >= 1 + 3  # one rate row, three set rows
+    r = _run("report", saved[0], conv_folder, "-o", tmp_path / "both.html")  # an analysis and a convergence study on one page
+    assert r.exit_code == 0, r.output
+    both = (tmp_path / "both.html").read_text()
+    assert "<table id='summary'>" in both and "<table id='rates'>" in both
+    r = _run("plot", saved[0], conv_folder, "-o", tmp_path / "x.png")
+    assert r.exit_code == 2 and "not both" in r.output
+
+
+def test_plot_refusal_names_the_time_normalize_option(saved, tmp_path):
+    from ese_toolkit.analysis import load as load_analysis
+
+    a = load_analysis(saved[0])
+    raw = analyze(a.options["input_dir"], name="raw", workers=1, time_normalize=False, examples=False)
+    raw_dir = raw.save(tmp_path / "raw", plots=False, report=False)
+    r = _run("plot", saved[0], raw_dir, "-o", tmp_path / "m.png")
+    assert r.exit_code == 2
+    assert "--time-normalize" in r.output and "--time-normalized" not in r.output, r.output
