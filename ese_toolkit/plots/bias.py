@@ -19,14 +19,17 @@ from typing import Any
 
 import numpy as np
 
-from .layout import PAD, ellipsize, image_grid, text_width
+from .layout import GAP, PAD, ellipsize, image_grid, text_width, wrap_measured
 from .style import FIGURE_WIDTHS, as_list, check_comparable, color_of, display_image, figure_width, new_figure, styled
 
 __all__ = ["plot_bias", "plot_thumbnails", "reference_image", "tone_map"]
 
 _LUMA = np.array([0.212671, 0.715160, 0.072169])
-#: Height (inches) of one analysis's bar in :func:`plot_bias`, with its text line.
-_BAR_ROW = 0.36
+#: Font size of the split texts, their line height (inches), the bar's height and the room below the bars for the x axis (inches).
+_FS = 6.0
+_LINE = _FS * 1.15 / 72.0
+_BAR = 0.12
+_BOTTOM = 0.42
 
 
 def _extend_below(fig: Any, extra: float) -> float:
@@ -40,40 +43,60 @@ def _extend_below(fig: Any, extra: float) -> float:
     return new
 
 
-def _split_bars(fig: Any, items: list[Any], height: float) -> Any:
-    """The bar axes at the bottom of ``fig`` (``height`` inches): each analysis's E[MSE] as bias² (dark) + variance (light)."""
-    w = fig.get_figwidth()
-    fh = fig.get_figheight()
-    bottom = 0.32
-    side = PAD + 0.12  # room for the half-width of the end tick labels (0, 100%)
-    ax = fig.add_axes([side / w, (PAD + bottom) / fh, (w - 2 * side) / w, (height - bottom - PAD) / fh])
-    n = len(items)
-    for i, a in enumerate(items):
-        y = n - 1 - i
+def _split_texts(fig: Any, items: list[Any], width: float) -> list[str]:
+    """Each analysis's line(s) above its bar: the name (shortened with an ellipsis if need be) and the numbers, whole."""
+    out = []
+    for a in items:
         b2, var = a.bias_variance
         e = a.expected_mse.value
-        c = color_of(i)
         if not (e > 0 and math.isfinite(e)):
-            ax.text(0.0, y + 0.32, ellipsize(f"{a.name}: E[MSE] = 0, nothing to split", w - 2 * side - 0.02, 6.0, fig), fontsize=6.0, va="bottom")
+            out.append(ellipsize(a.name, width, _FS, fig) + "\nE[MSE] = 0: nothing to split")
+            continue
+        nums = (f"bias\u00b2 {b2.value:.3g} [{b2.low:.3g}, {b2.high:.3g}] + variance {var:.3g} = E[MSE] {e:.3g}"
+                f" (bias\u00b2 {100 * b2.value / e:.1f}%)")
+        one = f"{a.name}: {nums}"
+        out.append(one if text_width(one, _FS, fig) <= width else ellipsize(a.name, width, _FS, fig) + "\n" + wrap_measured(nums, width, _FS, fig))
+    return out
+
+
+def _rows(texts: list[str]) -> list[float]:
+    """Height (inches) of each analysis's row: its text lines, the bar, a gap."""
+    return [t.count("\n") * _LINE + _LINE + _BAR + 0.07 for t in texts]
+
+
+def _split_bars(fig: Any, items: list[Any], texts: list[str], height: float, side: float) -> Any:
+    """The bar axes at the bottom of ``fig`` (``height`` inches): each analysis's E[MSE] as bias² (dark) + variance (light).
+
+    The axes' y unit is the inch, so rows keep their size whatever the figure's.
+    """
+    w, fh = fig.get_figwidth(), fig.get_figheight()
+    rows = _rows(texts)
+    ax = fig.add_axes([side / w, (PAD + _BOTTOM) / fh, (w - 2 * side) / w, sum(rows) / fh])
+    top = sum(rows)
+    for i, (a, text, row) in enumerate(zip(items, texts, rows)):
+        y = top - row + 0.035 + _BAR / 2  # the bar's centre, at the foot of its row
+        top -= row
+        b2, _ = a.bias_variance
+        e = a.expected_mse.value
+        c = color_of(i)
+        ax.text(0.0, y + _BAR / 2 + 0.02, text, fontsize=_FS, va="bottom", linespacing=1.15, gid=f"split-text:{a.name}")
+        if not (e > 0 and math.isfinite(e)):
             continue
         share = max(b2.value, 0.0) / e
-        ax.barh(y, share, height=0.42, color=c, alpha=0.9, linewidth=0, gid=f"bias2:{a.name}")
-        ax.barh(y, 1.0 - share, left=share, height=0.42, color=c, alpha=0.3, linewidth=0, gid=f"variance:{a.name}")
+        ax.barh(y, share, height=_BAR, color=c, alpha=0.9, linewidth=0, gid=f"bias2:{a.name}")
+        ax.barh(y, 1.0 - share, left=share, height=_BAR, color=c, alpha=0.3, linewidth=0, gid=f"variance:{a.name}")
         if math.isfinite(b2.low) and math.isfinite(b2.high):
             lo, hi = min(max(b2.low / e, 0.0), 1.0), min(max(b2.high / e, 0.0), 1.0)
             ax.plot([lo, hi], [y, y], color="k", linewidth=0.8, gid=f"bias2-interval:{a.name}")
-        nums = (f": bias\u00b2 {b2.value:.3g} [{b2.low:.3g}, {b2.high:.3g}] + variance {var:.3g} = E[MSE] {e:.3g}"
-                f" (bias\u00b2 {100 * b2.value / e:.1f}%)")
-        room = max(w - 2 * side - 0.02 - text_width(nums, 6.0, fig), 0.4)  # the numbers stay whole; the name is shortened
-        ax.text(0.0, y + 0.26, ellipsize(a.name, room, 6.0, fig) + nums, fontsize=6.0, va="bottom", gid=f"split-text:{a.name}")
     ax.set_xlim(0.0, 1.0)
-    ax.set_ylim(-0.4, n - 0.1 + 0.35)
+    ax.set_ylim(0.0, sum(rows))
     ax.set_yticks([])
     ax.set_xticks([0, 0.25, 0.5, 0.75, 1.0], ["0", "25%", "50%", "75%", "100%"])
     ax.tick_params(axis="x", labelsize=6)
-    ax.set_xlabel("share of E[MSE]: bias\u00b2 (dark, black: its interval) + variance (light)", fontsize=6.5, labelpad=1)
-    for side in ("left", "right", "top"):
-        ax.spines[side].set_visible(False)
+    ax.set_xlabel(wrap_measured("share of E[MSE]: bias\u00b2 (dark, black: its interval) + variance (light)", w - 2 * side, 6.5, fig),
+                  fontsize=6.5, labelpad=1)
+    for edge in ("left", "right", "top"):
+        ax.spines[edge].set_visible(False)
     return ax
 
 
@@ -124,9 +147,10 @@ def plot_bias(analyses: Any, *, vmax: float | None = None, cmap: str = "RdBu_r",
     cb.ax.tick_params(labelsize=6)
     cb.set_label("mean error X\u0304 \u2212 R (raw)", fontsize=6.5)
     grid.finish()
-    height = 0.32 + n * _BAR_ROW + 0.2
-    _extend_below(grid.fig, height)
-    _split_bars(grid.fig, items, height)
+    side = PAD + 0.12  # room for the half-width of the end tick labels (0, 100%)
+    texts = _split_texts(grid.fig, items, w - 2 * side - 0.02)
+    _extend_below(grid.fig, _BOTTOM + sum(_rows(texts)) + PAD + GAP)
+    _split_bars(grid.fig, items, texts, grid.fig.get_figheight(), side)
     return grid.fig
 
 
