@@ -161,6 +161,9 @@ def pooled_skewness(
     >>> round(float(pooled_skewness(v, g, n=10**6, pool=2)[1, 1, 0]), 3)  # the neighbour's own tail
     3.992
     """
+    rule = _RULE[0] if rule is None else rule
+    if rule not in SKEW_RULES:
+        raise ValueError(f"rule must be one of {', '.join(SKEW_RULES)}; got {rule!r}")
     var = np.asarray(variance, dtype=np.float64)
     ok = var > 0
     g = np.where(ok, np.nan_to_num(np.asarray(skewness, dtype=np.float64)), 0.0)
@@ -183,9 +186,6 @@ def pooled_skewness(
     for e in est[1:]:
         out = np.where(np.abs(e) > np.abs(out), e, out)
     out = _expand(np.where(cnt > 0, out, np.nan), b, shape)
-    rule = _RULE[0] if rule is None else rule
-    if rule not in SKEW_RULES:
-        raise ValueError(f"rule must be one of {', '.join(SKEW_RULES)}; got {rule!r}")
     if rule == "pooled+tail":
         tail = neighbourhood_tail(var, skewness, n=n, k=k, pool=pool)
         out = np.where(np.isfinite(out) & (tail > np.abs(np.nan_to_num(out))), tail, out)
@@ -197,7 +197,7 @@ def neighbourhood_tail(variance: np.ndarray, skewness: np.ndarray, *, n: int, k:
 
     The window is ``2 r + 1`` elements square with ``r = pool // (2 k)``
     (about ``pool`` pixels across, clipped at the image's edges; for tiles
-    of ``pool / 2`` pixels or more, the element alone: its own tail). From it is subtracted the level that the largest ``|g|`` of
+    wider than ``pool / 2`` pixels, the element alone: its own tail). From it is subtracted the level that the largest ``|g|`` of
     ``m = (2 r + 1)^2`` normal samples of ``n`` exceeds with chance
     :data:`TAIL_Q`: ``sqrt(6 / n) z`` with ``z`` the two-sided Šidák
     quantile of ``TAIL_Q`` over ``m`` (:func:`z_for`). Negative results
