@@ -20,7 +20,13 @@ Writes (PNG, 4.6 in wide at 160 dpi, well under 150 KB each):
   tracer (the committed ``fixtures/cbox_path_spp1..64``), the toy ``mcmc``
   and the toy ``pt-clamp`` (64 x 64, 64 runs at 1, 4, 16, 64 spp): E[MSE]
   against spp with the fitted rates, the rate per frequency band, and the
-  self-convergence of the largest set.
+  self-convergence of the largest set;
+- ``docs/figures/report_screenshot.png``: ``report.html`` of three toy sets
+  (``pt``, ``pt-clamp``, ``is``; 32 runs of 64 x 48 at 4 spp) named as
+  Blender names its renders (``Blender Cycles (path tracing, 4 spp, seed set
+  2, clamp 10)``), screenshot by headless Chromium (a 1200 px window at
+  scale 0.8; needs ``chromium``), 256 colours (octree), from the top down to the SDpp
+  figure.
 
 Render times enter the captions (``t: SPPxSECs``), so the figures differ
 slightly from machine to machine; everything else is seeded.
@@ -100,7 +106,62 @@ def convergence(out: Path) -> Path:
     return save_figure(fig, out / "convergence.png", dpi=DPI)
 
 
-FIGURES = {"toy": toy, "expectation": expectation, "cbox": cbox, "convergence": convergence}
+#: The three analyses of the report screenshot: Blender's default names are this long.
+REPORT_NAMES = {
+    "pt": "Blender Cycles (path tracing, 4 spp, seed set 1)",
+    "pt-clamp": "Blender Cycles (path tracing, 4 spp, seed set 2, clamp 10)",
+    "is": "Blender Cycles (path tracing, light tree, 4 spp, seed set 3)",
+}
+
+
+def report_screenshot(out: Path) -> Path:
+    """``report.html`` of three toy sets with Cycles-style names, screenshot by headless Chromium, quantised to 128 colours."""
+    import shutil
+    import subprocess
+
+    from PIL import Image
+
+    from ese_toolkit.analysis import analyze
+    from ese_toolkit.render.toy import render_folder
+    from ese_toolkit.report import write_report
+
+    exe = next((shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome") if shutil.which(n)), None)
+    if exe is None:
+        raise SystemExit("the report screenshot needs headless chromium (apt-get install chromium)")
+    with tempfile.TemporaryDirectory(prefix="ese-report-") as tmp:
+        res = []
+        for algo, name in REPORT_NAMES.items():
+            d = render_folder(Path(tmp) / algo, algorithm=algo, runs=32, spp=4, width=64, height=48, seed=2, progress=False)
+            res.append(analyze(d, name=name))
+        html = write_report(res, Path(tmp) / "report.html", dpi=110)
+        shot = Path(tmp) / "shot.png"
+        with tempfile.TemporaryDirectory() as profile:
+            subprocess.run([exe, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", f"--user-data-dir={profile}",
+                            f"--screenshot={shot}", "--window-size=1200,7000", "--force-device-scale-factor=0.8", html.resolve().as_uri()],
+                           capture_output=True, timeout=180, check=False)
+        img = Image.open(shot).convert("RGB")
+        img = img.crop((0, 0, img.width, min(_content_height(img), _MAX_HEIGHT)))
+        target = out / "report_screenshot.png"
+        img.quantize(colors=_COLOURS, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(target, optimize=True)
+    return target
+
+
+#: Colours of the screenshot's palette, and its height in pixels (the summary down to the SDpp figure; the noisy
+#: example error images and spectra below would take it over 300 KB).
+_COLOURS = 256
+_MAX_HEIGHT = 2400
+
+
+def _content_height(img) -> int:
+    """The screenshot's height down to its last non-white row, plus a margin."""
+    import numpy as np
+
+    px = np.asarray(img.convert("L"))
+    rows = np.nonzero((px < 250).any(axis=1))[0]
+    return int(min(px.shape[0], (rows[-1] + 24) if rows.size else px.shape[0]))
+
+
+FIGURES = {"toy": toy, "expectation": expectation, "cbox": cbox, "convergence": convergence, "report": report_screenshot}
 
 
 def main(argv: list[str] | None = None) -> int:

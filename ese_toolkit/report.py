@@ -110,6 +110,10 @@ table { border-collapse: collapse; width: 100%; font-size: .92em; margin: .4em 0
 th, td { padding: 6px 7px; border-bottom: 1px solid var(--line); text-align: left; vertical-align: top; }
 th { background: var(--bg2); font-weight: 600; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
+td.name { min-width: 13em; }
+table#summary { font-size: .86em; }
+table#summary th, table#summary td { padding: 5px 4px; }
+.ci { color: var(--muted); font-size: .86em; font-weight: normal; }
 code, .mono { font-family: ui-monospace, "DejaVu Sans Mono", Menlo, Consolas, monospace; font-size: .9em; }
 .caption { background: var(--bg2); padding: 8px 12px; border-radius: 6px; margin: .3em 0; }
 .note { background: var(--warnbg); color: var(--warn); padding: 8px 12px; border-radius: 6px; margin: .5em 0; }
@@ -125,7 +129,7 @@ dd { margin: 0; overflow-wrap: anywhere; }
 footer { margin-top: 3em; color: var(--muted); font-size: .85em; }
 """
 
-_WIDE = ("errors", "spectrum", "bias", "thumbnails")
+_WIDE = ("errors", "spectrum", "bias", "thumbnails", "sdpp")
 
 
 def _esc(x: Any) -> str:
@@ -206,25 +210,25 @@ def _summary_table(analyses: Sequence[Any]) -> str:
     e0 = analyses[0].expected_mse.value
     conf = {a.expected_mse.confidence for a in analyses}
     ci = f"{conf.pop():.0%} interval" if len(conf) == 1 else "interval"
-    head = ["algorithm", "N", "size", "E[MSE]", ci, "interval method", "bias&sup2;", "its interval", "variance", "RMSE", "s", "t (spp &times; s)"]
+    sub = f"<br><span class='ci'>[{ci}]</span>"
+    head = ["algorithm", "N", "size", "E[MSE]" + sub, "bias&sup2;" + sub, "variance", "RMSE", "s", "t (spp &times; s)"]
     mixed = mixed_units(analyses) if many else None
     timed = any(a.mse_x_mean_time is not None for a in analyses)
     if timed:
-        head += ["E[MSE] &times; mean t (MSE&middot;s)", f"its {ci}"]
+        head += ["E[MSE] &times; mean t (MSE&middot;s)" + sub]
     if many:
-        head.append(f"E[MSE] / {_esc(analyses[0].name)}")
+        head.append(f"<span title='{_esc(analyses[0].name)}'>E[MSE] / first</span>")
     head.append("skipped")
     rows = []
     for a in analyses:
         e = a.expected_mse
         n_in = a.options.get("n_inputs")
         cells = [
-            f"<td><b>{_esc(a.name)}</b></td>",
+            f"<td class='name'><b>{_esc(a.name)}</b></td>",
             f"<td class='num'>{a.n}" + (f" <span class='sub'>of {n_in}</span>" if n_in and n_in != a.n else "") + "</td>",
             f"<td class='num'>{a.width}&times;{a.height}</td>",
-            f"<td class='num'>{_num(e.value)}</td>",
-            f"<td class='num'>[{_num(e.low)}, {_num(e.high)}]" + ("" if e.reliable else " &#9888;") + "</td>",
-            f"<td title='{_esc(e.method)}'>{_esc(a.options.get('interval_method') or e.method)}</td>",
+            f"<td class='num mse' title='{_esc(e.method)}'>{_num(e.value)}<br><span class='ci'>[{_num(e.low, '.3g')}, {_num(e.high, '.3g')}]"
+            + ("" if e.reliable else " &#9888;") + "</span></td>",
             *_split_cells(a),
             f"<td class='num'>{_num(a.rmse)}</td>",
             f"<td class='num'>{_num(a.rmse_sd)}</td>",
@@ -264,8 +268,7 @@ def _summary_table(analyses: Sequence[Any]) -> str:
 def _split_cells(a: Any) -> list[str]:
     """The bias² (with its interval) and variance cells of one analysis's row: they sum to E[MSE]."""
     b2, var = a.bias_variance
-    return [f"<td class='num bias2'>{_num(b2.value)}</td>",
-            f"<td class='num' title='{_esc(b2.method)}'>[{_num(b2.low)}, {_num(b2.high)}]</td>",
+    return [f"<td class='num bias2' title='{_esc(b2.method)}'>{_num(b2.value)}<br><span class='ci'>[{_num(b2.low, '.3g')}, {_num(b2.high, '.3g')}]</span></td>",
             f"<td class='num variance'>{_num(var)}</td>"]
 
 
@@ -273,9 +276,9 @@ def _timed_cells(a: Any) -> list[str]:
     """The ``E[MSE] x mean time`` cells of one analysis's row (dashes without times)."""
     iv = a.mse_x_mean_time
     if iv is None:
-        return ["<td class='num' title='not every render has a time'>&ndash;</td>", "<td class='num'>&ndash;</td>"]
-    return [f"<td class='num'>{_num(iv.value)}</td>",
-            f"<td class='num' title='{_esc(iv.method)}'>[{_num(iv.low)}, {_num(iv.high)}]" + ("" if iv.reliable else " &#9888;") + "</td>"]
+        return ["<td class='num msetime' title='not every render has a time'>&ndash;</td>"]
+    return [f"<td class='num msetime' title='{_esc(iv.method)}'>{_num(iv.value)}<br><span class='ci'>[{_num(iv.low, '.3g')}, {_num(iv.high, '.3g')}]"
+            + ("" if iv.reliable else " &#9888;") + "</span></td>"]
 
 
 def _units_note(analyses: Sequence[Any], *, timed: bool) -> str:
@@ -400,7 +403,12 @@ def render_report(
     items = as_list(analyses) if not conv or analyses else []
     check_choice("figure_format", figure_format, FIGURE_EMBEDS)
     names = ", ".join([a.name for a in items] + [r.label or "convergence" for r in conv])
-    head = title or (f"Error Spectrum Ensemble: {names}" if items else f"Convergence: {names}")
+    if title:
+        head = title
+    elif len(items) + len(conv) > 1:  # the names are whole in the tables; a heading of three long names is a paragraph
+        head = f"Error Spectrum Ensemble: {len(items)} analyses" if items and not conv else f"Convergence: {len(items) + len(conv)} results"
+    else:
+        head = f"Error Spectrum Ensemble: {names}" if items else f"Convergence: {names}"
     now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     figs = _figures(items, assets=Path(assets) if assets is not None else None, fmt=figure_format, dpi=dpi) if figures and items else []
     n_skipped = sum(len(a.skipped) for a in items)

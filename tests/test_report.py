@@ -75,8 +75,9 @@ def test_side_by_side_report(toy, tmp_path):
     table = text[text.index("<table id='summary'>"): text.index("</table>")]
     for a in (pt, mcmc):
         e = a.expected_mse
-        for number in (e.value, e.low, e.high, a.rmse, a.rmse_sd):
+        for number in (e.value, a.rmse, a.rmse_sd):
             assert f"{number:.4g}" in table
+        assert f"[{e.low:.3g}, {e.high:.3g}]" in table  # the interval under its value
         assert f"<b>{a.name}</b>" in table and e.method in table
         assert a.caption in text
     assert f"{mcmc.expected_mse.value / pt.expected_mse.value:.3g}" in table  # ratio to the first
@@ -153,13 +154,14 @@ def test_summary_table_has_raw_mse_and_mse_x_mean_time(toy):
     text = render_report([a], figures=False)
     table = re.search(r"<table id='summary'>.*?</table>", text, flags=re.S).group(0)
     assert "E[MSE] &times; mean t (MSE&middot;s)" in table
-    cells = [re.sub(r"<[^>]+>", "", c) for c in re.findall(r"<td[^>]*>(.*?)</td>", table, flags=re.S)]
+    cells = {k: float(v) for k, v in re.findall(r"<td class='num (\w+)'[^>]*>([^<]*)", table)}  # each value before its interval
     raw = float(np.mean(a.mse))
-    assert float(cells[3]) == pytest.approx(raw, rel=1e-3)
-    assert float(cells[12]) == pytest.approx(raw * float(np.mean(a.time_s)), rel=1e-3)
+    assert cells["mse"] == pytest.approx(raw, rel=1e-3)
+    assert cells["msetime"] == pytest.approx(raw * float(np.mean(a.time_s)), rel=1e-3)
     b2, var = a.bias_variance
-    assert float(cells[6]) == pytest.approx(b2.value, rel=1e-3) and float(cells[8]) == pytest.approx(var, rel=1e-3)
-    assert float(cells[6]) + float(cells[8]) == pytest.approx(raw, rel=2e-3)
+    assert cells["bias2"] == pytest.approx(b2.value, rel=1e-3) and cells["variance"] == pytest.approx(var, rel=1e-3)
+    assert cells["bias2"] + cells["variance"] == pytest.approx(raw, rel=2e-3)
+    assert f"[{a.expected_mse.low:.3g}, {a.expected_mse.high:.3g}]" in table and f"[{b2.low:.3g}, {b2.high:.3g}]" in table
     caption = re.search(r"<div class='caption mono'>(.*?)</div>", text).group(1)
     assert f"RMSE: {np.sqrt(raw):.3g}" in caption
 
@@ -224,7 +226,16 @@ def _images_loaded(report: Path, tmp_path: Path) -> tuple[str, str]:
 @pytest.mark.browser
 @pytest.mark.skipif(_chromium() is None, reason="headless chromium not installed (apt-get install chromium)")
 def test_report_renders_every_figure_in_headless_chromium(toy, tmp_path):
-    report = write_report([toy["pt"], toy["mcmc"]], tmp_path / "report.html")
+    import dataclasses
+
+    names = ("Blender Cycles (path tracing, 4 spp, seed set 1)", "Blender Cycles (path tracing, 4 spp, seed set 2, clamp 10)",
+             "Blender Cycles (Metropolis light transport, 4 spp, seed set 3)")
+    sets = [toy["pt"], toy["mcmc"], toy["pt"]]
+    named = [dataclasses.replace(a, options={**a.options, "name": n}) for a, n in zip(sets, names)]
+    report = write_report(named, tmp_path / "report.html")
+    text = report.read_text()
+    assert all(f"<b>{html.escape(n)}</b>" in text for n in names)  # whole in the table
+    assert names[0] not in re.search(r"<h1>(.*?)</h1>", text).group(1)  # the heading is not a paragraph of names
     marker, log = _images_loaded(report, tmp_path)
     assert marker == f"OK {len(REPORT_FIGURES)}", marker
     assert "CONSOLE" not in log, [ln for ln in log.splitlines() if "CONSOLE" in ln]

@@ -166,7 +166,7 @@ def reference_image(analysis: Any) -> tuple[np.ndarray | None, str]:
         from ..io import read_image
 
         try:
-            return np.asarray(read_image(ref).pixels, dtype=np.float64), f"reference: {Path(str(ref)).name}"
+            return np.asarray(read_image(ref).pixels, dtype=np.float64), f"reference\n{Path(str(ref)).name}"
         except Exception:  # a file that cannot be read any more: rebuilt below
             pass
     if ref == "mean of the renders":
@@ -176,7 +176,7 @@ def reference_image(analysis: Any) -> tuple[np.ndarray | None, str]:
         y = mean[..., :3] @ _LUMA if mean.ndim == 3 and mean.shape[2] >= 3 else display_image(mean, rms=False)
         err = display_image(analysis.mean_error_image, rms=False)
         if err.shape == y.shape:
-            return y - err, "reference (luminance, rebuilt)"
+            return y - err, "reference\n(luminance, rebuilt)"
     return None, "reference: not available"
 
 
@@ -218,8 +218,8 @@ def plot_thumbnails(analyses: Any, *, width: str | float | None = None) -> Any:
     """
     items = as_list(analyses)
     refs: dict[str, tuple[np.ndarray | None, str]] = {}
-    for a in items:
-        key = str(a.options.get("reference"))
+    for a in items:  # one panel per distinct reference (by its pixel digest where known, else its path)
+        key = str(a.options.get("reference_digest") or a.options.get("reference"))
         if key not in refs:
             refs[key] = reference_image(a)
     panels = [(img, what) for img, what in refs.values() if img is not None]
