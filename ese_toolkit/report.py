@@ -374,14 +374,9 @@ def _provenance_html(analyses: Sequence[Any]) -> str:
 
 def _convergence_html(results: Sequence[Any], *, fmt: str, dpi: float, figures: bool) -> str:
     """The convergence section (:mod:`ese_toolkit.rates.report`), its figure drawn in memory."""
-    from .rates.report import convergence_section
+    from .rates.report import convergence_figure, convergence_section
 
-    uri = None
-    if figures:
-        from .plots import figure_bytes
-        from .rates.plots import plot_convergence_study
-
-        uri = _data_uri(figure_bytes(plot_convergence_study(results), fmt, dpi=dpi), fmt)
+    uri = _data_uri(convergence_figure(results, fmt, dpi=dpi), fmt) if figures else None
     return convergence_section(results, esc=_esc, num=_num, figure_uri=uri)
 
 
@@ -427,10 +422,7 @@ def render_report(
     if conv:
         body += _convergence_html(conv, fmt=figure_format, dpi=dpi, figures=figures)
     if items:
-        body += (
-            f"<h2>Skipped files ({n_skipped})</h2>" + _skipped_html(items)
-            + "<h2>Provenance</h2>" + _provenance_html(items)
-        )
+        body += f"<h2>Skipped files ({n_skipped})</h2>" + _skipped_html(items) + "<h2>Provenance</h2>" + _provenance_html(items)
     body += (
         f"<footer>ese-toolkit {_esc(__version__)}. Self-contained: figures are embedded; this file makes no network requests.</footer>"
     )

@@ -30,7 +30,14 @@ correlated noise; ``σ₁²`` is the plug-in ``sum over pixels of (ē² - s²/N)
 (at least 0; pixel errors taken independent, where
 ``E[(ē² - s²/N) s²] ≈ μ² σ²``). Without that sum (an analysis saved by an older version) the
 covariance of successive pairs that share a render stands in for ``σ₁²``.
-It is a normal interval: with few pixels or few renders it is approximate.
+The interval is ``bias2 ± t_{M-1} sqrt(Var)``, ``M`` the number of measured
+pairs (Student's t, as ``σ₂²`` is estimated from them). Measured coverage of
+the 95% interval over 200 seeded trials of 16 x 16 pixels
+(``benchmarks/bench_bias_split.py``, table in docs/method.md): 0.915-0.98 for
+Gaussian and lognormal noise with N = 10 and 40, biased or not; 0.92 for a
+biased set under noise shared by 2 x 2 pixel blocks at N = 40 (the pixel
+plug-in of ``σ₁²`` takes pixels as independent, so correlated noise makes
+the interval of a biased set a little short).
 
 References
 ----------
@@ -53,7 +60,7 @@ __all__ = ["BIAS2_METHOD", "VARIANCE_METHOD", "bias_variance", "plain_bias2"]
 
 #: The estimator and interval of ``bias2``, as ``summary.json`` names them.
 BIAS2_METHOD = ("bias2 = mean over pixels of (mean error)^2 - s^2/N (unbiased for the squared bias), computed as E[MSE] - variance; "
-                "interval: normal, Hoeffding U-statistic variance (Var h over consecutive render pairs, "
+                "interval: t with (pairs - 1) dof, Hoeffding U-statistic variance (Var h over consecutive render pairs, "
                 "sigma_1^2 by the pixel plug-in sum (mean^2 - s^2/N) s^2 / P^2)")
 #: The estimator of ``variance``.
 VARIANCE_METHOD = "variance = mean over pixels of s^2, the per-pixel sample variance of the error (N-1)"
@@ -142,11 +149,11 @@ def bias_variance(
     >>> bool(b2.value + var == mse.mean()), round(b2.value, 2), round(var, 1), b2.low < 0.25 < b2.high
     (True, 0.24, 1.0, True)
     """
-    from scipy.stats import norm
+    from scipy.stats import t as student
 
     variance = float(error_variance_sum) / int(n_elements) if n_elements else math.nan
     value = _exact_difference(float(expected_mse), variance) if math.isfinite(variance) else math.nan
-    var_u = math.nan
+    var_u, df = math.nan, 1
     if mse is not None and pair_index is not None and pair_sq_diff is not None:
         m = np.asarray(mse, dtype=np.float64)
         p = np.asarray(pair_index, dtype=np.int64).reshape(-1, 2)
@@ -154,9 +161,9 @@ def bias_variance(
         if len(d) >= 2 and len(d) == len(p) and n >= 3 and len(m) == n:
             h = (m[p[:, 0]] + m[p[:, 1]]) / 2.0 - d / (2.0 * int(n_elements))
             s1 = float(bias_noise_sum) / int(n_elements) ** 2 if math.isfinite(bias_noise_sum) else None
-            var_u = _hoeffding(h, p, n, sigma1=s1)
-    half = float(norm.ppf(0.5 + confidence / 2.0)) * math.sqrt(var_u) if math.isfinite(var_u) else math.nan
+            var_u, df = _hoeffding(h, p, n, sigma1=s1), len(d) - 1
+    half = float(student.ppf(0.5 + confidence / 2.0, df)) * math.sqrt(var_u) if math.isfinite(var_u) else math.nan
     note = "" if math.isfinite(half) else "no interval: fewer than 2 measured render pairs"
-    iv = Interval(value, value - half, value + half, confidence, "normal (Hoeffding U-statistic variance: render pairs, pixel plug-in)", int(n),
+    iv = Interval(value, value - half, value + half, confidence, "t, pairs - 1 dof (Hoeffding U-statistic variance: render pairs, pixel plug-in)", int(n),
                   reliable=math.isfinite(half) and n >= 10, note=note or ("" if n >= 10 else "fewer than 10 renders"))
     return iv, variance

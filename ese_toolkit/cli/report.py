@@ -22,8 +22,9 @@ def report_cli(
     svg: bool = typer.Option(False, "--svg/--png", help="Embed figures as SVG (vector, sharp when zoomed, larger file) instead of PNG."),
     dpi: float = typer.Option(150, help="Resolution of embedded PNG figures."),
 ) -> None:
-    """Write an HTML report: summary table (N, E[MSE] with interval and method, RMSE, s, t),
-    the ESE, convergence, MSE, SDpp, error-image and spectrum figures, skipped files and provenance.
+    """Write an HTML report: summary table (N, E[MSE] with interval and method, bias² and variance, RMSE, s, t),
+    the thumbnails, ESE, convergence, bias, MSE, SDpp, error-image and spectrum figures, skipped files and provenance;
+    for convergence folders their rates, sets and figure.
 
     Examples: ese report pt-analysis mcmc-analysis -o compare.html; ese report conv-pt -o convergence.html
     """

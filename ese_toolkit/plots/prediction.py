@@ -122,17 +122,7 @@ def plot_convergence(
     bases = [_base_budget(a, kind) for a in items]
     x_max = max(bases) * k_top
     for i, (a, b) in enumerate(zip(items, bases)):
-        c = color_of(i)
-        e = a.expected_mse
-        why = prediction_refused(a) if len(items) > 1 else None
-        if len(items) > 1 and why is None:
-            x = np.geomspace(b, x_max, 64)
-            pred = a.proxy_prediction(x / b)
-            ax.fill_between(x, [p.low for p in pred], [p.high for p in pred], color=c, alpha=0.2, linewidth=0)
-            ax.plot(x, [p.value for p in pred], color=c, linewidth=1.4, gid=f"convergence:{a.name}")
-        err = [[max(e.value - e.low, 0.0)], [max(e.high - e.value, 0.0)]] if math.isfinite(e.low) and math.isfinite(e.high) else None
-        dot = ax.errorbar([b], [e.value], yerr=err, fmt="o", color=c, markersize=3, capsize=2, label=a.name + (f" (no line: {why})" if why else ""))
-        dot.lines[0].set_gid(f"dot:{a.name}")
+        _draw_prediction(ax, a, b, x_max, color_of(i), compared=len(items) > 1)
     if len(items) == 1:
         ax.text(0.5, 0.04, wrap_to(SINGLE_NOTE, 0.8 * ax.figure.get_figwidth(), 6.0), transform=ax.transAxes, ha="center", va="bottom",
                 fontsize=6.0, color="0.3", gid="single-note")
@@ -147,6 +137,20 @@ def plot_convergence(
     place_legend(ax, own, title=f"proxy prediction E[MSE] / k, {conf:.0%} band (unbiased, varying, independent sets); "
                                 f"dot: one short render with its E[MSE] interval")
     return ax.figure
+
+
+def _draw_prediction(ax: Any, a: Any, b: float, x_max: float, c: str, *, compared: bool) -> None:
+    """One analysis: its dot (E[MSE] with its interval) and, where it means something, the line E/k with its band."""
+    e = a.expected_mse
+    why = prediction_refused(a) if compared else None
+    if compared and why is None:
+        x = np.geomspace(b, x_max, 64)
+        pred = a.proxy_prediction(x / b)
+        ax.fill_between(x, [p.low for p in pred], [p.high for p in pred], color=c, alpha=0.2, linewidth=0)
+        ax.plot(x, [p.value for p in pred], color=c, linewidth=1.4, gid=f"convergence:{a.name}")
+    err = [[max(e.value - e.low, 0.0)], [max(e.high - e.value, 0.0)]] if math.isfinite(e.low) and math.isfinite(e.high) else None
+    dot = ax.errorbar([b], [e.value], yerr=err, fmt="o", color=c, markersize=3, capsize=2, label=a.name + (f" (no line: {why})" if why else ""))
+    dot.lines[0].set_gid(f"dot:{a.name}")
 
 
 @styled

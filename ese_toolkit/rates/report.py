@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["convergence_section", "CONVERGENCE_CAPTION"]
+__all__ = ["convergence_section", "convergence_figure", "CONVERGENCE_CAPTION"]
 
 #: How to read the convergence figure (its caption in the report).
 CONVERGENCE_CAPTION = (
@@ -59,6 +59,14 @@ def _sets_table(results: Sequence[Any], esc: Any, num: Any) -> str:
 def _table(ident: str, head: Sequence[str], rows: Sequence[str]) -> str:
     return (f"<div class='scroll'><table id='{ident}'><thead><tr>" + "".join(f"<th>{h}</th>" for h in head)
             + "</tr></thead><tbody>" + "".join(rows) + "</tbody></table></div>")
+
+
+def convergence_figure(results: Sequence[Any], fmt: str, *, dpi: float) -> bytes:
+    """The three-panel figure (:func:`~ese_toolkit.rates.plots.plot_convergence_study`) as PNG or SVG bytes."""
+    from ..plots import figure_bytes
+    from .plots import plot_convergence_study
+
+    return figure_bytes(plot_convergence_study(results), fmt, dpi=dpi)
 
 
 def convergence_section(results: Sequence[Any], *, esc: Any, num: Any, figure_uri: str | None) -> str:
