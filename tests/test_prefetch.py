@@ -71,7 +71,9 @@ def test_pixel_moments_equal_without_prefetch(monkeypatch, tmp_path, rng):
     (tmp_path / "r_9.exr").write_bytes(b"broken")
     y = np.asarray(ref @ np.array([0.2126, 0.7152, 0.0722]))[:, :, None]
     a = pixel.pixel_moments(tmp_path, also_tiles=(2, 4), skewness=True, reference=y)
-    monkeypatch.setattr(pixel, "prefetch", lambda f, items: pf.prefetch(f, items, depth=0))
+    import ese_toolkit.gates.stream as stream  # the gates' chunk reduction decodes ahead
+
+    monkeypatch.setattr(stream, "prefetch", lambda f, items: pf.prefetch(f, items, depth=0))
     b = pixel.pixel_moments(tmp_path, also_tiles=(2, 4), skewness=True, reference=y)
     assert a.n == b.n == 9 and a.skipped == b.skipped and len(a.skipped) == 1
     for x, z in ((a.mean, b.mean), (a.variance, b.variance), (a.skewness, b.skewness), (a.pair_sq_diff, b.pair_sq_diff)):

@@ -60,7 +60,7 @@ from .._validate import check_borders, check_choice, check_probability
 from ..color import COLOR_MODES, RELATIVE_FORMS, error_image, to_scalar
 from ..errors import InputError
 from ..spectra import full_from_streaming
-from ..stats import INTERVAL_METHODS, Moments, expected_mse_interval
+from ..stats import INTERVAL_METHODS, Moments, expected_mse_interval, rounding_zero
 from .kernel import DIGEST_METHOD
 from ..independence import apply_independence
 from .layout import LayoutWarning, mixed_inputs, resolve_layout
@@ -100,6 +100,7 @@ def analyze(
     cache_dir: str | PathLike | None = None,
     fresh: bool = False,
     input_transfer: str | None = None,
+    spill_dir: str | PathLike | None = None,
 ) -> Analysis:
     """Analyse a set of short independent renders against a reference.
 
@@ -157,6 +158,11 @@ def analyze(
         How 8-bit or sRGB files (PNG, JPEG, 8-bit TIFF) are decoded: ``"srgb"``
         (the sRGB EOTF), ``"linear"`` (as stored); ``None``: they are refused
         (:mod:`ese_toolkit.io.transfer`). Float files are never transformed.
+    spill_dir
+        A folder where a pass over the same renders left each chunk's decoded
+        planes (``check(..., spill_dir=)``, :mod:`ese_toolkit.gates.stream`):
+        the error pass reads them instead of decoding the files again (same
+        bits); chunks not found there are decoded. ``None``: decode.
 
     Returns
     -------
@@ -189,7 +195,7 @@ def analyze(
                             reference_channels=reference_channels, color=color, warn=warn, input_transfer=input_transfer)
     cache = open_cache(cache_dir, fresh, items, info)
     runner = {"workers": workers, "dask": dask, "cache": cache, "idents": identities(items, cache), "progress": progress, "ledger": CrashLedger()}
-    ref, res, state = _passes(reference, items, chunks, layout, runner, color=color, rel=rel, convention=convention)
+    ref, res, state = _passes(reference, items, chunks, layout, runner, color=color, rel=rel, convention=convention, spill_dir=spill_dir)
     if cache is not None:
         cache.prune()
     skipped = _skipped(ref, res, len(items), warn=warn)
@@ -230,10 +236,11 @@ def _options(info: dict[str, Any], ref: _Reference, layout, cache: Any, n_inputs
 
 
 def _passes(reference: Any, items: Sequence[Item], chunks: Sequence[Chunk], layout, runner: dict[str, Any], *, color: str, rel: str | None,
-            convention: str) -> tuple[_Reference, ChunkResult, dict[str, Any]]:
+            convention: str, spill_dir: Any = None) -> tuple[_Reference, ChunkResult, dict[str, Any]]:
     """The reference stage (pass 1 without a reference) and the error pass: ``(reference, merged result, error-pass state)``."""
     common = layout.render_args
-    spill = _spill_folder(items, reference, runner["dask"], color=color, n_channels=layout.n_channels)
+    own = spill_dir is None or runner["dask"] is not None
+    spill = _spill_folder(items, reference, runner["dask"], color=color, n_channels=layout.n_channels) if own else str(spill_dir)
     try:
         ref = _reference(reference, items, chunks, color=color, common=common, runner=runner, layout=layout, spill=spill)
         state = {
@@ -254,7 +261,7 @@ def _passes(reference: Any, items: Sequence[Item], chunks: Sequence[Chunk], layo
             state["reference_digest"] = None
             res, ref.cache_stats["error"] = run_pass("error", chunks, {**state, **extra}, description=description, **runner)
     finally:
-        if spill is not None:
+        if spill is not None and own:
             shutil.rmtree(spill, ignore_errors=True)
     return ref, res, state
 
@@ -305,8 +312,9 @@ def _checked(convention, color, interval, confidence, borders, relative, workers
         rel = None
     else:
         rel = check_choice("relative", relative, RELATIVE_FORMS)
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1):
-        raise InputError(f"workers must be a positive integer or None; got {workers!r}")
+    from .stream import check_workers
+
+    check_workers(workers)
     return rel, confidence, borders, (tuple(channels) if channels is not None else None)
 
 
@@ -326,10 +334,9 @@ def _warm_up(workers: int | None, dask: Any) -> None:
 
 def _chunks(items: Sequence[Item]) -> list[Chunk]:
     """Chunks fixed by the file names (or by position, for arrays)."""
-    from ..parallel import CHUNK, chunk_bounds, chunked
+    from .stream import chunks_of
 
-    bounds = chunk_bounds([it.name for it in items]) if items[0].path is not None else chunked(len(items), CHUNK)
-    return [Chunk(tuple(items[i] for i in r)) for r in bounds]
+    return chunks_of(items)
 
 
 @dataclass
@@ -446,7 +453,7 @@ def _result(res: ChunkResult, pixels: Moments, skipped, shape, scale: float, opt
         mse=mse,
         expected_mse=em,
         rmse=math.sqrt(em.value),
-        rmse_sd=float(np.std(np.sqrt(mse), ddof=1)),
+        rmse_sd=rounding_zero(np.std(np.sqrt(mse), ddof=1), np.sqrt(np.max(mse, initial=0.0))),  # 0, not 2.8e-17, for equal MSEs
         frequencies=freqs,
         radial=radial,
         ese=ensemble_columns(mse, radial, freqs, borders=borders),  # a DataFrame on first use (pandas)

@@ -27,7 +27,8 @@ from .._progress import progress_callback
 from ..parallel import release_background_imports
 from .read import Item, refuse_input_folder
 from ..arrayfile import read_arrays, write_arrays
-from .reduce import STAGES, Chunk, ChunkResult, accumulator_bytes, fold, from_arrays, merge, to_arrays
+from .reduce import Chunk
+from .stages import pass_kind
 from .tasks import Dest, SharedArray, Spilled, run_task
 
 __all__ = ["GROUP", "CHECKPOINT_S", "CACHE_BUDGET", "open_cache", "Identities", "identities", "run_pass", "CrashLedger"]
@@ -208,17 +209,18 @@ def _plan(chunks: Sequence[Chunk], start: int, cached: list[bool], *, remote: bo
     return plan
 
 
-def _stored_prefix(cache: Any, stage: str, keys: list[str | None], chunks: Sequence[Chunk]) -> tuple[int, ChunkResult]:
+def _stored_prefix(cache: Any, stage: str, keys: list[str | None], chunks: Sequence[Chunk]) -> tuple[int, Any]:
     """A stored prefix (whole groups, merged in order) that still matches the chunks."""
+    kind = pass_kind(stage)
     got = cache.load_prefix(stage) if cache is not None else None
     if got is not None:
         pkeys, arrays = got
         m = len(pkeys)
         if m and m % GROUP == 0 and pkeys == keys[:m]:
-            r = from_arrays(arrays, _prefix_chunk(chunks, m))
+            r = kind.from_arrays(arrays, _prefix_chunk(chunks, m))
             if r is not None:
-                return m, fold([r])  # a writable copy of the mapped file
-    return 0, ChunkResult()
+                return m, kind.fold([r])  # a writable copy of the mapped file
+    return 0, kind.empty()
 
 
 def _outputs(tasks: list[Any], state: dict[str, Any], *, workers: int | None, dask: Any, advance: Any, sizes: list[int], ledger: CrashLedger) -> Iterator[Any]:
@@ -286,7 +288,7 @@ def run_pass(
     progress: Any,
     description: str,
     ledger: CrashLedger | None = None,
-) -> tuple[ChunkResult, dict[str, int]]:
+) -> tuple[Any, dict[str, int]]:
     """Reduce every chunk of one pass, from the cache where possible; merged in a fixed order.
 
     Returns the merged result and ``{"reused": renders from the cache, "total": renders}``.
@@ -323,7 +325,7 @@ def run_pass(
         task_state = {**transport.state(state), "stage": stage, "key_opts": opts}
         outputs = _outputs(plan.tasks, task_state, workers=workers, dask=dask, advance=advance, sizes=plan.sizes, ledger=ledger)
         for done, steps in plan.groups:
-            merge(total, run.group(steps, outputs))
+            run.kind.merge(total, run.group(steps, outputs))
             run.checkpoint(total, done)
     finally:
         if outputs is not None:
@@ -343,6 +345,7 @@ class _Merger:
                  idents: Identities | None = None) -> None:
         self.stage, self.chunks, self.state, self.cache, self.keys, self.advance = stage, chunks, state, cache, keys, advance
         self.idents = idents
+        self.kind = pass_kind(stage)
         self.store_failed = False
         self.reused = 0
         self.last_checkpoint = time.monotonic()
@@ -350,11 +353,11 @@ class _Merger:
         # chunk renders appended later change.
         self.full_groups = (len(chunks) - 1) // GROUP * GROUP
 
-    def group(self, steps: list[tuple[str, tuple[int, ...], bool]], outputs: Iterator[Any]) -> ChunkResult:
-        acc = ChunkResult()
+    def group(self, steps: list[tuple[str, tuple[int, ...], bool]], outputs: Iterator[Any]) -> Any:
+        acc = self.kind.empty()
         for kind, unit, folded in steps:
             if kind == "cache":
-                merge(acc, self._cached(unit[0]))
+                self.kind.merge(acc, self._cached(unit[0]))
                 continue
             out = next(outputs)
             for ci, r in zip(unit, [out] if folded else out):
@@ -362,13 +365,13 @@ class _Merger:
                     r = self._spilled(ci, r)
                 elif self.cache is not None and self.keys[ci] is not None:
                     self._store(ci, r)
-                merge(acc, r)
+                self.kind.merge(acc, r)
         return acc
 
-    def _store(self, ci: int, r: ChunkResult) -> None:
+    def _store(self, ci: int, r: Any) -> None:
         """Keep a result in the cache; a cache that cannot be written (a full disk) only costs its reuse."""
         try:
-            self.cache.save(self.keys[ci], to_arrays(r, self.chunks[ci]))
+            self.cache.save(self.keys[ci], self.kind.to_arrays(r, self.chunks[ci]))
         except OSError as exc:
             if not self.store_failed:
                 import warnings
@@ -376,10 +379,10 @@ class _Merger:
                 warnings.warn(f"cache not written ({exc.strerror or exc}): this run will not be resumable", RuntimeWarning, stacklevel=2)
             self.store_failed = True
 
-    def _spilled(self, ci: int, s: Spilled) -> ChunkResult:
+    def _spilled(self, ci: int, s: Spilled) -> Any:
         """A result a worker wrote: mapped, not copied (merging copies what it keeps)."""
         try:
-            r = from_arrays(read_arrays(s.path), self.chunks[ci])
+            r = self.kind.from_arrays(read_arrays(s.path), self.chunks[ci])
         except (OSError, ValueError):
             r = None
         if s.scratch:
@@ -391,7 +394,7 @@ class _Merger:
             self.keys[ci] = s.key
             self.idents.learn(s.hashes)
         if r is None:  # cannot happen unless the disk is full: compute it here
-            r = STAGES[self.stage](self.chunks[ci], **self.state)
+            r = self.kind.reduce(self.chunks[ci], **self.state)
             if self.cache is not None and self.keys[ci] is not None:
                 self._store(ci, r)
         elif not s.scratch:
@@ -400,11 +403,11 @@ class _Merger:
                 self.reused += len(self.chunks[ci].items)
         return r
 
-    def _cached(self, ci: int) -> ChunkResult:
+    def _cached(self, ci: int) -> Any:
         chunk = self.chunks[ci]
-        r = from_arrays(self.cache.load(self.keys[ci]), chunk)
+        r = self.kind.from_arrays(self.cache.load(self.keys[ci]), chunk)
         if r is None:  # damaged entry: compute it here
-            r = STAGES[self.stage](chunk, **self.state)
+            r = self.kind.reduce(chunk, **self.state)
             self._store(ci, r)
         else:
             self.reused += len(chunk.items)
@@ -412,14 +415,14 @@ class _Merger:
             self.advance(len(chunk.items))
         return r
 
-    def checkpoint(self, total: ChunkResult, done: int) -> None:
+    def checkpoint(self, total: Any, done: int) -> None:
         """Compact whole groups into the prefix entry now and then, and at the end, above the budget."""
         if (
             self.cache is not None
             and done % GROUP == 0
             and done <= self.full_groups
-            and accumulator_bytes(total) * len(self.chunks) > CACHE_BUDGET
+            and self.kind.nbytes(total) * len(self.chunks) > CACHE_BUDGET
             and (done == self.full_groups or time.monotonic() - self.last_checkpoint > CHECKPOINT_S)
         ):
-            self.cache.save_prefix(self.stage, self.keys[:done], to_arrays(total, _prefix_chunk(self.chunks, done)))
+            self.cache.save_prefix(self.stage, self.keys[:done], self.kind.to_arrays(total, _prefix_chunk(self.chunks, done)))
             self.last_checkpoint = time.monotonic()

@@ -23,7 +23,8 @@ import numpy as np
 
 from ..arrayfile import read_arrays, write_arrays
 from ..parallel import in_worker
-from .reduce import STAGES, Chunk, ChunkResult, fold, from_arrays, to_arrays
+from .reduce import Chunk
+from .stages import pass_kind
 
 __all__ = ["Dest", "Spilled", "SharedArray", "run_task"]
 
@@ -91,10 +92,11 @@ def _identify(chunk: Chunk, dest: Dest, key_opts: Mapping[str, Any]) -> tuple[st
     return chunk_key(key_opts, idents), tuple(learned)
 
 
-def _one(chunk: Chunk, dest: Dest | None, stage: str, crashed: Mapping[int, str], key_opts: Any, state: dict[str, Any]) -> ChunkResult | Spilled:
+def _one(chunk: Chunk, dest: Dest | None, stage: str, crashed: Mapping[int, str], key_opts: Any, state: dict[str, Any]) -> Any:
     """One chunk: reduced in memory, or written to its destination (an existing cache entry is reused)."""
+    kind = pass_kind(stage)
     if dest is None or (dest.scratch and not in_worker()):
-        return STAGES[stage](chunk, crashed=crashed, **state)
+        return kind.reduce(chunk, crashed=crashed, **state)
     key, learned, path = None, (), dest.path
     if path is None:
         key, learned = _identify(chunk, dest, key_opts)
@@ -102,14 +104,14 @@ def _one(chunk: Chunk, dest: Dest | None, stage: str, crashed: Mapping[int, str]
         try:
             if not dest.reuse:
                 raise OSError("fresh")
-            if from_arrays(read_arrays(path), chunk) is not None:
+            if kind.from_arrays(read_arrays(path), chunk) is not None:
                 return Spilled(path, False, key, learned, reused=True)
         except (OSError, ValueError):
             pass
-    r = STAGES[stage](chunk, crashed=crashed, **state)
+    r = kind.reduce(chunk, crashed=crashed, **state)
     try:
         os.makedirs(os.path.dirname(path), exist_ok=True)
-        write_arrays(path, to_arrays(r, chunk))
+        write_arrays(path, kind.to_arrays(r, chunk))
     except OSError:  # a full /dev/shm or disk: send the result itself
         return r
     return Spilled(path, dest.scratch, key, learned)
@@ -129,5 +131,6 @@ def run_task(task: tuple[Any, ...], *, stage: str, key_opts: Any = None, **state
     dests = rest[0] if rest and rest[0] is not None else (None,) * len(chunks)
     state = {k: (_shared(v.path) if isinstance(v, SharedArray) else v) for k, v in state.items()}
     if folded:
-        return fold([STAGES[stage](c, crashed=crashed, **state) for c in chunks])
+        kind = pass_kind(stage)
+        return kind.fold([kind.reduce(c, crashed=crashed, **state) for c in chunks])
     return [_one(c, d, stage, crashed, key_opts, state) for c, d in zip(chunks, dests)]

@@ -8,7 +8,8 @@ from typing import Any, TypeVar
 
 import typer
 
-__all__ = ["guarded", "fail", "echo_err", "parse_channels", "input_transfer_option", "INPUT_TRANSFER_HELP", "ci_outputs"]
+__all__ = ["guarded", "fail", "echo_err", "parse_channels", "input_transfer_option", "INPUT_TRANSFER_HELP", "ci_outputs",
+           "workers_option", "dask_option", "WORKERS_HELP", "DASK_HELP"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -80,3 +81,24 @@ def ci_outputs(result: Any, *, junit: Any = None, inconclusive: str = "fail") ->
     if junit is not None:
         write_junit(result, junit, inconclusive=inconclusive)
     append_step_summary(result, inconclusive=inconclusive)
+
+#: Help of ``--workers`` (analyze, check, convergence: the stream's executor, :mod:`ese_toolkit.parallel`).
+WORKERS_HELP = (
+    "Local worker processes that decode and reduce renders in parallel (with --dask local: the cluster's processes). "
+    "Default: all cores. The numbers do not depend on it."
+)
+#: Help of ``--dask`` (analyze, check, convergence; :mod:`ese_toolkit.dask_backend`).
+DASK_HELP = (
+    "Run on Dask: 'local' (a LocalCluster of --workers processes) or the address of a running scheduler, tcp://host:8786 "
+    "(its workers need ese-toolkit and the renders on a shared path). Needs the dask extra: pip install 'ese-toolkit\\[dask]'."
+)
+
+
+def workers_option() -> Any:
+    """The ``--workers`` option every command that streams renders shares."""
+    return typer.Option(None, "--workers", help=WORKERS_HELP)
+
+
+def dask_option() -> Any:
+    """The ``--dask`` option every command that streams renders shares."""
+    return typer.Option(None, "--dask", help=DASK_HELP)

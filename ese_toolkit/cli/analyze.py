@@ -11,7 +11,7 @@ from typing import Optional
 
 import typer
 
-from ._common import echo_err, guarded, input_transfer_option, parse_channels
+from ._common import dask_option, echo_err, guarded, input_transfer_option, parse_channels, workers_option
 from .app import app
 
 __all__ = ["analyze_cli", "parse_borders", "print_summary"]
@@ -77,8 +77,8 @@ def analyze_cli(
     borders: str = typer.Option("10,20,50,80,90", help="Percentile borders of the ensemble bands."),
     confidence: float = typer.Option(0.95, help="Coverage of the E[MSE] interval."),
     interval: str = typer.Option("bootstrap-t", help="E[MSE] interval: 'bootstrap-t' (studentized; holds up on heavy-tailed MSE), 'bca', 'percentile' or 'normal'."),
-    workers: Optional[int] = typer.Option(None, help="Local worker processes that decode and reduce renders in parallel (with --dask local: the cluster's processes). Default: all cores. The numbers do not depend on it."),
-    dask: Optional[str] = typer.Option(None, help="Run on Dask: 'local' (a LocalCluster of --workers processes) or the address of a running scheduler, tcp://host:8786 (its workers need ese-toolkit and the renders on a shared path). Needs the dask extra: pip install 'ese-toolkit\\[dask]'."),
+    workers: Optional[int] = workers_option(),
+    dask: Optional[str] = dask_option(),
     cache: bool = typer.Option(True, "--cache/--no-cache", help="Keep each chunk's result in OUT/.ese-cache as it is computed, so an interrupted run resumes and renders added later are folded in without recomputing the rest. A changed file or option invalidates only what it affects."),
     fresh: bool = typer.Option(False, "--fresh", help="Ignore what the cache holds and recompute everything (the cache is rewritten)."),
     layer: Optional[str] = typer.Option(None, help="EXR layer or part to read, e.g. 'ViewLayer.Combined'. Default: unprefixed R,G,B (or Y), else the only RGB layer."),

@@ -9,7 +9,7 @@ from typing import Optional
 
 import typer
 
-from ._common import ci_outputs, guarded, input_transfer_option, parse_channels
+from ._common import ci_outputs, dask_option, guarded, input_transfer_option, parse_channels, workers_option
 from .app import app
 
 __all__ = ["check_cli"]
@@ -68,6 +68,8 @@ def check_cli(
     reference_layer: Optional[str] = typer.Option(None, "--reference-layer", help="Layer of the reference. Default: the renders' --layer, else the reference's only R,G,B layer."),
     reference_channels: Optional[str] = typer.Option(None, "--reference-channels", help="Channels of the reference. Default: the renders' channels."),
     input_transfer: Optional[str] = input_transfer_option(),
+    workers: Optional[int] = workers_option(),
+    dask: Optional[str] = dask_option(),
     out: Path = typer.Option(Path("ese-check"), "--out", "-o", help="Output folder for the p-value map, the plot and verdict.json (created; never inside the input)."),
     json_path: Optional[Path] = typer.Option(None, "--json", help="Also write the JSON verdict to this file."),
     junit: Optional[Path] = typer.Option(None, "--junit", help="Also write JUnit XML to this file: one testcase, the bias check (<failure> when biased, <skipped> when inconclusive with --inconclusive pass)."),
@@ -82,6 +84,7 @@ def check_cli(
 
     if inconclusive not in ("pass", "fail"):
         raise InputError(f"--inconclusive must be 'pass' or 'fail'; got {inconclusive!r}")
+    refuse_input_folder(out, _input_dirs(renders, reference_runs))  # before any work
 
     plan = None
     if sequential:  # one look of a sequence: the level is this look's share of alpha (ese_toolkit.gates.sequential)
@@ -113,8 +116,9 @@ def check_cli(
         reference_spp=reference_spp,
         progress=not quiet and sys.stderr.isatty(),
         input_transfer=input_transfer,
+        workers=workers,
+        dask=dask,
     )
-    refuse_input_folder(out, _input_dirs(renders, reference_runs))
     paths = result.save(out)
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)

@@ -114,6 +114,11 @@ def check(
     save_dir: str | PathLike | None = None,
     progress: Any = False,
     input_transfer: str | None = None,
+    workers: int | None = None,
+    dask: Any = None,
+    cache_dir: str | PathLike | None = None,
+    fresh: bool = False,
+    spill_dir: str | PathLike | None = None,
 ) -> CheckResult:
     r"""Test whether a set of renders is unbiased against a reference (the bias gate).
 
@@ -180,6 +185,17 @@ def check(
     input_transfer
         How 8-bit or sRGB files are decoded: ``"srgb"``, ``"linear"``; ``None``:
         they are refused (:mod:`ese_toolkit.io.transfer`).
+    workers, dask
+        Local processes that read the renders (``None``: all cores; 1: this
+        process), or Dask (``"local"``, an address, a Client), as for
+        :func:`ese_toolkit.analyze`; the result does not depend on them, bit for bit.
+    cache_dir, fresh
+        Keep each chunk's moments there (:mod:`ese_toolkit.cache`), so a rerun
+        reads only what changed; ``fresh``: ignore what it holds.
+    spill_dir
+        Keep each chunk's decoded planes in this folder, for
+        ``analyze(renders, spill_dir=)`` to read instead of decoding the
+        files again (how :func:`~ese_toolkit.gates.compare` decodes the candidate once).
 
     Returns
     -------
@@ -213,7 +229,8 @@ def check(
             return _bare_analysis(renders, alpha=alpha, correction=correction, test=chosen)
         renders, reference = src
     s = read_renders(renders, reference, levels=levels, progress=progress, find_reference=reference_runs is None,
-                     reference_layer=reference_layer, reference_channels=reference_channels, input_transfer=input_transfer, **opts)
+                     reference_layer=reference_layer, reference_channels=reference_channels, input_transfer=input_transfer,
+                     workers=workers, dask=dask, cache_dir=cache_dir, fresh=fresh, spill_dir=spill_dir, **opts)
     r = read_reference_set(s, reference, reference_std, reference_n, reference_runs, chosen, levels=levels, **opts)
     ref_used = reference_runs if reference_runs is not None else (s.moments.found_reference if reference is None else reference)
     info = reference_info(ref_used, runs=reference_runs is not None, **(s.reference_args or {"layer": layer, "channels": opts["channels"]}))

@@ -265,33 +265,14 @@ def _bias_source(candidate: Any, an_c, cand_renders: bool, reference: Any, messa
     return src, ref
 
 
-def _early_check(candidate: Any, reference: Any, workers: int | None, check_opts: dict[str, Any]) -> tuple[Any, Any, Any] | None:
-    """Start the candidate's bias check in the worker pool, to run while both sides are analysed.
+def _early_check(candidate: Any, reference: Any, workers: int | None, check_opts: dict[str, Any]) -> tuple[Any, ...] | None:
+    """The candidate's bias check, run first when its reference is known, keeping its decoded planes (:mod:`.candidate`)."""
+    from .candidate import bias_first
 
-    Only for a folder of renders whose reference is known now (given, or
-    found beside them); returns ``(renders, reference, future)``, or
-    ``None`` (then :func:`check` runs after the analyses, as it would).
-    """
-    from ..analysis import Analysis
-    from ..io.discovery import discover_renders, is_pathlike
-    from ..parallel import start, submit
-
-    if isinstance(candidate, Analysis) or is_saved_analysis(candidate) or not is_pathlike(candidate) or (workers is not None and workers <= 1):
-        return None
-    ref = reference
-    if ref is None:
-        try:
-            ref = discover_renders(candidate).reference
-        except EseError:
-            return None
-        if ref is None:
-            return None
-    start(workers)
-    fut = submit(check, candidate, ref, **check_opts)
-    return None if fut is None else (candidate, ref, fut)
+    return bias_first(candidate, reference, workers=workers, check_opts=check_opts)
 
 
-def _bias_result(early: tuple[Any, Any, Any] | None, source: tuple[Any, Any], check_opts: dict[str, Any], messages: list[str]) -> CheckResult:
+def _bias_result(early: tuple[Any, ...] | None, source: tuple[Any, Any], check_opts: dict[str, Any], messages: list[str]) -> CheckResult:
     """The bias check of ``source`` (the one started early when it checked the same thing, else run now), said in ``messages``."""
     from concurrent.futures.process import BrokenProcessPool
 
@@ -412,7 +393,13 @@ def compare(
     check_opts = {"alpha": alpha / 2, "color": color, "layer": layer, "channels": channels, **ref_opts}
     early = _early_check(candidate, reference, workers, check_opts)
     import_in_background("pandas")  # the band table is a DataFrame: import pandas while the sides are analysed (0.35 s)
-    an_b, an_c, cand_renders, scales, ref_record, ref_warnings = _sides(baseline, candidate, reference, opts, allow_different_references)
+    from .candidate import release
+
+    try:
+        an_b, an_c, cand_renders, scales, ref_record, ref_warnings = _sides(baseline, candidate, reference, {**opts, "early": early},
+                                                                            allow_different_references)
+    finally:
+        release(early)
     source = _bias_source(candidate, an_c, cand_renders, reference, messages)
     bias_run = (early, source, check_opts) if source is not None else None
     result = _decide(an_b, an_c, scales, bias_run, messages, ref_warnings, equal_time=equal_time, alpha=alpha,
@@ -425,8 +412,9 @@ def compare(
 
 def _sides(baseline: Any, candidate: Any, reference: Any, opts: dict[str, Any], allow_different: bool) -> tuple:
     """Both sides as analyses, checked as a pair: ``(an_b, an_c, candidate renders at hand, radial scales, reference record, warnings)``."""
+    early = opts.pop("early", None)
     an_b, _, scale_b = as_analysis(baseline, reference, role="baseline", **opts)
-    an_c, cand_renders, scale_c = as_analysis(candidate, reference, role="candidate", **opts)
+    an_c, cand_renders, scale_c = as_analysis(candidate, reference, role="candidate", spill_dir=early[3] if early else None, **opts)
     check_pair(an_b, an_c, opts["messages"])
     ref_warnings: list[str] = []
     ref_record = check_references(an_b, an_c, allow_different=allow_different, messages=ref_warnings)

@@ -43,21 +43,28 @@ class RenderSet:
 
 
 def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progress: Any, layer, channels, color,
-                 reference_layer=None, reference_channels=None, find_reference: bool = True, input_transfer: str | None = None) -> RenderSet:
+                 reference_layer=None, reference_channels=None, find_reference: bool = True, input_transfer: str | None = None,
+                 workers: int | None = None, dask: Any = None, cache_dir: Any = None, fresh: bool = False, spill_dir: Any = None) -> RenderSet:
     """Stream the renders once into moments (with skewness) at every size in ``levels``.
 
-    The layer and channels are resolved once for the run
+    The input is listed once (:func:`ese_toolkit.analysis.read.items_and_reference`),
+    the layer and channels are resolved once for the run
     (:func:`ese_toolkit.analysis.layout.resolve_layout`); the reference (given,
     or found beside the renders when ``find_reference``) is read first so the
     same pass measures the renders' self-convergence against it. A render
     that is the reference (its path or its pixels) is skipped and named; a
     set of mixed formats or spp gets one message (:func:`~ese_toolkit.analysis.layout.mixed_inputs`);
     ``input_transfer`` decodes 8-bit/sRGB files (:mod:`ese_toolkit.io.transfer`).
+    The pass runs on ``workers`` local processes or ``dask``, with a chunk
+    cache in ``cache_dir`` (:mod:`.stream`); the numbers do not depend on them.
+    ``spill_dir``: the decoded planes are kept there for ``analyze(spill_dir=)``.
     """
     from ..analysis.layout import mixed_inputs, resolve_layout
     from ..analysis.read import items_and_reference, read_reference_image
+    from .stream import gate_moments
 
-    items, found, _ = items_and_reference(renders, reference if (reference is not None or find_reference) else None)
+    items, found, info = items_and_reference(renders, reference if (reference is not None or find_reference) else None)
+    beside = found
     if not find_reference:
         found = reference
     lay = resolve_layout(items, found, layer=layer, channels=channels, reference_layer=reference_layer,
@@ -72,8 +79,10 @@ def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progres
             ref_s = _scalar_image(ref_px, color)
         except ValueError:
             ref_s = None  # reported by read_reference_set
-    pm = pixel_moments(renders, shape=shape0, color=color, tile=1, also_tiles=levels, skewness=True, layer=lay.layer,
-                       channels=lay.channels, progress=progress, reference=ref_s, transfer=lay.transfer, not_render=found, reference_digest=digest)
+    pm = gate_moments(items, info=info, found_reference=beside, shape=shape0, color=color, tile=1, also_tiles=levels, skewness=True,
+                      layer=lay.layer, channels=lay.channels, transfer=lay.transfer, reference=ref_s, reference_digest=digest,
+                      workers=workers, dask=dask, cache_dir=cache_dir, fresh=fresh, progress=progress, spill_dir=spill_dir,
+                      spill_channels=lay.n_channels)
     note = mixed_inputs(pm.names, pm.spp, pm.time_s)[1]
     return RenderSet(pm, input_label(renders), ref_px, [f"skipped {nm}: {why}" for nm, why in pm.skipped] + ([note] if note else []),
                      {"layer": lay.reference_layer, "channels": lay.reference_channels})

@@ -17,7 +17,6 @@ References
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,13 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from .._progress import progress_callback
 from .._validate import check_choice, check_positive_int
 from ..color import COLOR_MODES
-from ..errors import InputError
-from ..prefetch import Failed, prefetch
-from ..stats import Moments
-from .accumulate import moments_add, scalar_planes, tile_pyramid, tile_sums
+from .accumulate import tile_sums
 from .precision import shrink_difference
 
 __all__ = [
@@ -156,12 +151,16 @@ def pixel_moments(
     transfer: str | None = None,
     not_render: Any = None,
     reference_digest: str | None = None,
+    workers: int | None = 1,
+    dask: Any = None,
+    cache_dir: Any = None,
 ) -> PixelMoments:
     """Stream a render set once into per-pixel moments (renders are never all in memory).
 
     Files are read with the reader path of :func:`ese_toolkit.analysis.analyze`
     (:func:`ese_toolkit.analysis.read.load_planes`: one plane per channel, as
-    decoded; the same skip reasons: unreadable, wrong size, NaN/Inf samples).
+    decoded; the same skip reasons: unreadable, wrong size, NaN/Inf samples),
+    in chunks merged in order (:mod:`.stream`).
 
     Parameters
     ----------
@@ -190,6 +189,10 @@ def pixel_moments(
     not_render, reference_digest
         The reference's path and pixel digest: a render at that path or with
         those pixels is the reference, and is skipped and named.
+    workers, dask, cache_dir
+        How the pass runs (:func:`ese_toolkit.analysis.stream.run_stream`):
+        local processes (default 1: this process), Dask, a chunk cache. The
+        numbers do not depend on them, bit for bit.
 
     Raises
     ------
@@ -202,138 +205,17 @@ def pixel_moments(
     >>> pm.n, pm.mean.shape, float(pm.variance.max())
     (3, (2, 3, 1), 0.0)
     """
-    from ..analysis.read import first_reasons, items_and_reference, load_planes
+    from ..analysis.read import items_and_reference
+    from .stream import gate_moments
 
     check_choice("color", color, COLOR_MODES)
     k = 1 if tile is None else check_positive_int("tile", tile)
     channels = tuple(channels) if channels is not None else None
     items, found_ref, info = items_and_reference(renders, None, not_render=not_render)
-    sizes = [k] + [check_positive_int("tile", t) for t in also_tiles if t != k]
-    accs = {kk: Moments(third=skewness) for kk in dict.fromkeys(sizes)}
-    pix = accs[k]
-    loop = _ReadLoop(shape, color, layer, channels, reference, reference_digest)
-    advance, close = progress_callback(progress, len(items), "reading renders")
-    try:
-        # The next renders are decoded in a thread while this one is reduced (same order, same numbers).
-        for it, got in prefetch(functools.partial(load_planes, layer=layer, channels=channels, transfer=transfer), items):
-            y = loop.read(it, got)
-            if y is not None:
-                for kk, t in tile_pyramid(y, tuple(accs), counts=loop.counts).items():
-                    moments_add(accs[kk], t)
-            if advance:
-                advance(1)
-    finally:
-        close()
-    shape, skipped = loop.shape, loop.skipped
-    if pix.n < 2:
-        raise InputError(f"need at least 2 usable renders; got {pix.n} of {len(items)}" + first_reasons(skipped))
-    return PixelMoments(
-        n=pix.n,
-        mean=pix.mean,
-        variance=pix.variance,
-        image_means=np.vstack(loop.means),
-        shape=(int(shape[0]), int(shape[1])),
-        tile=k,
-        color=color,
-        names=tuple(loop.names),
-        skipped=tuple(skipped[i] for i in sorted(skipped)),
-        time_s=np.asarray(loop.times),
-        spp=np.asarray(loop.spps),
-        found_reference=found_ref,
-        source=info,
-        skewness=pix.skewness if skewness else None,
-        by_tile={kk: (a.mean, a.variance, a.skewness if skewness else None) for kk, a in accs.items() if kk != k},
-        min_value=loop.lo,
-        max_value=loop.hi,
-        **loop.diag.fields(),
-    )
-
-
-class _ReadLoop:
-    """One render at a time: read its planes, validate, reduce to the colour mode, and record what is not moments."""
-
-    def __init__(self, shape, color: str, layer, channels, reference, reference_digest: str | None = None) -> None:
-        self.shape, self.color, self.layer, self.channels = shape, color, layer, channels
-        self.reference_digest = reference_digest
-        self.n_ch: int | None = None
-        self.names: list[str] = []
-        self.times: list[float] = []
-        self.spps: list[float] = []
-        self.means: list[np.ndarray] = []
-        self.skipped: dict[int, tuple[str, str]] = {}
-        self.lo, self.hi = np.inf, -np.inf
-        self.counts: dict[int, np.ndarray] = {}
-        self.diag = _Diagnostics(reference)
-
-    def read(self, it, got: Any) -> np.ndarray | None:
-        """The render in the colour mode (``H x W x c`` float64), or ``None`` when it is skipped (with its reason).
-
-        ``got``: what :func:`~ese_toolkit.analysis.read.load_planes` returned for it
-        (through :func:`~ese_toolkit.prefetch.prefetch`).
-        """
-        from ..analysis.read import Skip, reference_skip, validate_planes
-
-        try:
-            if isinstance(got, Failed):
-                raise got.error
-            planes, t, s = got
-            if self.shape is None:
-                self.shape = planes[0].shape
-            validate_planes(planes, tuple(self.shape), None)
-            digest = self.diag.digest(planes)
-            if (why := reference_skip(digest, self.reference_digest)) is not None:
-                raise Skip(why)
-            y = scalar_planes(planes, self.color)
-            if self.n_ch is None:
-                self.n_ch = y.shape[2]
-            elif y.shape[2] != self.n_ch:
-                raise Skip(f"wrong channel count: {len(planes)}")
-        except (Skip, ValueError) as exc:  # ValueError: luminance of a 2-channel image
-            self.skipped[it.index] = (it.name, str(exc))
-            return None
-        self.means.append(y.mean(axis=(0, 1)))
-        self.lo, self.hi = min(self.lo, float(y.min())), max(self.hi, float(y.max()))
-        self.diag.add(planes, y, digest)
-        self.names.append(it.name)
-        self.times.append(np.nan if t is None else float(t))
-        self.spps.append(np.nan if s is None else float(s))
-        return y
-
-
-class _Diagnostics:
-    """What the read loop measures beside the moments: digests and consecutive-pair
-    squared differences (:mod:`ese_toolkit.independence`) and the self-convergence
-    against the reference (:mod:`ese_toolkit.rates`)."""
-
-    def __init__(self, reference: np.ndarray | None) -> None:
-        from ..independence import pixel_digest
-        from ..rates import SelfConvergenceAccumulator
-
-        self.digest = pixel_digest
-        self.digests: list[str] = []
-        self.d2: list[float] = []
-        self.prev: np.ndarray | None = None
-        self.selfconv = None if reference is None else SelfConvergenceAccumulator(np.asarray(reference, dtype=np.float64))
-
-    def add(self, planes: tuple[np.ndarray, ...], y: np.ndarray, digest: str | None = None) -> None:
-        self.digests.append(self.digest(planes) if digest is None else digest)
-        if self.prev is not None:
-            d = y - self.prev
-            r = d.reshape(-1)
-            self.d2.append(float(np.einsum("i,i->", r, r)))  # one pass, no BLAS threads
-        self.prev = y
-        if self.selfconv is not None and y.shape == self.selfconv.reference.shape:
-            self.selfconv.add(y)
-
-    def fields(self) -> dict[str, Any]:
-        from ..rates import MIN_RENDERS_SELF
-
-        sc = self.selfconv
-        return {
-            "digests": tuple(self.digests),
-            "pair_sq_diff": np.asarray(self.d2, dtype=np.float64),
-            "self_convergence": sc.result() if sc is not None and sc.n >= MIN_RENDERS_SELF else None,
-        }
+    also = [check_positive_int("tile", t) for t in also_tiles]
+    return gate_moments(items, info=info, found_reference=found_ref, shape=shape, color=color, tile=k, also_tiles=also, skewness=skewness,
+                        layer=layer, channels=channels, transfer=transfer, reference=reference, reference_digest=reference_digest,
+                        workers=workers, dask=dask, cache_dir=cache_dir, progress=progress)
 
 
 def t_test(mean, var, n, ref, ref_var=None, ref_n=None, tol=None):

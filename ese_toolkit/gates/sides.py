@@ -36,8 +36,11 @@ def is_saved_analysis(x: Any) -> bool:
 
 
 def as_analysis(x: Any, reference: Any, *, role: str, color, layer, channels, reference_layer, reference_channels, workers,
-                messages: list[str], input_transfer: str | None = None) -> tuple[Any, bool, float]:
-    """``(analysis, renders_at_hand, scale)``: ``analysis.mse`` is raw MSE; the raw radial spectra are ``analysis.radial / scale``."""
+                messages: list[str], input_transfer: str | None = None, spill_dir: Any = None) -> tuple[Any, bool, float]:
+    """``(analysis, renders_at_hand, scale)``: ``analysis.mse`` is raw MSE; the raw radial spectra are ``analysis.radial / scale``.
+
+    ``spill_dir``: the decoded planes a bias check of the same renders kept (``analyze(spill_dir=)``).
+    """
     from ..analysis import Analysis, SkipWarning, analyze, load
     from ..analysis.layout import LayoutWarning
     from ..independence import IndependenceWarning
@@ -52,7 +55,8 @@ def as_analysis(x: Any, reference: Any, *, role: str, color, layer, channels, re
                 warnings.simplefilter("always", category)
             try:
                 an = analyze(x, reference, time_normalize=False, color=color, layer=layer, channels=channels, reference_layer=reference_layer,
-                             reference_channels=reference_channels, workers=workers, examples=False, input_transfer=input_transfer)
+                             reference_channels=reference_channels, workers=workers, examples=False, input_transfer=input_transfer,
+                             spill_dir=spill_dir)
             except InputError as exc:
                 raise InputError(f"{role}: {exc}") from None
         for w in caught:

@@ -50,7 +50,16 @@ from .._validate import check_probability
 from ..errors import InputError
 from ..stats import Interval
 
-__all__ = ["SelfConvergenceAccumulator", "SelfConvergence", "self_convergence", "fit_floor", "MIN_RENDERS_SELF", "bias_message"]
+__all__ = [
+    "SelfConvergenceAccumulator",
+    "SelfConvergence",
+    "self_convergence",
+    "fit_floor",
+    "MIN_RENDERS_SELF",
+    "bias_message",
+    "accumulator_to_arrays",
+    "accumulator_from_arrays",
+]
 
 #: Fewest renders for a self-convergence fit (levels 1, 2 with 4 groups each at least).
 MIN_RENDERS_SELF = 8
@@ -150,6 +159,29 @@ class SelfConvergenceAccumulator:
             self._pending[j] = cands[0] if cands else None
             j += 1
 
+    def to_arrays(self, prefix: str = "") -> dict[str, np.ndarray]:
+        """The state as plain arrays (the cache form; the reference is kept as its shape only)."""
+        d = {f"{prefix}n": np.asarray(self.n), f"{prefix}shape": np.asarray(self.reference.shape, dtype=np.int64),
+             f"{prefix}levels": np.asarray(len(self.group_mse))}
+        for j, (m, par, pend) in enumerate(zip(self.group_mse, self.parent, self._pending)):
+            d[f"{prefix}mse{j}"] = np.asarray(m, dtype=np.float64)
+            d[f"{prefix}parent{j}"] = np.asarray(par, dtype=np.int64)
+            if pend is not None:
+                d[f"{prefix}pending{j}"], d[f"{prefix}pending_index{j}"] = pend[0], np.asarray(pend[1])
+        return d
+
+    @classmethod
+    def from_arrays(cls, d: Any, prefix: str = "") -> SelfConvergenceAccumulator:
+        """The inverse of :meth:`to_arrays` (its reference is zeros: it can merge, not add)."""
+        acc = cls(np.zeros(tuple(int(x) for x in d[f"{prefix}shape"])))
+        acc.n = int(d[f"{prefix}n"])
+        for j in range(int(d[f"{prefix}levels"])):
+            acc.group_mse.append([float(x) for x in d[f"{prefix}mse{j}"]])
+            acc.parent.append([int(x) for x in d[f"{prefix}parent{j}"]])
+            key = f"{prefix}pending{j}"
+            acc._pending.append((d[key], int(d[f"{prefix}pending_index{j}"])) if key in d else None)
+        return acc
+
     # -- result ------------------------------------------------------------
     def blocks(self, top: int) -> list[np.ndarray]:
         """Per level ``0..top``: the top-level group (block) each group belongs to, ``-1`` for none."""
@@ -163,6 +195,16 @@ class SelfConvergenceAccumulator:
     def result(self, *, confidence: float = 0.95) -> SelfConvergence:
         """Fit ``b^2 + v/k`` (see :func:`fit_floor`)."""
         return fit_floor(self, confidence=confidence)
+
+
+def accumulator_to_arrays(acc: SelfConvergenceAccumulator, *, prefix: str = "") -> dict[str, np.ndarray]:
+    """:meth:`SelfConvergenceAccumulator.to_arrays` (for the chunk caches of the passes that carry one)."""
+    return acc.to_arrays(prefix)
+
+
+def accumulator_from_arrays(d: Any, *, prefix: str = "") -> SelfConvergenceAccumulator | None:
+    """The accumulator :func:`accumulator_to_arrays` wrote under ``prefix``, or ``None`` when there is none."""
+    return SelfConvergenceAccumulator.from_arrays(d, prefix) if f"{prefix}n" in d else None
 
 
 def _fit(levels: list[np.ndarray], ks: np.ndarray) -> tuple[float, float]:

@@ -124,14 +124,14 @@ def test_same_spp_with_times_is_equal_samples_and_reports_the_time_ratio(tmp_pat
     assert forced.equal_time and forced.verdict == "improvement" and "rests on the timing of two runs" in forced.mode_reason
 
 
-def test_bias_check_started_early_in_the_pool_equals_the_one_run_after(tmp_path):
-    """compare starts the candidate's bias check in a worker while both sides are analysed: same result as running it after."""
-    import sys
+def test_bias_check_runs_first_on_the_stream_and_the_candidate_is_decoded_once(tmp_path, monkeypatch):
+    """compare checks the candidate first (on the stream's workers), keeping its decoded planes for its analysis:
+    every render file is decoded once, and 1 and 2 workers give the same numbers."""
+    from collections import Counter
+    from pathlib import Path
 
     from ese_toolkit import parallel
-    from ese_toolkit.io import write_exr
-
-    compare_mod = sys.modules["ese_toolkit.gates.compare"]
+    from ese_toolkit.io import readers, write_exr
 
     rng = np.random.default_rng(31)
     ref = np.full((12, 16, 3), 0.5)
@@ -140,22 +140,26 @@ def test_bias_check_started_early_in_the_pool_equals_the_one_run_after(tmp_path)
         (tmp_path / side).mkdir()
         for i in range(24):
             write_exr(tmp_path / side / f"r_{i:03d}.exr", ref + bias + rng.gamma(0.5, spread, ref.shape) - 0.5 * spread)
-    started = []
-    real = compare_mod._early_check
+    opened: Counter = Counter()
+    inner = readers.READ_IMAGE_METHODS["OpenEXR"]
 
-    def spy(*a, **k):
-        got = real(*a, **k)
-        started.append(got)
-        return got
+    def counting(path, **kw):
+        opened[(Path(path).parent.name, Path(path).name)] += 1
+        return inner(path, **kw)
 
-    compare_mod._early_check = spy
+    monkeypatch.setitem(readers.READ_IMAGE_METHODS, "OpenEXR", counting)
+    late = compare(tmp_path / "base", tmp_path / "cand", reference=tmp_path / "ref.exr", workers=1, n_boot=500)
+    # the bias check and the analysis: one decode of every render (the first is also probed by each side's
+    # layout resolution, ese_toolkit.analysis.layout, a read of one file per command)
+    for side in ("cand", "base"):
+        assert [opened[(side, f"r_{i:03d}.exr")] for i in range(1, 24)] == [1] * 23, side
+    assert opened[("cand", "r_000.exr")] <= 3
+    monkeypatch.setitem(readers.READ_IMAGE_METHODS, "OpenEXR", inner)
     try:
         early = compare(tmp_path / "base", tmp_path / "cand", reference=tmp_path / "ref.exr", workers=2, n_boot=500)
-        late = compare(tmp_path / "base", tmp_path / "cand", reference=tmp_path / "ref.exr", workers=1, n_boot=500)
     finally:
-        compare_mod._early_check = real
         parallel.shutdown()
-    assert started[0] is not None and started[1] is None  # the pool ran the first, not the second
+    np.testing.assert_array_equal(early.candidate_mse, late.candidate_mse)
     assert early.bias.verdict == late.bias.verdict == "biased"
     assert early.bias.p_value == late.bias.p_value and early.bias.failing == late.bias.failing
     assert early.bias.messages == late.bias.messages

@@ -1,0 +1,389 @@
+"""The bias gate's read pass on the shared runner: per-chunk moments at every tile level, merged in chunk order.
+
+A chunk of renders (:func:`ese_toolkit.analysis.runner.chunks_of`) is read by
+:func:`gate_chunk` into a :class:`GateChunk`: per tile size the Welford
+moments with the third central moment (:func:`.accumulate.moments_add`),
+per render its image mean, digest, time and spp, the squared differences of
+consecutive renders, the extreme values and the self-convergence
+accumulator against the reference. :func:`merge_gate` folds chunk results
+in chunk order (Chan et al.'s and Pébay's pairwise merge [1]_; the pair
+that straddles two chunks is measured from the first and last scalar image
+each chunk keeps), so the numbers are the same bits for any worker count,
+with the cache or without, and on Dask. The pass is the runner's
+``"gates"`` stage (:mod:`ese_toolkit.analysis.stages`): it gets the pool,
+Dask, the cache and crash recovery of :func:`ese_toolkit.analyze`.
+
+References
+----------
+.. [1] P. Pébay. Formulas for robust, one-pass parallel computation of
+   covariances and arbitrary-order statistical moments. Sandia report
+   SAND2008-6212, 2008.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..analysis.reduce import Chunk
+from ..analysis.stages import PassKind, register_pass
+from ..parallel import mark
+from ..prefetch import Failed, prefetch
+from ..stats import Moments
+from .accumulate import moments_add, scalar_planes, tile_pyramid
+
+__all__ = ["GateChunk", "gate_chunk", "merge_gate", "gate_to_arrays", "gate_from_arrays", "gate_bytes", "sq_diff", "gate_moments"]
+
+
+def sq_diff(a: np.ndarray, b: np.ndarray) -> float:
+    """``sum (b - a)^2`` in one pass, without BLAS threads (the pair difference of :mod:`ese_toolkit.independence`)."""
+    r = (b - a).reshape(-1)
+    return float(np.einsum("i,i->", r, r))
+
+
+@dataclass(eq=False)
+class GateChunk:
+    """What a chunk of renders (or a merge of chunks) contributes to the bias gate.
+
+    Per used render (input order): ``index``, ``name``, ``time_s``, ``spp``,
+    ``digest``, ``means`` (its whole-image mean per channel); ``skipped``:
+    ``(index, name, reason)``; ``levels``: tile size -> :class:`Moments`;
+    ``d2``: ``sum (y_b - y_a)^2`` of consecutive used renders; ``first`` and
+    ``last``: the first and last used scalar images (for the pair across
+    a chunk boundary); ``lo``/``hi``: extreme values; ``selfconv``: a
+    :class:`~ese_toolkit.rates.SelfConvergenceAccumulator` or ``None``.
+    """
+
+    index: list[int] = field(default_factory=list)
+    name: list[str] = field(default_factory=list)
+    time_s: list[float] = field(default_factory=list)
+    spp: list[float] = field(default_factory=list)
+    digest: list[str] = field(default_factory=list)
+    means: list[np.ndarray] = field(default_factory=list)
+    skipped: list[tuple[int, str, str]] = field(default_factory=list)
+    levels: dict[int, Moments] = field(default_factory=dict)
+    d2: list[float] = field(default_factory=list)
+    first: np.ndarray | None = None
+    last: np.ndarray | None = None
+    lo: float = float("inf")
+    hi: float = float("-inf")
+    selfconv: Any = None
+
+    @property
+    def n(self) -> int:
+        return len(self.index)
+
+
+def _load(it: Any, *, layer, channels, transfer) -> Any:
+    from ..analysis.read import load_planes
+
+    mark(it.index)  # decoded in the prefetch thread: a crash names this item
+    return load_planes(it, layer=layer, channels=channels, transfer=transfer)
+
+
+def _decoded(got: Any, shape) -> tuple[tuple[np.ndarray, ...], Any, Any, str]:
+    """``(planes, time, spp, digest)`` of one decoded item; raises ``Skip``/``ValueError`` to skip it."""
+    from ..analysis.read import validate_planes
+    from ..independence import pixel_digest
+
+    if isinstance(got, Failed):
+        raise got.error
+    planes, t, s = got
+    validate_planes(planes, tuple(shape), None)
+    return planes, t, s, pixel_digest(planes)
+
+
+def _scalar(planes, digest: str, *, n_channels, color: str, reference_digest: str | None) -> np.ndarray:
+    """The render in the colour mode (``H x W x c`` float64); raises ``Skip``/``ValueError`` to skip it."""
+    from ..analysis.read import Skip, reference_skip
+
+    if (why := reference_skip(digest, reference_digest)) is not None:
+        raise Skip(why)
+    y = scalar_planes(planes, color)
+    if n_channels is not None and y.shape[2] != n_channels:
+        raise Skip(f"wrong channel count: {len(planes)}")
+    return y
+
+
+class _Spill:
+    """A chunk's decoded planes kept for the analysis' error pass (:func:`ese_toolkit.analysis.reduce.error_chunk`'s ``spill``).
+
+    The file is what ``mean_chunk`` writes (``scalar-<first index>.arr``:
+    the used items' planes as decoded, their digests, times and spp, and
+    the skip reasons the analysis would give, with its channel count), so
+    that pass reads it instead of decoding: same bits. A chunk with an
+    item whose decoder failed other than by a skip is not spilled.
+    """
+
+    def __init__(self, folder: str, shape, n_channels: int | None) -> None:
+        self.folder, self.shape, self.n_channels = folder, tuple(shape), n_channels
+        self.rows: dict[str, list[Any]] = {"index": [], "y": [], "digest": [], "time_s": [], "spp": [], "skipped_index": [], "skipped_reason": []}
+        self.ok = True
+
+    def skip(self, it: Any, why: str) -> None:
+        self.rows["skipped_index"].append(it.index)
+        self.rows["skipped_reason"].append(why)
+
+    def add(self, it: Any, got: Any, digest: str | None) -> None:
+        from ..analysis.read import Skip, validate_planes
+
+        if isinstance(got, Failed):
+            if isinstance(got.error, Skip):
+                return self.skip(it, str(got.error))
+            self.ok = False
+            return None
+        planes, t, s = got
+        try:
+            validate_planes(planes, self.shape, self.n_channels)
+        except Skip as exc:
+            return self.skip(it, str(exc))
+        for k, v in (("index", it.index), ("y", np.stack(planes, axis=-1)), ("digest", digest), ("time_s", np.nan if t is None else float(t)),
+                     ("spp", np.nan if s is None else float(s))):
+            self.rows[k].append(v)
+        return None
+
+    def write(self, chunk: Chunk) -> None:
+        import os
+
+        from ..arrayfile import write_arrays
+
+        if not self.ok:
+            return
+        r = self.rows
+        write_arrays(os.path.join(self.folder, f"scalar-{chunk.items[0].index}.arr"), {  # the name error_chunk looks for
+            "index": np.asarray(r["index"], dtype=np.int64), **{f"y{k}": y for k, y in enumerate(r["y"])},
+            "digest": np.asarray(r["digest"], dtype=str), "time_s": np.asarray(r["time_s"], dtype=np.float64),
+            "spp": np.asarray(r["spp"], dtype=np.float64), "skipped_index": np.asarray(r["skipped_index"], dtype=np.int64),
+            "skipped_reason": np.asarray(r["skipped_reason"], dtype=str)})
+
+
+def gate_chunk(chunk: Chunk, *, levels: Sequence[int], skewness: bool, color: str, layer, channels, shape: tuple[int, int],
+               n_channels: int | None, transfer: str | None = None, reference: np.ndarray | None = None,
+               reference_digest: str | None = None, crashed: Mapping[int, str] | None = None, spill: str | None = None,
+               spill_channels: int | None = None) -> GateChunk:
+    """Read one chunk into a :class:`GateChunk` (the next render is decoded in a thread while one is reduced).
+
+    ``n_channels``: the scalar image's channel count every render must give
+    (``None``: any); ``reference``: the reference in the colour mode, for
+    self-convergence; ``reference_digest``: a render with these pixels is
+    the reference and is skipped; ``crashed``: items skipped for killing a
+    worker; ``spill``: a folder where the decoded planes are kept for the
+    analysis of the same renders (:class:`_Spill`; ``spill_channels``: its channel count).
+    """
+    from ..analysis.read import Skip
+    from ..rates import SelfConvergenceAccumulator
+
+    crashed = crashed or {}
+    res = GateChunk(levels={k: Moments(third=skewness) for k in dict.fromkeys(levels)})
+    res.selfconv = None if reference is None else SelfConvergenceAccumulator(reference)
+    keep = None if spill is None else _Spill(spill, shape, spill_channels)
+    todo = []
+    for it in chunk.items:
+        if it.index not in crashed:
+            todo.append(it)
+            continue
+        res.skipped.append((it.index, it.name, crashed[it.index]))
+        if keep is not None:
+            keep.skip(it, crashed[it.index])
+    counts: dict[int, np.ndarray] = {}
+    load = functools.partial(_load, layer=layer, channels=channels, transfer=transfer)
+    for it, got in prefetch(load, todo):
+        err: Exception | None = None
+        try:
+            planes, t, s, digest = _decoded(got, shape)
+        except (Skip, ValueError) as exc:
+            err, digest = exc, None
+        if keep is not None:
+            keep.add(it, got, digest)
+        try:
+            if err is not None:
+                raise err
+            y = _scalar(planes, digest, n_channels=n_channels, color=color, reference_digest=reference_digest)
+        except (Skip, ValueError) as exc:  # ValueError: luminance of a 2-channel image
+            res.skipped.append((it.index, it.name, str(exc)))
+            continue
+        _add(res, y, counts)
+        for k, v in (("index", it.index), ("name", it.name), ("digest", digest), ("time_s", np.nan if t is None else float(t)),
+                     ("spp", np.nan if s is None else float(s))):
+            getattr(res, k).append(v)
+    if keep is not None:
+        keep.write(chunk)
+    res.skipped.sort()
+    return res
+
+
+def _add(res: GateChunk, y: np.ndarray, counts: dict[int, np.ndarray]) -> None:
+    """Fold one render's scalar image into the chunk's accumulators."""
+    for k, tm in tile_pyramid(y, tuple(res.levels), counts=counts).items():
+        moments_add(res.levels[k], tm)
+    res.means.append(y.mean(axis=(0, 1)))
+    res.lo, res.hi = min(res.lo, float(y.min())), max(res.hi, float(y.max()))
+    if res.last is not None:
+        res.d2.append(sq_diff(res.last, y))
+    else:
+        res.first = y
+    res.last = y
+    if res.selfconv is not None and y.shape == res.selfconv.reference.shape:
+        res.selfconv.add(y)
+
+
+_ROWS = ("index", "name", "time_s", "spp", "digest", "means", "skipped", "d2")
+
+
+def merge_gate(acc: GateChunk, r: GateChunk) -> None:
+    """Fold ``r`` (the next chunks) into ``acc`` in place; ``r``'s arrays may be kept, never modified."""
+    if acc.last is not None and r.first is not None:
+        acc.d2.append(sq_diff(acc.last, r.first))
+    for k in _ROWS:
+        getattr(acc, k).extend(getattr(r, k))
+    if r.first is not None:
+        acc.first = r.first if acc.first is None else acc.first
+        acc.last = r.last
+    for k, m in r.levels.items():
+        acc.levels.setdefault(k, Moments(third=m.third)).merge(m)
+    acc.lo, acc.hi = min(acc.lo, r.lo), max(acc.hi, r.hi)
+    if r.selfconv is not None:
+        if acc.selfconv is None:
+            from ..rates import SelfConvergenceAccumulator
+
+            acc.selfconv = SelfConvergenceAccumulator(np.zeros(r.selfconv.reference.shape))
+        acc.selfconv.merge(r.selfconv)
+
+
+def _empty() -> GateChunk:
+    return GateChunk()
+
+
+def gate_bytes(r: GateChunk) -> int:
+    """Bytes of the image-sized arrays of one result."""
+    arrays = [a for m in r.levels.values() for a in (m.mean, m.m2, m.m3)] + [r.first, r.last]
+    return sum(a.nbytes for a in arrays if isinstance(a, np.ndarray))
+
+
+def gate_to_arrays(r: GateChunk, chunk: Chunk) -> dict[str, np.ndarray]:
+    """A chunk result as plain arrays for the cache (positions relative to the chunk)."""
+    from ..rates.selfconv import accumulator_to_arrays
+
+    first = chunk.items[0].index
+    d: dict[str, np.ndarray] = {
+        "local": np.asarray([i - first for i in r.index], dtype=np.int64),
+        "time_s": np.asarray(r.time_s, dtype=np.float64),
+        "spp": np.asarray(r.spp, dtype=np.float64),
+        "digest": np.asarray(r.digest, dtype=str),
+        "means": np.asarray(r.means, dtype=np.float64) if r.means else np.zeros((0, 1)),
+        "skipped_local": np.asarray([i - first for i, _, _ in r.skipped], dtype=np.int64),
+        "skipped_reason": np.asarray([w for _, _, w in r.skipped], dtype=str),
+        "d2": np.asarray(r.d2, dtype=np.float64),
+        "lo_hi": np.asarray([r.lo, r.hi], dtype=np.float64),
+        "levels": np.asarray(list(r.levels), dtype=np.int64),
+        "third": np.asarray([m.third for m in r.levels.values()], dtype=bool),
+    }
+    for key in ("first", "last"):
+        if getattr(r, key) is not None:
+            d[key] = getattr(r, key)
+    for k, m in r.levels.items():
+        d[f"m{k}_n"] = np.asarray(m.n)
+        if m.n:
+            d[f"m{k}_mean"], d[f"m{k}_m2"] = m.mean, m.m2
+            if m.third:
+                d[f"m{k}_m3"] = m.m3
+    if r.selfconv is not None:
+        d.update(accumulator_to_arrays(r.selfconv, prefix="sc_"))
+    return d
+
+
+def gate_from_arrays(d: Mapping[str, np.ndarray] | None, chunk: Chunk) -> GateChunk | None:
+    """The inverse of :func:`gate_to_arrays`; ``None`` for a missing or damaged entry."""
+    from ..rates.selfconv import accumulator_from_arrays
+
+    if d is None:
+        return None
+    items, first = chunk.items, chunk.items[0].index
+    try:
+        r = GateChunk()
+        r.index = [items[int(i)].index for i in d["local"]]
+        r.name = [items[int(i)].name for i in d["local"]]
+        r.time_s, r.spp = [float(x) for x in d["time_s"]], [float(x) for x in d["spp"]]
+        r.digest = [str(x) for x in d["digest"]]
+        r.means = list(np.array(d["means"]))
+        r.skipped = [(items[int(i)].index, items[int(i)].name, str(w)) for i, w in zip(d["skipped_local"], d["skipped_reason"])]
+        r.d2 = [float(x) for x in d["d2"]]
+        r.lo, r.hi = (float(x) for x in d["lo_hi"])
+        r.first, r.last = d.get("first"), d.get("last")
+        for k, third in zip(d["levels"], d["third"]):
+            m = Moments(third=bool(third))
+            m.n = int(d[f"m{k}_n"])
+            if m.n:
+                m.mean, m.m2 = d[f"m{k}_mean"], d[f"m{k}_m2"]
+                m.m3 = d[f"m{k}_m3"] if m.third else None
+            r.levels[int(k)] = m
+        r.selfconv = accumulator_from_arrays(d, prefix="sc_")
+    except (KeyError, IndexError, ValueError, TypeError):
+        return None
+    if not (len(r.index) == len(r.digest) == len(r.means) == len(r.time_s)) or len(r.d2) != max(len(r.index) - 1, 0) or first < 0:
+        return None
+    return r
+
+
+def gate_moments(items: Sequence[Any], *, info: dict[str, Any], found_reference: Any, shape: tuple[int, int] | None, color: str,
+                 tile: int, also_tiles: Sequence[int], skewness: bool, layer, channels, transfer: str | None = None,
+                 reference: np.ndarray | None = None, reference_digest: str | None = None, workers: int | None = 1, dask: Any = None,
+                 cache_dir: Any = None, fresh: bool = False, progress: Any = False, spill_dir: Any = None,
+                 spill_channels: int | None = None) -> Any:
+    """The :class:`~.pixel.PixelMoments` of ``items`` from one ``"gates"`` pass of the stream (:func:`ese_toolkit.analysis.stream.run_stream`).
+
+    ``shape``: ``(H, W)`` every render must have (``None``: the first
+    readable render's); in ``"rgb"`` mode the channel count is the layout's
+    (``channels``), else the first readable render's. ``spill_dir``: keep
+    the decoded planes there for an analysis of the same items
+    (``analyze(spill_dir=)``; the layout's ``spill_channels``); ignored on Dask.
+
+    Raises
+    ------
+    InputError
+        Fewer than 2 usable renders.
+    """
+    from ..analysis.read import first_reasons, probe_shape
+    from ..analysis.stream import run_stream
+    from ..errors import InputError
+
+    n_ch = None
+    if items and (shape is None or (color == "rgb" and channels is None)):
+        probed, c = probe_shape(items, layer=layer, channels=channels, transfer=transfer)
+        shape, n_ch = shape or probed, (c if color == "rgb" else None)
+    if color == "rgb" and channels is not None:
+        n_ch = len(channels)
+    sizes = tuple(dict.fromkeys([tile, *also_tiles]))
+    state = {"levels": sizes, "skewness": skewness, "color": color, "layer": layer, "channels": channels, "shape": tuple(shape or (0, 0)),
+             "n_channels": n_ch, "transfer": transfer, "reference": reference, "reference_digest": reference_digest}
+    if spill_dir is not None and dask is None:
+        state.update(spill=str(spill_dir), spill_channels=spill_channels)
+    total, _ = run_stream("gates", items, state, info=info, workers=workers, dask=dask, cache_dir=cache_dir, fresh=fresh, progress=progress)
+    skipped = {i: (nm, why) for i, nm, why in total.skipped}
+    if total.n < 2:
+        raise InputError(f"need at least 2 usable renders; got {total.n} of {len(items)}" + first_reasons(skipped))
+    return _pixel_moments(total, shape=shape, tile=tile, color=color, skewness=skewness, found_reference=found_reference, info=info,
+                          skipped=tuple(skipped[i] for i in sorted(skipped)))
+
+
+def _pixel_moments(total: GateChunk, *, shape, tile: int, color: str, skewness: bool, found_reference: Any, info: dict[str, Any], skipped) -> Any:
+    from ..rates import MIN_RENDERS_SELF
+    from .pixel import PixelMoments
+
+    pix = total.levels[tile]
+    sc = total.selfconv
+    return PixelMoments(
+        n=pix.n, mean=pix.mean, variance=pix.variance, image_means=np.vstack(total.means), shape=(int(shape[0]), int(shape[1])), tile=tile,
+        color=color, names=tuple(total.name), skipped=skipped, time_s=np.asarray(total.time_s), spp=np.asarray(total.spp),
+        found_reference=found_reference, source=info, skewness=pix.skewness if skewness else None,
+        by_tile={k: (a.mean, a.variance, a.skewness if skewness else None) for k, a in total.levels.items() if k != tile},
+        min_value=total.lo, max_value=total.hi, digests=tuple(total.digest), pair_sq_diff=np.asarray(total.d2, dtype=np.float64),
+        self_convergence=sc.result() if sc is not None and sc.n >= MIN_RENDERS_SELF else None,
+    )
+
+
+register_pass("gates", PassKind(gate_chunk, _empty, merge_gate, gate_to_arrays, gate_from_arrays, gate_bytes))
