@@ -36,7 +36,7 @@ def print_summary(result, out: Path | None = None) -> None:
     typer.echo(f"  RMSE = {result.rmse:.6g}   s = {result.rmse_sd:.6g}   caption: {result.caption}")
     b2, var = result.bias_variance
     typer.echo(f"  bias\u00b2 = {b2.value:.4g}   {b2.confidence:.0%} interval [{b2.low:.4g}, {b2.high:.4g}]   variance = {var:.4g}   "
-               "(E[MSE] = bias\u00b2 + variance; bias\u00b2 = mean (mean - reference)\u00b2 - s\u00b2/N, variance = mean s\u00b2; normal interval)")
+               "(E[MSE] = bias\u00b2 + variance; bias\u00b2 = mean (mean - reference)\u00b2 - s\u00b2/N, variance = mean s\u00b2; t interval, U-statistic variance)")
     t = result.mse_x_mean_time
     if t is not None:
         typer.echo(f"  E[MSE] x mean time = {t.value:.6g} MSE\u00b7s   {t.confidence:.0%} interval [{t.low:.6g}, {t.high:.6g}]  "
