@@ -286,7 +286,7 @@ def _units_note(analyses: Sequence[Any], *, timed: bool) -> str:
     out = ("E[MSE], its interval, RMSE, s and the captions are the plain (raw) MSE of each analysis, not time-normalised. "
            "E[MSE] = bias&sup2; + variance: variance is the pixel mean of s&sup2; (the per-pixel sample variance of the error, N&minus;1), "
            "bias&sup2; the pixel mean of (mean render &minus; reference)&sup2; &minus; s&sup2;/N (unbiased for the squared bias, "
-           "so it scatters around 0 for an unbiased set; normal interval from the U-statistic variance).")
+           "so it scatters around 0 for an unbiased set; t interval from the U-statistic variance).")
     if timed:
         out += (" E[MSE] &times; mean t is the equal-time figure (the inverse efficiency, MSE&middot;s): "
                 "mean over renders of MSE times mean render time; its interval linearises the product over the (MSE, time) pairs.")
