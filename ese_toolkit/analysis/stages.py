@@ -52,7 +52,7 @@ _KINDS: dict[str, PassKind] = {
     name: PassKind(fn, ChunkResult, merge, to_arrays, from_arrays, accumulator_bytes) for name, fn in STAGES.items()
 }
 #: Stage name -> the module that registers it (imported on first use).
-LAZY: dict[str, str] = {"gates": "ese_toolkit.gates.stream", "selfconv": "ese_toolkit.rates.sets"}
+LAZY: dict[str, str] = {"gates": "ese_toolkit.gates.stream", "selfconv": "ese_toolkit.rates.stream"}
 
 
 def register_pass(name: str, kind: PassKind) -> None:

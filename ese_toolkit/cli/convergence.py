@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from ._common import guarded, input_transfer_option, parse_channels
+from ._common import dask_option, guarded, input_transfer_option, parse_channels, workers_option
 from .app import app
 
 __all__ = ["convergence_cli"]
@@ -59,7 +59,8 @@ def convergence_cli(
     color: str = typer.Option("luminance", "--color", help="'luminance' or 'rgb'."),
     layer: Optional[str] = typer.Option(None, "--layer", help="EXR layer or part to read."),
     channels: Optional[str] = typer.Option(None, "--channels", help="Channels within the layer, e.g. 'R,G,B'."),
-    workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes. Default: all cores."),
+    workers: Optional[int] = workers_option(),
+    dask: Optional[str] = dask_option(),
     input_transfer: Optional[str] = input_transfer_option(),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write the figures."),
     others: Optional[list[Path]] = typer.Option(None, "--with", help="A folder written by an earlier `ese convergence --out` (another algorithm) to draw in the same figure; repeatable."),
@@ -86,6 +87,7 @@ def convergence_cli(
         layer=layer,
         channels=parse_channels(channels),
         workers=workers,
+        dask=dask,
         input_transfer=input_transfer,
     )
     result.save(out, plots=plots, others=earlier)

@@ -26,11 +26,12 @@ def _check_sets(sets: Sequence[RenderSet]) -> None:
             raise InputError(f"the sets differ in size: {first.path} is {first.width}x{first.height}, {s.path} is {s.width}x{s.height}")
 
 
-def _self_convergence(largest: RenderSet, *, color: str, layer, channels, confidence: float, input_transfer: str | None = None) -> Any:
+def _self_convergence(largest: RenderSet, *, color: str, layer, channels, confidence: float, input_transfer: str | None = None,
+                      workers: int | None = None, dask: Any = None) -> Any:
     if largest.renders is None or largest.n < MIN_RENDERS_SELF or largest.reference is None:
         return None
     return self_convergence(largest.renders, largest.reference, color=color, layer=layer, channels=channels, confidence=confidence,
-                            input_transfer=input_transfer)
+                            input_transfer=input_transfer, workers=workers, dask=dask)
 
 
 def convergence(
@@ -48,6 +49,7 @@ def convergence(
     layer: str | None = None,
     channels: Sequence[str] | None = None,
     workers: int | None = None,
+    dask: Any = None,
     label: str | None = None,
     progress: Any = False,
     input_transfer: str | None = None,
@@ -113,7 +115,7 @@ def convergence(
     sets = list(sets)
     if len(sets) < 2:
         raise InputError(f"convergence needs render sets at 2 or more budgets; got {len(sets)}")
-    data = [read_set(s, reference=reference, color=color, layer=layer, channels=channels, workers=workers, progress=progress,
+    data = [read_set(s, reference=reference, color=color, layer=layer, channels=channels, workers=workers, dask=dask, progress=progress,
                      input_transfer=input_transfer) for s in sets]
     _check_sets(data)
     axis, b = choose_budget(data, budget, budgets)
@@ -124,7 +126,7 @@ def convergence(
     bands = _band_rates(b, reps, confidence=confidence, method=method)
     rows, mse_method = _set_rows(data, b, proxy_check(b, reps, confidence=confidence, method=method), confidence=confidence)
     sc = _self_convergence(data[-1], color=color, layer=layer, channels=channels, confidence=confidence,
-                           input_transfer=input_transfer) if self_check else None
+                           input_transfer=input_transfer, workers=workers, dask=dask) if self_check else None
     mname = RATE_INTERVALS[method].format(b=n_boot)
     return Convergence(
         beta=Interval(rate.value, rate.low, rate.high, confidence, mname, int(sum(d.n for d in data))),

@@ -347,8 +347,12 @@ def self_convergence(
     channels: Any = None,
     confidence: float = 0.95,
     input_transfer: str | None = None,
+    workers: int | None = None,
+    dask: Any = None,
+    cache_dir: Any = None,
+    progress: Any = False,
 ) -> SelfConvergence:
-    """Self-convergence of one render folder (or list of paths or arrays) against a reference, in one streaming pass.
+    """Self-convergence of one render folder (or list of paths or arrays) against a reference, in one pass of the stream.
 
     Parameters
     ----------
@@ -360,6 +364,10 @@ def self_convergence(
         ``"luminance"`` or ``"rgb"`` (see :func:`ese_toolkit.color.to_scalar`).
     input_transfer
         How 8-bit or sRGB files are decoded (:mod:`ese_toolkit.io.transfer`); ``None``: they are refused.
+    workers, dask, cache_dir, progress
+        How the pass runs (:func:`ese_toolkit.analysis.stream.run_stream`, the
+        ``"selfconv"`` stage of :mod:`.stream`): local processes (``None``: all
+        cores), Dask, a chunk cache, a progress bar; the result does not depend on them, bit for bit.
 
     Raises
     ------
@@ -374,20 +382,15 @@ def self_convergence(
     >>> sc.verdict, [int(k) for k in sc.ks]
     ('consistent with 1/k', [1, 2, 4, 8])
     """
-    from ..analysis.read import Skip, items_and_reference, load_item, read_reference, validate_pixels
+    from ..analysis.read import items_and_reference, read_reference
     from ..color import to_scalar
+    from .stream import selfconv_pass
 
-    items, ref, _ = items_and_reference(renders, reference)
+    items, ref, info = items_and_reference(renders, reference)
     if ref is None:
         raise InputError("self-convergence needs a reference (--reference, or reference.exr beside the renders): without one it estimates nothing")
     ref_px, _ = read_reference(ref, layer=layer, channels=channels, transfer=input_transfer)
-    acc = SelfConvergenceAccumulator(to_scalar(ref_px, color))
-    n_ch = ref_px.shape[2] if color == "rgb" else None
-    for it in items:
-        try:
-            px, _, _ = load_item(it, layer=layer, channels=channels, transfer=input_transfer)
-            validate_pixels(px, ref_px.shape[:2], n_ch)
-        except Skip:
-            continue
-        acc.add(to_scalar(px, color))
+    acc = selfconv_pass(items, to_scalar(ref_px, color), info=info, color=color, layer=layer, channels=channels, transfer=input_transfer,
+                        shape=ref_px.shape[:2], n_channels=ref_px.shape[2] if color == "rgb" else None, workers=workers, dask=dask,
+                        cache_dir=cache_dir, progress=progress)
     return acc.result(confidence=confidence)

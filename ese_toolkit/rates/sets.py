@@ -74,6 +74,7 @@ def read_set(
     workers: int | None = None,
     progress: Any = False,
     input_transfer: str | None = None,
+    dask: Any = None,
 ) -> RenderSet:
     """One :class:`RenderSet` from a render folder (analysed here), a saved analysis folder, or an ``Analysis``.
 
@@ -93,7 +94,7 @@ def read_set(
     else:
         a = _analysis.analyze(
             source, reference, color=color, time_normalize=False, examples=False, layer=layer, channels=channels, workers=workers, progress=progress,
-            input_transfer=input_transfer,
+            input_transfer=input_transfer, dask=dask,
         )
         path = str(source) if isinstance(source, (str, PathLike)) else str(a.options.get("input", "renders"))
         renders = source

@@ -1,0 +1,78 @@
+"""Self-convergence as a pass of the render stream: one accumulator per chunk, merged in chunk order.
+
+The runner's ``"selfconv"`` stage (:mod:`ese_toolkit.analysis.stages`):
+:func:`selfconv_chunk` folds a chunk of renders into a
+:class:`~.selfconv.SelfConvergenceAccumulator`; accumulators merge by binary
+addition of their pending groups (:meth:`~.selfconv.SelfConvergenceAccumulator.merge`),
+in chunk order, so :func:`~.selfconv.self_convergence` gives the same bits on
+one or two workers, with the cache or without, and on Dask, and gets crash
+recovery (a file that kills a worker twice is skipped).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ..analysis.reduce import Chunk
+from ..analysis.stages import PassKind, register_pass
+from ..parallel import mark
+from .selfconv import SelfConvergenceAccumulator
+
+__all__ = ["selfconv_chunk", "merge_selfconv", "selfconv_pass"]
+
+
+def selfconv_chunk(chunk: Chunk, *, reference: np.ndarray, color: str, layer, channels, shape: tuple[int, int], n_channels: int | None,
+                   transfer: str | None = None, crashed: Mapping[int, str] | None = None) -> SelfConvergenceAccumulator:
+    """One chunk's renders (in the colour mode, against ``reference``) as an accumulator; unusable renders are left out."""
+    from ..analysis.read import Skip, load_item, validate_pixels
+    from ..color import to_scalar
+
+    acc = SelfConvergenceAccumulator(reference)
+    for it in chunk.items:
+        if it.index in (crashed or {}):
+            continue
+        mark(it.index)
+        try:
+            px, _, _ = load_item(it, layer=layer, channels=channels, transfer=transfer)
+            validate_pixels(px, tuple(shape), n_channels)
+        except Skip:
+            continue
+        acc.add(to_scalar(px, color))
+    return acc
+
+
+def merge_selfconv(acc: SelfConvergenceAccumulator, r: SelfConvergenceAccumulator) -> None:
+    """Fold ``r`` (the next chunks) into ``acc``; an empty ``acc`` takes ``r``'s shape."""
+    if acc.n == 0 and not acc.group_mse and acc.reference.shape != r.reference.shape:
+        acc.reference = np.zeros(r.reference.shape)
+    acc.merge(r)
+
+
+def _nbytes(acc: SelfConvergenceAccumulator) -> int:
+    return sum(a.nbytes for a in acc.to_arrays().values())
+
+
+def _from_arrays(d: Any, chunk: Chunk) -> SelfConvergenceAccumulator | None:
+    try:
+        return None if d is None else SelfConvergenceAccumulator.from_arrays(d)
+    except (KeyError, ValueError, TypeError, IndexError):
+        return None
+
+
+def selfconv_pass(items: Any, reference: np.ndarray, *, info: dict[str, Any], color: str, layer, channels, transfer, shape, n_channels,
+                  workers: int | None = None, dask: Any = None, cache_dir: Any = None, progress: Any = False) -> SelfConvergenceAccumulator:
+    """The merged accumulator of ``items`` from one ``"selfconv"`` pass (:func:`ese_toolkit.analysis.stream.run_stream`)."""
+    from ..analysis.stream import run_stream
+
+    state = {"reference": reference, "color": color, "layer": layer, "channels": channels, "shape": tuple(shape), "n_channels": n_channels,
+             "transfer": transfer}
+    acc, _ = run_stream("selfconv", items, state, info=info, workers=workers, dask=dask, cache_dir=cache_dir, progress=progress,
+                        description="self-convergence")
+    return acc
+
+
+register_pass("selfconv", PassKind(selfconv_chunk, lambda: SelfConvergenceAccumulator(np.zeros((0,))), merge_selfconv,
+                                   lambda acc, chunk: acc.to_arrays(), _from_arrays, _nbytes))
