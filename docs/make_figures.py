@@ -25,7 +25,7 @@ Writes (PNG, 4.6 in wide at 160 dpi, well under 150 KB each):
   (``pt``, ``pt-clamp``, ``is``; 32 runs of 64 x 48 at 4 spp) named as
   Blender names its renders (``Blender Cycles (path tracing, 4 spp, seed set
   2, clamp 10)``), screenshot by headless Chromium (a 1200 px window at
-  scale 0.8; needs ``chromium``), 256 colours (octree), from the top down to the SDpp
+  scale 0.8; needs ``chromium``), 256 colours (median cut plus the figures' line colours), from the top down to the SDpp
   figure.
 
 Render times enter the captions (``t: SPPxSECs``), so the figures differ
@@ -142,7 +142,7 @@ def report_screenshot(out: Path) -> Path:
         img = Image.open(shot).convert("RGB")
         img = img.crop((0, 0, img.width, min(_content_height(img), _MAX_HEIGHT)))
         target = out / "report_screenshot.png"
-        img.quantize(colors=_COLOURS, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(target, optimize=True)
+        _quantized(img).save(target, optimize=True)
     return target
 
 
@@ -150,6 +150,19 @@ def report_screenshot(out: Path) -> Path:
 #: example error images and spectra below would take it over 300 KB).
 _COLOURS = 256
 _MAX_HEIGHT = 2400
+
+
+def _quantized(img):
+    """``img`` on a palette of its median-cut colours plus the figures' own line colours, kept exact (no dither)."""
+    from PIL import Image
+
+    from ese_toolkit.plots.style import COLORS
+
+    own = [int(c[i:i + 2], 16) for c in COLORS for i in (1, 3, 5)]
+    base = img.quantize(colors=_COLOURS - len(COLORS), method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    palette = Image.new("P", (1, 1))
+    palette.putpalette(base.getpalette()[: 3 * (_COLOURS - len(COLORS))] + own)
+    return img.quantize(palette=palette, dither=Image.Dither.NONE)
 
 
 def _content_height(img) -> int:
