@@ -130,6 +130,17 @@ def test_check_figure_fits_and_has_the_fixed_scale():
     assert any(t.get_text() == f"\u03b1 {res.alpha:g}" for t in fig.axes[2].get_yticklabels())
 
 
+def test_compare_figure_fits():
+    from ese_toolkit.gates import compare
+    from ese_toolkit.gates.plots import compare_figure
+
+    rng = np.random.default_rng(0)
+    ref = rng.uniform(0.5, 1, (16, 16))
+    base = [ref + rng.normal(0, 0.1, ref.shape) for _ in range(12)]
+    cand = [ref + rng.normal(0, 0.12, ref.shape) for _ in range(12)]
+    assert_fits(compare_figure(compare(base, cand, reference=ref, workers=1)), "compare")
+
+
 def test_convergence_label_of_cycles_style_sets():
     from ese_toolkit.rates.result import common_label, tidy_label
 
