@@ -48,6 +48,7 @@ __all__ = [
     "log_spread",
     "renders_needed",
     "HEAVY_SHARE",
+    "rounding_zero",
 ]
 
 
@@ -467,3 +468,20 @@ def expected_mse_interval(
     if np.any(x < 0):
         raise InputError("MSE values must be non-negative")
     return mean_interval(x, confidence=confidence, method=method, seed=seed)
+
+
+def rounding_zero(value: float, scale: float, *, ulps: float = 64.0) -> float:
+    """``value``, or ``0.0`` when it is within rounding of zero at ``scale``: ``|value| <= ulps x eps x |scale|``.
+
+    The spread of values that agree to their last bits (identical renders
+    reduced in different orders) is rounding, not a measurement: the standard
+    deviation of ``sqrt(MSE)`` over such renders comes out as ``2.8e-17``
+    where it is 0.
+
+    Examples
+    --------
+    >>> rounding_zero(2.82e-17, 0.1), rounding_zero(1e-9, 0.1), rounding_zero(0.0, 0.0)
+    (0.0, 1e-09, 0.0)
+    """
+    v = float(value)
+    return 0.0 if abs(v) <= ulps * np.finfo(np.float64).eps * abs(float(scale)) else v

@@ -51,7 +51,8 @@ class Layout:
         The file the renders' layout was taken from.
     compression
         ``((compression, number of renders), ...)`` over the render files'
-        headers (all, or :data:`STORAGE_SAMPLE` evenly spaced).
+        headers (all, or :data:`STORAGE_SAMPLE` evenly spaced, the sample's
+        counts then scaled to every render: exact for a set stored one way).
     pixel_type
         How the first render stores its channels (``half``, ``float``).
     lossy
@@ -326,7 +327,26 @@ def _inspect(items: Sequence[Item], first: Item, key: str, ch: tuple[str, ...],
             f"({', '.join(f'{c}: {k}' for c, k in lossy.items())}; {pixel_type or 'unknown'} pixels): "
             "compression error adds to (or hides) the rendering error; store renders with ZIP, PIZ or no compression"
         )
-    return pixel_type, header, meta.spp, counts, lossy, notes, size
+    total = sum(1 for it in items if it.path is not None and it.skip is None)
+    return pixel_type, header, meta.spp, _per_render(counts, looked, total), _per_render(lossy, looked, total), notes, size
+
+
+def _per_render(counts: dict[str, int], looked: int, total: int) -> dict[str, int]:
+    """Counts over a sample of ``looked`` headers as counts over all ``total`` renders (largest remainders; exact for one compression).
+
+    Examples
+    --------
+    >>> _per_render({"ZIP": 24}, 24, 40), _per_render({"ZIP": 12, "DWAA": 12}, 24, 41)
+    ({'ZIP': 40}, {'ZIP': 21, 'DWAA': 20})
+    """
+    if not counts or looked >= total or looked <= 0:
+        return dict(counts)
+    raw = {c: k * total / looked for c, k in counts.items()}
+    out = {c: int(v) for c, v in raw.items()}
+    share = round(sum(raw.values())) - sum(out.values())
+    for c in sorted(raw, key=lambda c: out[c] - raw[c])[:share]:
+        out[c] += 1
+    return out
 
 
 def resolve_layout(

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import functools
+import re
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 import typer
 
 __all__ = ["guarded", "fail", "echo_err", "parse_channels", "input_transfer_option", "INPUT_TRANSFER_HELP", "ci_outputs",
-           "workers_option", "dask_option", "WORKERS_HELP", "DASK_HELP"]
+           "renders_argument", "set_argument", "RENDERS_HELP", "cli_wording", "workers_option", "dask_option", "WORKERS_HELP", "DASK_HELP"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -39,14 +41,60 @@ def guarded(func: F) -> F:
             echo_err("ese: interrupted")
             raise typer.Exit(130) from None
         except EseError as exc:
-            fail(str(exc))
+            fail(cli_wording(str(exc)))
         except (ValueError, TypeError) as exc:
             # Argument errors raised by the library's shared checks.
-            fail(str(exc))
+            fail(cli_wording(str(exc)))
         except OSError as exc:
             fail(f"{exc.strerror or exc}: {exc.filename}" if getattr(exc, "filename", None) else str(exc))
 
     return wrapper  # type: ignore[return-value]
+
+
+def _command_options() -> dict[str, str]:
+    """Parameter name -> its long option (``workers`` -> ``--workers``) of the running command; ``{}`` outside one."""
+    try:
+        from typer._click.globals import get_current_context
+    except ImportError:  # older typer on top of click
+        from click import get_current_context
+
+    ctx = get_current_context(silent=True)
+    if ctx is None:
+        return {}
+    return {p.name: p.opts[0] for p in ctx.command.params if p.param_type_name == "option" and p.opts and p.opts[0].startswith("--")}
+
+
+def cli_wording(message: str, options: dict[str, str] | None = None) -> str:
+    """A library message in the command's words: parameter names as their options, no ``None``.
+
+    A name with an underscore, or any name that starts the message before
+    ``must``, becomes its option; ``must be A, B or None`` becomes ``must be
+    A or B`` (leaving an option out is how a user says None).
+
+    Examples
+    --------
+    >>> opts = {"workers": "--workers", "reference_runs": "--reference-runs", "tile": "--tile"}
+    >>> cli_wording("workers must be a positive integer or None; got 0", opts)
+    '--workers must be a positive integer; got 0'
+    >>> cli_wording("tile must be a positive integer, 'auto' or None; got -1", opts)
+    "--tile must be a positive integer or 'auto'; got -1"
+    >>> cli_wording("no reference: give one (or reference_runs); none was found beside the renders", opts)
+    'no reference: give --reference (or --reference-runs); none was found beside the renders'
+    """
+    opts = _command_options() if options is None else options
+    head = re.match(r"([a-z][a-z0-9_]*) must\b", message)
+    if head and head.group(1) in opts:
+        message = opts[head.group(1)] + message[len(head.group(1)):]
+    for name, opt in opts.items():
+        if "_" in name:
+            message = re.sub(rf"(?<![-\w]){re.escape(name)}(?!\w)", opt, message)
+    message = message.replace("give one (or --reference-runs)", "give --reference (or --reference-runs)")
+
+    def _no_none(m: re.Match) -> str:
+        items = m.group(1)
+        return "must be " + (" or ".join(items.rsplit(", ", 1)) if ", " in items else items) + m.group(2)
+
+    return re.sub(r"must be ([^;]*?) or None(;|$)", _no_none, message)
 
 
 def parse_channels(text: str | None) -> tuple[str, ...] | None:
@@ -81,6 +129,40 @@ def ci_outputs(result: Any, *, junit: Any = None, inconclusive: str = "fail") ->
     if junit is not None:
         write_junit(result, junit, inconclusive=inconclusive)
     append_step_summary(result, inconclusive=inconclusive)
+
+
+#: Help of the RENDERS argument of ``analyze`` and ``check``.
+RENDERS_HELP = (
+    "A folder of renders (image files, sorted by name), render files (so an unquoted glob such as runs/*.exr works: exactly "
+    "those files are read), a quoted glob such as 'runs/*.exr', or a folder written by `ese render` (reference.exr + renders/)."
+)
+
+
+def renders_argument(values: list[str]) -> str | list[str]:
+    """RENDERS as the library takes it: one folder or glob as it is, several files as their list.
+
+    Several arguments must all be files (what the shell makes of an unquoted
+    glob); a folder among them is refused with one line.
+    """
+    from ..errors import InputError
+
+    if len(values) == 1:
+        return values[0]
+    folders = [v for v in values if Path(v).is_dir()]
+    if folders:
+        raise InputError(f"RENDERS is one folder (or glob), or a list of render files; got {len(values)} arguments with the folder {folders[0]}")
+    return list(values)
+
+
+def set_argument(value: str, *, what: str) -> str:
+    """A SET/BASELINE/CANDIDATE argument: a folder or a quoted glob, never one file (an unquoted glob the shell expanded)."""
+    from ..errors import InputError
+
+    p = Path(value)
+    if p.is_file():
+        raise InputError(f"{what} is a folder or a quoted glob; got the file {value} (quote a glob, 'runs/*.exr', so the shell does not expand it)")
+    return value
+
 
 #: Help of ``--workers`` (analyze, check, convergence: the stream's executor, :mod:`ese_toolkit.parallel`).
 WORKERS_HELP = (

@@ -11,7 +11,7 @@ from typing import Optional
 
 import typer
 
-from ._common import dask_option, echo_err, guarded, input_transfer_option, parse_channels, workers_option
+from ._common import RENDERS_HELP, dask_option, echo_err, guarded, input_transfer_option, parse_channels, renders_argument, workers_option
 from .app import app
 
 __all__ = ["analyze_cli", "parse_borders", "print_summary"]
@@ -67,7 +67,7 @@ def _drop_new_cache_on_error(out: Path, new_out: bool, errors: type):
 @app.command("analyze")
 @guarded
 def analyze_cli(
-    renders: str = typer.Argument(..., help="A folder of renders (image files, sorted by name), a quoted glob such as 'runs/*.exr', or a folder written by `ese render` (reference.exr + renders/)."),
+    renders: list[str] = typer.Argument(..., help=RENDERS_HELP),
     reference: Optional[Path] = typer.Option(None, "--reference", "-r", help="The converged reference image. Default: reference.exr beside renders/, else the mean of the renders (reference-less, two passes)."),
     out: Path = typer.Option(Path("ese-analysis"), "--out", "-o", help="Output folder (created). Never inside the input folder."),
     convention: str = typer.Option("normalized", help="Spectrum convention: 'normalized' (|FFT|^2/(HW), flat at sigma^2 for white noise, any aspect) or 'paper' (Celarek et al. 2019: square crop, unnormalised, polar resampling)."),
@@ -106,6 +106,7 @@ def analyze_cli(
     from ..errors import EseError
     from ..parallel import import_in_background, start
 
+    renders = renders_argument(renders)
     if dask is None:
         start(workers)  # fork the workers first, then import what the outputs need while they run
     import_in_background(*(("matplotlib.figure", "matplotlib.backends.backend_agg", "ese_toolkit.plots") if plots else ()), "ese_toolkit.report")
@@ -140,7 +141,7 @@ def analyze_cli(
         if issubclass(w.category, (SkipWarning, LayoutWarning, IndependenceWarning)):
             echo_err(f"ese: warning: {w.message}")
     c = result.options.get("cache")
-    if c and not quiet:
+    if c and c.get("reused") and not quiet:  # a first run reuses nothing: nothing to say
         echo_err(f"ese: reused {c['reused']} of {c['total']} renders from the cache ({c['dir']})")
     result.save(out, plots=plots)
     if not quiet:

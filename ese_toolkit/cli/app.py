@@ -7,7 +7,7 @@ import importlib
 import sys
 
 import typer
-from typer.core import TyperGroup
+from typer.core import TyperCommand, TyperGroup
 
 try:  # recent typer vendors click
     from typer._click import exceptions as _cx
@@ -16,7 +16,33 @@ except ImportError:  # older typer on top of click
     from click import echo as _echo
     from click import exceptions as _cx
 
-__all__ = ["app", "render_app", "COMMAND_MODULES"]
+__all__ = ["app", "render_app", "COMMAND_MODULES", "PlainUsage"]
+
+
+class PlainUsage(TyperCommand):
+    """Usage lines as man pages and ``--help`` of other tools write them: ``ese check [OPTIONS] RENDERS...``.
+
+    typer 0.2x writes a required argument as ``{name}`` in lower case; here
+    an argument is its upper-case name (its metavar), ``...`` when it takes
+    several values, in ``[ ]`` when optional. Errors name it the same way
+    (``Missing argument 'RENDERS'``).
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        for p in self.params:
+            if p.param_type_name == "argument" and p.metavar is None:
+                p.metavar = p.name.upper()
+
+    def collect_usage_pieces(self, ctx) -> list[str]:
+        rv = [self.options_metavar] if self.options_metavar else []
+        for p in self.get_params(ctx):
+            if p.param_type_name != "argument":
+                rv.extend(p.get_usage_pieces(ctx))
+                continue
+            name = (p.metavar or p.name.upper()) + ("..." if p.nargs != 1 else "")
+            rv.append(name if p.required else f"[{name}]")
+        return rv
 
 
 class _OneLineErrors(TyperGroup):
@@ -26,6 +52,12 @@ class _OneLineErrors(TyperGroup):
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         try:
+            self._run(args, prog_name, complete_var, **extra)
+        finally:
+            _stop_workers()
+
+    def _run(self, args, prog_name, complete_var, **extra):
+        try:
             rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except _cx.NoArgsIsHelpError as exc:
             # rich-formatted help is already printed when the error is made.
@@ -34,7 +66,10 @@ class _OneLineErrors(TyperGroup):
             sys.exit(0)
         except _cx.UsageError as exc:
             cmd = exc.ctx.command_path if exc.ctx is not None else "ese"
-            _echo(f"ese: error: {exc.format_message()} (see: {cmd} --help)", err=True)
+            msg = exc.format_message()
+            if "unexpected extra argument" in msg:  # an unquoted glob where one folder or glob is taken
+                msg = msg.split(" (")[0] + " (quote a glob, 'runs/*.exr', so the shell does not expand it)"
+            _echo(f"ese: error: {msg} (see: {cmd} --help)", err=True)
             sys.exit(2)
         except typer.Abort:
             _echo("ese: interrupted", err=True)
@@ -42,6 +77,20 @@ class _OneLineErrors(TyperGroup):
         except typer.Exit as exc:
             sys.exit(exc.exit_code)
         sys.exit(rv if isinstance(rv, int) else 0)
+
+def _stop_workers() -> None:
+    """Stop the worker pool before the interpreter exits, from the main thread.
+
+    Left to the interpreter's exit, the pool's manager thread can close its
+    wake-up pipe while ``concurrent.futures`` writes to it (Python 3.11),
+    printing ``Exception ignored in ... OSError: [Errno 9] Bad file
+    descriptor`` after a command that stopped early (an output folder inside
+    the input refused while the workers were still starting).
+    """
+    parallel = sys.modules.get("ese_toolkit.parallel")
+    if parallel is not None:
+        parallel.shutdown()
+
 
 app = typer.Typer(
     name="ese",
@@ -89,3 +138,8 @@ for _name in COMMAND_MODULES:
     except ModuleNotFoundError as _exc:  # a command not written yet
         if _exc.name != f"{__package__}.{_name}":
             raise
+
+for _typer in (app, render_app):  # every command's usage line in the plain form (PlainUsage)
+    for _info in _typer.registered_commands:
+        if _info.cls in (None, TyperCommand):
+            _info.cls = PlainUsage

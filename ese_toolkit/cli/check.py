@@ -9,7 +9,7 @@ from typing import Optional
 
 import typer
 
-from ._common import ci_outputs, dask_option, guarded, input_transfer_option, parse_channels, workers_option
+from ._common import RENDERS_HELP, ci_outputs, dask_option, guarded, input_transfer_option, parse_channels, renders_argument, workers_option
 from .app import app
 
 __all__ = ["check_cli"]
@@ -47,7 +47,7 @@ Example: ese check toy-renders/renders --reference toy-renders/reference.exr
 @app.command("check", help=_HELP)
 @guarded
 def check_cli(
-    renders: str = typer.Argument(..., help="A folder of renders, a quoted glob such as 'runs/*.exr', or a folder written by `ese render` (reference.exr + renders/)."),
+    renders: list[str] = typer.Argument(..., help=RENDERS_HELP),
     reference: Optional[Path] = typer.Option(None, "--reference", "-r", help="The reference image. Default: reference.exr beside renders/ (not needed with --reference-runs)."),
     reference_std: Optional[Path] = typer.Option(None, "--reference-std", help="Per-pixel standard deviation of the reference's samples (e.g. std.exr of `ese analyze`); enables Welch's t-test. Needs --reference-n."),
     reference_n: Optional[int] = typer.Option(None, "--reference-n", help="How many samples (runs) the reference averages; with --reference-std."),
@@ -84,6 +84,7 @@ def check_cli(
 
     if inconclusive not in ("pass", "fail"):
         raise InputError(f"--inconclusive must be 'pass' or 'fail'; got {inconclusive!r}")
+    renders = renders_argument(renders)
     refuse_input_folder(out, _input_dirs(renders, reference_runs))  # before any work
 
     plan = None

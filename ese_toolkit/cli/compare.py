@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from ._common import ci_outputs, guarded, input_transfer_option, parse_channels
+from ._common import ci_outputs, guarded, input_transfer_option, parse_channels, set_argument
 from .app import app
 
 __all__ = ["compare_cli"]
@@ -47,8 +47,8 @@ Example: ese compare baseline-analysis candidate-renders --reference ref.exr --j
 @app.command("compare", help=_HELP)
 @guarded
 def compare_cli(
-    baseline: str = typer.Argument(..., help="Baseline: a render folder or a saved analysis folder (summary.json + radial.npz)."),
-    candidate: str = typer.Argument(..., help="Candidate: a render folder or a saved analysis folder."),
+    baseline: str = typer.Argument(..., help="Baseline: a render folder, a quoted glob ('runs/*.exr') or a saved analysis folder (summary.json + radial.npz)."),
+    candidate: str = typer.Argument(..., help="Candidate: a render folder, a quoted glob or a saved analysis folder."),
     reference: Optional[Path] = typer.Option(None, "--reference", "-r", help="Reference image: analyses render folders against it and checks the candidate for bias. Default: reference.exr beside renders/, else none (MSE then is variance around each set's mean)."),
     alpha: float = typer.Option(0.01, "--alpha", help="False-alarm level of the whole gate for an unchanged renderer (the ratio test and the bias check each get alpha/2)."),
     equal_time: Optional[bool] = typer.Option(None, "--equal-time/--equal-samples", help="Compare E[MSE] x mean render time (equal time) or E[MSE] (equal samples). Default: equal samples when both sets' spp are known and equal or a set lacks times; else equal time."),
@@ -73,6 +73,7 @@ def compare_cli(
 ) -> None:
     from ..gates import compare
 
+    baseline, candidate = set_argument(baseline, what="BASELINE"), set_argument(candidate, what="CANDIDATE")
     if out is not None:
         _refuse_inside(out, baseline, candidate)
     plan = None

@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from ._common import dask_option, guarded, input_transfer_option, parse_channels, workers_option
+from ._common import dask_option, guarded, input_transfer_option, parse_channels, set_argument, workers_option
 from .app import app
 
 __all__ = ["convergence_cli"]
@@ -46,7 +46,7 @@ def _parse_budgets(text: str | None) -> list[float] | None:
 @app.command("convergence", help=_HELP)
 @guarded
 def convergence_cli(
-    sets: list[str] = typer.Argument(..., metavar="SET", help="Two or more render folders or saved analyses, one per budget."),
+    sets: list[str] = typer.Argument(..., metavar="SET", help="Two or more render folders (or quoted globs) or saved analyses, one per budget. A SET is never a list of files: quote a glob."),
     reference: Optional[Path] = typer.Option(None, "--reference", "-r", help="Reference image of every set. Default: each set's reference.exr."),
     out: Path = typer.Option(..., "--out", "-o", help="Output folder (convergence.json, convergence.csv, plots)."),
     budget: Optional[str] = typer.Option(None, "--budget", help="Budget axis: 'spp' or 'time' (mean per set, from the render metadata). Default: spp when known, else time."),
@@ -69,6 +69,7 @@ def convergence_cli(
     from ..analysis.read import refuse_input_folder
     from ..rates import convergence, load_convergence
 
+    sets = [set_argument(s, what="each SET") for s in sets]
     earlier = [load_convergence(p) for p in others or ()]
     for s in sets:  # before the work: inputs are never written to
         if Path(s).is_dir():

@@ -225,3 +225,72 @@ def test_headline_is_the_raw_mse_with_or_without_times(tmp_path, timed):
     else:
         assert "mse_x_mean_time" not in s and "efficiency" not in s and "mse_x_mean_time" not in table
         assert "E[MSE] x mean time" not in r.output and "time-normalised" not in r.output
+
+
+# ------------------------------------------------------------------ issue 19: CLI habits
+
+
+def _lum(x):
+    return 0.212671 * x[..., 0] + 0.715160 * x[..., 1] + 0.072169 * x[..., 2]
+
+
+def test_a_list_of_files_is_analysed_exactly(render_folder, tmp_path):
+    files = sorted((render_folder / "renders").glob("*.exr"))
+    picked = files[2:9]  # what an unquoted glob such as r_00[2-8].exr expands to
+    r = _run("analyze", *picked, "--reference", render_folder / "reference.exr", "--out", tmp_path / "o", "--workers", 1, "--no-plots")
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    table = pd.read_csv(tmp_path / "o" / "renders.csv")
+    assert s["n_renders"] == 7 and list(table.file) == [p.name for p in picked]
+    ref = _lum(read_image(render_folder / "reference.exr").pixels)
+    plain = [float(np.mean((_lum(read_image(p).pixels) - ref) ** 2)) for p in picked]
+    np.testing.assert_allclose(table.mse, plain, rtol=1e-6)
+    np.testing.assert_allclose(s["expected_mse"]["value"], np.mean(plain), rtol=1e-6)
+
+
+def test_a_folder_among_files_is_refused(render_folder, tmp_path):
+    files = sorted((render_folder / "renders").glob("*.exr"))
+    r = _run("analyze", files[0], render_folder, "--out", tmp_path / "o", "--workers", 1)
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1 and "RENDERS is one folder (or glob), or a list of render files" in lines[0]
+
+
+def test_cache_line_only_when_something_was_reused(render_folder, tmp_path):
+    first = _run("analyze", render_folder, "--out", tmp_path / "o", "--workers", 1, "--no-plots")
+    assert first.exit_code == 0 and "reused" not in first.output, first.output
+    again = _run("analyze", render_folder, "--out", tmp_path / "o", "--workers", 1, "--no-plots")
+    assert again.exit_code == 0 and "reused 12 of 12 renders from the cache" in again.output, again.output
+
+
+def test_compression_counts_every_render_beyond_the_header_sample(tmp_path):
+    from ese_toolkit.analysis.layout import STORAGE_SAMPLE
+
+    n = STORAGE_SAMPLE + 9
+    r = np.random.default_rng(3)
+    (tmp_path / "s" / "renders").mkdir(parents=True)
+    write_exr(tmp_path / "s" / "reference.exr", np.full((8, 8, 3), 0.5))
+    for i in range(n):
+        write_exr(tmp_path / "s" / "renders" / f"r_{i:03d}.exr", 0.5 + r.normal(0, 0.1, (8, 8, 3)))
+    res = _run("analyze", tmp_path / "s", "--out", tmp_path / "o", "--workers", 1, "--no-plots", "-q")
+    assert res.exit_code == 0, res.output
+    opts = json.loads((tmp_path / "o" / "options.json").read_text()) if (tmp_path / "o" / "options.json").is_file() else {}
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    compression = opts.get("compression") or summary.get("provenance", {}).get("compression") or summary.get("compression")
+    assert compression == {"ZIP": n}
+
+
+def test_s_of_equal_mse_renders_is_printed_as_0(tmp_path):
+    # every render is the reference plus the same error pixels in another order: equal MSEs, up to summation order
+    r = np.random.default_rng(4)
+    (tmp_path / "s" / "renders").mkdir(parents=True)
+    ref = np.full((16, 16, 3), 0.5)
+    write_exr(tmp_path / "s" / "reference.exr", ref)
+    err = r.normal(0, 0.1, (16, 16, 1)) * np.ones(3)
+    for i in range(10):
+        write_exr(tmp_path / "s" / "renders" / f"r_{i:03d}.exr", ref + np.roll(err, (i, 3 * i), axis=(0, 1)))
+    res = _run("analyze", tmp_path / "s", "--out", tmp_path / "o", "--workers", 1, "--no-plots")
+    assert res.exit_code == 0, res.output
+    assert "   s = 0   " in res.output and ", s: 0)" in res.output, res.output
+    assert json.loads((tmp_path / "o" / "summary.json").read_text())["rmse_sd"] == 0.0
+    mse = pd.read_csv(tmp_path / "o" / "renders.csv").mse
+    assert 0 < np.std(np.sqrt(mse), ddof=1) < 1e-15  # the case is real: the MSEs differ in their last bits

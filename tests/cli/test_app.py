@@ -10,7 +10,7 @@ runner = CliRunner()
     "args, word",
     [
         (["analyze", "x", "--workers", "abc"], "--workers"),
-        (["analyze"], "renders"),
+        (["analyze"], "Missing argument 'RENDERS'"),
         (["no-such-command"], "No such command"),
         (["render", "toy", "--runs", "many"], "--runs"),
     ],
@@ -36,3 +36,36 @@ def test_version_prints_the_package_version(flag):
     r = runner.invoke(app, [flag])
     assert r.exit_code == 0
     assert r.output.strip() == f"ese-toolkit {ese_toolkit.__version__}"
+
+
+@pytest.mark.parametrize(
+    "cmd, usage",
+    [
+        (["analyze"], "ese analyze [OPTIONS] RENDERS..."),
+        (["check"], "ese check [OPTIONS] RENDERS..."),
+        (["compare"], "ese compare [OPTIONS] BASELINE CANDIDATE"),
+        (["convergence"], "ese convergence [OPTIONS] SET..."),
+        (["plot"], "ese plot [OPTIONS] FOLDERS..."),
+        (["report"], "ese report [OPTIONS] FOLDERS..."),
+        (["render", "toy"], "ese render toy [OPTIONS]"),
+    ],
+)
+def test_usage_lines_name_arguments_in_capitals(cmd, usage):
+    r = runner.invoke(app, [*cmd, "--help"], env={"COLUMNS": "200"})
+    assert r.exit_code == 0
+    line = next(ln for ln in r.output.splitlines() if "Usage:" in ln)
+    assert line.split("Usage:")[1].strip() == usage and "{" not in line
+
+
+def test_extra_arguments_hint_at_quoting(tmp_path):
+    r = runner.invoke(app, ["compare", "a", "b", "c.exr", "d.exr"])
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1 and "quote a glob" in lines[0] and "d.exr" not in lines[0]
+
+
+def test_a_command_stops_the_worker_pool_before_exit(render_folder, tmp_path):
+    from ese_toolkit import parallel
+
+    r = runner.invoke(app, ["analyze", str(render_folder), "--out", str(render_folder / "inside"), "--workers", "2"])
+    assert r.exit_code == 2 and "inside the input folder" in r.output
+    assert parallel._POOL.get("pool") is None  # no pool left for the interpreter's exit to race with

@@ -188,7 +188,7 @@ def test_reference_precision_and_spp_options(tmp_path):
     r = _run("check", d, "--out", tmp_path / "o3", "--reference-precision", "0")
     assert r.exit_code == 1, r.output
     r = _run("check", d, "--out", tmp_path / "o4", "--reference-precision", "-1")
-    assert r.exit_code == 2 and "reference_precision" in r.output
+    assert r.exit_code == 2 and "--reference-precision must be" in r.output
 
 
 def test_a_whole_image_rejection_tells_one_story(tmp_path):
@@ -224,3 +224,20 @@ def test_quiet_default_three_lines_and_verbose_table(tmp_path):
         assert any(x.strip().startswith(f"{name}: {lv['n_tested']} of {lv['n_elements']} t-tested") for x in vlines), (name, v.output)
     q = _run("check", d / "renders", "--reference", d / "reference.exr", "--out", tmp_path / "o3", "-q")
     assert [ln for ln in q.output.splitlines() if ln.strip()] == lines[:1]
+
+
+def test_a_list_of_files_is_checked_exactly(render_folder, tmp_path):
+    files = sorted((render_folder / "renders").glob("*.exr"))[:8]
+    r = _run("check", *files, "--reference", render_folder / "reference.exr", "--out", tmp_path / "o", "--no-screen")
+    assert r.exit_code == 0 and r.output.startswith("UNBIASED"), r.output
+    v = json.loads((tmp_path / "o" / "verdict.json").read_text())
+    assert v["n_renders"] == 8 and v["inputs"]["render_files"] == [p.name for p in files]
+
+
+def test_errors_use_the_option_names(render_folder, tmp_path):
+    r = _run("check", render_folder / "renders", "--out", tmp_path / "o")  # no reference.exr beside a bare folder
+    assert r.exit_code == 2 and "give --reference (or --reference-runs)" in r.output and "reference_runs" not in r.output, r.output
+    r = _run("analyze", render_folder, "--workers", 0, "--out", tmp_path / "o2")
+    assert r.exit_code == 2 and "--workers must be a positive integer; got 0" in r.output and "None" not in r.output, r.output
+    r = _run("check", render_folder, "--tile", "0", "--out", tmp_path / "o3")
+    assert r.exit_code == 2 and r.output.startswith("ese: error: --tile must be") and "None" not in r.output, r.output
