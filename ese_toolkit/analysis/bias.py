@@ -149,7 +149,7 @@ def bias_variance(
     >>> bool(b2.value + var == mse.mean()), round(b2.value, 2), round(var, 1), b2.low < 0.25 < b2.high
     (True, 0.24, 1.0, True)
     """
-    from scipy.stats import t as student
+    from scipy import special  # stdtrit(df, q) is scipy.stats.t.ppf(q, df), without importing scipy.stats (seconds)
 
     variance = float(error_variance_sum) / int(n_elements) if n_elements else math.nan
     value = _exact_difference(float(expected_mse), variance) if math.isfinite(variance) else math.nan
@@ -162,7 +162,7 @@ def bias_variance(
             h = (m[p[:, 0]] + m[p[:, 1]]) / 2.0 - d / (2.0 * int(n_elements))
             s1 = float(bias_noise_sum) / int(n_elements) ** 2 if math.isfinite(bias_noise_sum) else None
             var_u, df = _hoeffding(h, p, n, sigma1=s1), len(d) - 1
-    half = float(student.ppf(0.5 + confidence / 2.0, df)) * math.sqrt(var_u) if math.isfinite(var_u) else math.nan
+    half = float(special.stdtrit(df, 0.5 + confidence / 2.0)) * math.sqrt(var_u) if math.isfinite(var_u) else math.nan
     note = "" if math.isfinite(half) else "no interval: fewer than 2 measured render pairs"
     iv = Interval(value, value - half, value + half, confidence, "t, pairs - 1 dof (Hoeffding U-statistic variance: render pairs, pixel plug-in)", int(n),
                   reliable=math.isfinite(half) and n >= 10, note=note or ("" if n >= 10 else "fewer than 10 renders"))
