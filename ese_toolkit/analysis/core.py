@@ -64,6 +64,7 @@ from ..stats import INTERVAL_METHODS, Moments, expected_mse_interval, rounding_z
 from .kernel import DIGEST_METHOD
 from ..independence import apply_independence
 from .layout import LayoutWarning, mixed_inputs, resolve_layout
+from .crop import check_crop, with_crop
 from .read import SAME_PIXELS, Item, Skip, first_reasons, items_and_reference, load_item, probe_shape, read_reference_image
 from .reduce import Chunk, ChunkResult
 from .result import Analysis, load
@@ -101,6 +102,7 @@ def analyze(
     fresh: bool = False,
     input_transfer: str | None = None,
     spill_dir: str | PathLike | None = None,
+    crop: Sequence[int] | None = None,
 ) -> Analysis:
     """Analyse a set of short independent renders against a reference.
 
@@ -163,6 +165,11 @@ def analyze(
         planes (``check(..., spill_dir=)``, :mod:`ese_toolkit.gates.stream`):
         the error pass reads them instead of decoding the files again (same
         bits); chunks not found there are decoded. ``None``: decode.
+    crop
+        ``(x, y, w, h)`` in pixels of the data window: every render and the
+        reference are read of that region (:mod:`ese_toolkit.analysis.crop`),
+        recorded as ``options["crop"]``; ``None``: the whole image. A cropped
+        run does not use ``cache_dir``.
 
     Returns
     -------
@@ -188,6 +195,10 @@ def analyze(
     rel, confidence, borders, channels = _checked(convention, color, interval, confidence, borders, relative, workers, channels)
     _warm_up(workers, dask)
     items, reference, info = items_and_reference(renders, reference)
+    crop = check_crop(crop)
+    items = with_crop(items, crop)
+    if crop is not None:
+        cache_dir = None  # chunk keys do not hold the region
     if len(items) < 2:
         raise InputError(f"need at least 2 renders; got {len(items)}")
     chunks = _chunks(items)

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError, ReadError
+from .crop import cropped_size
 from .read import Item, first_reasons
 
 __all__ = ["Layout", "LayoutWarning", "resolve_layout", "mixed_inputs", "STORAGE_SAMPLE"]
@@ -66,6 +67,9 @@ class Layout:
         ``(height, width)`` of the renders when the first and last agree, else ``None``.
     formats
         ``((file ending, number of renders), ...)``.
+    crop
+        ``(x, y, w, h)``: the region every render and the reference is read
+        of (:mod:`~ese_toolkit.analysis.crop`), ``None`` for the whole image.
     """
 
     layer: str | None = None
@@ -83,6 +87,7 @@ class Layout:
     render_size: tuple[int, int] | None = None
     formats: tuple[tuple[str, int], ...] = ()
     notes: tuple[str, ...] = field(default=(), compare=False)
+    crop: tuple[int, int, int, int] | None = None
 
     @property
     def render_args(self) -> dict[str, Any]:
@@ -91,8 +96,8 @@ class Layout:
 
     @property
     def reference_args(self) -> dict[str, Any]:
-        """``layer=``, ``channels=`` and ``transfer=`` for :func:`read_reference`."""
-        return {"layer": self.reference_layer, "channels": self.reference_channels, "transfer": self.transfer}
+        """``layer=``, ``channels=``, ``transfer=`` and ``crop=`` for :func:`read_reference_image`."""
+        return {"layer": self.reference_layer, "channels": self.reference_channels, "transfer": self.transfer, "crop": self.crop}
 
     def check_reference_size(self, shape: tuple[int, ...], label: str) -> None:
         """``InputError`` naming the reference when its ``(height, width)`` is not the renders' (:attr:`render_size`).
@@ -144,6 +149,7 @@ class Layout:
             "default_name": self.default_name,
             "input_transfer": self.transfer,
             "formats": dict(self.formats) or None,
+            "crop": list(self.crop) if self.crop is not None else None,
         }
 
 
@@ -415,7 +421,8 @@ def resolve_layout(
         n = ref_n if ref_n is not None else (None if first is None else 1 if first.ndim == 2 else int(first.shape[2]))
         if color == "luminance" and n not in (None, 1, 3):
             raise InputError(f"luminance is computed from 3 channels (R,G,B) or one; the arrays have {n}: pass color='rgb' to use every channel")
-        return Layout(n_channels=n, color=color, resolved_from="reference" if ref_n is not None else "first array", transfer=transfer)
+        return Layout(n_channels=n, color=color, resolved_from="reference" if ref_n is not None else "first array", transfer=transfer,
+                      crop=next((it.crop for it in items if it.crop is not None), None))
     follow = ref_ch if (ref_default and not (color == "luminance" and ref_ch == ("Y",))) else None
     first, key, ch = _render_layout(items, layer=layer, channels=channels, follow=follow)
     ch = _for_color(ch, color, "renders'")
@@ -425,6 +432,9 @@ def resolve_layout(
             "choose matching ones with --channels/--reference-channels"
         )
     pixel_type, header, spp, counts, lossy, notes, size = _inspect(items, first, key, ch, transfer)
+    crop = next((it.crop for it in items if it.crop is not None), None)  # the region every item is read of (analysis.crop)
+    if crop is not None and size is not None:
+        size = cropped_size(size, crop, f"the renders ({first.name})")
     if warn:
         for note in notes:
             warnings.warn(note, LayoutWarning, stacklevel=3)
@@ -432,7 +442,7 @@ def resolve_layout(
     return Layout(layer=key, channels=ch, n_channels=len(ch), reference_layer=ref_key, reference_channels=ref_ch, color=color,
                   resolved_from=first.name, compression=tuple(sorted(counts.items())), pixel_type=pixel_type, lossy=sum(lossy.values()),
                   default_name=_default_name(first, header, spp), transfer=transfer, render_size=size, formats=tuple(sorted(formats.items())),
-                  notes=tuple(notes))
+                  notes=tuple(notes), crop=crop)
 
 
 def mixed_inputs(names: Sequence[str], spp: Sequence[float], time_s: Sequence[float]) -> tuple[dict[str, Any] | None, str | None]:

@@ -17,6 +17,7 @@ import numpy as np
 
 from .._validate import check_image
 from ..errors import EseError, InputError, ReadError
+from .crop import crop_decoded
 
 __all__ = [
     "Item",
@@ -39,13 +40,14 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Item:
-    """One render of a run: a file (``path``) or an array; ``skip``: why it is never read (it is the reference)."""
+    """One render of a run: a file (``path``) or an array; ``skip``: why it is never read (it is the reference); ``crop``: ``(x, y, w, h)`` read of it."""
 
     index: int
     name: str
     path: Path | None = None
     array: np.ndarray | None = None
     skip: str | None = None
+    crop: tuple[int, int, int, int] | None = None
 
 
 class Skip(Exception):
@@ -65,7 +67,7 @@ def _decode(item: Item, *, layer: str | None, channels: Sequence[str] | None, tr
         raise Skip(item.skip)
     if item.array is not None:
         try:
-            return check_image(item.name, item.array), None, None
+            return crop_decoded(check_image(item.name, item.array), item.crop, item.name), None, None
         except EseError as exc:
             raise Skip(str(exc)) from None
     try:
@@ -74,6 +76,10 @@ def _decode(item: Item, *, layer: str | None, channels: Sequence[str] | None, tr
         raise Skip(str(exc).replace(f"{item.path}: ", "")) from None
     except Exception as exc:  # a decoder failing in an unforeseen way is still a bad file
         raise Skip(f"unreadable ({type(exc).__name__}: {exc})") from None
+    try:
+        img = crop_decoded(img, item.crop, item.name)
+    except InputError as exc:  # the crop does not fit this render
+        raise Skip(str(exc)) from None
     meta = render_metadata(item.path, img.attributes, layer=img.layer)
     return img, meta.time_s, meta.spp
 
@@ -216,10 +222,11 @@ class ReferenceImage:
     digest: str
 
 
-def read_reference_image(reference: Any, *, layer, channels, transfer: str | None = None) -> ReferenceImage:
+def read_reference_image(reference: Any, *, layer, channels, transfer: str | None = None, crop: tuple[int, int, int, int] | None = None) -> ReferenceImage:
     """Read the reference (a path or an array) and its digest; ``InputError`` naming it when it is unusable.
 
-    ``transfer``: how a non-linear reference file is decoded (:mod:`ese_toolkit.io.transfer`).
+    ``transfer``: how a non-linear reference file is decoded (:mod:`ese_toolkit.io.transfer`);
+    ``crop``: the region read (:mod:`ese_toolkit.analysis.crop`), as every render is.
     """
     from ..independence import pixel_digest
     from ..io import read_image
@@ -241,6 +248,9 @@ def read_reference_image(reference: Any, *, layer, channels, transfer: str | Non
         except EseError as exc:
             raise InputError(f"unusable reference: {exc}") from None
         label = "array"
+    if crop is not None:
+        got = crop_decoded(got, crop, f"the reference {label}")
+        px = got.pixels.astype(np.float64) if not isinstance(got, np.ndarray) else got
     if not np.all(np.isfinite(px)):
         raise InputError(f"unusable reference {label}: it holds NaN or Inf values")
     return ReferenceImage(px, label, pixel_digest(_planes_of(got)))

@@ -216,7 +216,7 @@ class Analysis:
         d["borders"] = list(o.get("borders", ()))
         d["provenance"] = {k: o.get(k) for k in ("input", "toolkit_version", "date", "layer", "channels", "interval_method", "time_scale", "name",
                                                  "reference_layer", "reference_channels", "quantity", "compression", "pixel_type", "lossy_storage", "default_name",
-                                                 "reference_digest", "input_transfer", "formats", "mixed")}
+                                                 "reference_digest", "input_transfer", "formats", "mixed", "crop")}
         if o.get("independence") is not None:
             d["independence"] = o["independence"]
         return d

@@ -11,7 +11,7 @@ from typing import Any, TypeVar
 import typer
 
 __all__ = ["guarded", "fail", "echo_err", "parse_channels", "input_transfer_option", "INPUT_TRANSFER_HELP", "ci_outputs",
-           "renders_argument", "set_argument", "RENDERS_HELP", "cli_wording", "workers_option", "dask_option", "WORKERS_HELP", "DASK_HELP"]
+           "renders_argument", "set_argument", "RENDERS_HELP", "cli_wording", "crop_option", "CROP_HELP", "parse_crop", "workers_option", "dask_option", "WORKERS_HELP", "DASK_HELP"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -184,3 +184,22 @@ def workers_option() -> Any:
 def dask_option() -> Any:
     """The ``--dask`` option every command that streams renders shares."""
     return typer.Option(None, "--dask", help=DASK_HELP)
+
+
+#: Help of ``--crop`` (analyze, check, compare, convergence; :mod:`ese_toolkit.analysis.crop`).
+CROP_HELP = (
+    "Analyse only the region X,Y,W,H, in pixels of the data window (X, Y from its top-left pixel; W x H the size), "
+    "e.g. 4,2,16,12: every render and the reference are read of it, and it is recorded in the outputs. Default: the whole image."
+)
+
+
+def crop_option() -> Any:
+    """The ``--crop X,Y,W,H`` option every command that reads renders shares."""
+    return typer.Option(None, "--crop", metavar="X,Y,W,H", help=CROP_HELP)
+
+
+def parse_crop(text: str | None) -> tuple[int, int, int, int] | None:
+    """``--crop "4,2,16,12"`` -> ``(4, 2, 16, 12)`` (:func:`ese_toolkit.analysis.crop.parse_crop`)."""
+    from ..analysis.crop import parse_crop as parse
+
+    return parse(text)

@@ -11,7 +11,8 @@ from typing import Optional
 
 import typer
 
-from ._common import RENDERS_HELP, dask_option, echo_err, guarded, input_transfer_option, parse_channels, renders_argument, workers_option
+from ._common import (RENDERS_HELP, crop_option, dask_option, echo_err, guarded, input_transfer_option, parse_channels, parse_crop,
+                      renders_argument, workers_option)
 from .app import app
 
 __all__ = ["analyze_cli", "parse_borders", "print_summary"]
@@ -86,6 +87,7 @@ def analyze_cli(
     reference_layer: Optional[str] = typer.Option(None, "--reference-layer", help="Layer of the reference. Default: the renders' --layer, else the reference's only R,G,B layer."),
     reference_channels: Optional[str] = typer.Option(None, "--reference-channels", help="Channels of the reference. Default: the renders' channels."),
     input_transfer: Optional[str] = input_transfer_option(),
+    crop: Optional[str] = crop_option(),
     name: Optional[str] = typer.Option(None, help="Label in plots and tables. Default: the renderer and integrator from the metadata, else parent/child of the renders' folder."),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write PNG figures and embed them in report.html. --no-plots: no figures at all (report.html has the tables), the fastest run for CI."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar and no summary."),
@@ -136,6 +138,7 @@ def analyze_cli(
             cache_dir=(out / ".ese-cache") if cache else None,
             fresh=fresh,
             input_transfer=input_transfer,
+        crop=parse_crop(crop),
         )
     for w in caught:
         if issubclass(w.category, (SkipWarning, LayoutWarning, IndependenceWarning)):

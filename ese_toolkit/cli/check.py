@@ -9,7 +9,8 @@ from typing import Optional
 
 import typer
 
-from ._common import RENDERS_HELP, ci_outputs, dask_option, guarded, input_transfer_option, parse_channels, renders_argument, workers_option
+from ._common import (RENDERS_HELP, ci_outputs, crop_option, dask_option, echo_err, guarded, input_transfer_option, parse_channels, parse_crop,
+                      renders_argument, workers_option)
 from .app import app
 
 __all__ = ["check_cli"]
@@ -68,6 +69,7 @@ def check_cli(
     reference_layer: Optional[str] = typer.Option(None, "--reference-layer", help="Layer of the reference. Default: the renders' --layer, else the reference's only R,G,B layer."),
     reference_channels: Optional[str] = typer.Option(None, "--reference-channels", help="Channels of the reference. Default: the renders' channels."),
     input_transfer: Optional[str] = input_transfer_option(),
+    crop: Optional[str] = crop_option(),
     workers: Optional[int] = workers_option(),
     dask: Optional[str] = dask_option(),
     out: Path = typer.Option(Path("ese-check"), "--out", "-o", help="Output folder for the p-value map, the plot and verdict.json (created; never inside the input)."),
@@ -117,6 +119,7 @@ def check_cli(
         reference_spp=reference_spp,
         progress=not quiet and sys.stderr.isatty(),
         input_transfer=input_transfer,
+        crop=parse_crop(crop),
         workers=workers,
         dask=dask,
     )
@@ -134,6 +137,10 @@ def check_cli(
         if not quiet:
             typer.echo(f"  {look_line}")
     if not quiet:
+        if not verbose:  # skipped renders are warnings, as analyze prints them (not part of the three lines)
+            for m in result.messages[1:]:
+                if m.startswith("skipped "):
+                    echo_err(f"ese: warning: {m}")
         typer.echo(f"  {result.summary_line()}")
         if verbose:
             for m in result.messages[1:]:

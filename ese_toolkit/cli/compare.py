@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from ._common import ci_outputs, guarded, input_transfer_option, parse_channels, set_argument
+from ._common import ci_outputs, crop_option, guarded, input_transfer_option, parse_channels, parse_crop, set_argument, workers_option
 from .app import app
 
 __all__ = ["compare_cli"]
@@ -61,8 +61,9 @@ def compare_cli(
     channels: Optional[str] = typer.Option(None, "--channels", help="Channels within the layer, e.g. 'R,G,B'."),
     reference_layer: Optional[str] = typer.Option(None, "--reference-layer", help="Layer of the reference. Default: the renders' --layer, else the reference's only R,G,B layer."),
     reference_channels: Optional[str] = typer.Option(None, "--reference-channels", help="Channels of the reference. Default: the renders' channels."),
-    workers: Optional[int] = typer.Option(None, "--workers", help="Local worker processes for analysing render folders. Default: all cores."),
+    workers: Optional[int] = workers_option(),
     input_transfer: Optional[str] = input_transfer_option(),
+    crop: Optional[str] = crop_option(),
     json_path: Optional[Path] = typer.Option(None, "--json", help="Write the verdict as JSON to this file."),
     save_dir: Optional[Path] = typer.Option(None, "--save-dir", help="When the gate fails, write the verdict, the band table and a plot here (for CI artifacts)."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Always (pass or fail) write verdict.json (inputs, reference digest, toolkit version), bands.csv and report.html (both sides side by side, the band table and the bias check) to this folder (created; never inside an input)."),
@@ -107,6 +108,7 @@ def compare_cli(
         allow_different_references=allow_different_references,
         save_dir=save_dir,
         input_transfer=input_transfer,
+        crop=parse_crop(crop),
     )
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)

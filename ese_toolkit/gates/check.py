@@ -119,6 +119,7 @@ def check(
     cache_dir: str | PathLike | None = None,
     fresh: bool = False,
     spill_dir: str | PathLike | None = None,
+    crop: Sequence[int] | None = None,
 ) -> CheckResult:
     r"""Test whether a set of renders is unbiased against a reference (the bias gate).
 
@@ -196,6 +197,11 @@ def check(
         Keep each chunk's decoded planes in this folder, for
         ``analyze(renders, spill_dir=)`` to read instead of decoding the
         files again (how :func:`~ese_toolkit.gates.compare` decodes the candidate once).
+    crop
+        ``(x, y, w, h)`` in pixels of the data window: the renders and the
+        reference are read of that region (:mod:`ese_toolkit.analysis.crop`),
+        recorded in ``inputs["crop"]``; not with ``reference_std`` or
+        ``reference_runs``; a cropped run does not use ``cache_dir``.
 
     Returns
     -------
@@ -228,9 +234,10 @@ def check(
         if src is None:
             return _bare_analysis(renders, alpha=alpha, correction=correction, test=chosen)
         renders, reference = src
+    crop = _region(crop, reference_std, reference_runs)
     s = read_renders(renders, reference, levels=levels, progress=progress, find_reference=reference_runs is None,
                      reference_layer=reference_layer, reference_channels=reference_channels, input_transfer=input_transfer,
-                     workers=workers, dask=dask, cache_dir=cache_dir, fresh=fresh, spill_dir=spill_dir, **opts)
+                     workers=workers, dask=dask, cache_dir=cache_dir if crop is None else None, fresh=fresh, spill_dir=spill_dir, crop=crop, **opts)
     r = read_reference_set(s, reference, reference_std, reference_n, reference_runs, chosen, levels=levels, **opts)
     ref_used = reference_runs if reference_runs is not None else (s.moments.found_reference if reference is None else reference)
     info = reference_info(ref_used, runs=reference_runs is not None, **(s.reference_args or {"layer": layer, "channels": opts["channels"]}))
@@ -307,13 +314,24 @@ def _identical(s: RenderSet, r: ReferenceSet, ctx, precision: float) -> tuple[li
     return [replace(level, coverage=float(cov.mean()))], cov, img
 
 
+def _region(crop: Any, reference_std: Any, reference_runs: Any) -> tuple[int, int, int, int] | None:
+    """The checked crop; refused with a std image or reference runs (they are not read cropped)."""
+    from ..analysis.crop import check_crop
+
+    crop = check_crop(crop)
+    if crop is not None and (reference_std is not None or reference_runs is not None):
+        raise InputError("crop works with a reference image only, not with reference_std or reference_runs")
+    return crop
+
+
 def _inputs(renders: Any, reference: Any, s: RenderSet, runs: bool) -> dict[str, Any]:
     """What was tested, for verdict.json: the renders (source, names read) and the reference."""
     from ..io.discovery import is_pathlike
 
     src = s.moments.source.get("input") or (str(renders) if is_pathlike(renders) else "arrays")
     ref = str(reference) if is_pathlike(reference) else ("arrays" if reference is not None else None)
-    return {"renders": str(src), "render_files": list(s.moments.names), "reference": ref, "reference_kind": "runs" if runs else "image"}
+    return {"renders": str(src), "render_files": list(s.moments.names), "reference": ref, "reference_kind": "runs" if runs else "image",
+            "crop": list(s.crop) if s.crop is not None else None}
 
 
 def _check_scalars(correction, color, max_value, reference_spp, reference_precision) -> None:

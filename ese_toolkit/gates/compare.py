@@ -336,6 +336,7 @@ def compare(
     allow_different_references: bool = False,
     save_dir: str | PathLike | None = None,
     input_transfer: str | None = None,
+    crop: Sequence[int] | None = None,
 ) -> CompareResult:
     """Is the candidate renderer worse than the baseline? (the regression gate; the method is in the module's docstring).
 
@@ -368,6 +369,10 @@ def compare(
     input_transfer
         How 8-bit or sRGB render files are decoded (``"srgb"``, ``"linear"``);
         ``None``: they are refused (:mod:`ese_toolkit.io.transfer`).
+    crop
+        ``(x, y, w, h)`` in pixels of the data window: both sides and the
+        bias check read that region (:mod:`ese_toolkit.analysis.crop`); a
+        saved analysis must have been made of it.
 
     Returns
     -------
@@ -387,8 +392,10 @@ def compare(
     alpha, confidence = _checked(alpha, confidence, color, inconclusive, equal_time, seed, allow_different_references)
     channels = tuple(channels) if channels is not None else None
     messages: list[str] = []
+    from ..analysis.crop import check_crop
+
     ref_opts = {"reference_layer": reference_layer, "reference_channels": tuple(reference_channels) if reference_channels is not None else None,
-                "input_transfer": input_transfer}
+                "input_transfer": input_transfer, "crop": check_crop(crop)}
     opts = {"color": color, "layer": layer, "channels": channels, "workers": workers, "messages": messages, **ref_opts}
     check_opts = {"alpha": alpha / 2, "color": color, "layer": layer, "channels": channels, **ref_opts}
     early = _early_check(candidate, reference, workers, check_opts)

@@ -32,6 +32,7 @@ class RenderSet:
     ref_px: np.ndarray | None
     messages: list[str] = field(default_factory=list)
     reference_args: dict[str, Any] = field(default_factory=dict)  # layer/channels the reference was read with
+    crop: tuple[int, int, int, int] | None = None  # the region read (analysis.crop)
 
     @property
     def n(self) -> int:
@@ -44,7 +45,8 @@ class RenderSet:
 
 def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progress: Any, layer, channels, color,
                  reference_layer=None, reference_channels=None, find_reference: bool = True, input_transfer: str | None = None,
-                 workers: int | None = None, dask: Any = None, cache_dir: Any = None, fresh: bool = False, spill_dir: Any = None) -> RenderSet:
+                 workers: int | None = None, dask: Any = None, cache_dir: Any = None, fresh: bool = False, spill_dir: Any = None,
+                 crop: tuple[int, int, int, int] | None = None) -> RenderSet:
     """Stream the renders once into moments (with skewness) at every size in ``levels``.
 
     The input is listed once (:func:`ese_toolkit.analysis.read.items_and_reference`),
@@ -57,13 +59,16 @@ def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progres
     ``input_transfer`` decodes 8-bit/sRGB files (:mod:`ese_toolkit.io.transfer`).
     The pass runs on ``workers`` local processes or ``dask``, with a chunk
     cache in ``cache_dir`` (:mod:`.stream`); the numbers do not depend on them.
-    ``spill_dir``: the decoded planes are kept there for ``analyze(spill_dir=)``.
+    ``spill_dir``: the decoded planes are kept there for ``analyze(spill_dir=)``;
+    ``crop``: the region every render and the reference is read of (:mod:`ese_toolkit.analysis.crop`).
     """
     from ..analysis.layout import mixed_inputs, resolve_layout
+    from ..analysis.crop import with_crop
     from ..analysis.read import items_and_reference, read_reference_image
     from .stream import gate_moments
 
     items, found, info = items_and_reference(renders, reference if (reference is not None or find_reference) else None)
+    items = with_crop(items, crop)
     beside = found
     if not find_reference:
         found = reference
@@ -85,7 +90,7 @@ def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progres
                       spill_channels=lay.n_channels)
     note = mixed_inputs(pm.names, pm.spp, pm.time_s)[1]
     return RenderSet(pm, input_label(renders), ref_px, [f"skipped {nm}: {why}" for nm, why in pm.skipped] + ([note] if note else []),
-                     {"layer": lay.reference_layer, "channels": lay.reference_channels})
+                     {"layer": lay.reference_layer, "channels": lay.reference_channels}, crop)
 
 
 def scalar_std(std: np.ndarray, color: str) -> np.ndarray:

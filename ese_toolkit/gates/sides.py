@@ -36,19 +36,22 @@ def is_saved_analysis(x: Any) -> bool:
 
 
 def as_analysis(x: Any, reference: Any, *, role: str, color, layer, channels, reference_layer, reference_channels, workers,
-                messages: list[str], input_transfer: str | None = None, spill_dir: Any = None) -> tuple[Any, bool, float]:
+                messages: list[str], input_transfer: str | None = None, spill_dir: Any = None, crop: Any = None) -> tuple[Any, bool, float]:
     """``(analysis, renders_at_hand, scale)``: ``analysis.mse`` is raw MSE; the raw radial spectra are ``analysis.radial / scale``.
 
-    ``spill_dir``: the decoded planes a bias check of the same renders kept (``analyze(spill_dir=)``).
+    ``spill_dir``: the decoded planes a bias check of the same renders kept (``analyze(spill_dir=)``);
+    ``crop``: the region read (``analyze(crop=)``); a given analysis must have been made of the same region.
     """
     from ..analysis import Analysis, SkipWarning, analyze, load
     from ..analysis.layout import LayoutWarning
     from ..independence import IndependenceWarning
 
-    if isinstance(x, Analysis):
-        an, renders = x, False
-    elif is_saved_analysis(x):
-        an, renders = load(x), False
+    if isinstance(x, Analysis) or is_saved_analysis(x):
+        an, renders = (x if isinstance(x, Analysis) else load(x)), False
+        made = an.options.get("crop")
+        if crop is not None and (list(made) if made else None) != list(crop):
+            raise InputError(f"{role}: its analysis was made of {'the region ' + ','.join(map(str, made)) if made else 'the whole image'}, "
+                             f"not of the crop {','.join(map(str, crop))}; analyse it with the same crop")
     else:
         with warnings.catch_warnings(record=True) as caught:
             for category in (SkipWarning, LayoutWarning, IndependenceWarning):
@@ -56,7 +59,7 @@ def as_analysis(x: Any, reference: Any, *, role: str, color, layer, channels, re
             try:
                 an = analyze(x, reference, time_normalize=False, color=color, layer=layer, channels=channels, reference_layer=reference_layer,
                              reference_channels=reference_channels, workers=workers, examples=False, input_transfer=input_transfer,
-                             spill_dir=spill_dir)
+                             spill_dir=spill_dir, crop=crop)
             except InputError as exc:
                 raise InputError(f"{role}: {exc}") from None
         for w in caught:

@@ -312,4 +312,4 @@ def test_storage_sample_beyond_the_cap(tmp_path, monkeypatch):
     monkeypatch.setattr(lay, "STORAGE_SAMPLE", 3)
     items = [Item(i, p.name, path=p) for i, p in enumerate(sorted(d.iterdir()))]
     out = lay.resolve_layout(items, None)
-    assert out.compression == (("ZIP", 3),)
+    assert out.compression == (("ZIP", 6),)  # 3 headers read, counted over all 6 renders (issue 19: not "ZIP: 24" for 40)
