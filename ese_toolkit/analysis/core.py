@@ -166,10 +166,8 @@ def analyze(
         the error pass reads them instead of decoding the files again (same
         bits); chunks not found there are decoded. ``None``: decode.
     crop
-        ``(x, y, w, h)`` in pixels of the data window: every render and the
-        reference are read of that region (:mod:`ese_toolkit.analysis.crop`),
-        recorded as ``options["crop"]``; ``None``: the whole image. A cropped
-        run does not use ``cache_dir``.
+        ``(x, y, w, h)`` in pixels of the data window: the region every render and the reference is read of
+        (:mod:`ese_toolkit.analysis.crop`; ``options["crop"]``); ``None``: the whole image. Not cached.
 
     Returns
     -------
@@ -196,9 +194,7 @@ def analyze(
     _warm_up(workers, dask)
     items, reference, info = items_and_reference(renders, reference)
     crop = check_crop(crop)
-    items = with_crop(items, crop)
-    if crop is not None:
-        cache_dir = None  # chunk keys do not hold the region
+    items, cache_dir = with_crop(items, crop), (cache_dir if crop is None else None)  # chunk keys do not hold the region
     if len(items) < 2:
         raise InputError(f"need at least 2 renders; got {len(items)}")
     chunks = _chunks(items)
