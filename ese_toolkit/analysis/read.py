@@ -256,9 +256,9 @@ def read_reference_image(reference: Any, *, layer, channels, transfer: str | Non
     return ReferenceImage(px, label, pixel_digest(_planes_of(got)))
 
 
-def read_reference(reference: Any, *, layer, channels, transfer: str | None = None) -> tuple[np.ndarray, str]:
+def read_reference(reference: Any, *, layer, channels, transfer: str | None = None, crop: tuple[int, int, int, int] | None = None) -> tuple[np.ndarray, str]:
     """``(pixels, label)`` of :func:`read_reference_image`."""
-    ref = read_reference_image(reference, layer=layer, channels=channels, transfer=transfer)
+    ref = read_reference_image(reference, layer=layer, channels=channels, transfer=transfer, crop=crop)
     return ref.pixels, ref.label
 
 

@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from ._common import dask_option, guarded, input_transfer_option, parse_channels, set_argument, workers_option
+from ._common import crop_option, dask_option, guarded, input_transfer_option, parse_channels, parse_crop, set_argument, workers_option
 from .app import app
 
 __all__ = ["convergence_cli"]
@@ -62,6 +62,7 @@ def convergence_cli(
     workers: Optional[int] = workers_option(),
     dask: Optional[str] = dask_option(),
     input_transfer: Optional[str] = input_transfer_option(),
+    crop: Optional[str] = crop_option(),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write the figures."),
     others: Optional[list[Path]] = typer.Option(None, "--with", help="A folder written by an earlier `ese convergence --out` (another algorithm) to draw in the same figure; repeatable."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the rate line."),
@@ -90,6 +91,7 @@ def convergence_cli(
         workers=workers,
         dask=dask,
         input_transfer=input_transfer,
+        crop=parse_crop(crop),
     )
     result.save(out, plots=plots, others=earlier)
     msgs = result.messages

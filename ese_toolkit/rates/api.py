@@ -27,11 +27,11 @@ def _check_sets(sets: Sequence[RenderSet]) -> None:
 
 
 def _self_convergence(largest: RenderSet, *, color: str, layer, channels, confidence: float, input_transfer: str | None = None,
-                      workers: int | None = None, dask: Any = None) -> Any:
+                      workers: int | None = None, dask: Any = None, crop: Any = None) -> Any:
     if largest.renders is None or largest.n < MIN_RENDERS_SELF or largest.reference is None:
         return None
     return self_convergence(largest.renders, largest.reference, color=color, layer=layer, channels=channels, confidence=confidence,
-                            input_transfer=input_transfer, workers=workers, dask=dask)
+                            input_transfer=input_transfer, workers=workers, dask=dask, crop=crop)
 
 
 def convergence(
@@ -53,6 +53,7 @@ def convergence(
     label: str | None = None,
     progress: Any = False,
     input_transfer: str | None = None,
+    crop: Sequence[int] | None = None,
 ) -> Convergence:
     """Measure how one algorithm converges from render sets at increasing budgets.
 
@@ -84,6 +85,10 @@ def convergence(
     input_transfer
         How 8-bit or sRGB render files are decoded (``"srgb"``, ``"linear"``);
         ``None``: they are refused (:mod:`ese_toolkit.io.transfer`).
+    crop
+        ``(x, y, w, h)`` in pixels of the data window: every set is read of
+        that region (:mod:`ese_toolkit.analysis.crop`); a saved analysis is
+        taken as it was made.
 
     Returns
     -------
@@ -116,7 +121,7 @@ def convergence(
     if len(sets) < 2:
         raise InputError(f"convergence needs render sets at 2 or more budgets; got {len(sets)}")
     data = [read_set(s, reference=reference, color=color, layer=layer, channels=channels, workers=workers, dask=dask, progress=progress,
-                     input_transfer=input_transfer) for s in sets]
+                     input_transfer=input_transfer, crop=crop) for s in sets]
     _check_sets(data)
     axis, b = choose_budget(data, budget, budgets)
     order = np.argsort(b, kind="stable")
@@ -126,7 +131,7 @@ def convergence(
     bands = _band_rates(b, reps, confidence=confidence, method=method)
     rows, mse_method = _set_rows(data, b, proxy_check(b, reps, confidence=confidence, method=method), confidence=confidence)
     sc = _self_convergence(data[-1], color=color, layer=layer, channels=channels, confidence=confidence,
-                           input_transfer=input_transfer, workers=workers, dask=dask) if self_check else None
+                           input_transfer=input_transfer, workers=workers, dask=dask, crop=crop) if self_check else None
     mname = RATE_INTERVALS[method].format(b=n_boot)
     return Convergence(
         beta=Interval(rate.value, rate.low, rate.high, confidence, mname, int(sum(d.n for d in data))),

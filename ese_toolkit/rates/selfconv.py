@@ -351,6 +351,7 @@ def self_convergence(
     dask: Any = None,
     cache_dir: Any = None,
     progress: Any = False,
+    crop: Any = None,
 ) -> SelfConvergence:
     """Self-convergence of one render folder (or list of paths or arrays) against a reference, in one pass of the stream.
 
@@ -368,6 +369,8 @@ def self_convergence(
         How the pass runs (:func:`ese_toolkit.analysis.stream.run_stream`, the
         ``"selfconv"`` stage of :mod:`.stream`): local processes (``None``: all
         cores), Dask, a chunk cache, a progress bar; the result does not depend on them, bit for bit.
+    crop
+        ``(x, y, w, h)``: the region every render and the reference is read of (:mod:`ese_toolkit.analysis.crop`).
 
     Raises
     ------
@@ -382,14 +385,17 @@ def self_convergence(
     >>> sc.verdict, [int(k) for k in sc.ks]
     ('consistent with 1/k', [1, 2, 4, 8])
     """
+    from ..analysis.crop import check_crop, with_crop
     from ..analysis.read import items_and_reference, read_reference
     from ..color import to_scalar
     from .stream import selfconv_pass
 
     items, ref, info = items_and_reference(renders, reference)
+    crop = check_crop(crop)
+    items, cache_dir = with_crop(items, crop), (cache_dir if crop is None else None)
     if ref is None:
         raise InputError("self-convergence needs a reference (--reference, or reference.exr beside the renders): without one it estimates nothing")
-    ref_px, _ = read_reference(ref, layer=layer, channels=channels, transfer=input_transfer)
+    ref_px, _ = read_reference(ref, layer=layer, channels=channels, transfer=input_transfer, crop=crop)
     acc = selfconv_pass(items, to_scalar(ref_px, color), info=info, color=color, layer=layer, channels=channels, transfer=input_transfer,
                         shape=ref_px.shape[:2], n_channels=ref_px.shape[2] if color == "rgb" else None, workers=workers, dask=dask,
                         cache_dir=cache_dir, progress=progress)

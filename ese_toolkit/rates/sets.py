@@ -75,6 +75,7 @@ def read_set(
     progress: Any = False,
     input_transfer: str | None = None,
     dask: Any = None,
+    crop: Any = None,
 ) -> RenderSet:
     """One :class:`RenderSet` from a render folder (analysed here), a saved analysis folder, or an ``Analysis``.
 
@@ -94,7 +95,7 @@ def read_set(
     else:
         a = _analysis.analyze(
             source, reference, color=color, time_normalize=False, examples=False, layer=layer, channels=channels, workers=workers, progress=progress,
-            input_transfer=input_transfer, dask=dask,
+            input_transfer=input_transfer, dask=dask, crop=crop,
         )
         path = str(source) if isinstance(source, (str, PathLike)) else str(a.options.get("input", "renders"))
         renders = source

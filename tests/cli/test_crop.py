@@ -69,3 +69,29 @@ def test_bad_crops_are_one_line(tmp_path):
         r = _run("analyze", d, "--crop", crop, "--out", tmp_path / "o", "--workers", 1, "--no-plots")
         lines = [ln for ln in r.output.splitlines() if ln.strip()]
         assert r.exit_code == 2 and len(lines) == 1 and words in lines[0], (crop, r.output)
+
+
+def test_convergence_reads_every_set_of_the_region(tmp_path):
+    from ese_toolkit.io import write_sidecar
+
+    sets = []
+    for k, spp in enumerate((1, 4, 16)):
+        r = np.random.default_rng(10 + k)
+        root = tmp_path / f"spp{spp}"
+        (root / "renders").mkdir(parents=True)
+        ref = np.full((16, 20, 3), 0.5)
+        write_exr(root / "reference.exr", ref)
+        for i in range(12):
+            x = ref + r.normal(0, 0.2 / np.sqrt(spp), ref.shape)
+            x[:, 12:] += 0.3  # biased outside the crop: the whole image does not converge at 1/b
+            write_exr(root / "renders" / f"r_{i:03d}.exr", x)
+            write_sidecar(root / "renders" / f"r_{i:03d}.exr", time_s=0.01 * spp, spp=spp)
+        sets.append(root)
+    r = _run("convergence", *sets, "--crop", "2,2,8,10", "--out", tmp_path / "c", "--boot", 300, "--workers", 1, "--no-plots")
+    assert r.exit_code == 0, r.output
+    c = json.loads((tmp_path / "c" / "convergence.json").read_text())
+    plain = [0.2**2 / spp for spp in (1, 4, 16)]  # luminance of i.i.d. channels: sum w_c^2 sigma^2
+    w2 = float(np.sum(W_LUM**2))
+    for row, p in zip(c["sets"], plain):
+        assert row["low"] <= p * w2 <= row["high"] or abs(row["expected_mse"] / (p * w2) - 1) < 0.15, row
+    assert c["beta"]["low"] < 1 < c["beta"]["high"] and c["self_convergence"]["verdict"] == "consistent with 1/k"  # the bias outside is not read
