@@ -156,7 +156,7 @@ def test_cli_no_cache_writes_no_cache(tmp_path):
     assert r.exit_code == 0, r.output
     assert not (tmp_path / "o" / ".ese-cache").exists() and "reused" not in r.output
     r = CliRunner().invoke(app, ["analyze", str(d), "--out", str(tmp_path / "o"), "--workers", "1", "--no-plots"])
-    assert r.exit_code == 0 and "reused 0 of 6 renders" in r.output
+    assert r.exit_code == 0 and (tmp_path / "o" / ".ese-cache").is_dir() and "reused" not in r.output  # nothing reused: nothing said (issue 19)
 
 
 def test_large_caches_are_compacted_into_a_prefix(tmp_path, monkeypatch):
