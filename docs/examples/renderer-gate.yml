@@ -45,11 +45,11 @@ jobs:
         run: |
           ese compare baseline-analysis candidate/renders \
             --reference scenes/cbox-reference.exr \
-            --alpha 0.01 --json gate/verdict.json --save-dir gate
+            --alpha 0.01 --out gate --junit gate/compare-junit.xml  # verdict.json + report.html, pass or fail; job summary automatic
 
       - name: Bias check against the reference
         if: github.event_name == 'pull_request'
-        run: ese check candidate/renders --reference scenes/cbox-reference.exr --out gate/check
+        run: ese check candidate/renders --reference scenes/cbox-reference.exr --out gate/check --junit gate/check-junit.xml
 
       # On main, the candidate becomes the next baseline.
       - name: Analyse as the new baseline
