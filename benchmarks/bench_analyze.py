@@ -24,6 +24,10 @@ to its exit (the wall time a user waits), the best of ``--repeat`` runs
   work per file) against ``ese.analyze`` with the same settings
   (no reference, paper convention), fresh process;
 - ``1920x1080``: N=32, api fresh against decode;
+- ``commands``: at 1920x1080, N=32 (``--commands``; with ``--uhd`` also
+  3840x2160, N=8): ``ese check FOLDER``, ``ese compare SAVED FOLDER``,
+  ``ese convergence SAVED FOLDER`` and ``ese analyze --out``, each a fresh
+  process, against one-process OpenEXR decoding of the same files;
 - ``peak MB``: the largest summed proportional set size (PSS, so pages that
   forked workers share are counted once) of the process tree of
   ``ese.analyze`` at N = n and 2 n.
@@ -175,7 +179,7 @@ def _cpu_children() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def _timed(cmd: list[str], *, memory: bool = False) -> tuple[float, dict, float | None]:
+def _timed(cmd: list[str], *, memory: bool = False, ok: tuple[int, ...] = (0,)) -> tuple[float, dict, float | None]:
     """(wall seconds from start to exit, the JSON it printed last or {}, peak MB or None).
 
     The JSON gets ``"cpu"``: the CPU seconds of the whole process tree (its
@@ -189,7 +193,7 @@ def _timed(cmd: list[str], *, memory: bool = False) -> tuple[float, dict, float 
     wall = time.perf_counter() - t0
     cpu = _cpu_children() - c0
     peak = sampler.done() if sampler else None
-    if proc.returncode != 0:
+    if proc.returncode not in ok:
         raise RuntimeError(f"{' '.join(cmd[:3])} failed ({proc.returncode}):\n{err[-2000:]}")
     lines = [ln for ln in out.strip().splitlines() if ln.startswith("{")]
     return wall, {**(json.loads(lines[-1]) if lines else {}), "cpu": cpu}, peak
@@ -246,6 +250,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--repeat", type=int, default=3, help="Runs per timed row (the best is reported).")
     ap.add_argument("--quick", action="store_true", help="Skip the 1920x1080, authors and memory rows.")
     ap.add_argument("--data", type=Path, default=None, help="Keep the generated renders in this folder and reuse them next time.")
+    ap.add_argument("--commands", action="store_true", help="Only the rows of check, compare, convergence and analyze at 1920x1080, N=32.")
+    ap.add_argument("--uhd", action="store_true", help="With --commands: also 3840x2160 at N=8.")
     args = ap.parse_args(argv)
     from ese_toolkit.parallel import START_METHOD, default_workers
 
@@ -260,7 +266,12 @@ def main(argv: list[str] | None = None) -> None:
     tmp = args.data or Path(tempfile.mkdtemp(prefix="ese-bench-"))
     tmp.mkdir(parents=True, exist_ok=True)
     try:
-        _run(tmp, args)
+        if args.commands:
+            _commands(tmp, args.repeat, 1920, 1080, 32)
+            if args.uhd:
+                _commands(tmp, args.repeat, 3840, 2160, 8)
+        else:
+            _run(tmp, args)
     finally:
         if args.data is None:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -358,6 +369,49 @@ def _heavy(tmp: Path, paths: list[Path], ref: Path, n: int, rep: int, d: float, 
         ("authors / ese.analyze (same settings) >= 10", authors[0] / same[0], authors[0] / same[0] >= 10),
         (f"peak memory N={2 * n} / N={n} <= 1.25", mem[2 * n] / mem[n], mem[2 * n] / mem[n] <= 1.25),
     ]
+
+
+def _commands(tmp: Path, rep: int, width: int, height: int, n: int) -> None:
+    """The commands at one resolution, fresh processes, against one-process decoding of the N renders (issue 18)."""
+    from ese_toolkit.io import write_sidecar
+
+    t0 = time.perf_counter()
+    tag = f"{width}x{height}"
+    cand, ref = write_set(tmp / f"cand-{tag}", n, width, height, seed=1)
+    base, _ = write_set(tmp / f"base-{tag}", n, width, height, seed=2)
+    shutil.copyfile(ref, tmp / f"base-{tag}-reference.exr")
+    for p in base:  # the baseline at half the budget: convergence needs two budgets
+        write_sidecar(p, spp=1)
+    for p in cand:
+        write_sidecar(p, spp=2)
+    ese = [sys.executable, "-m", "ese_toolkit.cli"]
+    saved = tmp / f"saved-{tag}"
+    if not (saved / "summary.json").is_file():
+        subprocess.run([*ese, "analyze", str(base[0].parent), "-r", str(ref), "--out", str(saved), "--quiet", "--no-plots"], check=True,
+                       env=_env(), stdout=subprocess.DEVNULL)
+    print(f"# {tag}: {n} renders per set and a saved baseline analysis ready in {time.perf_counter() - t0:.1f} s; {_load()}", flush=True)
+    folder, out = str(cand[0].parent), tmp / f"out-{tag}"
+
+    def run(*args: str) -> tuple[float, float, dict]:
+        def once():
+            shutil.rmtree(out, ignore_errors=True)
+            return _timed([*ese, *args], ok=(0, 1, 3))  # a gate's verdict is its exit code
+        return _best(once, rep)
+
+    dec = _best(lambda: _timed([sys.executable, "-c", _DECODE, json.dumps([str(p) for p in cand]), "openexr"]), rep)
+    rows = [
+        ("ese check FOLDER -r REF", run("check", folder, "-r", str(ref), "--out", str(out), "--quiet")),
+        ("ese compare SAVED FOLDER -r REF", run("compare", str(saved), folder, "-r", str(ref), "--quiet")),
+        ("ese convergence SAVED FOLDER -r REF --no-plots", run("convergence", str(saved), folder, "-r", str(ref), "--budget", "spp", "--out", str(out),
+                                                            "--no-plots", "--quiet")),
+        ("ese analyze FOLDER -r REF --out (defaults)", run("analyze", folder, "-r", str(ref), "--out", str(out), "--quiet")),
+    ]
+    print()
+    print(f"{f'{tag}, N={n}':<58} {'seconds':>8} {'spread':>13} {'/ decode':>9} {'CPU s':>7} {'CPU/dec':>8}")
+    _row("  decode only, OpenEXR, one process", dec[0], dec[1], 1.0, dec[2]["cpu"], dec[2]["cpu"])
+    for what, (best, worst, info) in rows:
+        _row(f"  {what}", best, worst, best / dec[0], info["cpu"], dec[2]["cpu"])
+    print(f"# {_load()} after the {tag} rows", flush=True)
 
 
 if __name__ == "__main__":

@@ -40,3 +40,15 @@ def render_folder(tmp_path: Path) -> Path:
 def _no_job_summary(monkeypatch: pytest.MonkeyPatch) -> None:
     """Tests run in GitHub Actions must not append to its job summary (``ese check``/``compare`` do when it is set)."""
     monkeypatch.delenv("GITHUB_STEP_SUMMARY", raising=False)
+
+
+@pytest.fixture
+def crashing_workers(monkeypatch: pytest.MonkeyPatch):
+    """Pool workers whose OpenEXR reader crashes on chosen files (``tests/helpers/ese_crash_reader.py``)."""
+    from ese_toolkit import parallel
+
+    monkeypatch.syspath_prepend(str(Path(__file__).parent / "helpers"))
+    monkeypatch.setattr(parallel, "WORKER_SETUP", ["ese_crash_reader:install"])
+    parallel.shutdown()
+    yield
+    parallel.shutdown()

@@ -17,20 +17,9 @@ import numpy as np
 import pytest
 
 import ese_toolkit as ese
-from ese_toolkit import parallel
 from ese_toolkit.analysis import SkipWarning
 from ese_toolkit.io import write_exr
 
-HELPERS = Path(__file__).parent / "helpers"
-
-
-@pytest.fixture
-def crashing_workers(monkeypatch):
-    monkeypatch.syspath_prepend(str(HELPERS))
-    monkeypatch.setattr(parallel, "WORKER_SETUP", ["ese_crash_reader:install"])
-    parallel.shutdown()
-    yield
-    parallel.shutdown()
 
 
 def _folder(root: Path, names: list[str], seed: int = 3) -> Path:

@@ -12,9 +12,6 @@ from ese_toolkit import parallel
 from ese_toolkit.io import write_exr
 from ese_toolkit.rates import self_convergence
 
-HELPERS = Path(__file__).parent / "helpers"
-
-
 def _folder(root: Path, names: list[str], bias: float = 0.0) -> Path:
     rng = np.random.default_rng(9)
     (root / "renders").mkdir(parents=True)
@@ -55,15 +52,9 @@ def test_dask_gives_the_same_bits(folder):
     _same(self_convergence(folder, workers=2, dask="local"), self_convergence(folder, workers=1))
 
 
-def test_a_killed_worker_costs_only_a_retry(tmp_path, monkeypatch):
-    monkeypatch.syspath_prepend(str(HELPERS))
-    monkeypatch.setattr(parallel, "WORKER_SETUP", ["ese_crash_reader:install"])
-    parallel.shutdown()
+def test_a_killed_worker_costs_only_a_retry(tmp_path, crashing_workers):
     names = list(NAMES)
     names[11] = "r_011_killonce.exr"
-    try:
-        got = self_convergence(_folder(tmp_path / "k", names), workers=2)
-    finally:
-        parallel.shutdown()
+    got = self_convergence(_folder(tmp_path / "k", names), workers=2)
     assert (tmp_path / "k" / "killed" / "r_011_killonce.exr").is_file()
     _same(got, self_convergence(_folder(tmp_path / "c", names), workers=1))

@@ -20,7 +20,6 @@ from ese_toolkit import parallel
 from ese_toolkit.gates import check, pixel_moments, tile_means
 from ese_toolkit.io import write_exr
 
-HELPERS = Path(__file__).parent.parent / "helpers"
 SHAPE = (18, 22, 3)
 
 
@@ -113,15 +112,6 @@ def test_chunked_moments_match_an_independent_computation(folder):
     np.testing.assert_allclose(pm.pair_sq_diff, [np.sum((y[i + 1] - y[i]) ** 2) for i in range(len(y) - 1)], rtol=1e-12)
 
 
-@pytest.fixture
-def crashing_workers(monkeypatch):
-    monkeypatch.syspath_prepend(str(HELPERS))
-    monkeypatch.setattr(parallel, "WORKER_SETUP", ["ese_crash_reader:install"])
-    parallel.shutdown()
-    yield
-    parallel.shutdown()
-
-
 def test_a_killed_worker_costs_only_a_retry(tmp_path, crashing_workers):
     names = list(NAMES)
     names[13] = "r_013_killonce.exr"
@@ -144,3 +134,16 @@ def test_a_file_that_kills_twice_is_skipped_with_its_signal(tmp_path, crashing_w
     assert base.n == got.n == 35
     assert base.skipped[0][0] == "r_020_abort.exr"
     _same(got, base, ignore=(".skipped", ".messages", ".inputs"))
+
+
+def test_cli_refuses_an_out_inside_the_input_before_reading_a_render(folder, monkeypatch):
+    from typer.testing import CliRunner
+
+    import ese_toolkit.gates.stream as stream
+    from ese_toolkit.cli.app import app
+
+    read = []
+    monkeypatch.setattr(stream, "gate_moments", lambda *a, **k: read.append(1))
+    r = CliRunner().invoke(app, ["check", str(folder), "--out", str(folder / "o"), "--workers", "2"])
+    assert r.exit_code == 2 and "inside the input folder" in r.output
+    assert read == [] and not (folder / "o").exists()
