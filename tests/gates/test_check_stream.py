@@ -147,3 +147,9 @@ def test_cli_refuses_an_out_inside_the_input_before_reading_a_render(folder, mon
     r = CliRunner().invoke(app, ["check", str(folder), "--out", str(folder / "o"), "--workers", "2"])
     assert r.exit_code == 2 and "inside the input folder" in r.output
     assert read == [] and not (folder / "o").exists()
+
+
+def test_rgb_mode_gives_the_same_bits_on_two_workers(folder):
+    one = check(folder, workers=1, alpha=0.05, color="rgb")
+    assert one.t_map.shape[2] == 3
+    _same(check(folder, workers=2, alpha=0.05, color="rgb"), one)
