@@ -5,8 +5,9 @@ anything is read (given, or found beside them), :func:`bias_first` runs its
 bias check first, on the stream's workers (:mod:`.stream`), keeping each
 chunk's decoded planes in a temporary folder; the candidate's analysis then
 reads them instead of the files (``analyze(spill_dir=)``, same bits), and
-:func:`release` deletes them. Without room for them (about
-``N x H x W x C x 4`` bytes, with a margin of four) the analysis decodes as before.
+:func:`release` deletes them. They go to ``/dev/shm`` when it has room
+(about ``N x H x W x C x 4`` bytes, with a margin of four), else to the
+temporary folder; without room anywhere the analysis decodes as before.
 """
 
 from __future__ import annotations
@@ -34,10 +35,12 @@ def _spill_room(renders: Any, reference: Any) -> str | None:
         need = n * int(dw[1][1] - dw[0][1] + 1) * int(dw[1][0] - dw[0][0] + 1) * 4 * 4
     except Exception:  # not an EXR reference, or an unusual folder: decode twice rather than guess
         return None
-    tmp = tempfile.gettempdir()
-    if need * 4 > shutil.disk_usage(tmp).free:
-        return None
-    return tempfile.mkdtemp(prefix="ese-decoded-", dir=tmp)
+    import os
+
+    for tmp in ("/dev/shm", tempfile.gettempdir()):  # memory first: the planes are read back within seconds
+        if os.path.isdir(tmp) and os.access(tmp, os.W_OK) and need * 4 <= shutil.disk_usage(tmp).free:
+            return tempfile.mkdtemp(prefix="ese-decoded-", dir=tmp)
+    return None
 
 
 def bias_first(candidate: Any, reference: Any, *, workers: int | None, check_opts: dict[str, Any]) -> EarlyCheck | None:
