@@ -19,7 +19,7 @@ from typing import Any
 
 from ..errors import EseError
 
-__all__ = ["EarlyCheck", "bias_first", "release"]
+__all__ = ["EarlyCheck", "bias_first", "bias_in_pool", "release"]
 
 #: ``(renders, reference, future of the CheckResult, folder of decoded planes or None)``.
 EarlyCheck = tuple[Any, Any, Future, "str | None"]
@@ -43,6 +43,40 @@ def _spill_room(renders: Any, reference: Any) -> str | None:
     return None
 
 
+def _known_reference(candidate: Any, reference: Any) -> Any:
+    """The reference of a candidate render folder when it is known before anything is read, else ``None``."""
+    from ..analysis import Analysis
+    from ..io.discovery import discover_renders, is_pathlike
+    from .sides import is_saved_analysis
+
+    if isinstance(candidate, Analysis) or is_saved_analysis(candidate) or not is_pathlike(candidate):
+        return None
+    if reference is not None:
+        return reference
+    try:
+        return discover_renders(candidate).reference
+    except EseError:
+        return None
+
+
+def bias_in_pool(candidate: Any, reference: Any, *, workers: int | None, check_opts: dict[str, Any]) -> EarlyCheck | None:
+    """Start a candidate render folder's bias check in one worker of the pool, to run while the sides are analysed.
+
+    ``None`` unless its reference is known now, or when no pool can start.
+    The candidate is decoded twice (by the check and by its analysis), on
+    both cores at once.
+    """
+    from ..parallel import start, submit
+    from .check import check
+
+    ref = _known_reference(candidate, reference)
+    if ref is None:
+        return None
+    start(workers)
+    fut = submit(check, candidate, ref, **check_opts)
+    return None if fut is None else (candidate, ref, fut, None)
+
+
 def bias_first(candidate: Any, reference: Any, *, workers: int | None, check_opts: dict[str, Any]) -> EarlyCheck | None:
     """Check a candidate render folder for bias now, keeping its decoded planes; ``None`` unless its reference is known.
 
@@ -50,21 +84,11 @@ def bias_first(candidate: Any, reference: Any, *, workers: int | None, check_opt
     kept in the future and raised where the bias check's result is used, after
     the analyses, as when the check ran last.
     """
-    from ..analysis import Analysis
-    from ..io.discovery import discover_renders, is_pathlike
     from .check import check
-    from .sides import is_saved_analysis
 
-    if isinstance(candidate, Analysis) or is_saved_analysis(candidate) or not is_pathlike(candidate):
-        return None
-    ref = reference
+    ref = _known_reference(candidate, reference)
     if ref is None:
-        try:
-            ref = discover_renders(candidate).reference
-        except EseError:
-            return None
-        if ref is None:
-            return None
+        return None
     spill = _spill_room(candidate, ref)
     fut: Future = Future()
     try:

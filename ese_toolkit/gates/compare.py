@@ -266,10 +266,21 @@ def _bias_source(candidate: Any, an_c, cand_renders: bool, reference: Any, messa
 
 
 def _early_check(candidate: Any, reference: Any, workers: int | None, check_opts: dict[str, Any]) -> tuple[Any, ...] | None:
-    """The candidate's bias check, run first when its reference is known, keeping its decoded planes (:mod:`.candidate`)."""
-    from .candidate import bias_first
+    """The candidate's bias check, started before the analyses when its reference is known.
 
-    return bias_first(candidate, reference, workers=workers, check_opts=check_opts)
+    With a worker pool it runs in one of the pool's workers, alongside both
+    sides' analyses (the check's own pass stays in that worker), which keeps
+    both cores busy; with one worker it runs first and keeps its decoded
+    planes for the candidate's analysis (:mod:`.candidate`), so the
+    candidate is decoded once. Measured at 1920x1080, N = 32, 2 cores
+    (docs/benchmarks.md): overlapping is 1.4x faster than decoding once,
+    whose planes cost a write and a read of ``N x H x W x C x 4`` bytes.
+    """
+    from .candidate import bias_first, bias_in_pool
+
+    if workers is not None and workers <= 1:
+        return bias_first(candidate, reference, workers=workers, check_opts=check_opts)
+    return bias_in_pool(candidate, reference, workers=workers, check_opts=check_opts)
 
 
 def _bias_result(early: tuple[Any, ...] | None, source: tuple[Any, Any], check_opts: dict[str, Any], messages: list[str]) -> CheckResult:
