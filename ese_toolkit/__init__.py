@@ -12,7 +12,7 @@ References
 
 from __future__ import annotations
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 __all__ = ["__version__", "analyze", "load", "Analysis", "Interval", "check", "compare", "convergence", "Convergence"]
 
