@@ -67,8 +67,8 @@ class _OneLineErrors(TyperGroup):
         except _cx.UsageError as exc:
             cmd = exc.ctx.command_path if exc.ctx is not None else "ese"
             msg = exc.format_message()
-            if "unexpected extra argument" in msg:  # an unquoted glob where one folder or glob is taken
-                msg = msg.split(" (")[0] + " (quote a glob, 'runs/*.exr', so the shell does not expand it)"
+            if "unexpected extra argument" in msg:
+                msg = _extra_arguments(exc.ctx, msg)
             _echo(f"ese: error: {msg} (see: {cmd} --help)", err=True)
             sys.exit(2)
         except typer.Abort:
@@ -77,6 +77,19 @@ class _OneLineErrors(TyperGroup):
         except typer.Exit as exc:
             sys.exit(exc.exit_code)
         sys.exit(rv if isinstance(rv, int) else 0)
+
+def _extra_arguments(ctx, msg: str) -> str:
+    """Typer's "unexpected extra argument(s)", with a hint that fits the command.
+
+    A command that takes positional arguments most likely got an unquoted glob
+    where one folder or glob is taken; one that takes none was given a value
+    without its option name.
+    """
+    takes = ctx is not None and any(p.param_type_name == "argument" for p in ctx.command.params)
+    if takes:
+        return msg.split(" (")[0] + " (quote a glob, 'runs/*.exr', so the shell does not expand it)"
+    return msg.split(" (")[0] + ": this command takes no positional arguments (an option name missing, e.g. --out?)"
+
 
 def _stop_workers() -> None:
     """Stop the worker pool before the interpreter exits, from the main thread.

@@ -88,6 +88,9 @@ def discover_renders(renders: str | PathLike | Sequence[str | PathLike]) -> Rend
             raise InputError("the list of renders is empty")
         if not all(is_pathlike(x) for x in items):
             raise InputError("a list of renders must hold only paths (or only arrays)")
+        if not any(Path(x).is_file() for x in items):  # one missing file among good ones is skipped and named later
+            more = f" (and {len(items) - 1} more: none of the listed files exists)" if len(items) > 1 else ""
+            raise InputError(f"no such file: {items[0]}{more}")
         return RenderSet(tuple(Path(x) for x in items), None, f"{len(items)} listed files")
     raise InputError(f"renders must be a folder, a glob, a list of paths or of arrays; got {type(renders).__name__}")
 

@@ -69,3 +69,17 @@ def test_a_command_stops_the_worker_pool_before_exit(render_folder, tmp_path):
     r = runner.invoke(app, ["analyze", str(render_folder), "--out", str(render_folder / "inside"), "--workers", "2"])
     assert r.exit_code == 2 and "inside the input folder" in r.output
     assert parallel._POOL.get("pool") is None  # no pool left for the interpreter's exit to race with
+
+
+def test_extra_arguments_hint_fits_the_command(tmp_path):
+    r = runner.invoke(app, ["render", "toy", str(tmp_path / "out")])
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1
+    assert "takes no positional arguments" in lines[0] and "quote a glob" not in lines[0]
+
+
+def test_a_list_of_missing_files_is_one_line(tmp_path):
+    r = runner.invoke(app, ["analyze", str(tmp_path / "a.exr"), str(tmp_path / "b.exr")])
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1
+    assert lines[0] == f"ese: error: no such file: {tmp_path / 'a.exr'} (and 1 more: none of the listed files exists)"
