@@ -13,7 +13,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
-EXPECTED = {"error_expectation.ipynb", "toy_mc_vs_mcmc.ipynb", "mitsuba_path_vs_ptracer.ipynb"}
+EXPECTED = {"error_expectation.ipynb", "toy_mc_vs_mcmc.ipynb", "mitsuba_path_vs_ptracer.ipynb", "paper_luxcore.ipynb"}
 
 
 def test_the_paper_notebooks_exist_with_a_scale_parameter():
