@@ -3,7 +3,7 @@
 Run from the repository root::
 
     python docs/make_figures.py              # all three, about a minute on 2 cores
-    python docs/make_figures.py --only toy   # one of: toy, expectation, cbox, convergence
+    python docs/make_figures.py --only toy   # one of: toy, expectation, cbox, luxcore, convergence
 
 Writes (PNG, 4.6 in wide at 160 dpi, well under 150 KB each):
 
@@ -16,6 +16,8 @@ Writes (PNG, 4.6 in wide at 160 dpi, well under 150 KB each):
   its particle tracer on the Cornell box, from the committed fixtures
   ``fixtures/cbox_path`` and ``fixtures/cbox_ptracer``: the ensembles and the
   SDpp images on a shared scale;
+- ``docs/figures/luxcore_paper.png``: the poster's four algorithms on LuxCore (PT, BDPT, PSSMLT,
+  BDPT + PSSMLT), from the committed ``fixtures/luxcore_paper`` (``notebooks/paper_luxcore.ipynb``);
 - ``docs/figures/convergence.png``: ``ese convergence`` on Mitsuba's path
   tracer (the committed ``fixtures/cbox_path_spp1..64``), the toy ``mcmc``
   and the toy ``pt-clamp`` (64 x 64, 64 runs at 1, 4, 16, 64 spp): E[MSE]
@@ -88,6 +90,24 @@ def cbox(out: Path) -> Path:
         for ax, a in zip(axes, res):
             plot_sdpp(a, ax=ax, vmax=vmax)
     return save_figure(fig, out / "cbox_path_vs_ptracer.png", dpi=DPI)
+
+
+def luxcore(out: Path) -> Path:
+    import matplotlib
+    from matplotlib.figure import Figure
+
+    from ese_toolkit.analysis import analyze
+    from ese_toolkit.plots import plot_ese, save_figure
+    from ese_toolkit.plots.style import STYLE
+
+    root = ROOT / "fixtures" / "luxcore_paper"
+    names = {"pt": "PT", "bdpt": "BDPT", "pssmlt": "PSSMLT", "bdpt_pssmlt": "BDPT+PSSMLT"}
+    res = [analyze(root / k / "renders", reference=root / ("reference_bdpt.exr" if k.startswith("bdpt") else "reference.exr"),
+                   name=v, workers=1) for k, v in names.items()]
+    with matplotlib.rc_context(STYLE):
+        fig = Figure(figsize=(WIDTH_IN * 1.5, WIDTH_IN * 0.62), layout="constrained")
+        plot_ese(res, ax=fig.add_subplot(), title="LuxCore 2.11, 64x48, 64 runs each at about equal time")
+    return save_figure(fig, out / "luxcore_paper.png", dpi=DPI)
 
 
 def convergence(out: Path) -> Path:
@@ -174,7 +194,8 @@ def _content_height(img) -> int:
     return int(min(px.shape[0], (rows[-1] + 24) if rows.size else px.shape[0]))
 
 
-FIGURES = {"toy": toy, "expectation": expectation, "cbox": cbox, "convergence": convergence, "report": report_screenshot}
+FIGURES = {"toy": toy, "expectation": expectation, "cbox": cbox, "luxcore": luxcore, "convergence": convergence,
+           "report": report_screenshot}
 
 
 def main(argv: list[str] | None = None) -> int:
