@@ -38,8 +38,8 @@ def _luma(x: np.ndarray) -> np.ndarray:
     return np.asarray(x, np.float64) @ LUMA
 
 
-def _check(renders: np.ndarray, data: dict[str, Any], col: str, alpha: float, precision: float | None) -> Any:
-    kw = {} if precision is None else {"reference_precision": precision}
+def _check(renders: np.ndarray, data: dict[str, Any], col: str, alpha: float, precision: float | None, rule: str | bool = True) -> Any:
+    kw = {"screen": rule} if precision is None else {"reference_precision": precision, "screen": rule}
     if col == "exact":
         return check(renders, data["ref"], alpha=alpha, **kw)
     return check(renders, data["ref"], alpha=alpha, reference_std=data["std"][:, :, None], reference_n=data["ref_spp"], **kw)
@@ -81,8 +81,9 @@ def _letter(res: Any) -> str:
     return {"unbiased": "U", "biased": "B", "inconclusive": "I"}[res.verdict]
 
 
-def evaluate_scene(name: str, data: dict[str, Any], *, alpha: float, sets: int, cut: bool, precision: float | None = None) -> SceneRow:
-    """Every check of one scene (null sets, 1%-dark emitters, depth cut), both columns (``precision``: ``reference_precision``)."""
+def evaluate_scene(name: str, data: dict[str, Any], *, alpha: float, sets: int, cut: bool, precision: float | None = None,
+                   rule: str | bool = True) -> SceneRow:
+    """Every check of one scene (null sets, 1%-dark emitters, depth cut), both columns (``precision``: ``reference_precision``; ``rule``: the screen's)."""
     from suite_scenes import SCENES, spp_for
 
     sc = SCENES[name]
@@ -90,13 +91,13 @@ def evaluate_scene(name: str, data: dict[str, Any], *, alpha: float, sets: int, 
     for col in COLUMNS:
         row.null[col], row.dark[col] = [], []
         for s, renders in enumerate(data["sets"][:sets]):
-            res = _check(renders, data, col, alpha, precision)
+            res = _check(renders, data, col, alpha, precision, rule)
             row.null[col].append(_letter(res))
             if res.verdict == "biased":
                 row.alarms.append((s, col, classify(res, renders, data, row.spp)))
-            row.dark[col].append(_letter(_check(renders * np.float32(0.99), data, col, alpha, precision)))
+            row.dark[col].append(_letter(_check(renders * np.float32(0.99), data, col, alpha, precision, rule)))
         if cut and data["cut"] is not None:
-            row.cut[col] = _letter(_check(data["cut"], data, col, alpha, precision))
+            row.cut[col] = _letter(_check(data["cut"], data, col, alpha, precision, rule))
     if cut and data["cut"] is not None:
         row.cut_change = float(_luma(data["cut"]).mean() / _luma(data["ref"]).mean() - 1.0)
     return row

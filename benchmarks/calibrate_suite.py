@@ -39,7 +39,7 @@ import _suite_render as sr  # noqa: E402
 from _suite_eval import evaluate_scene, print_tables  # noqa: E402
 from suite_scenes import SCENES  # noqa: E402
 
-from ese_toolkit.gates.screen import DEFAULT_RULE, SKEW_RULES, use_rule  # noqa: E402
+from ese_toolkit.gates.screen import DEFAULT_RULE, SKEW_RULES  # noqa: E402
 
 __all__ = ["render_missing", "main"]
 
@@ -92,8 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     data = {n: sr.load(args.cache, n) for n in have}
     rules = [r.strip() for r in args.rules.split(",") if r.strip()]
     for rule, precision in [(r, p) for r in rules for p in ((None, 0.0) if args.precision_off else (None,))]:
-        with use_rule(rule):
-            rows = [evaluate_scene(n, data[n], alpha=args.alpha, sets=sets, cut=not args.quick, precision=precision) for n in have]
+        rows = [evaluate_scene(n, data[n], alpha=args.alpha, sets=sets, cut=not args.quick, precision=precision, rule=rule) for n in have]
         tol = "reference precision: the default" if precision is None else "reference_precision = 0"
         print(f"\n### screen rule {rule!r}{' (default)' if rule == DEFAULT_RULE else ''}, {tol}: {SKEW_RULES[rule]}")
         print_tables(rows, alpha=args.alpha)

@@ -81,6 +81,7 @@ from .levels import LevelInput, covered_pixels, test_level
 from .pixel import TESTS, equals_reference, tile_means
 from .precision import ReferenceInfo, reference_info, resolve_precision
 from .result import CheckResult, LevelResult, save_failure
+from .screen import DEFAULT_RULE, SKEW_RULES
 from .verdict import IMAGE_SHARE, METHOD, UNCOVERED_SHARE, VerdictContext, build_result
 
 __all__ = ["AUTO_LEVELS", "IMAGE_SHARE", "UNCOVERED_SHARE", "METHOD", "check"]
@@ -100,7 +101,7 @@ def check(
     reference_n: int | None = None,
     reference_runs: Any = None,
     tile: int | str | None = "auto",
-    screen: bool = True,
+    screen: bool | str = True,
     image_test: bool = True,
     max_value: float | None = None,
     inconclusive_reasons: Sequence[str] = (),
@@ -153,7 +154,9 @@ def check(
         ``"auto"`` (default): the levels :data:`AUTO_LEVELS`; an integer
         ``K``: the single level ``K``; ``None``: per pixel only.
     screen
-        Apply the pooled-skewness screen (default). ``False`` t-tests every
+        Apply the pooled-skewness screen (default), with the rule
+        :data:`~ese_toolkit.gates.screen.DEFAULT_RULE`, or the one a key of
+        :data:`~ese_toolkit.gates.screen.SKEW_RULES` names. ``False`` t-tests every
         varying element: the naive test, miscalibrated on skewed noise.
     image_test
         Also test the whole-image mean.
@@ -225,6 +228,8 @@ def check(
     """
     alpha = check_probability("alpha", alpha)
     _check_scalars(correction, color, max_value, reference_spp, reference_precision)
+    if isinstance(screen, str):
+        check_choice("screen", screen, SKEW_RULES)
     levels, chosen, reference_n = _options(tile, test, reference, reference_std, reference_n, reference_runs)
     opts = {"layer": layer, "channels": tuple(channels) if channels is not None else None, "color": color}
     from ..analysis import Analysis
@@ -244,7 +249,7 @@ def check(
     precision, note = resolve_precision(info, reference_precision=reference_precision, reference_spp=reference_spp)
     ref_spp = reference_spp if reference_spp is not None else info.spp
     blocking, identical = _diagnostics(s, r, ref_spp)
-    ctx = VerdictContext(alpha, correction, chosen, screen, (*blocking, *inconclusive_reasons), bool(blocking) and not identical,
+    ctx = VerdictContext(alpha, correction, chosen, _rule(screen), (*blocking, *inconclusive_reasons), bool(blocking) and not identical,
                          identical, precision, note, ref_spp, _inputs(renders, ref_used, s, reference_runs is not None), info.digest,
                          skipped=tuple(s.moments.skipped))
     img_share = IMAGE_SHARE if image_test else 0.0
@@ -332,6 +337,11 @@ def _inputs(renders: Any, reference: Any, s: RenderSet, runs: bool) -> dict[str,
     ref = str(reference) if is_pathlike(reference) else ("arrays" if reference is not None else None)
     return {"renders": str(src), "render_files": list(s.moments.names), "reference": ref, "reference_kind": "runs" if runs else "image",
             "crop": list(s.crop) if s.crop is not None else None}
+
+
+def _rule(screen: bool | str) -> str | None:
+    """The screen's rule by name (``None``: no screen)."""
+    return (DEFAULT_RULE if screen is True else screen) if screen else None
 
 
 def _check_scalars(correction, color, max_value, reference_spp, reference_precision) -> None:

@@ -52,20 +52,21 @@ class LevelInput:
     ref_tol: np.ndarray | None = None
 
 
-def _screen(x: LevelInput, z: float, screen: bool) -> tuple[np.ndarray, np.ndarray | None]:
-    """Testable varying elements and the pooled skewness (None without a screen)."""
+def _screen(x: LevelInput, z: float, screen: bool | str) -> tuple[np.ndarray, np.ndarray | None]:
+    """Testable varying elements and the pooled skewness (None without a screen; a string names its rule)."""
     varying = x.var > 0
     if not screen or x.skew is None:
         return varying, None
-    g = pooled_skewness(x.var, x.skew, n=x.n, k=x.tile, pixel_variance=x.pixel_var, pixel_skewness=x.pixel_skew)
+    rule = screen if isinstance(screen, str) else None
+    g = pooled_skewness(x.var, x.skew, n=x.n, k=x.tile, pixel_variance=x.pixel_var, pixel_skewness=x.pixel_skew, rule=rule)
     ok = varying & skew_testable(g, x.n, z)
     if x.ref_skew is not None and x.ref_n_runs:
-        gr = pooled_skewness(x.ref_var, x.ref_skew, n=x.ref_n_runs)
+        gr = pooled_skewness(x.ref_var, x.ref_skew, n=x.ref_n_runs, rule=rule)
         ok &= skew_testable(gr, x.ref_n_runs, z) | ~(x.ref_var > 0)
     return ok, g
 
 
-def test_level(x: LevelInput, *, alpha: float, correction: str, screen: bool = True) -> tuple[LevelResult, np.ndarray]:
+def test_level(x: LevelInput, *, alpha: float, correction: str, screen: bool | str = True) -> tuple[LevelResult, np.ndarray]:
     """Test one level; return its :class:`LevelResult` and the element mask it covers (tested or equal)."""
     t, p, zero, equal = t_test(x.mean, x.var, x.n, x.ref, x.ref_var, x.ref_n, x.ref_tol)
     z = z_for(alpha, x.mean.size)

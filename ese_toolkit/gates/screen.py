@@ -30,8 +30,8 @@ noise reaches in that window with chance :data:`TAIL_Q`: a neighbour that
 caught a rare bright sample (own skewness near its maximum ``sqrt(N)``)
 marks the elements around it untestable at that level, which missed the
 same kind of tail with high probability. The rules are a small registry,
-:data:`SKEW_RULES`; :func:`use_rule` switches the default for calibration
-runs (``benchmarks/calibrate_suite.py``).
+:data:`SKEW_RULES`, chosen by name with ``check(screen="pooled")`` (as
+``benchmarks/calibrate_suite.py`` does to compare them on the same renders).
 
 References
 ----------
@@ -46,9 +46,7 @@ References
 
 from __future__ import annotations
 
-import contextlib
 import math
-from collections.abc import Iterator
 
 import numpy as np
 
@@ -65,7 +63,6 @@ __all__ = [
     "pooled_skewness",
     "neighbourhood_tail",
     "normal_skewness_max",
-    "use_rule",
     "shrink",
     "skew_testable",
     "renders_needed",
@@ -83,9 +80,8 @@ SKEW_RULES: dict[str, str] = {
     "pooled": "the skewness pooled over the element's enclosing POOL x POOL-pixel block (pixel cumulants, elements' own)",
     "pooled+tail": "the pooled skewness, bounded below by the largest own skewness in a centred window less its normal-noise level",
 }
-#: The rule :func:`pooled_skewness` applies (switch it with :func:`use_rule`).
+#: The rule :func:`pooled_skewness` applies unless told (``check(screen=True)``).
 DEFAULT_RULE = "pooled+tail"
-_RULE = [DEFAULT_RULE]
 
 
 def tail_factor(z: float) -> float:
@@ -148,8 +144,7 @@ def pooled_skewness(
     (``sqrt(6 / n)`` per element, averaged over the block). Zero-variance elements do not enter;
     a block without any variance gives NaN.
 
-    With ``rule`` ``"pooled+tail"`` (default: :data:`DEFAULT_RULE`, see
-    :func:`use_rule`), where :func:`neighbourhood_tail` is larger than that
+    With ``rule`` ``"pooled+tail"`` (``None``: :data:`DEFAULT_RULE`), where :func:`neighbourhood_tail` is larger than that
     magnitude, it replaces it (positive: a missed bright tail); ``"pooled"``
     is the block estimate alone.
 
@@ -161,7 +156,7 @@ def pooled_skewness(
     >>> round(float(pooled_skewness(v, g, n=10**6, pool=2)[1, 1, 0]), 3)  # the neighbour's own tail
     3.992
     """
-    rule = _RULE[0] if rule is None else rule
+    rule = DEFAULT_RULE if rule is None else rule
     if rule not in SKEW_RULES:
         raise ValueError(f"rule must be one of {', '.join(SKEW_RULES)}; got {rule!r}")
     var = np.asarray(variance, dtype=np.float64)
@@ -246,35 +241,6 @@ def normal_skewness_max(n: int, m: int, *, q: float | None = None) -> float:
     delta, a = 1.0 / math.sqrt(0.5 * math.log(w2)), math.sqrt(2.0 / (w2 - 1.0))
     g1 = a * math.sinh(z / delta) / math.sqrt((n + 1) * (n + 3) / (6.0 * (n - 2)))
     return g1 * math.sqrt(n * (n - 1)) / (n - 2)
-
-
-@contextlib.contextmanager
-def use_rule(rule: str) -> Iterator[None]:
-    """Within the block, :func:`pooled_skewness` applies ``rule`` (a key of :data:`SKEW_RULES`) by default.
-
-    For calibration runs that compare the rules on the same renders; not
-    thread-safe.
-
-    Examples
-    --------
-    >>> with use_rule("pooled"):
-    ...     _RULE[0]
-    'pooled'
-    """
-    if rule not in SKEW_RULES:
-        raise ValueError(f"rule must be one of {', '.join(SKEW_RULES)}; got {rule!r}")
-    from . import levels
-
-    # this module's state and that of the copy the levels call (pytest's importlib mode can load a second copy)
-    states = {id(st): st for st in (_RULE, levels.pooled_skewness.__globals__["_RULE"])}.values()
-    old = [st[0] for st in states]
-    for st in states:
-        st[0] = rule
-    try:
-        yield
-    finally:
-        for st, o in zip(states, old):
-            st[0] = o
 
 
 def shrink(g: np.ndarray, margin: np.ndarray | float) -> np.ndarray:

@@ -47,7 +47,7 @@ class VerdictContext:
     alpha: float
     correction: str
     test: str
-    screen: bool
+    screen: str | None  # the screen's rule (a key of SKEW_RULES), None when off
     reasons: tuple[str, ...] = ()
     blocking: bool = False
     identical: bool = False
@@ -181,7 +181,7 @@ def build_result(n: int, n_reference: int | None, v1: np.ndarray, results: list[
         zero_variance_failing=sum(x.failing for x in results if x.n_constant),
         image_p_value=None if img is None else img.p_value, image_statistic=None if img is None else img.statistic,
         image_bias=None if img is None else img.relative_bias, skipped=ctx.skipped, t_map=lv.t_map,
-        method=METHOD.format(rho=SKEW_RHO) + f"; {ctx.test}", levels=tuple(results), inconclusive_reasons=tuple(why),
+        method=METHOD.format(rho=SKEW_RHO) + f"; screen rule {ctx.screen or 'off'}; {ctx.test}", levels=tuple(results), inconclusive_reasons=tuple(why),
         renders_needed=need, uncovered=int((~covered).sum()), image_skewness=None if img is None else img.skewness,
         image_testable=None if img is None else img.testable, rejected_by=rejected_by, coverage=coverage_of(results, covered),
         reference_precision=ctx.precision, reference_spp=ctx.reference_spp, inputs=dict(ctx.inputs),

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ese_toolkit.errors import InputError
 from ese_toolkit.gates import check
 from ese_toolkit.gates.pixel import pixel_moments
 from ese_toolkit.gates.screen import (
@@ -24,7 +25,6 @@ from ese_toolkit.gates.screen import (
     normal_skewness_max,
     pooled_skewness,
     skew_testable,
-    use_rule,
 )
 
 N, H, W = 32, 32, 32
@@ -44,8 +44,7 @@ def _tail_set(seed: int, *, dark_rows: int = 0, dark: float = 0.0) -> tuple[np.n
 
 
 def _verdicts(rule: str, seeds: range, **kw) -> list[str]:
-    with use_rule(rule):
-        return [check(*_tail_set(s, **kw)[:2]).verdict for s in seeds]
+    return [check(*_tail_set(s, **kw)[:2], screen=rule).verdict for s in seeds]
 
 
 def test_missed_tail_false_alarms_with_the_pooled_screen_and_not_with_the_tail_bound():
@@ -86,8 +85,7 @@ def test_the_tail_bound_leaves_gaussian_noise_testable():
     pm = pixel_moments(x, skewness=True)
     t = neighbourhood_tail(pm.variance, pm.skewness, n=N)
     assert np.mean(t > 0) <= 0.05  # TAIL_Q = 1% per window; overlapping windows share their maxima
-    with use_rule("pooled+tail"):
-        r = check(x, np.ones((H, W)))
+    r = check(x, np.ones((H, W)), screen="pooled+tail")
     assert r.verdict == "unbiased" and r.levels[0].n_tested >= 0.95 * H * W
 
 
@@ -116,8 +114,7 @@ def test_normal_skewness_max_is_calibrated():
 
 
 def test_unknown_rule_is_refused():
-    with pytest.raises(ValueError, match="rule must be one of"):
-        with use_rule("max-t"):
-            pass
+    with pytest.raises(InputError, match="screen"):
+        check(np.ones((4, 8, 8)) + np.arange(4)[:, None, None], np.ones((8, 8)), screen="max-t")
     with pytest.raises(ValueError, match="rule must be one of"):
         pooled_skewness(np.ones((2, 2, 1)), np.zeros((2, 2, 1)), n=8, rule="nope")
