@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["SHAPE", "PIXELS", "pixel_set", "region_set", "toy_set", "file_sets", "mitsuba_sets", "luxcore_sets", "MITSUBA_CACHE", "LUXCORE"]
+__all__ = ["emitter", "SHAPE", "PIXELS", "pixel_set", "region_set", "toy_set", "file_sets", "mitsuba_sets", "luxcore_sets", "MITSUBA_CACHE", "LUXCORE"]
 
 SHAPE = (32, 32)
 MITSUBA_CACHE = Path("/work/data/mitsuba_calib")
@@ -102,3 +102,16 @@ def luxcore_sets(*, root: Path = LUXCORE) -> dict[str, list[Path]]:
     unb = sorted(p for p in root.glob("unbiased_*") if p.name != "unbiased_16spp" and (p / "renders").is_dir())
     cl = sorted(p for p in root.glob("clamped*") if (p / "renders").is_dir())
     return {"unbiased": unb, "clamped": cl}
+
+
+def emitter(out: Path | None) -> Callable[[str], None]:
+    """A line printer for a calibration table that also appends each line to ``out`` as it comes (when given)."""
+    stream = out.open("a") if out else None
+
+    def emit(s: str) -> None:
+        print(s, flush=True)
+        if stream:
+            stream.write(s + "\n")
+            stream.flush()
+
+    return emit

@@ -196,13 +196,7 @@ def main(argv: list[str] | None = None) -> None:
     a = ap.parse_args(argv)
     if a.sequential:
         return sequential_calibration(a.quick, alpha=a.alpha, out=a.out)
-    out = a.out.open("a") if a.out else None
-
-    def emit(s: str) -> None:
-        print(s, flush=True)
-        if out:
-            out.write(s + "\n")
-            out.flush()
+    emit = data.emitter(a.out)
 
     if a.render:
         render_mitsuba_cache(a.cache)

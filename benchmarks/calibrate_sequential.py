@@ -141,13 +141,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--arms", default=",".join(_ARMS), help="comma-separated arms: " + ", ".join(_ARMS))
     ap.add_argument("--out", type=Path, default=None, help="append the table to this file as it comes")
     a = ap.parse_args(argv)
-    out = a.out.open("a") if a.out else None
-
-    def emit(s: str) -> None:
-        print(s, flush=True)
-        if out:
-            out.write(s + "\n")
-            out.flush()
+    emit = data.emitter(a.out)
 
     t0 = time.perf_counter()
     emit(f"## sequential looks ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {platform.processor() or platform.machine()}, {'quick' if a.quick else 'full'})")
