@@ -35,6 +35,7 @@ from .read import Item, Skip, load_planes, reference_skip, validate_planes
 
 __all__ = [
     "Chunk",
+    "render_rows",
     "ChunkResult",
     "Sum",
     "Shifted",
@@ -201,19 +202,30 @@ def accumulator_bytes(r: ChunkResult) -> int:
     return sum(a.nbytes for a in arrays if isinstance(a, np.ndarray))
 
 
+def render_rows(r: Any, first: int) -> dict[str, np.ndarray]:
+    """The per-render rows every pass's cache entry holds: positions relative to the chunk's ``first`` item, time, spp, digest, skips.
+
+    ``r`` is any chunk result with ``index``, ``time_s``, ``spp``, ``digest``
+    and ``skipped`` lists (this module's :class:`ChunkResult`, the gates' chunk).
+    """
+    return {
+        "local": np.asarray([i - first for i in r.index], dtype=np.int64),
+        "time_s": np.asarray(r.time_s, dtype=np.float64),
+        "spp": np.asarray(r.spp, dtype=np.float64),
+        "digest": np.asarray(r.digest, dtype=str),
+        "skipped_local": np.asarray([i - first for i, _, _ in r.skipped], dtype=np.int64),
+        "skipped_reason": np.asarray([w for _, _, w in r.skipped], dtype=str),
+    }
+
+
 def to_arrays(r: ChunkResult, chunk: Chunk) -> dict[str, np.ndarray]:
     """A chunk result as plain arrays for the cache (positions relative to the chunk)."""
     first = chunk.items[0].index
     d: dict[str, np.ndarray] = {
-        "local": np.asarray([i - first for i in r.index], dtype=np.int64),
+        **render_rows(r, first),
         "mse": np.asarray(r.mse, dtype=np.float64),
-        "time_s": np.asarray(r.time_s, dtype=np.float64),
-        "spp": np.asarray(r.spp, dtype=np.float64),
-        "digest": np.asarray(r.digest, dtype=str),
         "pairs_local": np.asarray(r.pairs, dtype=np.int64).reshape(-1, 2) - first,
         "pair_sq_diff": np.asarray(r.pair_sq_diff, dtype=np.float64),
-        "skipped_local": np.asarray([i - first for i, _, _ in r.skipped], dtype=np.int64),
-        "skipped_reason": np.asarray([w for _, _, w in r.skipped], dtype=str),
     }
     if r.radial:
         d["radial"] = np.vstack(r.radial)

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from ..analysis.reduce import Chunk
+from ..analysis.reduce import Chunk, render_rows
 from ..analysis.stages import PassKind, register_pass
 from ..parallel import mark
 from ..prefetch import Failed, prefetch
@@ -270,13 +270,8 @@ def gate_to_arrays(r: GateChunk, chunk: Chunk) -> dict[str, np.ndarray]:
 
     first = chunk.items[0].index
     d: dict[str, np.ndarray] = {
-        "local": np.asarray([i - first for i in r.index], dtype=np.int64),
-        "time_s": np.asarray(r.time_s, dtype=np.float64),
-        "spp": np.asarray(r.spp, dtype=np.float64),
-        "digest": np.asarray(r.digest, dtype=str),
+        **render_rows(r, first),
         "means": np.asarray(r.means, dtype=np.float64) if r.means else np.zeros((0, 1)),
-        "skipped_local": np.asarray([i - first for i, _, _ in r.skipped], dtype=np.int64),
-        "skipped_reason": np.asarray([w for _, _, w in r.skipped], dtype=str),
         "d2": np.asarray(r.d2, dtype=np.float64),
         "lo_hi": np.asarray([r.lo, r.hi], dtype=np.float64),
         "levels": np.asarray(list(r.levels), dtype=np.int64),
