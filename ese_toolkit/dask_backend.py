@@ -18,7 +18,6 @@ renders on a path every worker sees (see ``docs/scale.md``).
 from __future__ import annotations
 
 import uuid
-from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
@@ -96,39 +95,38 @@ def map_chunks_dask(
     sizes: Sequence[int] | None = None,
     window: int = 2,
 ) -> Iterator[Any]:
-    """Yield ``func(chunk, **state)`` for each chunk, in order, computed on Dask."""
+    """Yield ``func(chunk, **state)`` for each chunk, in order, computed on Dask.
+
+    At most ``window`` tasks per worker are in flight (the local pool's
+    :class:`~ese_toolkit.prefetch.TaskWindow`).
+    """
+    from .prefetch import TaskWindow
+
     chunks = list(chunks)
     if not chunks:
         return
     client, close = connect(dask, workers=workers)
+    win = None
     try:
         client.wait_for_workers(1, timeout=120)
         n_workers = max(1, len(client.scheduler_info().get("workers", {})) or (workers or 1))
         shared = _share(client, state)
         run = uuid.uuid4().hex  # task keys unique to this call, even on a long-lived Client
-        source = iter(enumerate(chunks))
-        pending: deque = deque()
 
-        def top_up() -> None:
-            while len(pending) < window * n_workers:
-                try:
-                    i, c = next(source)
-                except StopIteration:
-                    return
-                pending.append(client.submit(_task, func, c, shared, pure=False, key=f"ese-chunk-{run}-{i}"))
+        def submit(task: tuple[int, Any]) -> Any:
+            i, c = task
+            return client.submit(_task, func, c, shared, pure=False, key=f"ese-chunk-{run}-{i}")
 
-        top_up()
-        i = 0
-        while pending:
-            fut = pending.popleft()
-            out = fut.result()
-            fut.release()
-            top_up()
-            if progress:
-                progress(sizes[i] if sizes else 1)
-            i += 1
-            yield out
+        win = TaskWindow(enumerate(chunks), submit, limit=window * n_workers)
+        yield from win.results(_result, progress=progress, sizes=sizes)
     finally:
-        for f in list(locals().get("pending", ())):
+        for f in win.handles() if win is not None else ():
             f.cancel()
         close()
+
+
+def _result(task: Any, fut: Any) -> Any:
+    """A finished task's result, its memory released on the cluster."""
+    out = fut.result()
+    fut.release()
+    return out

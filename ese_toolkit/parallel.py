@@ -40,7 +40,6 @@ import signal
 import sys
 import tempfile
 import threading
-from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
@@ -449,60 +448,50 @@ def map_chunks(
 
 
 def _map_pool(func, chunks, *, state, n_workers, progress, sizes, window, on_crash) -> Iterator[Any]:
+    """:func:`map_chunks` on the local pool: a :class:`~ese_toolkit.prefetch.TaskWindow` of ``window`` tasks per worker, restarted on a crash."""
     from concurrent.futures.process import BrokenProcessPool
 
-    pool = _pool(n_workers)
-    source = iter(chunks)
-    pending: deque = deque()  # (task, future)
+    from .prefetch import RETRY, TaskWindow
 
-    def top_up() -> None:
-        while len(pending) < window * n_workers:
-            try:
-                c = next(source)
-            except StopIteration:
-                return
-            try:
-                fut = _submit(pool, func, c, state)
-            except BrokenProcessPool:  # broke since the last result: handled with the next one
-                fut = None
-            pending.append((c, fut))
+    live = {"pool": _pool(n_workers), "blind": 0}
 
-    i, blind, ok = 0, 0, False
+    def submit(task: Any) -> Any:
+        try:
+            return _submit(live["pool"], func, task, state)
+        except BrokenProcessPool:  # broke since the last result: handled with the next one
+            return None
+
+    def wait(task: Any, fut: Any) -> Any:
+        try:
+            if fut is None:
+                raise BrokenProcessPool("the pool broke while this task was submitted")
+            return fut.result()
+        except BrokenProcessPool:
+            crashes = _crashes()
+            live["blind"] = 0 if any(t is not None for t, _ in crashes) else live["blind"] + 1
+            if live["blind"] > _BLIND_RESTARTS:
+                raise WorkerCrash(f"worker processes died {live['blind']} times in a row (signals {sorted({s for _, s in crashes})}); giving up") from None
+            tasks = [t for t, _ in win.pending]
+            if on_crash is not None:
+                tasks = list(on_crash(tasks, crashes))
+            n_pool = _POOL.get("n", n_workers)
+            shutdown()
+            live["pool"] = _pool(n_pool)
+            win.resubmit(tasks)
+            return RETRY
+
+    win = TaskWindow(chunks, submit, limit=window * n_workers)
+    ok = False
     try:
-        top_up()
+        win.fill()
         _TASKS_RUNNING.set()
-        while pending:
-            try:
-                fut = pending[0][1]
-                if fut is None:
-                    raise BrokenProcessPool("the pool broke while this task was submitted")
-                out = fut.result()
-            except BrokenProcessPool:
-                crashes = _crashes()
-                blind = 0 if any(t is not None for t, _ in crashes) else blind + 1
-                if blind > _BLIND_RESTARTS:
-                    raise WorkerCrash(f"worker processes died {blind} times in a row (signals {sorted({s for _, s in crashes})}); giving up") from None
-                tasks = [t for t, _ in pending]
-                if on_crash is not None:
-                    tasks = list(on_crash(tasks, crashes))
-                n_pool = _POOL.get("n", n_workers)
-                shutdown()
-                pool = _pool(n_pool)
-                pending.clear()
-                pending.extend((t, _submit(pool, func, t, state)) for t in tasks)
-                continue
-            pending.popleft()
-            top_up()
-            if progress:
-                progress(sizes[i] if sizes else 1)
-            i += 1
-            yield out
+        yield from win.results(wait, progress=progress, sizes=sizes)
         ok = True
     finally:
         if not ok:
-            for _, f in pending:
-                if f is not None:
-                    f.cancel()
-            if any(f is not None and not f.done() for _, f in pending):
+            running = win.handles()
+            for f in running:
+                f.cancel()
+            if any(not f.done() for f in running):
                 # Interrupted: do not keep workers busy with abandoned work.
                 shutdown()

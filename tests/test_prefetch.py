@@ -79,3 +79,53 @@ def test_pixel_moments_equal_without_prefetch(monkeypatch, tmp_path, rng):
     for x, z in ((a.mean, b.mean), (a.variance, b.variance), (a.skewness, b.skewness), (a.pair_sq_diff, b.pair_sq_diff)):
         assert np.array_equal(x, z)
     assert a.digests == b.digests and a.names == b.names
+
+
+class _Handle:
+    """A task handle that finishes when the test says so (out of submission order)."""
+
+    def __init__(self, value):
+        self.value, self.done = value, False
+
+    def result(self):
+        if not self.done:
+            raise AssertionError("waited on an unfinished handle")
+        return self.value
+
+
+def test_task_window_bounded_in_order_and_retried():
+    """TaskWindow (both executors' window): never more than `limit` in flight, results in task order, a resubmitted window re-run."""
+    from ese_toolkit.prefetch import RETRY, TaskWindow
+
+    submitted, in_flight, most = [], set(), [0]
+
+    def submit(t):
+        submitted.append(t)
+        in_flight.add(t)
+        most[0] = max(most[0], len(in_flight))
+        return _Handle(t * t)
+
+    crashed = []
+
+    def wait(task, h):
+        # finish the handles newest first: completion order is not the hand-over order
+        for _, other in reversed(win.pending):
+            other.done = True
+        if task == 4 and not crashed:  # a "worker died" on task 4: the window is submitted again
+            crashed.append([t for t, _ in win.pending])
+            win.resubmit([t for t, _ in win.pending])
+            return RETRY
+        in_flight.discard(task)
+        return h.result()
+
+    sizes = [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
+    seen = []
+    win = TaskWindow(range(10), submit, limit=3)
+    out = list(win.results(wait, progress=seen.append, sizes=sizes))
+    assert out == [t * t for t in range(10)]
+    assert most[0] == 3  # bounded
+    assert crashed == [[4, 5, 6]] and submitted.count(4) == 2 and submitted.count(3) == 1
+    assert seen == sizes  # progress once per task handed on, not per retry
+    assert win.pending == type(win.pending)() and win.handles() == []
+    with pytest.raises(ValueError, match="at least 1"):
+        TaskWindow([], submit, limit=0)
