@@ -76,7 +76,7 @@ from .constant import constant_log_bound, tile_constant_log_bound
 from .corrections import CORRECTIONS
 from .identical import all_identical, identical_tests, refuse_identical
 from .image import ImageTest, image_mean_test
-from .inputs import ReferenceSet, RenderSet, read_reference_set, read_renders
+from .inputs import ReferenceSet, GateRenders, read_reference_set, read_renders
 from .levels import LevelInput, covered_pixels, test_level
 from .pixel import TESTS, equals_reference, tile_means
 from .precision import ReferenceInfo, reference_info, resolve_precision
@@ -268,7 +268,7 @@ def check(
     return result
 
 
-def _diagnostics(s: RenderSet, r: ReferenceSet, ref_spp: float | None) -> tuple[list[str], bool]:
+def _diagnostics(s: GateRenders, r: ReferenceSet, ref_spp: float | None) -> tuple[list[str], bool]:
     """Independence (an inconclusive reason when violated), whether all renders are identical, and the
     self-convergence message (with the reference's own noise when it is known) from the read pass."""
     from ..independence import independence
@@ -289,7 +289,7 @@ def _diagnostics(s: RenderSet, r: ReferenceSet, ref_spp: float | None) -> tuple[
     return ([] if ind.independent else [ind.message]), all_identical(pm.digests)
 
 
-def _reference_noise(s: RenderSet, r: ReferenceSet, ref_spp: float | None) -> tuple[float | None, str]:
+def _reference_noise(s: GateRenders, r: ReferenceSet, ref_spp: float | None) -> tuple[float | None, str]:
     """The reference's pixel-mean variance: from its own variance when given, else ``v x spp_render / spp_reference``."""
     rv = r.at(1)[1]
     if rv is not None and r.n:
@@ -303,7 +303,7 @@ def _reference_noise(s: RenderSet, r: ReferenceSet, ref_spp: float | None) -> tu
     return v * sr / ref_spp, f"a render's variance x {sr:g}/{ref_spp:g} spp"
 
 
-def _identical(s: RenderSet, r: ReferenceSet, ctx, precision: float) -> tuple[list[LevelResult], np.ndarray, ImageTest]:
+def _identical(s: GateRenders, r: ReferenceSet, ctx, precision: float) -> tuple[list[LevelResult], np.ndarray, ImageTest]:
     """All renders are one image: a setup error, or (the reference's variance known) the prediction tests of :mod:`.identical`."""
     pm = s.moments
     c, _, _ = pm.at_tile(1)
@@ -329,7 +329,7 @@ def _region(crop: Any, reference_std: Any, reference_runs: Any) -> tuple[int, in
     return crop
 
 
-def _inputs(renders: Any, reference: Any, s: RenderSet, runs: bool) -> dict[str, Any]:
+def _inputs(renders: Any, reference: Any, s: GateRenders, runs: bool) -> dict[str, Any]:
     """What was tested, for verdict.json: the renders (source, names read) and the reference."""
     from ..io.discovery import is_pathlike
 
@@ -415,7 +415,7 @@ def _levels_for(levels: Sequence[int], shape: tuple[int, int]) -> list[int]:
     return out or [min(levels)]
 
 
-def _test_levels(s: RenderSet, r: ReferenceSet, levels, *, alpha, correction, screen, max_value,
+def _test_levels(s: GateRenders, r: ReferenceSet, levels, *, alpha, correction, screen, max_value,
                  precision: float = 0.0) -> tuple[list[LevelResult], np.ndarray]:
     """Every level's result (with its coverage) and the ``H x W`` mask of pixels some level covers."""
     pm = s.moments
@@ -447,7 +447,7 @@ def _test_levels(s: RenderSet, r: ReferenceSet, levels, *, alpha, correction, sc
     return results, covered
 
 
-def _image(s: RenderSet, r: ReferenceSet, alpha: float, screen: bool, precision: float = 0.0) -> ImageTest:
+def _image(s: GateRenders, r: ReferenceSet, alpha: float, screen: bool, precision: float = 0.0) -> ImageTest:
     from .image import image_mean_skewness
 
     pm = s.moments

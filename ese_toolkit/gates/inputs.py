@@ -20,12 +20,15 @@ from .accumulate import scalar_planes
 from .pixel import PixelMoments, pixel_moments, tile_means, tile_variance_of_mean
 from .result import input_label
 
-__all__ = ["RenderSet", "ReferenceSet", "read_renders", "read_reference_set", "scalar_std"]
+__all__ = ["GateRenders", "ReferenceSet", "read_renders", "read_reference_set", "scalar_std"]
 
 
 @dataclass(eq=False)
-class RenderSet:
-    """The renders' moments at every level (``moments``), what was skipped, and messages so far."""
+class GateRenders:
+    """The renders' moments at every level (``moments``), what was skipped, and messages so far.
+
+    Not the discovered files (that is :class:`ese_toolkit.io.RenderSet`): what the check's pass made of them.
+    """
 
     moments: PixelMoments
     label: str
@@ -46,7 +49,7 @@ class RenderSet:
 def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progress: Any, layer, channels, color,
                  reference_layer=None, reference_channels=None, find_reference: bool = True, input_transfer: str | None = None,
                  workers: int | None = None, dask: Any = None, cache_dir: Any = None, fresh: bool = False, spill_dir: Any = None,
-                 crop: tuple[int, int, int, int] | None = None) -> RenderSet:
+                 crop: tuple[int, int, int, int] | None = None) -> GateRenders:
     """Stream the renders once into moments (with skewness) at every size in ``levels``.
 
     The input is listed once (:func:`ese_toolkit.analysis.read.items_and_reference`),
@@ -89,7 +92,7 @@ def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progres
                       workers=workers, dask=dask, cache_dir=cache_dir, fresh=fresh, progress=progress, spill_dir=spill_dir,
                       spill_channels=lay.n_channels)
     note = mixed_inputs(pm.names, pm.spp, pm.time_s)[1]
-    return RenderSet(pm, input_label(renders), ref_px, [f"skipped {nm}: {why}" for nm, why in pm.skipped] + ([note] if note else []),
+    return GateRenders(pm, input_label(renders), ref_px, [f"skipped {nm}: {why}" for nm, why in pm.skipped] + ([note] if note else []),
                      {"layer": lay.reference_layer, "channels": lay.reference_channels}, crop)
 
 
@@ -128,7 +131,7 @@ class ReferenceSet:
         return float(np.max(self.image)) if self.image.size else 0.0
 
 
-def read_reference_set(s: RenderSet, reference, reference_std, reference_n, reference_runs, chosen, *, levels, layer, channels, color) -> ReferenceSet:
+def read_reference_set(s: GateRenders, reference, reference_std, reference_n, reference_runs, chosen, *, levels, layer, channels, color) -> ReferenceSet:
     """Read the reference (image, std image or runs) and check it matches the renders."""
     from ..analysis.read import read_reference
 

@@ -14,19 +14,19 @@ from .fit import BOOTSTRAP_REPLICATES, RATE_INTERVALS, fit_rate, resample_sets
 from .proxy import proxy_check
 from .result import BandRate, Convergence, SetResult
 from .selfconv import MIN_RENDERS_SELF, self_convergence
-from .sets import FREQUENCY_BANDS, RenderSet, choose_budget, read_set
+from .sets import FREQUENCY_BANDS, BudgetSet, choose_budget, read_set
 
 __all__ = ["convergence"]
 
 
-def _check_sets(sets: Sequence[RenderSet]) -> None:
+def _check_sets(sets: Sequence[BudgetSet]) -> None:
     first = sets[0]
     for s in sets[1:]:
         if (s.width, s.height) != (first.width, first.height):
             raise InputError(f"the sets differ in size: {first.path} is {first.width}x{first.height}, {s.path} is {s.width}x{s.height}")
 
 
-def _self_convergence(largest: RenderSet, *, color: str, layer, channels, confidence: float, input_transfer: str | None = None,
+def _self_convergence(largest: BudgetSet, *, color: str, layer, channels, confidence: float, input_transfer: str | None = None,
                       workers: int | None = None, dask: Any = None, crop: Any = None) -> Any:
     if largest.renders is None or largest.n < MIN_RENDERS_SELF or largest.reference is None:
         return None
@@ -158,7 +158,7 @@ def _band_rates(b: np.ndarray, reps: Any, *, confidence: float, method: str) -> 
     return out
 
 
-def _set_rows(data: Sequence[RenderSet], b: np.ndarray, ratios: Sequence[Any], *, confidence: float) -> tuple[list[SetResult], str]:
+def _set_rows(data: Sequence[BudgetSet], b: np.ndarray, ratios: Sequence[Any], *, confidence: float) -> tuple[list[SetResult], str]:
     """One :class:`SetResult` per set (E[MSE] interval by :func:`ese_toolkit.stats.expected_mse_interval`), and that interval's method."""
     from ..stats import expected_mse_interval
 

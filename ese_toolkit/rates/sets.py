@@ -18,15 +18,18 @@ import numpy as np
 from ..errors import InputError
 from ..spectra import FREQUENCY_RANGES as FREQUENCY_BANDS  # the per-band rates use the gates' ranges
 
-__all__ = ["FREQUENCY_BANDS", "BUDGET_AXES", "RenderSet", "read_set", "band_powers", "choose_budget"]
+__all__ = ["FREQUENCY_BANDS", "BUDGET_AXES", "BudgetSet", "read_set", "band_powers", "choose_budget"]
 
 #: Budget axes -> what they measure.
 BUDGET_AXES: dict[str, str] = {"spp": "samples per pixel (mean over the renders)", "time": "render time in seconds (mean over the renders)"}
 
 
 @dataclass(frozen=True, eq=False)
-class RenderSet:
-    """One set of independent renders at one budget (see the module docstring)."""
+class BudgetSet:
+    """One set of independent renders at one budget, as the fits need it (see the module docstring).
+
+    Not the discovered files (that is :class:`ese_toolkit.io.RenderSet`): the per-render numbers made of them.
+    """
 
     path: str
     label: str
@@ -76,8 +79,8 @@ def read_set(
     input_transfer: str | None = None,
     dask: Any = None,
     crop: Any = None,
-) -> RenderSet:
-    """One :class:`RenderSet` from a render folder (analysed here), a saved analysis folder, or an ``Analysis``.
+) -> BudgetSet:
+    """One :class:`BudgetSet` from a render folder (analysed here), a saved analysis folder, or an ``Analysis``.
 
     Raises
     ------
@@ -105,7 +108,7 @@ def read_set(
     scale = a.spectrum_scale  # the spectra's time normalisation; mse is raw
     if renders is None and a.options.get("input_dir") and Path(a.options["input_dir"]).is_dir():
         renders = a.options["input_dir"]
-    return RenderSet(
+    return BudgetSet(
         path=path,
         label=a.name,
         width=a.width,
@@ -119,7 +122,7 @@ def read_set(
     )
 
 
-def choose_budget(sets: Sequence[RenderSet], budget: str | None, budgets: Sequence[float] | None) -> tuple[str, np.ndarray]:
+def choose_budget(sets: Sequence[BudgetSet], budget: str | None, budgets: Sequence[float] | None) -> tuple[str, np.ndarray]:
     """``(axis, budget per set)``: the explicit ``budgets``, else ``budget`` (``"spp"``/``"time"``), else spp when every set has it, else time.
 
     Raises
