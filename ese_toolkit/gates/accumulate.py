@@ -21,12 +21,15 @@ References
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from ..stats import Moments
 
-__all__ = ["FUSED", "scalar_planes", "tile_sums", "tile_counts", "tile_pyramid", "moments_add"]
+__all__ = ["FUSED", "scalar_planes", "tile_sums", "tile_counts", "tile_pyramid", "moments_add", "sq_diff", "GateChunk", "GateAccumulator",
+           "merge_gate"]
 
 try:
     from . import _gates
@@ -162,3 +165,169 @@ def moments_add(acc: Moments, x: np.ndarray, *, fused: bool | None = None) -> No
         return
     _gates.welford(x, acc.mean, acc.m2, acc.m3 if acc.third else None, acc.n + 1)
     acc.n += 1
+
+
+def sq_diff(a: np.ndarray, b: np.ndarray) -> float:
+    """``sum (b - a)^2`` in one pass, without BLAS threads (the pair difference of :mod:`ese_toolkit.independence`)."""
+    r = (b - a).reshape(-1)
+    return float(np.einsum("i,i->", r, r))
+
+
+@dataclass(eq=False)
+class GateChunk:
+    """What a chunk of renders (or a merge of chunks) contributes to the bias gate.
+
+    Per used render (input order): ``index``, ``name``, ``time_s``, ``spp``,
+    ``digest``, ``means`` (its whole-image mean per channel); ``skipped``:
+    ``(index, name, reason)``; ``levels``: tile size -> :class:`Moments`;
+    ``d2``: ``sum (y_b - y_a)^2`` of consecutive used renders; ``first`` and
+    ``last``: the first and last used scalar images (for the pair across
+    a chunk boundary); ``lo``/``hi``: extreme values; ``selfconv``: a
+    :class:`~ese_toolkit.rates.SelfConvergenceAccumulator` or ``None``.
+    """
+
+    index: list[int] = field(default_factory=list)
+    name: list[str] = field(default_factory=list)
+    time_s: list[float] = field(default_factory=list)
+    spp: list[float] = field(default_factory=list)
+    digest: list[str] = field(default_factory=list)
+    means: list[np.ndarray] = field(default_factory=list)
+    skipped: list[tuple[int, str, str]] = field(default_factory=list)
+    levels: dict[int, Moments] = field(default_factory=dict)
+    d2: list[float] = field(default_factory=list)
+    first: np.ndarray | None = None
+    last: np.ndarray | None = None
+    lo: float = float("inf")
+    hi: float = float("-inf")
+    selfconv: Any = None
+
+    @property
+    def n(self) -> int:
+        return len(self.index)
+
+
+class GateAccumulator:
+    """The bias gate's accumulators over one chunk of renders, fed one decoded render at a time.
+
+    What :func:`ese_toolkit.gates.stream.gate_chunk` does per render, for a
+    chunk function that decodes each file once and feeds several
+    accumulators (the analysis' error pass and this): :meth:`add` takes the
+    planes as :func:`~ese_toolkit.analysis.read.load_planes` gives them
+    (validated by :func:`~ese_toolkit.analysis.read.validate_planes`), or the
+    scalar image already in the colour mode; :meth:`finish` gives the
+    chunk's :class:`GateChunk`, which :func:`merge_gate` folds in chunk order
+    (and :func:`ese_toolkit.gates.stream.gate_to_arrays` caches).
+
+    Parameters
+    ----------
+    levels
+        Tile sizes to accumulate (1: the pixels).
+    skewness
+        Also accumulate the third central moment.
+    color
+        ``"luminance"`` or ``"rgb"`` (:func:`scalar_planes`).
+    n_channels
+        The scalar image's channel count every render must give (``None``: any).
+    reference
+        The reference in the colour mode (``H x W x c`` float64), for the
+        renders' self-convergence; ``None``: not measured.
+    reference_digest
+        A render with this pixel digest is the reference and is skipped.
+
+    Examples
+    --------
+    >>> acc = GateAccumulator(levels=(1, 2), skewness=True, color="luminance")
+    >>> for i, v in enumerate((1.0, 2.0, 6.0)):
+    ...     _ = acc.add((np.full((2, 2), v),), index=i, name=f"r{i}", digest=str(i))
+    >>> r = acc.finish()
+    >>> r.n, r.levels[2].mean.ravel().tolist(), r.d2
+    (3, [3.0], [4.0, 64.0])
+    """
+
+    def __init__(self, *, levels: Sequence[int], skewness: bool, color: str, n_channels: int | None = None,
+                 reference: np.ndarray | None = None, reference_digest: str | None = None) -> None:
+        from ..rates import SelfConvergenceAccumulator
+
+        self.color, self.n_channels, self.reference_digest = color, n_channels, reference_digest
+        self._res = GateChunk(levels={int(k): Moments(third=skewness) for k in dict.fromkeys(levels)})
+        self._res.selfconv = None if reference is None else SelfConvergenceAccumulator(reference)
+        self._counts: dict[int, np.ndarray] = {}
+        self._done = False
+
+    def scalar(self, planes: Sequence[np.ndarray] | np.ndarray, digest: str | None = None) -> np.ndarray:
+        """One render in the colour mode (``H x W x c`` float64); raises ``Skip`` when it is not used.
+
+        ``planes``: the decoded planes, or an ``H x W x c`` float64 scalar
+        image (used as is). Skipped: the reference's pixels (``digest``),
+        luminance of 2 planes, a channel count other than ``n_channels``.
+        """
+        from ..analysis.read import Skip, reference_skip
+
+        if digest is not None and (why := reference_skip(digest, self.reference_digest)) is not None:
+            raise Skip(why)
+        if isinstance(planes, np.ndarray) and planes.ndim == 3:
+            y = np.asarray(planes, dtype=np.float64)
+        else:
+            try:
+                y = scalar_planes(tuple(planes), self.color)
+            except ValueError as exc:  # luminance of a 2-channel image
+                raise Skip(str(exc)) from None
+        if self.n_channels is not None and y.shape[2] != self.n_channels:
+            raise Skip(f"wrong channel count: {y.shape[2] if isinstance(planes, np.ndarray) else len(planes)}")
+        return y
+
+    def add(self, planes: Sequence[np.ndarray] | np.ndarray, *, index: int, name: str, digest: str, time_s: float | None = None,
+            spp: float | None = None) -> np.ndarray:
+        """Fold in one render; its scalar image (read it, do not modify it). Raises ``Skip`` as :meth:`scalar` does (nothing is added)."""
+        if self._done:
+            raise RuntimeError("GateAccumulator.add after finish()")
+        y = self.scalar(planes, digest)
+        res = self._res
+        for k, tm in tile_pyramid(y, tuple(res.levels), counts=self._counts).items():
+            moments_add(res.levels[k], tm)
+        res.means.append(y.mean(axis=(0, 1)))
+        res.lo, res.hi = min(res.lo, float(y.min())), max(res.hi, float(y.max()))
+        if res.last is not None:
+            res.d2.append(sq_diff(res.last, y))
+        else:
+            res.first = y
+        res.last = y
+        if res.selfconv is not None and y.shape == res.selfconv.reference.shape:
+            res.selfconv.add(y)
+        for k, v in (("index", index), ("name", name), ("digest", digest), ("time_s", np.nan if time_s is None else float(time_s)),
+                     ("spp", np.nan if spp is None else float(spp))):
+            getattr(res, k).append(v)
+        return y
+
+    def skip(self, index: int, name: str, reason: str) -> None:
+        """Record a render left out (unreadable, wrong size, crashed a worker, ...)."""
+        self._res.skipped.append((int(index), str(name), str(reason)))
+
+    def finish(self) -> GateChunk:
+        """The chunk's result (skips in input order); the accumulator takes no more renders."""
+        self._done = True
+        self._res.skipped.sort()
+        return self._res
+
+
+_ROWS = ("index", "name", "time_s", "spp", "digest", "means", "skipped", "d2")
+
+
+def merge_gate(acc: GateChunk, r: GateChunk) -> None:
+    """Fold ``r`` (the next chunks) into ``acc`` in place; ``r``'s arrays may be kept, never modified."""
+    if acc.last is not None and r.first is not None:
+        acc.d2.append(sq_diff(acc.last, r.first))
+    for k in _ROWS:
+        getattr(acc, k).extend(getattr(r, k))
+    if r.first is not None:
+        acc.first = r.first if acc.first is None else acc.first
+        acc.last = r.last
+    for k, m in r.levels.items():
+        acc.levels.setdefault(k, Moments(third=m.third)).merge(m)
+    acc.lo, acc.hi = min(acc.lo, r.lo), max(acc.hi, r.hi)
+    if r.selfconv is not None:
+        if acc.selfconv is None:
+            from ..rates import SelfConvergenceAccumulator
+
+            acc.selfconv = SelfConvergenceAccumulator(np.zeros(r.selfconv.reference.shape))
+        acc.selfconv.merge(r.selfconv)

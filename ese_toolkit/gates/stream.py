@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -34,48 +33,10 @@ from ..analysis.stages import PassKind, register_pass
 from ..parallel import mark
 from ..prefetch import Failed, prefetch
 from ..stats import Moments
-from .accumulate import moments_add, scalar_planes, tile_pyramid
+from .accumulate import GateAccumulator, GateChunk, merge_gate, sq_diff
 
-__all__ = ["GateChunk", "gate_chunk", "merge_gate", "gate_to_arrays", "gate_from_arrays", "gate_bytes", "sq_diff", "gate_moments"]
-
-
-def sq_diff(a: np.ndarray, b: np.ndarray) -> float:
-    """``sum (b - a)^2`` in one pass, without BLAS threads (the pair difference of :mod:`ese_toolkit.independence`)."""
-    r = (b - a).reshape(-1)
-    return float(np.einsum("i,i->", r, r))
-
-
-@dataclass(eq=False)
-class GateChunk:
-    """What a chunk of renders (or a merge of chunks) contributes to the bias gate.
-
-    Per used render (input order): ``index``, ``name``, ``time_s``, ``spp``,
-    ``digest``, ``means`` (its whole-image mean per channel); ``skipped``:
-    ``(index, name, reason)``; ``levels``: tile size -> :class:`Moments`;
-    ``d2``: ``sum (y_b - y_a)^2`` of consecutive used renders; ``first`` and
-    ``last``: the first and last used scalar images (for the pair across
-    a chunk boundary); ``lo``/``hi``: extreme values; ``selfconv``: a
-    :class:`~ese_toolkit.rates.SelfConvergenceAccumulator` or ``None``.
-    """
-
-    index: list[int] = field(default_factory=list)
-    name: list[str] = field(default_factory=list)
-    time_s: list[float] = field(default_factory=list)
-    spp: list[float] = field(default_factory=list)
-    digest: list[str] = field(default_factory=list)
-    means: list[np.ndarray] = field(default_factory=list)
-    skipped: list[tuple[int, str, str]] = field(default_factory=list)
-    levels: dict[int, Moments] = field(default_factory=dict)
-    d2: list[float] = field(default_factory=list)
-    first: np.ndarray | None = None
-    last: np.ndarray | None = None
-    lo: float = float("inf")
-    hi: float = float("-inf")
-    selfconv: Any = None
-
-    @property
-    def n(self) -> int:
-        return len(self.index)
+__all__ = ["GateAccumulator", "GateChunk", "gate_chunk", "merge_gate", "gate_to_arrays", "gate_from_arrays", "gate_bytes", "sq_diff",
+           "gate_moments", "gate_state", "moments_of"]
 
 
 def _load(it: Any, *, layer, channels, transfer) -> Any:
@@ -95,18 +56,6 @@ def _decoded(got: Any, shape) -> tuple[tuple[np.ndarray, ...], Any, Any, str]:
     planes, t, s = got
     validate_planes(planes, tuple(shape), None)
     return planes, t, s, pixel_digest(planes)
-
-
-def _scalar(planes, digest: str, *, n_channels, color: str, reference_digest: str | None) -> np.ndarray:
-    """The render in the colour mode (``H x W x c`` float64); raises ``Skip``/``ValueError`` to skip it."""
-    from ..analysis.read import Skip, reference_skip
-
-    if (why := reference_skip(digest, reference_digest)) is not None:
-        raise Skip(why)
-    y = scalar_planes(planes, color)
-    if n_channels is not None and y.shape[2] != n_channels:
-        raise Skip(f"wrong channel count: {len(planes)}")
-    return y
 
 
 class _Spill:
@@ -175,83 +124,37 @@ def gate_chunk(chunk: Chunk, *, levels: Sequence[int], skewness: bool, color: st
     analysis of the same renders (:class:`_Spill`; ``spill_channels``: its channel count).
     """
     from ..analysis.read import Skip
-    from ..rates import SelfConvergenceAccumulator
 
     crashed = crashed or {}
-    res = GateChunk(levels={k: Moments(third=skewness) for k in dict.fromkeys(levels)})
-    res.selfconv = None if reference is None else SelfConvergenceAccumulator(reference)
+    acc = GateAccumulator(levels=levels, skewness=skewness, color=color, n_channels=n_channels, reference=reference,
+                          reference_digest=reference_digest)
     keep = None if spill is None else _Spill(spill, shape, spill_channels)
     todo = []
     for it in chunk.items:
         if it.index not in crashed:
             todo.append(it)
             continue
-        res.skipped.append((it.index, it.name, crashed[it.index]))
+        acc.skip(it.index, it.name, crashed[it.index])
         if keep is not None:
             keep.skip(it, crashed[it.index])
-    counts: dict[int, np.ndarray] = {}
     load = functools.partial(_load, layer=layer, channels=channels, transfer=transfer)
     for it, got in prefetch(load, todo):
-        err: Exception | None = None
         try:
             planes, t, s, digest = _decoded(got, shape)
         except (Skip, ValueError) as exc:
-            err, digest = exc, None
+            if keep is not None:
+                keep.add(it, got, None)
+            acc.skip(it.index, it.name, str(exc))
+            continue
         if keep is not None:
             keep.add(it, got, digest)
         try:
-            if err is not None:
-                raise err
-            y = _scalar(planes, digest, n_channels=n_channels, color=color, reference_digest=reference_digest)
-        except (Skip, ValueError) as exc:  # ValueError: luminance of a 2-channel image
-            res.skipped.append((it.index, it.name, str(exc)))
-            continue
-        _add(res, y, counts)
-        for k, v in (("index", it.index), ("name", it.name), ("digest", digest), ("time_s", np.nan if t is None else float(t)),
-                     ("spp", np.nan if s is None else float(s))):
-            getattr(res, k).append(v)
+            acc.add(planes, index=it.index, name=it.name, digest=digest, time_s=t, spp=s)
+        except Skip as exc:
+            acc.skip(it.index, it.name, str(exc))
     if keep is not None:
         keep.write(chunk)
-    res.skipped.sort()
-    return res
-
-
-def _add(res: GateChunk, y: np.ndarray, counts: dict[int, np.ndarray]) -> None:
-    """Fold one render's scalar image into the chunk's accumulators."""
-    for k, tm in tile_pyramid(y, tuple(res.levels), counts=counts).items():
-        moments_add(res.levels[k], tm)
-    res.means.append(y.mean(axis=(0, 1)))
-    res.lo, res.hi = min(res.lo, float(y.min())), max(res.hi, float(y.max()))
-    if res.last is not None:
-        res.d2.append(sq_diff(res.last, y))
-    else:
-        res.first = y
-    res.last = y
-    if res.selfconv is not None and y.shape == res.selfconv.reference.shape:
-        res.selfconv.add(y)
-
-
-_ROWS = ("index", "name", "time_s", "spp", "digest", "means", "skipped", "d2")
-
-
-def merge_gate(acc: GateChunk, r: GateChunk) -> None:
-    """Fold ``r`` (the next chunks) into ``acc`` in place; ``r``'s arrays may be kept, never modified."""
-    if acc.last is not None and r.first is not None:
-        acc.d2.append(sq_diff(acc.last, r.first))
-    for k in _ROWS:
-        getattr(acc, k).extend(getattr(r, k))
-    if r.first is not None:
-        acc.first = r.first if acc.first is None else acc.first
-        acc.last = r.last
-    for k, m in r.levels.items():
-        acc.levels.setdefault(k, Moments(third=m.third)).merge(m)
-    acc.lo, acc.hi = min(acc.lo, r.lo), max(acc.hi, r.hi)
-    if r.selfconv is not None:
-        if acc.selfconv is None:
-            from ..rates import SelfConvergenceAccumulator
-
-            acc.selfconv = SelfConvergenceAccumulator(np.zeros(r.selfconv.reference.shape))
-        acc.selfconv.merge(r.selfconv)
+    return acc.finish()
 
 
 def _empty() -> GateChunk:
@@ -342,9 +245,29 @@ def gate_moments(items: Sequence[Any], *, info: dict[str, Any], found_reference:
     InputError
         Fewer than 2 usable renders.
     """
-    from ..analysis.read import first_reasons, probe_shape
     from ..analysis.stream import run_stream
-    from ..errors import InputError
+
+    state = gate_state(items, shape=shape, color=color, tile=tile, also_tiles=also_tiles, skewness=skewness, layer=layer, channels=channels,
+                       transfer=transfer, reference=reference, reference_digest=reference_digest)
+    if spill_dir is not None and dask is None:
+        state.update(spill=str(spill_dir), spill_channels=spill_channels)
+    total, _ = run_stream("gates", items, state, info=info, workers=workers, dask=dask, cache_dir=cache_dir, fresh=fresh, progress=progress)
+    return moments_of(total, n_items=len(items), shape=state["shape"], tile=tile, color=color, skewness=skewness,
+                      found_reference=found_reference, info=info)
+
+
+def gate_state(items: Sequence[Any], *, shape: tuple[int, int] | None, color: str, tile: int, also_tiles: Sequence[int], skewness: bool,
+               layer, channels, transfer: str | None = None, reference: np.ndarray | None = None,
+               reference_digest: str | None = None) -> dict[str, Any]:
+    """The options of :func:`gate_chunk` (the ``"gates"`` pass's state) for ``items``.
+
+    ``levels``, ``skewness``, ``color``, ``n_channels``, ``reference`` and
+    ``reference_digest`` are :class:`~.accumulate.GateAccumulator`'s
+    arguments; ``shape`` (``None``: the first readable render's) and, in
+    ``"rgb"`` mode without ``channels``, the channel count are probed from
+    the first readable render.
+    """
+    from ..analysis.read import probe_shape
 
     n_ch = None
     if items and (shape is None or (color == "rgb" and channels is None)):
@@ -352,15 +275,26 @@ def gate_moments(items: Sequence[Any], *, info: dict[str, Any], found_reference:
         shape, n_ch = shape or probed, (c if color == "rgb" else None)
     if color == "rgb" and channels is not None:
         n_ch = len(channels)
-    sizes = tuple(dict.fromkeys([tile, *also_tiles]))
-    state = {"levels": sizes, "skewness": skewness, "color": color, "layer": layer, "channels": channels, "shape": tuple(shape or (0, 0)),
-             "n_channels": n_ch, "transfer": transfer, "reference": reference, "reference_digest": reference_digest}
-    if spill_dir is not None and dask is None:
-        state.update(spill=str(spill_dir), spill_channels=spill_channels)
-    total, _ = run_stream("gates", items, state, info=info, workers=workers, dask=dask, cache_dir=cache_dir, fresh=fresh, progress=progress)
+    return {"levels": tuple(dict.fromkeys([tile, *also_tiles])), "skewness": skewness, "color": color, "layer": layer, "channels": channels,
+            "shape": tuple(shape or (0, 0)), "n_channels": n_ch, "transfer": transfer, "reference": reference,
+            "reference_digest": reference_digest}
+
+
+def moments_of(total: GateChunk, *, n_items: int, shape: tuple[int, int], tile: int, color: str, skewness: bool, found_reference: Any,
+               info: dict[str, Any]) -> Any:
+    """The :class:`~.pixel.PixelMoments` of a merged :class:`GateChunk` (``n_items``: the renders given, for the message).
+
+    Raises
+    ------
+    InputError
+        Fewer than 2 usable renders.
+    """
+    from ..analysis.read import first_reasons
+    from ..errors import InputError
+
     skipped = {i: (nm, why) for i, nm, why in total.skipped}
     if total.n < 2:
-        raise InputError(f"need at least 2 usable renders; got {total.n} of {len(items)}" + first_reasons(skipped))
+        raise InputError(f"need at least 2 usable renders; got {total.n} of {n_items}" + first_reasons(skipped))
     return _pixel_moments(total, shape=shape, tile=tile, color=color, skewness=skewness, found_reference=found_reference, info=info,
                           skipped=tuple(skipped[i] for i in sorted(skipped)))
 
