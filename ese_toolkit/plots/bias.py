@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from .layout import GAP, PAD, ellipsize, image_grid, text_width, wrap_measured
+from .layout import GAP, PAD, ellipsize, image_grid, panel_image, show_image, text_width, wrap_measured
 from .style import FIGURE_WIDTHS, as_list, check_comparable, color_of, display_image, figure_width, new_figure, styled
 
 __all__ = ["plot_bias", "plot_thumbnails", "reference_image", "tone_map"]
@@ -140,7 +140,7 @@ def plot_bias(analyses: Any, *, vmax: float | None = None, cmap: str = "RdBu_r",
         if img is None:
             ax.text(0.5, 0.5, "mean error not saved\n(analysed by an older version)", transform=ax.transAxes, ha="center", va="center", fontsize=6)
             continue
-        im = ax.imshow(img, cmap=cmap, vmin=-top, vmax=top, gid=f"mean-error:{a.name}")
+        im = show_image(ax, img, cmap=cmap, vmin=-top, vmax=top, gid=f"mean-error:{a.name}")
     if im is None:
         im = grid.axes[0][0].imshow(np.zeros((1, 1)), cmap=cmap, norm=Normalize(-top, top), visible=False)
     cb = grid.fig.colorbar(im, cax=grid.cax, extend="both")
@@ -226,9 +226,10 @@ def plot_thumbnails(analyses: Any, *, width: str | float | None = None) -> Any:
     panels += [(np.asarray(a.mean_image, dtype=np.float64), f"mean of {a.n} renders\n{a.name}") for a in items]
     n = len(panels)
     w = figure_width(width, "column" if n <= 2 else "double") if width is not None or n > 2 else min(FIGURE_WIDTHS["column"], 1.75 * n)
-    exposure = _exposure([p for p, _ in panels])
     aspect = max(a.height / a.width for a in items)
     grid = image_grid(new_figure(w, 2.0), 1, n, aspect, colorbar=False)
+    panels = [(panel_image(img, ax)[0], what) for ax, (img, what) in zip(grid.axes[0], panels)]  # linear pixels averaged, then tone-mapped
+    exposure = _exposure([p for p, _ in panels])
     for ax, (img, what) in zip(grid.axes[0], panels):
         ax.imshow(tone_map(img, exposure), cmap="gray", vmin=0.0, vmax=1.0, interpolation="antialiased", gid=f"thumb:{what}")
         grid.title(ax, what, fontsize=6.5)

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from .layout import image_grid
+from .layout import image_grid, show_image
 from .style import FIGURE_WIDTHS, TIMES_SQRT_S, ZERO_NOTE, as_list, check_comparable, display_image, figure_width, log_axis, new_figure, styled, units
 
 __all__ = ["plot_sdpp", "plot_sdpp_grid", "plot_errors", "plot_spectrum"]
@@ -69,7 +69,7 @@ def plot_sdpp(analysis: Any, *, ax: Any = None, vmax: float | None = None, cmap:
         grid = image_grid(new_figure(FIGURE_WIDTHS["column"] * 0.75, 2.0), 1, 1, a.height / a.width, colorbar=colorbar, cbar_shrink=0.9)
         ax = grid.axes[0][0]
     img = display_image(a.sdpp_image, rms=True)
-    im = ax.imshow(img, cmap=cmap, vmin=0.0, vmax=top)
+    im = show_image(ax, img, rms=True, cmap=cmap, vmin=0.0, vmax=top)
     if grid is not None:
         grid.title(ax, f"SDpp: {a.name}")
     else:
@@ -117,7 +117,7 @@ def plot_sdpp_grid(analyses: Any, *, vmax: float | None = None, cmap: str = "mag
     for ax, a in zip(axes, items):
         img = display_image(a.sdpp_image, rms=True)
         clipped |= bool(img.max() > top)
-        im = ax.imshow(img, cmap=cmap, vmin=0.0, vmax=top)
+        im = show_image(ax, img, rms=True, cmap=cmap, vmin=0.0, vmax=top)
         grid.title(ax, a.name)
         ax.set_axis_off()
     cb = grid.fig.colorbar(im, cax=grid.cax, extend="max" if clipped else "neither")
@@ -178,7 +178,7 @@ def plot_errors(analyses: Any, *, vmax: float | None = None, cmap: str = "RdBu_r
         picks = {"lowest": order[0], "median": order[len(order) // 2], "highest": order[-1]}
         for c, (k, img) in enumerate(zip(keys, row)):
             ax = axes[r][c]
-            im = ax.imshow(img, cmap=cmap, vmin=-top, vmax=top)
+            im = show_image(ax, img, cmap=cmap, vmin=-top, vmax=top)
             i = picks[k]
             name = f"{a.name}\n" if len(items) > 1 else ""  # its own line: shortened alone, the MSE line stays whole
             grid.title(ax, f"{name}{k} MSE {a.mse[i]:.3g}\n{a.files[i]}", fontsize=6.5)
@@ -225,7 +225,7 @@ def plot_spectrum(analyses: Any, *, cmap: str = "viridis", width: str | float | 
     axes = grid.axes[0]
     im = None
     for ax, a, s in zip(axes, items, specs):
-        im = ax.imshow(s if zero else np.where(s > 0, s, np.nan), cmap=cmap, norm=norm, origin="lower", extent=_centred_extent(*s.shape))
+        im = show_image(ax, s if zero else np.where(s > 0, s, np.nan), cmap=cmap, norm=norm, origin="lower", extent=_centred_extent(*s.shape))
         if zero:
             ax.text(0.5, 0.5, ZERO_NOTE, transform=ax.transAxes, ha="center", va="center", fontsize=6.5, color="w", wrap=True, gid="zero-note")
         grid.title(ax, a.name)

@@ -25,6 +25,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 __all__ = [
     "PAD",
     "GAP",
@@ -40,6 +42,9 @@ __all__ = [
     "fit_axes",
     "ImageGrid",
     "image_grid",
+    "PANEL_DPI",
+    "panel_image",
+    "show_image",
 ]
 
 #: Space between the figure edge and anything drawn (inches).
@@ -48,6 +53,9 @@ PAD = 0.05
 GAP = 0.08
 #: Width of a colour bar (inches).
 CBAR_WIDTH = 0.11
+#: Image pixels per inch of panel kept at least (print resolution): an image with at least twice as many is box-averaged
+#: down by an integer factor before it is drawn (a 1920 x 1080 render in a 1.7-inch panel: 4 x 4 blocks).
+PANEL_DPI = 300
 
 
 @dataclass(frozen=True)
@@ -288,3 +296,79 @@ def _place_grid(fig: Any, axes: Sequence[Sequence[Any]], cax: Any, aspect: float
     ch = span * cbar_shrink
     x = PAD + ncols * (pw + cell_extra) + (ncols - 1) * GAP + GAP
     cax.set_position([x / width, (low + (span - ch) / 2) / height, CBAR_WIDTH / width, ch / height])
+
+
+def _block_mean(a: np.ndarray, f: int, rms: bool) -> np.ndarray:
+    """Mean (or root mean square) of each ``f x f`` block of the first two axes; NaN ignored, partial edge blocks allowed."""
+    h, w = a.shape[:2]
+    hb, wb = -(-h // f), -(-w // f)
+    x = np.asarray(a, dtype=np.float64)
+    x = x * x if rms else x
+    if hb * f != h or wb * f != w:
+        x = np.pad(x, [(0, hb * f - h), (0, wb * f - w)] + [(0, 0)] * (a.ndim - 2), constant_values=np.nan)
+    ok = np.isfinite(x)
+    if ok.all():
+        out = x.reshape(hb, f, wb, f, *a.shape[2:]).sum(axis=3).sum(axis=1) / float(f * f)
+    else:
+        v = np.where(ok, x, 0.0).reshape(hb, f, wb, f, *a.shape[2:]).sum(axis=3).sum(axis=1)
+        n = ok.reshape(hb, f, wb, f, *a.shape[2:]).sum(axis=3).sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = np.where(n > 0, v / n, np.nan)
+    return np.sqrt(out) if rms else out
+
+
+def panel_image(img: np.ndarray, ax: Any, *, rms: bool = False, dpi: float | None = None) -> tuple[np.ndarray, int]:
+    """``img`` box-averaged by the largest integer factor that keeps ``dpi`` (:data:`PANEL_DPI`) image pixels per inch of ``ax``.
+
+    Drawing a 2-megapixel image into a panel two inches wide makes Agg
+    resample every pixel of it, most of the cost of the image figures at
+    renderer resolutions; averaging blocks first (linear data, so it is the
+    mean the eye sees; ``rms`` for standard deviations) keeps print
+    resolution and costs a fraction. Images smaller than twice that are
+    returned as they are (factor 1).
+
+    Examples
+    --------
+    >>> from matplotlib.figure import Figure
+    >>> ax = Figure(figsize=(2, 2)).add_axes((0, 0, 1, 1))
+    >>> small, f = panel_image(np.ones((40, 60)), ax)
+    >>> f, small.shape
+    (1, (40, 60))
+    >>> big, f = panel_image(np.arange(3000 * 2000.0).reshape(2000, 3000), ax)
+    >>> f, big.shape, float(big[0, 0]) == float(np.arange(3000 * 2000.0).reshape(2000, 3000)[:5, :5].mean())
+    (5, (400, 600), True)
+    """
+    a = np.asarray(img)
+    pos = ax.get_position()
+    fig = ax.figure
+    inches = min(pos.width * fig.get_figwidth(), pos.height * fig.get_figheight() * a.shape[1] / max(a.shape[0], 1))
+    need = max(1.0, inches * (PANEL_DPI if dpi is None else float(dpi)))
+    f = int(a.shape[1] // need)
+    if f < 2:
+        return a, 1
+    return _block_mean(a, f, rms), f
+
+
+def show_image(ax: Any, img: np.ndarray, *, rms: bool = False, extent: Sequence[float] | None = None, **kwargs: Any) -> Any:
+    """``ax.imshow`` of :func:`panel_image`'s reduction, placed on the full image's pixel (or given) coordinates.
+
+    The axes limits are the full image's, so overlays drawn in pixel
+    coordinates land where they would on the unreduced image.
+    """
+    a = np.asarray(img)
+    h, w = a.shape[:2]
+    small, f = panel_image(a, ax, rms=rms)
+    if f == 1:
+        return ax.imshow(a, extent=extent, **kwargs)
+    hb, wb = small.shape[:2]
+    if extent is None:
+        full = (-0.5, w - 0.5, h - 0.5, -0.5)
+        drawn = (-0.5, wb * f - 0.5, hb * f - 0.5, -0.5)
+    else:
+        x0, x1, y0, y1 = (float(v) for v in extent)
+        full = (x0, x1, y0, y1)
+        drawn = (x0, x0 + (x1 - x0) * wb * f / w, y0, y0 + (y1 - y0) * hb * f / h)
+    im = ax.imshow(small, extent=drawn, **kwargs)
+    ax.set_xlim(full[0], full[1])
+    ax.set_ylim(full[2], full[3])
+    return im
