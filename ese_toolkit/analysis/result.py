@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from .._json import jsonable
 from ..errors import EseError, InputError
+from ..result import Result
 from ..stats import INTERVAL_METHODS, Interval
 from .bias import BIAS2_METHOD, VARIANCE_METHOD
 from .efficiency import EFFICIENCY_UNIT, MSE_TIME_UNIT, efficiency, mse_x_mean_time
@@ -29,7 +29,7 @@ __all__ = ["Analysis", "load"]
 
 
 @dataclass
-class Analysis:
+class Analysis(Result):
     """The result of :func:`analyze`: every number of the method for one render set.
 
     Attributes are those of the toolkit's public interface: ``n``, ``width``,
@@ -92,6 +92,9 @@ class Analysis:
     error_bias_noise_sum: float = float("nan")
     #: The per-pixel mean error ``X̄ - R`` (raw, the error's shape); empty when not known (older saved analyses).
     mean_error_image: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+    #: summary.json and options.json escape non-ASCII characters (as they always have).
+    json_ascii = True
 
     # Convenience -------------------------------------------------------------
     @property
@@ -168,6 +171,19 @@ class Analysis:
         ks = np.atleast_1d(np.asarray(k, dtype=float))
         out = [self.expected_mse.scaled(1.0 / kk) for kk in ks]
         return out[0] if np.ndim(k) == 0 else out
+
+    def to_dict(self) -> dict[str, Any]:
+        """The content of ``summary.json`` (:meth:`summary`)."""
+        return self.summary()
+
+    @property
+    def messages(self) -> tuple[str, ...]:
+        """One line each: the headline ``E[MSE]`` with its interval, each skipped render, the independence verdict when it failed."""
+        em = self.expected_mse
+        head = f"{self.name}: E[MSE] = {em.value:.6g} [{em.low:.6g}, {em.high:.6g}] ({em.confidence:.0%}, {em.method}), {self.n} renders"
+        ind = self.options.get("independence") or {}
+        return (head, *(f"skipped {f}: {r}" for f, r in self.skipped),
+                *((str(ind.get("message")),) if ind.get("independent") is False and ind.get("message") else ()))
 
     def summary(self) -> dict[str, Any]:
         """The content of ``summary.json``."""
@@ -269,7 +285,7 @@ class Analysis:
         out = Path(out_dir)
         refuse_input_folder(out, self.options)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "summary.json").write_text(json.dumps(jsonable(self.summary()), indent=2) + "\n")
+        self.write_json(out / "summary.json")
         table = {"file": self.files, "mse": self.mse, "rmse": np.sqrt(self.mse)}
         if self.mean_time_s is not None:
             table["mse_x_mean_time"] = self.mse * self.mean_time_s
@@ -299,7 +315,7 @@ class Analysis:
             pair_sq_diff=np.asarray(self.pair_sq_diff, dtype=np.float64),
             error_variance_sum=np.float64(self.error_variance_sum),
         )
-        (out / "options.json").write_text(json.dumps(jsonable(self.options), indent=2) + "\n")
+        self.write_json(out / "options.json", self.options)
         if plots:
             from ..plots import save_analysis_plots
 

@@ -54,7 +54,6 @@ References
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from os import PathLike
@@ -69,6 +68,7 @@ from .._validate import check_choice, check_probability
 from ..color import COLOR_MODES
 from ..errors import EseError, InputError
 from ..parallel import import_in_background
+from ..result import INCONCLUSIVE_POLICIES, Result
 from .bands import FREQUENCY_RANGES, bands_table
 from .check import check
 from .plots import plot_compare
@@ -79,12 +79,10 @@ from .timing import RatioGate, TimeRatio, ratio_gate
 
 __all__ = ["FREQUENCY_RANGES", "INCONCLUSIVE_POLICIES", "CompareResult", "compare"]
 
-#: What an inconclusive gate does: ``"fail"`` (the default) or ``"pass"``.
-INCONCLUSIVE_POLICIES = ("fail", "pass")
 
 
 @dataclass(frozen=True, eq=False)
-class CompareResult:
+class CompareResult(Result):
     """The regression gate's verdict (:func:`compare`).
 
     ``ratio``, ``low``, ``high``: ``E_candidate / E_baseline`` with its
@@ -161,6 +159,13 @@ class CompareResult:
             return True
         return self.is_inconclusive and self.inconclusive == "fail"
 
+    def _gate_state(self) -> tuple[bool, bool]:
+        """:meth:`~ese_toolkit.result.Result.exit_code`: 1 regression or biased candidate, 3 inconclusive (policy ``"fail"``), else 0."""
+        return self.verdict == "regression" or self.biased, self.is_inconclusive
+
+    def _inconclusive_policy(self) -> str:
+        return self.inconclusive
+
     def worse_bands(self) -> list[str]:
         """``"band/range"`` labels whose interval lies wholly above 1."""
         b = self.bands
@@ -213,7 +218,7 @@ class CompareResult:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         paths = {"verdict": out / f"{prefix}compare.json", "bands": out / f"{prefix}bands.csv", "plot": out / f"{prefix}compare.png"}
-        paths["verdict"].write_text(json.dumps(self.to_dict(), indent=2, ensure_ascii=False) + "\n")
+        self.write_json(paths["verdict"])
         self.bands.to_csv(paths["bands"], index=False)
         plot_compare(self, paths["plot"])
         if self.bias is not None and _bias_verdict(self.bias) != "unbiased":

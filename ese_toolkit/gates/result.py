@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from os import PathLike
@@ -12,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from .._json import jsonable
+from ..result import Result
 from .corrections import CORRECTION_NAMES
 from .pixel import TESTS
 
@@ -65,7 +65,7 @@ class LevelResult:
 
 
 @dataclass(frozen=True, eq=False)
-class CheckResult:
+class CheckResult(Result):
     """The bias test's verdict (:func:`~ese_toolkit.gates.check`).
 
     Attributes
@@ -166,6 +166,10 @@ class CheckResult:
         """``verdict == "unbiased"``."""
         return self.verdict == "unbiased"
 
+    def _gate_state(self) -> tuple[bool, bool]:
+        """:meth:`~ese_toolkit.result.Result.exit_code`: 1 biased, 3 inconclusive (policy ``"fail"``), else 0."""
+        return self.verdict == "biased", self.verdict == "inconclusive"
+
     def summary_line(self) -> str:
         """One line with the reported map's level, its largest ``|t|``, the whole-image t and the global p."""
         lv = next((x for x in self.levels if x.tile == self.tile), None)
@@ -250,7 +254,7 @@ class CheckResult:
         write_exr(paths["p_adjusted"], self.p_adjusted)
         write_exr(paths["t_map"], self.t_map if self.t_map is not None else np.full(self.p_map.shape, np.nan))
         plot_check(self, paths["plot"])
-        paths["verdict"].write_text(json.dumps(self.to_dict(), indent=2, ensure_ascii=False) + "\n")
+        self.write_json(paths["verdict"])
         return paths
 
 

@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from .._json import jsonable
 from ..errors import InputError
+from ..result import Result
 from ..stats import Interval
 from .selfconv import SelfConvergence
 
@@ -125,7 +125,7 @@ class BandRate:
 
 
 @dataclass(frozen=True, eq=False)
-class Convergence:
+class Convergence(Result):
     """How one algorithm converges over several render sets (see :func:`~ese_toolkit.rates.convergence`).
 
     Attributes carry the names of ``convergence.json``: ``beta`` (an
@@ -150,6 +150,9 @@ class Convergence:
     self_convergence: SelfConvergence | None = None
     label: str = ""
     estimators: dict[str, str] = field(default_factory=dict)
+
+    #: convergence.json escapes non-ASCII characters (as it always has).
+    json_ascii = True
 
     @property
     def budgets(self) -> np.ndarray:
@@ -211,7 +214,7 @@ class Convergence:
             if Path(st.path).is_dir():
                 refuse_input_folder(out, {"input_dir": st.path})
         out.mkdir(parents=True, exist_ok=True)
-        (out / "convergence.json").write_text(json.dumps(jsonable(self.to_dict()), indent=2) + "\n")
+        self.write_json(out / "convergence.json")
         pd.DataFrame([s.to_dict() for s in self.sets], columns=list(CSV_COLUMNS)).to_csv(out / "convergence.csv", index=False)
         if plots:
             from .plots import save_convergence_plots
