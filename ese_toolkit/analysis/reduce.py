@@ -155,6 +155,7 @@ class ChunkResult:
     pixels: Moments = field(default_factory=Moments)
     error: Moments = field(default_factory=Moments)
     power: Sum = field(default_factory=Sum)
+    riders: dict[str, Any] = field(default_factory=dict)
 
 
 _LISTS = ("index", "name", "mse", "radial", "time_s", "spp", "digest", "pairs", "pair_sq_diff", "skipped")
@@ -391,6 +392,7 @@ def error_chunk(
     crashed: Mapping[int, str] | None = None,
     spill: str | None = None,
     reference_digest: str | None = None,
+    observe: Any = None,
 ) -> ChunkResult:
     """The error pass: per-render rows; pixel, error and power accumulators.
 
@@ -399,10 +401,16 @@ def error_chunk(
 
     ``spill``: the folder :func:`mean_chunk` wrote the scalar images to; a
     chunk found there is not decoded again (same numbers, bit for bit).
+
+    ``observe``: an object fed every decoded render, ``observe.feed(item,
+    planes, time, spp, digest)`` (before the reference-pixels skip), and
+    every skipped one, ``observe.skip(item, reason)``: the riders of
+    :mod:`.stages`, accumulators that share this decode. With it the
+    renders are always decoded (``spill`` holds scalar images, not planes).
     """
     res = ChunkResult()
     run = _ErrorPass(ref_scalar=ref_scalar, color=color, relative=relative, convention=convention, accumulate_pixels=accumulate_pixels)
-    rows = _from_spill(chunk, spill) if spill is not None else None
+    rows = _from_spill(chunk, spill) if spill is not None and observe is None else None
     last: int | None = None
     for it in chunk.items:
         if rows is not None:
@@ -414,8 +422,12 @@ def error_chunk(
         else:
             got = _usable(it, res, crashed or {}, layer=layer, channels=channels, shape=shape, n_channels=n_channels, transfer=transfer)
             if got is None:
+                if observe is not None:
+                    observe.skip(it, res.skipped[-1][2])
                 continue
             digest = pixel_digest(got[0])
+            if observe is not None:
+                observe.feed(it, *got, digest)
         if (why := reference_skip(digest, reference_digest)) is not None:
             res.skipped.append((it.index, it.name, why))
             continue

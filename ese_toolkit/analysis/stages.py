@@ -1,4 +1,4 @@
-"""The kinds of pass the runner executes, by stage name: a chunk reduction with its merge and its cache form.
+"""The kinds of pass the runner executes, by stage name: a chunk reduction with its merge and its cache form; and the riders.
 
 :func:`~.runner.run_pass` knows nothing of what a pass accumulates: it asks
 :func:`pass_kind` for the stage's :class:`PassKind` (the analysis' ``"mean"``
@@ -7,6 +7,18 @@ and ``"error"`` passes of :mod:`.reduce`, the bias gate's ``"gates"`` pass of
 command gets the pool, Dask, the cache and crash recovery from one runner.
 A kind whose module is not imported yet (a fresh Dask worker) is imported on
 first use (:data:`LAZY`).
+
+Riders: the ``"error"`` pass can feed other accumulators from its own
+decode (:class:`Rider`, :func:`register_rider`): self-convergence
+(``"selfconv"``, :mod:`ese_toolkit.rates.stream`) and the bias gate's
+moments, so that ``convergence`` and ``compare`` decode each render once.
+A rider's chunk result is that of a pass kind (``Rider.kind``), merged and
+cached with it (``ChunkResult.riders``; the riders and their options are
+fields of the error pass's spec, :class:`ese_toolkit.spec.ErrorPass`, so of
+its cache key); without riders the error pass's numbers and cache form are
+what they were. :class:`Riders`
+asks :func:`ese_toolkit.analysis.analyze` for them and receives their
+merged results.
 """
 
 from __future__ import annotations
@@ -18,9 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from .reduce import STAGES, Chunk, ChunkResult, accumulator_bytes, from_arrays, merge, to_arrays
+from .reduce import STAGES, Chunk, ChunkResult, accumulator_bytes, error_chunk, from_arrays, merge, to_arrays
 
-__all__ = ["PassKind", "LAZY", "register_pass", "pass_kind"]
+__all__ = ["PassKind", "LAZY", "register_pass", "pass_kind", "Rider", "RIDERS_LAZY", "register_rider", "rider", "Riders"]
 
 
 @dataclass(frozen=True)
@@ -48,9 +60,122 @@ class PassKind:
         return acc
 
 
+@dataclass(frozen=True)
+class Rider:
+    """An accumulator the error pass feeds from its own decode (:func:`~.reduce.error_chunk`'s ``observe``).
+
+    ``start(state)`` gives one chunk's accumulator from the pass state (the
+    error pass's keys and the rider's own, ``<name>_<key>``);
+    ``feed(acc, item, planes, time, spp, digest)`` adds a decoded render
+    (the reference's pixels included: a rider skips them itself when it
+    should); ``skip(acc, item, reason)`` records one the pass skipped;
+    ``finish(acc)`` is the chunk result, of the pass kind named ``kind``
+    (:func:`pass_kind`), which merges and caches it.
+    """
+
+    kind: str
+    start: Callable[[Mapping[str, Any]], Any]
+    feed: Callable[..., None]
+    skip: Callable[[Any, Any, str], None]
+    finish: Callable[[Any], Any]
+
+
+_RIDERS: dict[str, Rider] = {}
+#: Rider name -> the module that registers it (imported on first use, as :data:`LAZY`).
+RIDERS_LAZY: dict[str, str] = {"selfconv": "ese_toolkit.rates.stream", "gates": "ese_toolkit.gates.candidate"}
+
+
+def register_rider(name: str, r: Rider) -> None:
+    """Make ``r`` the rider called ``name``."""
+    if not isinstance(r, Rider):
+        raise TypeError(f"r must be a Rider; got {type(r).__name__}")
+    _RIDERS[name] = r
+
+
+def rider(name: str) -> Rider:
+    """The :class:`Rider` called ``name``."""
+    if name not in _RIDERS and name in RIDERS_LAZY:
+        importlib.import_module(RIDERS_LAZY[name])
+    try:
+        return _RIDERS[name]
+    except KeyError:
+        raise ValueError(f"unknown rider {name!r}; known: {sorted({*_RIDERS, *RIDERS_LAZY})}") from None
+
+
+class _Observer:
+    """One chunk's riders, fed by :func:`~.reduce.error_chunk` (its ``observe``)."""
+
+    def __init__(self, names: Iterable[str], state: Mapping[str, Any]) -> None:
+        self.riders = {nm: rider(nm) for nm in names}
+        self.accs = {nm: r.start(state) for nm, r in self.riders.items()}
+
+    def feed(self, item: Any, planes: tuple[np.ndarray, ...], t: Any, spp: Any, digest: str) -> None:
+        for nm, r in self.riders.items():
+            r.feed(self.accs[nm], item, planes, t, spp, digest)
+
+    def skip(self, item: Any, why: str) -> None:
+        for nm, r in self.riders.items():
+            r.skip(self.accs[nm], item, why)
+
+    def results(self) -> dict[str, Any]:
+        return {nm: r.finish(self.accs[nm]) for nm, r in self.riders.items()}
+
+
+def _error_pass(chunk: Chunk, *, riders: tuple[str, ...] = (), **state: Any) -> ChunkResult:
+    """:func:`~.reduce.error_chunk` with ``riders`` fed from its decode (the keys ``<rider>_<key>`` are the riders')."""
+    theirs = tuple(f"{nm}_" for nm in {*_RIDERS, *RIDERS_LAZY})
+    own = {k: v for k, v in state.items() if not k.startswith(theirs)}
+    if not riders:
+        return error_chunk(chunk, **own)
+    observer = _Observer(riders, state)
+    res = error_chunk(chunk, observe=observer, **own)
+    res.riders = observer.results()
+    return res
+
+
+def _merge_riding(acc: ChunkResult, r: ChunkResult) -> None:
+    """:func:`~.reduce.merge`, and each rider's result by its own kind's merge."""
+    merge(acc, r)
+    for nm, x in r.riders.items():
+        kind = pass_kind(rider(nm).kind)
+        kind.merge(acc.riders.setdefault(nm, kind.empty()), x)
+
+
+def _riding_to_arrays(r: ChunkResult, chunk: Chunk) -> dict[str, np.ndarray]:
+    """:func:`~.reduce.to_arrays`, plus each rider's cache form under ``<name>.``."""
+    d = to_arrays(r, chunk)
+    if r.riders:
+        d["riders"] = np.asarray(list(r.riders), dtype=str)
+    for nm, x in r.riders.items():
+        d.update({f"{nm}.{k}": v for k, v in pass_kind(rider(nm).kind).to_arrays(x, chunk).items()})
+    return d
+
+
+def _riding_from_arrays(d: Mapping[str, np.ndarray] | None, chunk: Chunk) -> ChunkResult | None:
+    """The inverse of :func:`_riding_to_arrays`; ``None`` for a damaged entry (a rider's included)."""
+    r = from_arrays(d, chunk)
+    if r is None or "riders" not in d:
+        return r
+    for nm in (str(x) for x in np.asarray(d["riders"]).reshape(-1)):
+        try:
+            kind = pass_kind(rider(nm).kind)
+        except ValueError:
+            return None
+        x = kind.from_arrays({k[len(nm) + 1:]: v for k, v in d.items() if k.startswith(f"{nm}.")}, chunk)
+        if x is None:
+            return None
+        r.riders[nm] = x
+    return r
+
+
+def _riding_bytes(r: ChunkResult) -> int:
+    return accumulator_bytes(r) + sum(pass_kind(rider(nm).kind).nbytes(x) for nm, x in r.riders.items())
+
+
 _KINDS: dict[str, PassKind] = {
     name: PassKind(fn, ChunkResult, merge, to_arrays, from_arrays, accumulator_bytes) for name, fn in STAGES.items()
 }
+_KINDS["error"] = PassKind(_error_pass, ChunkResult, _merge_riding, _riding_to_arrays, _riding_from_arrays, _riding_bytes)
 #: Stage name -> the module that registers it (imported on first use).
 LAZY: dict[str, str] = {"gates": "ese_toolkit.gates.stream", "selfconv": "ese_toolkit.rates.stream"}
 
@@ -76,3 +201,39 @@ def pass_kind(name: str) -> PassKind:
         return _KINDS[name]
     except KeyError:
         raise ValueError(f"unknown pass stage {name!r}; known: {sorted({*_KINDS, *LAZY})}") from None
+
+
+class Riders:
+    """The riders one :func:`ese_toolkit.analysis.analyze` call feeds from its error pass, and their merged results.
+
+    ``Riders({"selfconv": {}})`` asks for self-convergence against the
+    analysis' reference; a rider's options go as ``{name: {key: value}}``
+    (they enter the pass state as ``<name>_<key>``, and so the cache key).
+    After the analysis, :attr:`results` maps each name to its merged result
+    (``None`` when no chunk fed it). A reference-less analysis feeds them
+    too (its error pass then decodes instead of reading pass 1's scalar images).
+
+    Examples
+    --------
+    >>> Riders({"selfconv": {}}).state()
+    {'riders': ('selfconv',)}
+    """
+
+    def __init__(self, wanted: Mapping[str, Mapping[str, Any]]) -> None:
+        if not isinstance(wanted, Mapping):
+            raise TypeError(f"wanted must map rider names to their options; got {type(wanted).__name__}")
+        for nm in wanted:
+            rider(nm)  # ValueError for an unknown name, now
+        self.wanted = {nm: dict(opts) for nm, opts in wanted.items()}
+        self.results: dict[str, Any] = {}
+
+    def state(self) -> dict[str, Any]:
+        """The keys the error pass's state gains: ``riders`` and each rider's ``<name>_<key>``."""
+        out: dict[str, Any] = {"riders": tuple(self.wanted)}
+        for nm, opts in self.wanted.items():
+            out.update({f"{nm}_{k}": v for k, v in opts.items()})
+        return out
+
+    def take(self, merged: ChunkResult) -> None:
+        """Keep the riders' merged results of the error pass ``merged``."""
+        self.results = {nm: merged.riders.get(nm) for nm in self.wanted}

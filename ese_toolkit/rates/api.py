@@ -26,12 +26,39 @@ def _check_sets(sets: Sequence[BudgetSet]) -> None:
             raise InputError(f"the sets differ in size: {first.path} is {first.width}x{first.height}, {s.path} is {s.width}x{s.height}")
 
 
-def _self_convergence(largest: BudgetSet, *, color: str, layer, channels, confidence: float, input_transfer: str | None = None,
-                      workers: int | None = None, dask: Any = None, crop: Any = None) -> Any:
+def _self_convergence(largest: BudgetSet, ridden: Any, *, confidence: float, **read: Any) -> Any:
+    """The largest set's self-convergence: from the accumulator that rode on its analysis (``ridden``), else one pass of its own."""
     if largest.renders is None or largest.n < MIN_RENDERS_SELF or largest.reference is None:
         return None
-    return self_convergence(largest.renders, largest.reference, color=color, layer=layer, channels=channels, confidence=confidence,
-                            input_transfer=input_transfer, workers=workers, dask=dask, crop=crop)
+    if ridden is not None:
+        return ridden.result(confidence=confidence)
+    return self_convergence(largest.renders, largest.reference, confidence=confidence, **read)
+
+
+def _read_sets(sets: Sequence[Any], *, reference: Any, ride: Sequence[bool], progress: Any, **read: Any) -> tuple[list[BudgetSet], list[Any]]:
+    """Every set read (render folders analysed); per set, the self-convergence that rode on its analysis (where ``ride``), else ``None``.
+
+    Self-convergence rides on the analysis (:class:`~ese_toolkit.analysis.stages.Riders`), so the largest
+    folder is decoded once; a saved analysis feeds nothing (its renders are read again if at hand).
+    """
+    from ..analysis.stages import Riders
+
+    data, ridden = [], []
+    for s, r in zip(sets, ride):
+        riders = Riders({"selfconv": {}}) if r else None
+        data.append(read_set(s, reference=reference, progress=progress, riders=riders, **read))
+        ridden.append(None if riders is None else riders.results.get("selfconv"))
+    return data, ridden
+
+
+def _riding(n: int, self_check: bool, budgets: Sequence[float] | None) -> list[bool]:
+    """Which sets carry self-convergence on their analysis: the one with the largest explicit budget, else every one (the budgets are read with them)."""
+    if not self_check:
+        return [False] * n
+    if budgets is None or len(budgets) != n:
+        return [True] * n
+    last = int(np.argsort(np.asarray(budgets, dtype=np.float64), kind="stable")[-1])
+    return [i == last for i in range(n)]
 
 
 def convergence(
@@ -55,7 +82,7 @@ def convergence(
     input_transfer: str | None = None,
     crop: Sequence[int] | None = None,
 ) -> Convergence:
-    """Measure how one algorithm converges from render sets at increasing budgets.
+    """Measure how one algorithm converges from render sets at increasing budgets [1]_ (bootstrap intervals [2]_).
 
     Parameters
     ----------
@@ -63,32 +90,20 @@ def convergence(
         Two or more render folders, saved analyses (``ese analyze --out``) or
         :class:`~ese_toolkit.Analysis` results of one algorithm on one scene.
     reference
-        The reference (path or array) of every set; ``None``: each set's own
-        ``reference.exr``.
-    budget
-        ``"spp"`` or ``"time"`` (mean over each set's renders); ``None``:
-        spp when every set has it, else time.
-    budgets
-        Explicit budgets, one per set (when the metadata has none).
-    color
-        ``"luminance"`` or ``"rgb"``.
-    confidence
-        Coverage of every interval.
-    method
-        Bootstrap interval of the rates and ratios, a key of
-        :data:`~ese_toolkit.rates.RATE_INTERVALS`.
-    n_boot, seed
-        Bootstrap replicates and their seed (results are reproducible).
+        The reference (path or array) of every set; ``None``: each set's own ``reference.exr``.
+    budget, budgets
+        ``"spp"`` or ``"time"`` (mean over each set's renders); ``None``: spp
+        when every set has it, else time. Or explicit budgets, one per set.
+    color, layer, channels, input_transfer, crop
+        What is read (:func:`ese_toolkit.analyze`): ``"luminance"`` or ``"rgb"``; 8-bit decoding;
+        ``(x, y, w, h)`` of the data window (a saved analysis is taken as it was made).
+    confidence, method, n_boot, seed
+        Coverage of every interval; the bootstrap interval of the rates and ratios (a key of
+        :data:`~ese_toolkit.rates.RATE_INTERVALS`), its replicates and seed (results are reproducible).
     self_check
-        Also run the self-convergence of the largest set (a second pass over
-        its renders; needs the render files).
-    input_transfer
-        How 8-bit or sRGB render files are decoded (``"srgb"``, ``"linear"``);
-        ``None``: they are refused (:mod:`ese_toolkit.io.transfer`).
-    crop
-        ``(x, y, w, h)`` in pixels of the data window: every set is read of
-        that region (:mod:`ese_toolkit.analysis.crop`); a saved analysis is
-        taken as it was made.
+        Also measure the self-convergence of the largest set (it rides on that set's analysis: one read of a folder).
+    workers, dask, progress, label
+        How the renders are read; the result's label (default: the sets' common name).
 
     Returns
     -------
@@ -97,8 +112,7 @@ def convergence(
     Raises
     ------
     InputError
-        Fewer than 2 sets, sets of different sizes, no reference, missing
-        budget metadata, fewer than 2 distinct budgets.
+        Fewer than 2 sets, sets of different sizes, no reference, missing budget metadata, fewer than 2 distinct budgets.
 
     References
     ----------
@@ -120,18 +134,23 @@ def convergence(
     sets = list(sets)
     if len(sets) < 2:
         raise InputError(f"convergence needs render sets at 2 or more budgets; got {len(sets)}")
-    data = [read_set(s, reference=reference, color=color, layer=layer, channels=channels, workers=workers, dask=dask, progress=progress,
-                     input_transfer=input_transfer, crop=crop) for s in sets]
+    read = {"color": color, "layer": layer, "channels": channels, "input_transfer": input_transfer, "workers": workers, "dask": dask, "crop": crop}
+    data, ridden = _read_sets(sets, reference=reference, ride=_riding(len(sets), self_check, budgets), progress=progress, **read)
     _check_sets(data)
     axis, b = choose_budget(data, budget, budgets)
     order = np.argsort(b, kind="stable")
     data, b = [data[i] for i in order], b[order]
+    sc = _self_convergence(data[-1], ridden[order[-1]], confidence=confidence, **read) if self_check else None
+    return _result(data, b, axis, sc, confidence=confidence, method=method, n_boot=n_boot, seed=seed, label=label)
+
+
+def _result(data: Sequence[BudgetSet], b: np.ndarray, axis: str, sc: Any, *, confidence: float, method: str, n_boot: int, seed: int,
+            label: str | None) -> Convergence:
+    """The fits (rate, bands, proxy ratios) on the sets in budget order, and the :class:`Convergence`."""
     reps = resample_sets([d.columns() for d in data], n_boot=n_boot, seed=seed)
     rate = fit_rate(b, reps, confidence=confidence, method=method)
     bands = _band_rates(b, reps, confidence=confidence, method=method)
     rows, mse_method = _set_rows(data, b, proxy_check(b, reps, confidence=confidence, method=method), confidence=confidence)
-    sc = _self_convergence(data[-1], color=color, layer=layer, channels=channels, confidence=confidence,
-                           input_transfer=input_transfer, workers=workers, dask=dask, crop=crop) if self_check else None
     mname = RATE_INTERVALS[method].format(b=n_boot)
     return Convergence(
         beta=Interval(rate.value, rate.low, rate.high, confidence, mname, int(sum(d.n for d in data))),

@@ -79,8 +79,12 @@ def read_set(
     input_transfer: str | None = None,
     dask: Any = None,
     crop: Any = None,
+    riders: Any = None,
 ) -> BudgetSet:
     """One :class:`BudgetSet` from a render folder (analysed here), a saved analysis folder, or an ``Analysis``.
+
+    ``riders``: a :class:`~ese_toolkit.analysis.stages.Riders` the analysis of a
+    render folder feeds (its merged results in ``riders.results``); not used otherwise.
 
     Raises
     ------
@@ -98,7 +102,7 @@ def read_set(
     else:
         a = _analysis.analyze(
             source, reference, color=color, time_normalize=False, examples=False, layer=layer, channels=channels, workers=workers, progress=progress,
-            input_transfer=input_transfer, dask=dask, crop=crop,
+            input_transfer=input_transfer, dask=dask, crop=crop, riders=riders,
         )
         path = str(source) if isinstance(source, (str, PathLike)) else str(a.options.get("input", "renders"))
         renders = source

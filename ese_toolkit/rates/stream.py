@@ -7,6 +7,12 @@ addition of their pending groups (:meth:`~.selfconv.SelfConvergenceAccumulator.m
 in chunk order, so :func:`~.selfconv.self_convergence` gives the same bits on
 one or two workers, with the cache or without, and on Dask, and gets crash
 recovery (a file that kills a worker twice is skipped).
+
+It also rides on the analysis' error pass (the ``"selfconv"`` rider of
+:mod:`ese_toolkit.analysis.stages`): fed each render the analysis decodes,
+against the analysis' own reference (``ref_scalar``), with the same
+operations as :func:`selfconv_chunk` (so the same bits), and so
+:func:`ese_toolkit.convergence` decodes its largest folder once.
 """
 
 from __future__ import annotations
@@ -17,11 +23,11 @@ from typing import Any
 import numpy as np
 
 from ..analysis.reduce import Chunk
-from ..analysis.stages import PassKind, register_pass
+from ..analysis.stages import PassKind, Rider, register_pass, register_rider
 from ..parallel import mark
 from .selfconv import SelfConvergenceAccumulator
 
-__all__ = ["selfconv_chunk", "merge_selfconv", "selfconv_pass"]
+__all__ = ["selfconv_chunk", "merge_selfconv", "selfconv_pass", "SELFCONV_RIDER"]
 
 
 def selfconv_chunk(chunk: Chunk, *, reference: np.ndarray, color: str, layer, channels, shape: tuple[int, int], n_channels: int | None,
@@ -73,6 +79,28 @@ def selfconv_pass(items: Any, reference: np.ndarray, *, info: dict[str, Any], co
                         description="self-convergence")
     return acc
 
+
+def _ride_start(state: Any) -> tuple[SelfConvergenceAccumulator, str]:
+    return SelfConvergenceAccumulator(state["ref_scalar"]), state["color"]
+
+
+def _ride_feed(acc: tuple[SelfConvergenceAccumulator, str], item: Any, planes: tuple[np.ndarray, ...], t: Any, spp: Any, digest: str) -> None:
+    """One decoded render, interleaved as :func:`~ese_toolkit.analysis.read.load_item` gives it, in the colour mode."""
+    from ..color import to_scalar
+
+    sc, color = acc
+    px = planes[0][:, :, None] if len(planes) == 1 else np.stack(planes, axis=-1)
+    try:
+        y = to_scalar(px, color)
+    except ValueError:  # luminance of 2 channels: the analysis skips it too
+        return
+    if y.shape == sc.reference.shape:  # another channel count: selfconv_chunk's validate_pixels skips it
+        sc.add(y)
+
+
+#: Self-convergence fed by the analysis' error pass (:class:`~ese_toolkit.analysis.stages.Riders`; ``Riders({"selfconv": {}})``).
+SELFCONV_RIDER = Rider("selfconv", _ride_start, _ride_feed, lambda acc, item, why: None, lambda acc: acc[0])
+register_rider("selfconv", SELFCONV_RIDER)
 
 register_pass("selfconv", PassKind(selfconv_chunk, lambda: SelfConvergenceAccumulator(np.zeros((0,))), merge_selfconv,
                                    lambda acc, chunk: acc.to_arrays(), _from_arrays, _nbytes))
