@@ -46,6 +46,7 @@ __all__ = [
     "FREQUENCY_RANGES",
     "CONVENTIONS",
     "Convention",
+    "convention_of",
     "power_spectrum",
     "radial_average",
     "radial_frequencies",
@@ -195,15 +196,22 @@ def streaming_terms(e: np.ndarray, convention: str) -> tuple[np.ndarray, np.ndar
     True
     """
     check_choice("convention", convention, CONVENTIONS)
-    e = _as_stack(e)
-    if convention == "paper":
-        p = _half_power(_crop_square(e))
-        return p, _radial_paper_half(p)
+    return CONVENTIONS[convention].stream(_as_stack(e))
+
+
+def _stream_normalized(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`streaming_terms` of ``normalized``: the half of ``|fft2(e)|^2/(HW)`` and its Hermitian-weighted annular average."""
     h, w = e.shape[:2]
     p = _half_power(e)
     p /= h * w
     labels, wts, counts = half_annuli(h, w)
     return p, np.bincount(labels, weights=p.ravel() * wts, minlength=counts.size) / counts
+
+
+def _stream_paper(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`streaming_terms` of ``paper``: the unnormalised half of the central square and the polar average applied to it."""
+    p = _half_power(_crop_square(e))
+    return p, _radial_paper_half(p)
 
 
 def full_from_streaming(p: np.ndarray, width: int, convention: str) -> np.ndarray:
@@ -213,14 +221,19 @@ def full_from_streaming(p: np.ndarray, width: int, convention: str) -> np.ndarra
     (its square side is ``P.shape[0]``) and returns the fftshifted square.
     """
     check_choice("convention", convention, CONVENTIONS)
-    p = np.asarray(p, dtype=np.float64)
-    if convention == "paper":
-        if p.ndim != 2 or p.shape[1] != p.shape[0] // 2 + 1:
-            raise ValueError(f"the paper convention accumulates an s x (s//2+1) half spectrum; got shape {p.shape}")
-        return np.fft.fftshift(_full_from_rfft(p, p.shape[0]))
-    if p.ndim != 2 or p.shape[1] != int(width) // 2 + 1:
-        raise ValueError(f"expected an H x (width//2+1) = H x {int(width) // 2 + 1} half spectrum; got shape {p.shape}")
-    return _full_from_rfft(p, int(width))
+    return CONVENTIONS[convention].rebuild(np.asarray(p, dtype=np.float64), int(width))
+
+
+def _rebuild_normalized(p: np.ndarray, width: int) -> np.ndarray:
+    if p.ndim != 2 or p.shape[1] != width // 2 + 1:
+        raise ValueError(f"expected an H x (width//2+1) = H x {width // 2 + 1} half spectrum; got shape {p.shape}")
+    return _full_from_rfft(p, width)
+
+
+def _rebuild_paper(p: np.ndarray, width: int) -> np.ndarray:
+    if p.ndim != 2 or p.shape[1] != p.shape[0] // 2 + 1:
+        raise ValueError(f"the paper convention accumulates an s x (s//2+1) half spectrum; got shape {p.shape}")
+    return np.fft.fftshift(_full_from_rfft(p, p.shape[0]))
 
 
 def _radial_normalized(p: np.ndarray) -> np.ndarray:
@@ -340,13 +353,39 @@ def _freqs_paper(h: int, w: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Convention:
-    """One spectrum convention: how to get ``P`` and its radial average."""
+    """One spectrum convention: every step that depends on it, so a new convention is one :data:`CONVENTIONS` entry.
+
+    ``power``, ``radial``, ``frequencies``: the one-shot spectrum of an
+    ``H x W x c`` error, its radial average, the bins' cycles per pixel;
+    ``stream`` (the analysis' per-render step, :func:`streaming_terms`) and
+    ``rebuild`` (the merged half to the full spectrum once,
+    :func:`full_from_streaming`); display: ``centred`` (the full spectrum is
+    laid out DC-centred already), :meth:`display` / :meth:`stored` (to and
+    from the DC-centred image ``spectrum.exr`` and the figures show),
+    ``power_label`` (the figures' axis); ``annular``: ``stream`` is the
+    Hermitian-weighted annular binning of the half ``|rfft2|^2 / (H W)``
+    (:func:`half_annuli`), which the analysis' C kernel fuses
+    (:func:`ese_toolkit.analysis.kernel.power_update`).
+    """
 
     name: str
     description: str
     power: Callable[[np.ndarray], np.ndarray]
     radial: Callable[[np.ndarray], np.ndarray]
     frequencies: Callable[[int, int], np.ndarray]
+    stream: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+    rebuild: Callable[[np.ndarray, int], np.ndarray]
+    centred: bool
+    power_label: str
+    annular: bool = False
+
+    def display(self, p: np.ndarray) -> np.ndarray:
+        """The full spectrum ``p`` (as :func:`power_spectrum` lays it out) DC-centred, for images and figures."""
+        return p if self.centred else np.fft.fftshift(p)
+
+    def stored(self, p: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`display`: a DC-centred spectrum (``spectrum.exr``) laid out as :func:`power_spectrum` does."""
+        return p if self.centred else np.fft.ifftshift(p)
 
 
 #: Convention name -> :class:`Convention`.
@@ -357,6 +396,11 @@ CONVENTIONS: dict[str, Convention] = {
         _power_normalized,
         _radial_normalized,
         _freqs_normalized,
+        _stream_normalized,
+        _rebuild_normalized,
+        centred=False,
+        power_label="error power |FFT(e)|\u00b2 / HW",
+        annular=True,
     ),
     "paper": Convention(
         "paper",
@@ -364,8 +408,23 @@ CONVENTIONS: dict[str, Convention] = {
         _power_paper,
         _radial_paper,
         _freqs_paper,
+        _stream_paper,
+        _rebuild_paper,
+        centred=True,
+        power_label="error power |FFT(e)|\u00b2",
     ),
 }
+
+
+def convention_of(name: str | None) -> Convention:
+    """The :class:`Convention` an analysis names (``options["convention"]``); ``normalized`` for an older one that names none.
+
+    Examples
+    --------
+    >>> convention_of("paper").centred, convention_of(None).name
+    (True, 'normalized')
+    """
+    return CONVENTIONS[check_choice("convention", name, CONVENTIONS)] if name else CONVENTIONS["normalized"]
 
 
 def power_spectrum(e: np.ndarray, *, convention: str = "normalized") -> np.ndarray:

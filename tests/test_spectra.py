@@ -92,3 +92,34 @@ def test_bad_convention_and_shape():
         power_spectrum(np.zeros((4, 4)), convention="fancy")
     with pytest.raises(ValueError, match="H x W"):
         power_spectrum(np.zeros(4))
+
+
+def test_a_new_convention_is_one_registry_entry(monkeypatch, tmp_path):
+    """Every convention-dependent step (stream, rebuild, display, load, label) comes from the CONVENTIONS entry."""
+    import dataclasses
+
+    import ese_toolkit.spectra as spectra
+    from ese_toolkit import analyze, load
+    from ese_toolkit.plots.style import power_label
+
+    base = spectra.CONVENTIONS["normalized"]
+
+    def stream(e):
+        p, r = base.stream(e)
+        return 2.0 * p, 2.0 * r
+
+    twice = dataclasses.replace(base, name="twice", description="2 x normalized", stream=stream, centred=False,
+                                power_label="twice the power", annular=False)
+    monkeypatch.setitem(spectra.CONVENTIONS, "twice", twice)
+    rng = np.random.default_rng(5)
+    ref = np.zeros((12, 10))
+    renders = [rng.normal(0, 0.3, ref.shape) for _ in range(6)]
+    a = analyze(renders, ref, workers=1, examples=False)
+    b = analyze(renders, ref, workers=1, examples=False, convention="twice")
+    assert np.array_equal(b.radial, 2.0 * a.radial) and np.array_equal(b.power_image, 2.0 * a.power_image)
+    assert np.array_equal(b.mse, a.mse) and b.options["convention_description"] == "2 x normalized"
+    assert power_label(b) == "twice the power"
+    b.save(tmp_path / "b", plots=False, report=False)
+    back = load(tmp_path / "b")
+    assert np.allclose(back.power_image, b.power_image.astype(np.float32), rtol=0, atol=0)  # display, then stored: the layout round-trips
+    assert spectra.convention_of(None) is base and spectra.convention_of("twice") is twice

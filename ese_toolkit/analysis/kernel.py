@@ -36,7 +36,7 @@ import numpy as np
 
 from ..color import LUMINANCE, RELATIVE_FORMS, to_scalar
 from ..independence import DIGEST_METHOD, pixel_digest  # one digest for the analysis and the gates
-from ..spectra import half_annuli, streaming_terms
+from ..spectra import CONVENTIONS, half_annuli, streaming_terms
 
 __all__ = [
     "scalar_image",
@@ -284,7 +284,7 @@ def power_update(e: np.ndarray, acc: np.ndarray | None, *, convention: str, fuse
     """Add one error image's spectrum to ``acc`` (``None``: start it); ``(acc, radial average)``.
 
     What :func:`ese_toolkit.spectra.streaming_terms` computes, accumulated in
-    place. For one channel in the ``normalized`` convention: a real FFT along
+    place. For one channel in an ``annular`` convention (``normalized``): a real FFT along
     rows and a complex one along columns (numpy's pocketfft, one thread),
     then ``|F|^2 / (H W)``, its sum and its radial binning in one C pass.
 
@@ -296,7 +296,7 @@ def power_update(e: np.ndarray, acc: np.ndarray | None, *, convention: str, fuse
     >>> bool(np.allclose(acc, p) and np.allclose(radial, r))
     True
     """
-    if not (_use_c(fused) and convention == "normalized" and e.ndim == 3 and e.shape[2] == 1):
+    if not (_use_c(fused) and CONVENTIONS[convention].annular and e.ndim == 3 and e.shape[2] == 1):
         p, radial = streaming_terms(e, convention)
         if acc is None:
             return np.array(p, dtype=np.float64), radial

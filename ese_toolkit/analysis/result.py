@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import EseError, InputError
 from ..result import Result
+from ..spectra import convention_of
 from ..stats import INTERVAL_METHODS, Interval
 from .bias import BIAS2_METHOD, VARIANCE_METHOD
 from .efficiency import EFFICIENCY_UNIT, MSE_TIME_UNIT, efficiency, mse_x_mean_time
@@ -303,7 +304,7 @@ class Analysis(Result):
             mse=self.mse,
             convention=np.array(self.options.get("convention", "")),
         )
-        spec = self.power_image if self.options.get("convention") == "paper" else np.fft.fftshift(self.power_image)
+        spec = convention_of(self.options.get("convention")).display(self.power_image)
         images = {"mean": self.mean_image, "std": self.std_image, "sdpp": self.sdpp_image, "spectrum": spec,
                   **({"mean_error": self.mean_error_image} if self.mean_error_image.size else {}),
                   **{f"error_{k}": img for k, img in self.examples.items()}}
@@ -421,9 +422,7 @@ def load(path: str | PathLike) -> Analysis:
     if old != 1.0:  # saved before the headline was raw: undo the time normalisation of the MSE numbers
         mse, em, rmse, rmse_sd = mse / old, em.scaled(1.0 / old), rmse / math.sqrt(old), rmse_sd / math.sqrt(old)
     options = {**options, "raw_mse": True}
-    spec = imgs["spectrum"][:, :, 0]
-    if s.get("convention") != "paper":
-        spec = np.fft.ifftshift(spec)
+    spec = convention_of(s.get("convention")).stored(imgs["spectrum"][:, :, 0])
     ex = {}
     for k in ("lowest", "median", "highest"):
         f = d / f"error_{k}.exr"

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..spectra import convention_of
 from .layout import image_grid, show_image
 from .style import FIGURE_WIDTHS, TIMES_SQRT_S, ZERO_NOTE, as_list, check_comparable, display_image, figure_width, log_axis, new_figure, styled, units
 
@@ -29,7 +30,7 @@ def _sdpp_vmax(analyses: Sequence[Any], vmax: float | None) -> float:
 
 def _centred_spectrum(analysis: Any) -> np.ndarray:
     p = np.asarray(analysis.power_image, dtype=float)
-    return p if analysis.options.get("convention") == "paper" else np.fft.fftshift(p)
+    return convention_of(analysis.options.get("convention")).display(p)
 
 
 def _centred_extent(h: int, w: int) -> list[float]:

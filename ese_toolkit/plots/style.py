@@ -16,6 +16,7 @@ import numpy as np
 
 from .._validate import check_choice
 from ..errors import InputError
+from ..spectra import convention_of
 from .layout import legend_below
 
 __all__ = [
@@ -303,9 +304,7 @@ def units(analysis: Any) -> str:
 def power_label(analysis: Any) -> str:
     """The power axis label (plain text, no mathtext): ``error power |FFT(e)|² / HW``, ``× s`` when time-normalised."""
     t = " \u00d7 s" if units(analysis) else ""
-    if analysis.options.get("convention") == "paper":
-        return "error power |FFT(e)|\u00b2" + t
-    return "error power |FFT(e)|\u00b2 / HW" + t
+    return convention_of(analysis.options.get("convention")).power_label + t
 
 
 def display_image(img: np.ndarray, *, rms: bool) -> np.ndarray:
