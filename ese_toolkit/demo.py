@@ -103,9 +103,7 @@ def run_demo(
     """
     import pandas as pd
 
-    from .analysis import analyze
     from .plots import plot_ese
-    from .render.toy import render_folder
     from .report import write_report
 
     runs = check_positive_int("runs", runs, minimum=2)
@@ -114,32 +112,9 @@ def run_demo(
     height = check_positive_int("height", height, minimum=8)
     root = Path(out)
     _prepare(root)
-    analyses = []
-    rows = []
-    for algo in DEMO_ALGORITHMS:
-        folder = render_folder(
-            root / algo, algorithm=algo, runs=runs, spp=spp, width=width, height=height,
-            seed=seed, workers=workers, progress=progress, overwrite=True,
-        )
-        res = analyze(folder, name=algo, workers=workers, progress=progress)  # times known: equal-time spectra, the poster's
-        res.save(root / f"analysis-{algo}")
-        analyses.append(res)
-        e = res.expected_mse
-        t = f"{res.mean_spp:g}x{res.mean_time_s * 1e3:.3g}ms" if res.mean_time_s is not None and res.mean_spp is not None else ""
-        rows.append(
-            {
-                "algorithm": algo,
-                "n": res.n,
-                "rmse": res.rmse,
-                "s": res.rmse_sd,
-                "t": t,
-                "expected_mse": e.value,
-                "low": e.low,
-                "high": e.high,
-                "mse_x_mean_time": res.mse_x_mean_time.value if res.mse_x_mean_time is not None else float("nan"),
-                "low_high_ratio": low_high_ratio(res),
-            }
-        )
+    analyses = [_render_and_analyse(root, algo, runs=runs, spp=spp, width=width, height=height, seed=seed, workers=workers, progress=progress)
+                for algo in DEMO_ALGORITHMS]
+    rows = [_table_row(res) for res in analyses]
     import matplotlib.pyplot as plt
 
     fig = plot_ese(analyses, title=f"toy scene, {width}x{height}: pt (MC) vs mcmc (PSSMLT)")
@@ -152,3 +127,25 @@ def run_demo(
     return DemoResult(root, tuple(analyses), table, report, figure)
 
 
+def _render_and_analyse(root: Path, algo: str, *, runs: int, spp: int, width: int, height: int, seed: int, workers: int | None, progress: bool) -> Any:
+    """One algorithm of the demo: its toy render folder, its analysis (saved in ``root/analysis-<algo>``)."""
+    from .analysis import analyze
+    from .render.toy import render_folder
+
+    folder = render_folder(root / algo, algorithm=algo, runs=runs, spp=spp, width=width, height=height,
+                           seed=seed, workers=workers, progress=progress, overwrite=True)
+    res = analyze(folder, name=algo, workers=workers, progress=progress)  # times known: equal-time spectra, the poster's
+    res.save(root / f"analysis-{algo}")
+    return res
+
+
+def _table_row(res: Any) -> dict[str, Any]:
+    """One row of ``table.csv``: the algorithm's RMSE, s, t, raw ``E[MSE]`` with its interval, ``E[MSE] x mean time`` and low/high ratio."""
+    e = res.expected_mse
+    t = f"{res.mean_spp:g}x{res.mean_time_s * 1e3:.3g}ms" if res.mean_time_s is not None and res.mean_spp is not None else ""
+    return {
+        "algorithm": res.name, "n": res.n, "rmse": res.rmse, "s": res.rmse_sd, "t": t,
+        "expected_mse": e.value, "low": e.low, "high": e.high,
+        "mse_x_mean_time": res.mse_x_mean_time.value if res.mse_x_mean_time is not None else float("nan"),
+        "low_high_ratio": low_high_ratio(res),
+    }

@@ -184,25 +184,10 @@ def _write(path: Path, pixels: np.ndarray, attributes: dict[str, Any]) -> None:
 # --------------------------------------------------------------------------- the entry point
 
 
-def render_mitsuba(
-    out: str | PathLike,
-    *,
-    scene: str | PathLike = "cbox",
-    integrator: str = "path",
-    max_depth: int = 8,
-    runs: int = 32,
-    spp: int = 1,
-    width: int | None = None,
-    height: int | None = None,
-    seed: int = 0,
-    reference_spp: int | None = None,
-    reference: str | PathLike | None = None,
-    variant: str | None = None,
-    rfilter: str = "box",
-    workers: int | None = None,
-    progress: bool = True,
-    overwrite: bool = False,
-) -> Path:
+def render_mitsuba(out: str | PathLike, *, scene: str | PathLike = "cbox", integrator: str = "path", max_depth: int = 8, runs: int = 32,
+                   spp: int = 1, width: int | None = None, height: int | None = None, seed: int = 0, reference_spp: int | None = None,
+                   reference: str | PathLike | None = None, variant: str | None = None, rfilter: str = "box", workers: int | None = None,
+                   progress: bool = True, overwrite: bool = False) -> Path:
     """Render independent short runs and a reference with Mitsuba 3 into ``out``.
 
     Parameters
@@ -258,12 +243,7 @@ def render_mitsuba(
 
     Notes
     -----
-    See the module docstring on the box filter and on seeding.
-
-    References
-    ----------
-    .. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error
-       of Light Transport Algorithms. CGF 38(4), EGSR 2019.
+    See the module docstring on the box filter and on seeding; the method is Celarek et al. 2019 (the module's References).
     """
     check_choice("integrator", integrator, INTEGRATORS)
     check_choice("rfilter", rfilter, RFILTERS)
@@ -278,15 +258,22 @@ def render_mitsuba(
         height = height or width
     ref_pixels = None if ref_path is None else _given_reference(ref_path, width, height)
 
-    out = Path(out)
-    renders_dir = _prepare_out(out, overwrite=overwrite)
     spec = {"scene": scene_text, "integrator": integrator, "max_depth": int(max_depth), "width": width, "height": height, "rfilter": rfilter}
+    meta = _provenance(mi, variant, spec, runs=runs, spp=spp, seed=seed, ref_path=ref_path, reference_spp=reference_spp)
+    _render_all(Path(out), meta, spec, variant=variant, runs=runs, spp=spp, seed=seed, reference_spp=reference_spp, ref_path=ref_path,
+                ref_pixels=ref_pixels, workers=workers, progress=progress, overwrite=overwrite)
+    return Path(out)
+
+
+def _render_all(out: Path, meta: dict[str, Any], spec: dict[str, Any], *, variant: str, runs: int, spp: int, seed: int, reference_spp: int,
+                ref_path: Path | None, ref_pixels: Any, workers: int | None, progress: bool, overwrite: bool) -> None:
+    """The renders, then the reference (rendered in seed chunks above the runs', or the given one), and ``mitsuba.json``."""
+    integrator, width, height = spec["integrator"], spec["width"], spec["height"]
+    renders_dir = _prepare_out(out, overwrite=overwrite)
     n_chunks, chunk_spp = (0, 0) if ref_path is not None else _chunks(reference_spp, width, height, workers)
     n_workers = workers or os.cpu_count() or 1
     n_workers = max(1, min(n_workers, runs + n_chunks))
     _log.debug("rendering with variant %s on %d workers", variant, n_workers)
-
-    meta = _provenance(mi, variant, spec, runs=runs, spp=spp, seed=seed, ref_path=ref_path, reference_spp=reference_spp)
     with _pool(n_workers, variant, spec) as pool, progress_bar(progress) as bar:
         size, times = _render_runs(
             pool, bar, renders_dir, integrator=integrator, variant=variant, seed=seed, runs=runs, spp=spp,
@@ -303,7 +290,6 @@ def render_mitsuba(
             chunk_spp=chunk_spp, top=top, stride=stride, size=(h, w), n_workers=n_workers, integrator=integrator, variant=variant,
         ))
     (out / "mitsuba.json").write_text(json.dumps(meta, indent=2) + "\n")
-    return out
 
 
 def _provenance(mi: Any, variant: str, spec: dict[str, Any], *, runs: int, spp: int, seed: int, ref_path: Path | None, reference_spp: int) -> dict[str, Any]:

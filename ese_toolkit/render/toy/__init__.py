@@ -384,19 +384,8 @@ def _prepare(out: Path, *, overwrite: bool) -> list[Path]:
 
 
 
-def render_folder(
-    out: str | PathLike,
-    *,
-    algorithm: str,
-    runs: int,
-    spp: int,
-    width: int,
-    height: int,
-    seed: int = 0,
-    workers: int | None = None,
-    progress: bool = True,
-    overwrite: bool = False,
-) -> Path:
+def render_folder(out: str | PathLike, *, algorithm: str, runs: int, spp: int, width: int, height: int, seed: int = 0,
+                  workers: int | None = None, progress: bool = True, overwrite: bool = False) -> Path:
     """Render ``runs`` independent images and write the folder ``ese analyze`` reads as it is.
 
     Layout::
@@ -448,38 +437,40 @@ def render_folder(
     >>> sorted(p.name for p in (d / "renders").iterdir())
     ['pt_0000.exr', 'pt_0000.json', 'pt_0001.exr', 'pt_0001.json']
     """
+    check_choice("algorithm", algorithm, ALGORITHMS)
+    n_runs, n_spp, w, h = (check_positive_int(k, v) for k, v in (("runs", runs), ("spp", spp), ("width", width), ("height", height)))
+    base = _check_seed(seed)
+    n_workers = min((os.cpu_count() or 1) if workers is None else check_positive_int("workers", workers), n_runs)
+    folder = Path(out)
+    renders = _start_folder(folder, w, h, overwrite=overwrite)
+    tasks = [(algorithm, k, w, h, n_spp, base, str(renders)) for k in range(n_runs)]
+    _render_tasks(tasks, n_workers, label=f"{algorithm} {w}x{h} {n_spp} spp", progress=progress)
+    return folder
+
+
+def _start_folder(folder: Path, w: int, h: int, *, overwrite: bool) -> Path:
+    """Make ``folder/renders`` (removing an earlier toy run's files with ``overwrite``) and write the exact reference; returns ``renders``."""
     from ...io import write_exr
 
-    check_choice("algorithm", algorithm, ALGORITHMS)
-    n_runs = check_positive_int("runs", runs)
-    n_spp = check_positive_int("spp", spp)
-    w = check_positive_int("width", width)
-    h = check_positive_int("height", height)
-    base = _check_seed(seed)
-    if workers is None:
-        n_workers = os.cpu_count() or 1
-    else:
-        n_workers = check_positive_int("workers", workers)
-    n_workers = min(n_workers, n_runs)
-
-    folder = Path(out)
     stale = _prepare(folder, overwrite=overwrite)
     renders = folder / "renders"
     renders.mkdir(parents=True, exist_ok=True)
     for p in stale:
         p.unlink()
     write_exr(folder / "reference.exr", reference(w, h), attributes={"ese_reference": "closed form"})
+    return renders
 
-    tasks = [(algorithm, k, w, h, n_spp, base, str(renders)) for k in range(n_runs)]
+
+def _render_tasks(tasks: list[tuple[Any, ...]], n_workers: int, *, label: str, progress: bool) -> None:
+    """Render every task, in this process (one worker) or in a pool, with one progress bar."""
     with progress_bar(progress) as bar:
-        job = bar.add_task(f"{algorithm} {w}x{h} {n_spp} spp", total=n_runs)
+        job = bar.add_task(label, total=len(tasks))
         if n_workers == 1:
             for t in tasks:
                 _render_one(t)
                 bar.advance(job)
         else:
             _in_pool(tasks, n_workers, lambda: bar.advance(job))
-    return folder
 
 
 def _in_pool(tasks: list[tuple[Any, ...]], n_workers: int, done: Callable[[], None]) -> None:
