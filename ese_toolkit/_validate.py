@@ -20,6 +20,8 @@ __all__ = [
     "check_probability",
     "check_positive_int",
     "check_image",
+    "check_optional_str",
+    "check_names",
 ]
 
 
@@ -74,3 +76,28 @@ def check_image(name: str, array: Any) -> np.ndarray:
     if a.ndim != 3 or a.shape[0] < 1 or a.shape[1] < 1:
         raise InputError(f"{name} must be H x W or H x W x C; got shape {np.shape(array)}")
     return a.astype(np.float64, copy=False)
+
+
+def check_optional_str(name: str, value: Any) -> str | None:
+    """``None`` or a string (a layer name; ``""`` is the unprefixed layer)."""
+    if value is not None and not isinstance(value, str):
+        raise InputError(f"{name} must be a string or None; got {value!r}")
+    return value
+
+
+def check_names(name: str, value: Any) -> tuple[str, ...] | None:
+    """``None`` or a non-empty sequence of non-empty strings (channel names), as a tuple.
+
+    Examples
+    --------
+    >>> check_names("channels", ["R", "G", "B"])
+    ('R', 'G', 'B')
+    """
+    if value is None:
+        return None
+    if isinstance(value, str) or not isinstance(value, Iterable):
+        raise InputError(f"{name} must be a sequence of channel names like ('R', 'G', 'B') or None; got {value!r}")
+    out = tuple(value)
+    if not out or not all(isinstance(v, str) and v for v in out):
+        raise InputError(f"{name} must be a sequence of channel names like ('R', 'G', 'B') or None; got {value!r}")
+    return out

@@ -12,7 +12,10 @@ import numpy as np
 import pytest
 
 import ese_toolkit as ese
+import ese_toolkit.analysis.runner as runner
+from ese_toolkit.analysis.runner import GROUP
 from ese_toolkit.io import write_exr, write_sidecar
+from ese_toolkit.parallel import chunk_bounds
 
 KEYS = ("mse", "radial", "std_image", "mean_image", "sdpp_image", "power_image", "time_s", "pair_index", "pair_sq_diff", "error_variance_sum", "digests")
 
@@ -68,13 +71,14 @@ def test_added_changed_and_option_changes(tmp_path):
     _write(d, ["r_0305.exr"], seed=1)  # inserted (sorts among the r_03x files)
     _write(d, _names(70, 75))
     r = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
-    assert 40 <= r.options["cache"]["reused"] < 70, r.options["cache"]
+    # inside the stored prefix: the prefix (merged accumulators) cannot be split, so only the last group's own entries are reused
+    assert 0 < r.options["cache"]["reused"] < 70 - 24, r.options["cache"]
     _same(r, ese.analyze(d, ref, workers=1, examples=False))
     # a changed file: same name and size, new content
     time.sleep(0.01)
     _write(d, ["r_010.exr"], seed=7)
     r = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
-    assert r.options["cache"]["reused"] >= r.n - 2 * 24 and r.options["cache"]["reused"] < r.n
+    assert 0 < r.options["cache"]["reused"] < r.n
     _same(r, ese.analyze(d, ref, workers=1, examples=False))
     # a changed sidecar (render time) invalidates its chunk too
     write_sidecar(d / "r_020.exr", time_s=3.0, spp=4)
@@ -85,8 +89,10 @@ def test_added_changed_and_option_changes(tmp_path):
     r = ese.analyze(d, ref, workers=1, cache_dir=c, color="rgb", examples=False)
     assert r.options["cache"]["reused"] == 0
     _same(r, ese.analyze(d, ref, workers=1, color="rgb", examples=False))
-    # only entries of the last run are kept
-    assert len(list((c / "chunks").glob("*.arr"))) == len(__import__("ese_toolkit.parallel", fromlist=["x"]).chunk_bounds(r.files))
+    # only the last run's state is kept: its prefix and the chunks of its last group
+    n_chunks = len(chunk_bounds(r.files))
+    assert len(list((c / "chunks").glob("*.arr"))) == n_chunks - (n_chunks - 1) // GROUP * GROUP
+    assert (c / "prefix-error.arr").is_file()
 
 
 def test_damaged_entry_is_recomputed(tmp_path):
@@ -110,9 +116,13 @@ def test_cache_inside_the_input_is_refused(tmp_path):
     assert not (d / ".ese-cache").exists()
 
 
-def _cli(*args):
+def _cli(*args, checkpoint_s=None):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(ese.__file__).parents[1]), os.environ.get("PYTHONPATH", "")])}
-    return [sys.executable, "-m", "ese_toolkit.cli", "analyze", *map(str, args)], env
+    if checkpoint_s is None:
+        return [sys.executable, "-m", "ese_toolkit.cli", "analyze", *map(str, args)], env
+    code = (f"import sys, ese_toolkit.analysis.runner as r; r.CHECKPOINT_S = {checkpoint_s!r}; sys.argv = ['ese', 'analyze', *sys.argv[1:]]; "
+            "from ese_toolkit.cli import main; main()")
+    return [sys.executable, "-c", code, *map(str, args)], env
 
 
 def test_killed_run_resumes_without_recomputing(tmp_path):
@@ -121,16 +131,16 @@ def test_killed_run_resumes_without_recomputing(tmp_path):
     _write(d / "renders", _names(0, n), shape=(256, 256))
     write_exr(d / "reference.exr", np.full((256, 256, 3), 0.5))
     out = tmp_path / "out"
-    cmd, env = _cli(d, "--out", out, "--workers", 1, "--no-plots", "-q")
+    # a checkpoint after every group, so one is written well before the end
+    cmd, env = _cli(d, "--out", out, "--workers", 1, "--no-plots", "-q", checkpoint_s=0.0)
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    chunks = out / ".ese-cache" / "chunks"
+    prefix = out / ".ese-cache" / "prefix-error.arr"
     t0 = time.monotonic()
-    while time.monotonic() - t0 < 60 and proc.poll() is None and len(list(chunks.glob("*.arr"))) < 2:
+    while time.monotonic() - t0 < 60 and proc.poll() is None and not prefix.is_file():
         time.sleep(0.005)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    done = len(list(chunks.glob("*.arr")))
-    assert done >= 1
+    assert prefix.is_file()
     assert not (out / "summary.json").exists()  # it really was killed part-way
     cmd, env = _cli(d, "--out", out, "--workers", 2, "--no-plots")
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
@@ -159,19 +169,17 @@ def test_cli_no_cache_writes_no_cache(tmp_path):
     assert r.exit_code == 0 and (tmp_path / "o" / ".ese-cache").is_dir() and "reused" not in r.output  # nothing reused: nothing said (issue 19)
 
 
-def test_large_caches_are_compacted_into_a_prefix(tmp_path, monkeypatch):
-    # Above the budget, chunk entries are folded into one prefix entry per pass,
-    # so the cache does not grow with N; results stay bit-identical.
-    import ese_toolkit.analysis.runner as an
-
-    monkeypatch.setattr(an, "CACHE_BUDGET", 0)
+def test_the_cache_is_one_prefix_and_the_last_group(tmp_path):
+    # Chunk results are not written one by one: one prefix entry per pass
+    # (the merged accumulators) plus the last group's chunks; the cache does
+    # not grow with N, and the results stay bit-identical.
     d, c = tmp_path / "renders", tmp_path / "c"
     _write(d, _names(0, 120))
     first = ese.analyze(d, workers=1, cache_dir=c, examples=False)
     chunk_files = list((c / "chunks").glob("*.arr"))
     assert (c / "prefix-error.arr").is_file() and (c / "prefix-mean.arr").is_file()
-    assert len(chunk_files) <= 2 * an.GROUP  # per pass, only the last group keeps its own entries
-    again = ese.analyze(d, workers=1, cache_dir=c, examples=False)
+    assert len(chunk_files) <= 2 * GROUP  # per pass, only the last group keeps its own entries
+    again = ese.analyze(d, workers=2, cache_dir=c, examples=False)
     _same(first, again)
     assert again.options["cache"]["reused"] == 120
     # Appended renders reuse the prefix: only chunks after it are computed.
@@ -179,7 +187,53 @@ def test_large_caches_are_compacted_into_a_prefix(tmp_path, monkeypatch):
     write_exr(ref, np.full((16, 20, 3), 0.5))
     base = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
     _write(d, _names(120, 130))
-    grown = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
+    grown = ese.analyze(d, ref, workers=2, cache_dir=c, examples=False)
     assert grown.options["cache"]["reused"] >= 0.6 * 120
     _same(grown, ese.analyze(d, ref, workers=1, examples=False))
     assert base.n == 120 and grown.n == 130
+
+
+def _count_writes(monkeypatch, folder):
+    """Record (kind, bytes) of every array file written under ``folder``: chunk entries and prefixes (this process: workers=1)."""
+    import contextlib
+
+    import ese_toolkit.arrayfile as af
+
+    written = []
+    atomic = af.atomic_file
+
+    @contextlib.contextmanager
+    def counted(path):
+        with atomic(path) as f:
+            yield f
+            size = f.tell()
+        if Path(path).is_relative_to(folder):
+            written.append(("prefix" if Path(path).name.startswith("prefix-") else "chunk", size))
+
+    monkeypatch.setattr(af, "atomic_file", counted)
+    return written
+
+
+@pytest.mark.parametrize("checkpoint_s", [3600.0, 0.0])
+def test_writes_at_checkpoints_not_per_chunk(tmp_path, monkeypatch, checkpoint_s):
+    d = tmp_path / "renders"
+    _write(d, _names(0, 120))
+    ref = np.full((16, 20, 3), 0.5)
+    n_chunks = len(chunk_bounds(sorted(p.name for p in d.glob("*.exr"))))
+    tail = (n_chunks - 1) // GROUP * GROUP
+    assert tail >= 2 * GROUP  # the set is long enough for checkpoints to matter
+    monkeypatch.setattr(runner, "CHECKPOINT_S", checkpoint_s)
+    written = _count_writes(monkeypatch, tmp_path / "c")
+    a = ese.analyze(d, ref, workers=1, cache_dir=tmp_path / "c", examples=False)
+    chunks = [b for k, b in written if k == "chunk"]
+    prefixes = [b for k, b in written if k == "prefix"]
+    assert len(chunks) == n_chunks - tail  # only the last group's chunks have entries
+    assert sum(chunks) + sum(prefixes) < n_chunks * max(chunks) * (0.5 if checkpoint_s > 60 else 1.2)  # about (1 + 2) / 18 of the old
+    # one prefix at the end; with checkpoints after every group, one per group
+    assert len(prefixes) == (1 if checkpoint_s > 60 else tail // GROUP)
+    _same(a, ese.analyze(d, ref, workers=1, examples=False))
+    # a rerun writes nothing and reuses everything
+    written.clear()
+    b = ese.analyze(d, ref, workers=1, cache_dir=tmp_path / "c", examples=False)
+    assert written == [] and b.options["cache"]["reused"] == 120
+    _same(a, b)

@@ -42,6 +42,7 @@ References
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import functools
 import math
@@ -57,14 +58,15 @@ import numpy as np
 
 from .. import __version__
 from .._validate import check_borders, check_choice, check_probability
-from ..color import COLOR_MODES, RELATIVE_FORMS, error_image, to_scalar
+from ..color import RELATIVE_FORMS, error_image, to_scalar
 from ..errors import InputError
 from ..spectra import full_from_streaming
+from ..spec import ErrorPass, MeanPass, ReadSpec, read_spec
 from ..stats import INTERVAL_METHODS, Moments, expected_mse_interval, rounding_zero
 from .kernel import DIGEST_METHOD
 from ..independence import apply_independence
 from .layout import LayoutWarning, mixed_inputs, resolve_layout
-from .crop import check_crop, with_crop
+from .crop import with_crop
 from .read import SAME_PIXELS, Item, Skip, first_reasons, items_and_reference, load_item, probe_shape, read_reference_image
 from .reduce import Chunk, ChunkResult
 from .result import Analysis, load
@@ -78,110 +80,51 @@ class SkipWarning(UserWarning):
 
 
 def analyze(
-    renders: Any,
-    reference: Any = None,
-    *,
-    convention: str = "normalized",
-    color: str = "luminance",
-    relative: bool | str = False,
-    time_normalize: bool | None = None,
-    borders: Sequence[float] = (10, 20, 50, 80, 90),
-    confidence: float = 0.95,
-    interval: str = "bootstrap-t",
-    workers: int | None = None,
-    dask: Any = None,
-    layer: str | None = None,
-    channels: Sequence[str] | None = None,
-    reference_layer: str | None = None,
-    reference_channels: Sequence[str] | None = None,
-    name: str | None = None,
-    examples: bool = True,
-    progress: Any = False,
-    warn: bool = True,
-    cache_dir: str | PathLike | None = None,
-    fresh: bool = False,
-    input_transfer: str | None = None,
-    spill_dir: str | PathLike | None = None,
-    crop: Sequence[int] | None = None,
+    renders: Any, reference: Any = None, *, read: ReadSpec | None = None,
+    convention: str = "normalized", color: str = "luminance", relative: bool | str = False, time_normalize: bool | None = None,
+    borders: Sequence[float] = (10, 20, 50, 80, 90), confidence: float = 0.95, interval: str = "bootstrap-t",
+    layer: str | None = None, channels: Sequence[str] | None = None,
+    reference_layer: str | None = None, reference_channels: Sequence[str] | None = None,
+    name: str | None = None, examples: bool = True, progress: Any = False, warn: bool = True,
+    workers: int | None = None, dask: Any = None, cache_dir: str | PathLike | None = None, fresh: bool = False,
+    input_transfer: str | None = None, spill_dir: str | PathLike | None = None, crop: Sequence[int] | None = None, riders: Any = None,
 ) -> Analysis:
-    """Analyse a set of short independent renders against a reference.
+    """Analyse a set of short independent renders against a reference (the estimators are in the module's docstring).
 
     Parameters
     ----------
     renders
-        A folder (its image files sorted by name, or ``reference.exr`` +
-        ``renders/`` as ``ese render`` writes), a glob, a list of paths, or
-        an iterable of ``H x W (x C)`` arrays.
+        A folder (image files by name, or ``reference.exr`` + ``renders/``), a glob, paths, or ``H x W (x C)`` arrays.
     reference
-        A path or an array; ``None``: the one beside the renders, else the
-        renders' mean (two passes).
-    convention
-        ``"normalized"`` or ``"paper"`` (see :mod:`ese_toolkit.spectra`).
-    color
-        ``"luminance"`` (``Y = 0.212671 R + 0.715160 G + 0.072169 B``) or ``"rgb"``.
-    relative
-        ``False``; ``True`` for the paper's ``e / (Y_ref + 1e-3)``; or a key of
-        :data:`ese_toolkit.color.RELATIVE_FORMS`.
+        A path or an array; ``None``: the one beside the renders, else the renders' mean (two passes).
+    read
+        What is read (:class:`~ese_toolkit.spec.ReadSpec`: layers, channels, colour, crop, input transfer), or its fields
+        as the keywords ``layer``, ``channels``, ``reference_layer``, ``reference_channels``, ``color`` (``"luminance"``,
+        Rec. 709 Y, or ``"rgb"``), ``crop`` (``(x, y, w, h)``; not cached) and ``input_transfer``.
+    convention, relative
+        ``"normalized"`` or ``"paper"`` (:mod:`ese_toolkit.spectra`); ``False``, ``True`` for the paper's
+        ``e / (Y_ref + 1e-3)``, or a key of :data:`ese_toolkit.color.RELATIVE_FORMS`.
     time_normalize
-        Multiply the errors of the spectra, the ensemble, SDpp and the example
-        error images by ``sqrt(mean render time)`` (power x s, the paper's
-        equal-time figures); ``None``: when every render's time is known.
-        ``mse``, ``expected_mse``, ``rmse`` and ``rmse_sd`` are raw either way.
-    borders
-        Percentile borders of the ensemble bands.
-    confidence
-        Coverage of the ``E[MSE]`` interval.
-    interval
-        Interval method, a key of :data:`ese_toolkit.stats.INTERVAL_METHODS`.
-    workers
-        Local processes; ``None``: all cores; 1: in this process. The result
-        does not depend on it (:mod:`ese_toolkit.parallel`).
-    dask
-        ``"local"``, ``"tcp://host:port"`` or a ``distributed.Client``
-        (the ``dask`` extra; ``docs/scale.md``); ``None``: local processes.
-    layer, channels, reference_layer, reference_channels
-        What to read from each render and from the reference
-        (:func:`ese_toolkit.io.read_image`, :func:`.layout.resolve_layout`).
-    name
-        Label for plots and tables; default: the input folder's name.
-    examples
-        Keep the error images of the lowest-, median- and highest-MSE renders.
-    progress
-        Show a progress bar (``True``), or a callable receiving advances.
-    warn
-        Emit one :class:`SkipWarning` per skipped render.
-    cache_dir
-        Keep each chunk's result here (:mod:`ese_toolkit.cache`): a rerun
-        computes only what is missing, with the same numbers; ``None``: no
-        cache; ignored for arrays. ``options["cache"]`` says what was reused.
-    fresh
-        Ignore what ``cache_dir`` holds (and overwrite it).
-    input_transfer
-        How 8-bit or sRGB files (PNG, JPEG, 8-bit TIFF) are decoded: ``"srgb"``
-        (the sRGB EOTF), ``"linear"`` (as stored); ``None``: they are refused
-        (:mod:`ese_toolkit.io.transfer`). Float files are never transformed.
-    spill_dir
-        A folder where a pass over the same renders left each chunk's decoded
-        planes (``check(..., spill_dir=)``, :mod:`ese_toolkit.gates.stream`):
-        the error pass reads them instead of decoding the files again (same
-        bits); chunks not found there are decoded. ``None``: decode.
-    crop
-        ``(x, y, w, h)`` in pixels of the data window: the region every render and the reference is read of
-        (:mod:`ese_toolkit.analysis.crop`; ``options["crop"]``); ``None``: the whole image. Not cached.
-
-    Returns
-    -------
-    Analysis
+        Errors of the spectra, ensemble, SDpp, example images times ``sqrt(mean time)``; ``None``: when every time is known.
+    borders, confidence, interval
+        Percentile borders of the ensemble bands; coverage and method (:data:`ese_toolkit.stats.INTERVAL_METHODS`) of the ``E[MSE]`` interval.
+    workers, dask
+        Local processes (``None``: all cores; 1: this process) or Dask (``"local"``, ``"tcp://host:port"``, a Client;
+        ``docs/scale.md``). The result does not depend on them.
+    name, examples, progress, warn
+        Label for plots and tables; keep the lowest-, median- and highest-MSE error images; a progress bar (``True``) or
+        a callable; one :class:`SkipWarning` per skipped render.
+    cache_dir, fresh
+        Keep the passes' state there (:mod:`ese_toolkit.cache`, written at checkpoints): a rerun computes only what is
+        missing, with the same numbers (``options["cache"]``); ``fresh`` ignores what it holds. Ignored for arrays.
+    spill_dir, riders
+        Decoded planes a ``check(spill_dir=)`` pass left (read, not decoded; same bits); a :class:`~.stages.Riders`
+        (accumulators fed from the error pass's decode; merged results in ``riders.results``).
 
     Raises
     ------
     InputError
         Missing or empty input, an unusable reference, or fewer than 2 usable renders.
-
-    References
-    ----------
-    .. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error
-       of Light Transport Algorithms. CGF 38(4), EGSR 2019.
 
     Examples
     --------
@@ -190,30 +133,29 @@ def analyze(
     >>> r.n, round(r.expected_mse.value, 2)
     (50, 0.25)
     """
-    rel, confidence, borders, channels = _checked(convention, color, interval, confidence, borders, relative, workers, channels)
+    spec = read_spec(read, layer=layer, channels=channels, reference_layer=reference_layer, reference_channels=reference_channels, color=color,
+                     crop=crop, input_transfer=input_transfer)
+    rel, confidence, borders = _checked(convention, interval, confidence, borders, relative, workers)
     _warm_up(workers, dask)
     items, reference, info = items_and_reference(renders, reference)
-    crop = check_crop(crop)
-    items, cache_dir = with_crop(items, crop), (cache_dir if crop is None else None)  # chunk keys do not hold the region
+    items, cache_dir = with_crop(items, spec.crop), (cache_dir if spec.crop is None else None)  # chunk keys do not hold the region
     if len(items) < 2:
         raise InputError(f"need at least 2 renders; got {len(items)}")
-    chunks = _chunks(items)
-    layout = resolve_layout(items, reference, layer=layer, channels=channels, reference_layer=reference_layer,
-                            reference_channels=reference_channels, color=color, warn=warn, input_transfer=input_transfer)
+    layout = resolve_layout(items, reference, read=spec, warn=warn)
     cache = open_cache(cache_dir, fresh, items, info)
     runner = {"workers": workers, "dask": dask, "cache": cache, "idents": identities(items, cache), "progress": progress, "ledger": CrashLedger()}
-    ref, res, state = _passes(reference, items, chunks, layout, runner, color=color, rel=rel, convention=convention, spill_dir=spill_dir)
+    ref, res, err = _passes(reference, items, _chunks(items), layout, runner, rel=rel, convention=convention, spill_dir=spill_dir, riders=riders)
     if cache is not None:
         cache.prune()
     skipped = _skipped(ref, res, len(items), warn=warn)
     scale, time_normalize = _time_scale(res.time_s, time_normalize)
     options = _options(info, ref, layout, cache, len(items), name=name, convention=convention, rel=rel, time_normalize=time_normalize, scale=scale,
-                       color=color, borders=borders, confidence=confidence, interval=interval, fresh=fresh)
+                       color=spec.color, borders=borders, confidence=confidence, interval=interval, fresh=fresh)
     options["mixed"] = _mixed(res, warn=warn)
     pixels = res.pixels if reference is not None else ref.pixels
     result = _result(res, pixels, skipped, ref.shape, scale, options, confidence=confidence, interval=interval, borders=borders)
     if examples:
-        result.examples.update(_examples(result, items, res.index, state, math.sqrt(scale)))
+        result.examples.update(_examples(result, items, res.index, err, math.sqrt(scale)))
     apply_independence(result, warn=warn)
     return result
 
@@ -242,35 +184,28 @@ def _options(info: dict[str, Any], ref: _Reference, layout, cache: Any, n_inputs
     return options
 
 
-def _passes(reference: Any, items: Sequence[Item], chunks: Sequence[Chunk], layout, runner: dict[str, Any], *, color: str, rel: str | None,
-            convention: str, spill_dir: Any = None) -> tuple[_Reference, ChunkResult, dict[str, Any]]:
-    """The reference stage (pass 1 without a reference) and the error pass: ``(reference, merged result, error-pass state)``."""
-    common = layout.render_args
+def _passes(reference: Any, items: Sequence[Item], chunks: Sequence[Chunk], layout, runner: dict[str, Any], *, rel: str | None,
+            convention: str, spill_dir: Any = None, riders: Any = None) -> tuple[_Reference, ChunkResult, ErrorPass]:
+    """The reference stage (pass 1 without a reference) and the error pass: ``(reference, merged result, error pass)``."""
+    color = layout.color
     own = spill_dir is None or runner["dask"] is not None
     spill = _spill_folder(items, reference, runner["dask"], color=color, n_channels=layout.n_channels) if own else str(spill_dir)
     try:
-        ref = _reference(reference, items, chunks, color=color, common=common, runner=runner, layout=layout, spill=spill)
-        state = {
-            **common,
-            "shape": ref.shape,
-            "n_channels": ref.n_channels,
-            "ref_scalar": ref.scalar,
-            "color": color,
-            "relative": rel,
-            "convention": convention,
-            "accumulate_pixels": reference is not None,
-            "reference_digest": ref.digest,
-        }
-        extra = {"spill": spill} if spill is not None else {}
+        ref = _reference(reference, items, chunks, runner=runner, layout=layout, spill=spill)
+        spec = ErrorPass(**layout.render_args, shape=ref.shape, n_channels=ref.n_channels, ref_scalar=ref.scalar, color=color, relative=rel,
+                         convention=convention, accumulate_pixels=reference is not None, reference_digest=ref.digest, spill=spill,
+                         **(riders.state() if riders is not None else {}))
         description = "analysing" if reference is not None else "pass 2/2: errors"
-        res, ref.cache_stats["error"] = run_pass("error", chunks, {**state, **extra}, description=description, **runner)
+        res, ref.cache_stats["error"] = run_pass("error", chunks, spec, description=description, **runner)
         if _all_reference(res):  # a deterministic set: every render has the reference's pixels, so they are renders
-            state["reference_digest"] = None
-            res, ref.cache_stats["error"] = run_pass("error", chunks, {**state, **extra}, description=description, **runner)
+            spec = dataclasses.replace(spec, reference_digest=None)
+            res, ref.cache_stats["error"] = run_pass("error", chunks, spec, description=description, **runner)
     finally:
         if spill is not None and own:
             shutil.rmtree(spill, ignore_errors=True)
-    return ref, res, state
+    if riders is not None:
+        riders.take(res)
+    return ref, res, spec
 
 
 def _all_reference(res: ChunkResult) -> bool:
@@ -304,12 +239,11 @@ def _mixed(res: ChunkResult, *, warn: bool) -> dict[str, Any] | None:
     return mixed
 
 
-def _checked(convention, color, interval, confidence, borders, relative, workers, channels):
-    """Validated options: ``(relative form or None, confidence, borders, channels)``."""
+def _checked(convention, interval, confidence, borders, relative, workers):
+    """Validated options: ``(relative form or None, confidence, borders)``."""
     from ..spectra import CONVENTIONS
 
     check_choice("convention", convention, CONVENTIONS)
-    check_choice("color", color, COLOR_MODES)
     check_choice("interval", interval, INTERVAL_METHODS)
     confidence = check_probability("confidence", confidence)
     borders = check_borders(borders)
@@ -322,7 +256,7 @@ def _checked(convention, color, interval, confidence, borders, relative, workers
     from .stream import check_workers
 
     check_workers(workers)
-    return rel, confidence, borders, (tuple(channels) if channels is not None else None)
+    return rel, confidence, borders
 
 
 def _warm_up(workers: int | None, dask: Any) -> None:
@@ -384,17 +318,18 @@ def _spill_folder(items: Sequence[Item], reference: Any, dask: Any, *, color: st
     return tempfile.mkdtemp(prefix="ese-scalar-", dir=tmp)
 
 
-def _reference(reference: Any, items: Sequence[Item], chunks: Sequence[Chunk], *, color: str, common: dict[str, Any], runner: dict[str, Any], layout,
+def _reference(reference: Any, items: Sequence[Item], chunks: Sequence[Chunk], *, runner: dict[str, Any], layout,
                spill: str | None = None) -> _Reference:
     """The reference read from its file or array, or the renders' mean (pass 1)."""
+    color, common = layout.color, layout.render_args
     if reference is not None:
         got = read_reference_image(reference, **layout.reference_args)
         layout.check_reference_size(got.pixels.shape, got.label)
         return _Reference(to_scalar(got.pixels, color), got.label, tuple(got.pixels.shape[:2]), layout.n_channels, digest=got.digest)
     shape, n_ch = probe_shape(items, **common)[0], layout.n_channels
     out = _Reference(np.empty(0), "mean of the renders", tuple(shape), n_ch)
-    state1 = {**common, "shape": tuple(shape), "n_channels": n_ch, **({"spill": spill, "spill_color": color} if spill is not None else {})}
-    res1, out.cache_stats["mean"] = run_pass("mean", chunks, state1, description="pass 1/2: mean", **runner)
+    spec = MeanPass(**common, shape=tuple(shape), n_channels=n_ch, spill=spill, spill_color=color)
+    res1, out.cache_stats["mean"] = run_pass("mean", chunks, spec, description="pass 1/2: mean", **runner)
     for i, nm, why in res1.skipped:
         out.skipped[i] = (nm, why)
     if res1.pixels.n < 2:
@@ -480,19 +415,19 @@ def _result(res: ChunkResult, pixels: Moments, skipped, shape, scale: float, opt
     )
 
 
-def _examples(result: Analysis, items: Sequence[Item], idx: list[int], state: dict[str, Any], scale: float) -> dict[str, np.ndarray]:
+def _examples(result: Analysis, items: Sequence[Item], idx: list[int], spec: ErrorPass, scale: float) -> dict[str, np.ndarray]:
     """Error images of the lowest-, median- and highest-MSE renders (read again)."""
     from ..prefetch import Failed, prefetch
 
     order = np.argsort(result.mse, kind="stable")
     picks = {"lowest": order[0], "median": order[len(order) // 2], "highest": order[-1]}
     out = {}
-    load = functools.partial(load_item, layer=state["layer"], channels=state["channels"], transfer=state.get("transfer"))
+    load = functools.partial(load_item, layer=spec.layer, channels=spec.channels, transfer=spec.transfer)
     # the next pick is decoded in a thread while this one's error image is made
     for key, got in prefetch(lambda kk: load(items[idx[picks[kk]]]), list(picks)):
         if isinstance(got, Failed):
             if isinstance(got.error, Skip):
                 continue
             raise got.error
-        out[key] = error_image(got[0], state["ref_scalar"], color=state["color"], relative=state["relative"], scale=scale)
+        out[key] = error_image(got[0], spec.ref_scalar, color=spec.color, relative=spec.relative, scale=scale)
     return out

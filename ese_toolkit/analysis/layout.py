@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError, ReadError
+from ..spec import ReadSpec, read_spec
 from .crop import cropped_size
 from .read import Item, first_reasons
 
@@ -359,6 +360,7 @@ def resolve_layout(
     items: Sequence[Item],
     reference: Any = None,
     *,
+    read: ReadSpec | None = None,
     layer: str | None = None,
     channels: Sequence[str] | None = None,
     reference_layer: str | None = None,
@@ -368,6 +370,8 @@ def resolve_layout(
     input_transfer: str | None = None,
 ) -> Layout:
     """Fix the layer and channels of a run once, before any render is analysed.
+
+    ``read``: the :class:`~ese_toolkit.spec.ReadSpec` (or its fields as the keywords; its ``crop`` is the items').
 
     Rules (see ``docs/inputs.md``):
 
@@ -391,7 +395,7 @@ def resolve_layout(
     time or spp header values do not parse.
 
     Non-linear renders (8-bit, sRGB: :mod:`ese_toolkit.io.transfer`) are refused unless
-    ``input_transfer`` (``"srgb"``, ``"linear"``) names their decoding, which every read then uses.
+    ``input_transfer`` (``"srgb"``, ``"linear"``) names their decoding.
 
     Raises
     ------
@@ -406,23 +410,16 @@ def resolve_layout(
     >>> lay.n_channels, lay.quantity
     (3, 'luminance')
     """
-    from ..io.transfer import check_transfer
-
-    transfer = check_transfer(input_transfer)
-    channels = tuple(channels) if channels is not None else None
-    reference_channels = tuple(reference_channels) if reference_channels is not None else None
+    spec = read_spec(read, layer=layer, channels=channels, reference_layer=reference_layer, reference_channels=reference_channels, color=color,
+                     input_transfer=input_transfer)
+    layer, channels, color, transfer = spec.layer, spec.channels, spec.color, spec.input_transfer
     ref_key, ref_ch, ref_n, ref_default = _reference_layout(
-        reference, layer=layer, channels=channels, reference_layer=reference_layer, reference_channels=reference_channels
+        reference, layer=layer, channels=channels, reference_layer=spec.reference_layer, reference_channels=spec.reference_channels
     )
     if ref_ch is not None:
         ref_ch = _for_color(ref_ch, color, "reference's")
     if not items or items[0].path is None:
-        first = next((np.asarray(it.array) for it in items if it.array is not None and np.ndim(it.array) in (2, 3)), None)
-        n = ref_n if ref_n is not None else (None if first is None else 1 if first.ndim == 2 else int(first.shape[2]))
-        if color == "luminance" and n not in (None, 1, 3):
-            raise InputError(f"luminance is computed from 3 channels (R,G,B) or one; the arrays have {n}: pass color='rgb' to use every channel")
-        return Layout(n_channels=n, color=color, resolved_from="reference" if ref_n is not None else "first array", transfer=transfer,
-                      crop=next((it.crop for it in items if it.crop is not None), None))
+        return _array_layout(items, ref_n, color=color, transfer=transfer)
     follow = ref_ch if (ref_default and not (color == "luminance" and ref_ch == ("Y",))) else None
     first, key, ch = _render_layout(items, layer=layer, channels=channels, follow=follow)
     ch = _for_color(ch, color, "renders'")
@@ -431,18 +428,34 @@ def resolve_layout(
             f"the reference has {len(ref_ch)} channels ({','.join(ref_ch)}), the renders {len(ch)} ({','.join(ch)}); "
             "choose matching ones with --channels/--reference-channels"
         )
+    return _file_layout(items, first, key, ch, reference=(ref_key, ref_ch), color=color, transfer=transfer, warn=warn)
+
+
+def _file_layout(items: Sequence[Item], first: Item, key: str, ch: tuple[str, ...], *, reference: tuple[Any, Any], color: str,
+                 transfer: str | None, warn: bool) -> Layout:
+    """The layout of render files once the layer and channels are chosen: storage, size, name, with the warnings."""
     pixel_type, header, spp, counts, lossy, notes, size = _inspect(items, first, key, ch, transfer)
     crop = next((it.crop for it in items if it.crop is not None), None)  # the region every item is read of (analysis.crop)
     if crop is not None and size is not None:
         size = cropped_size(size, crop, f"the renders ({first.name})")
     if warn:
         for note in notes:
-            warnings.warn(note, LayoutWarning, stacklevel=3)
+            warnings.warn(note, LayoutWarning, stacklevel=4)
     formats = Counter(it.path.suffix.lower() for it in items if it.path is not None and it.skip is None)
-    return Layout(layer=key, channels=ch, n_channels=len(ch), reference_layer=ref_key, reference_channels=ref_ch, color=color,
+    return Layout(layer=key, channels=ch, n_channels=len(ch), reference_layer=reference[0], reference_channels=reference[1], color=color,
                   resolved_from=first.name, compression=tuple(sorted(counts.items())), pixel_type=pixel_type, lossy=sum(lossy.values()),
                   default_name=_default_name(first, header, spp), transfer=transfer, render_size=size, formats=tuple(sorted(formats.items())),
                   notes=tuple(notes), crop=crop)
+
+
+def _array_layout(items: Sequence[Item], ref_n: int | None, *, color: str, transfer: str | None) -> Layout:
+    """The layout of array input: the channel count of the reference, else of the first array."""
+    first = next((np.asarray(it.array) for it in items if it.array is not None and np.ndim(it.array) in (2, 3)), None)
+    n = ref_n if ref_n is not None else (None if first is None else 1 if first.ndim == 2 else int(first.shape[2]))
+    if color == "luminance" and n not in (None, 1, 3):
+        raise InputError(f"luminance is computed from 3 channels (R,G,B) or one; the arrays have {n}: pass color='rgb' to use every channel")
+    return Layout(n_channels=n, color=color, resolved_from="reference" if ref_n is not None else "first array", transfer=transfer,
+                  crop=next((it.crop for it in items if it.crop is not None), None))
 
 
 def mixed_inputs(names: Sequence[str], spp: Sequence[float], time_s: Sequence[float]) -> tuple[dict[str, Any] | None, str | None]:

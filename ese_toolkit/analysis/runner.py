@@ -4,12 +4,17 @@ The merge tree depends only on the chunks: chunk results fold into groups of
 :data:`GROUP` consecutive chunks, groups fold into the total, always in
 order. A Dask task reduces one group (or a run of uncached chunks of it) with
 the same code, so every backend (this process, local workers, Dask) gives
-the same bits. See ``docs/scale.md`` for the cache and its bounded size.
+the same bits.
+
+The cache (:mod:`ese_toolkit.cache`) is written at checkpoints, not per
+chunk: every :data:`CHECKPOINT_S` seconds, and when the pass ends, the
+groups merged so far are stored as one prefix entry; only the chunks of the
+last group (those renders appended later change) keep entries of their own.
+A killed run resumes from its last checkpoint. See ``docs/scale.md``.
 """
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 import tempfile
@@ -25,24 +30,23 @@ import numpy as np
 from .. import __version__
 from .._progress import progress_callback
 from ..parallel import release_background_imports
+from ..spec import PassSpec, pass_spec
 from .read import Item, refuse_input_folder
 from ..arrayfile import read_arrays, write_arrays
 from .reduce import Chunk
 from .stages import pass_kind
-from .tasks import Dest, SharedArray, Spilled, run_task
+from .tasks import Dest, Keyed, SharedArray, Spilled, run_task
 
-__all__ = ["GROUP", "CHECKPOINT_S", "CACHE_BUDGET", "open_cache", "Identities", "identities", "run_pass", "CrashLedger"]
+__all__ = ["GROUP", "CHECKPOINT_S", "open_cache", "Identities", "identities", "run_pass", "CrashLedger"]
 
 #: Chunks per group: a Dask task reduces a group and ships back one set of accumulators.
 GROUP = 4
-#: Seconds between compactions of the cache into its prefix entry.
-CHECKPOINT_S = 20.0
-#: Cache size (bytes) above which chunk entries are compacted into a prefix.
-#: Below it every chunk keeps its own entry, so a file inserted anywhere only
-#: costs its chunk; above it the cache holds one merged set of accumulators
-#: plus the chunks not yet folded in (4000 renders of 4 megapixels would
-#: otherwise need about 100 GB).
-CACHE_BUDGET = 1 << 30
+#: Seconds between checkpoints: the groups merged so far are written to the
+#: cache as one prefix entry (a killed run loses at most this much work).
+#: Chunk results are not written one by one: at 512 x 512, 120 renders wrote
+#: 290 MB per run that way (one 17 MB entry per chunk); the checkpoints write
+#: one set of accumulators each, plus the last group's chunks at the end.
+CHECKPOINT_S = 5.0
 
 
 def open_cache(cache_dir: Any, fresh: bool, items: Sequence[Item], info: dict[str, Any]):
@@ -124,19 +128,6 @@ def identities(items: Sequence[Item], cache: Any) -> Identities | None:
     return None if cache is None else Identities(items, cache)
 
 
-def _key_options(stage: str, state: dict[str, Any]) -> dict[str, Any]:
-    opts: dict[str, Any] = {"stage": stage, "toolkit": __version__}
-    for k, v in state.items():
-        if k.startswith("spill"):  # where pass 1 leaves its scalar images does not shape a result
-            continue
-        if isinstance(v, np.ndarray):
-            a = np.ascontiguousarray(v)
-            opts[k] = [list(a.shape), str(a.dtype), hashlib.sha256(a.tobytes()).hexdigest()]
-        else:
-            opts[k] = list(v) if isinstance(v, tuple) else v
-    return opts
-
-
 def _prefix_chunk(chunks: Sequence[Chunk], m: int) -> Chunk:
     """The first ``m`` chunks as one (the items a prefix entry covers)."""
     return Chunk(tuple(it for c in chunks[:m] for it in c.items))
@@ -178,8 +169,12 @@ class _Plan:
     sizes: list[int]
 
 
-def _plan(chunks: Sequence[Chunk], start: int, cached: list[bool], *, remote: bool, caching: bool, dest: Any = None) -> _Plan:
-    """Which chunks come from the cache and how the others are grouped into tasks."""
+def _plan(chunks: Sequence[Chunk], start: int, cached: list[bool], *, remote: bool, caching: bool, dest: Any = None, tail: int = 0) -> _Plan:
+    """Which chunks come from the cache and how the others are grouped into tasks.
+
+    A remote task folds a whole group into one result unless the group's
+    chunks are cached one by one (from ``tail`` on, when caching).
+    """
     plan = _Plan([], [], [])
     for g0 in range(start, len(chunks), GROUP):
         group = range(g0, min(len(chunks), g0 + GROUP))
@@ -191,7 +186,7 @@ def _plan(chunks: Sequence[Chunk], start: int, cached: list[bool], *, remote: bo
                 return
             units = [tuple(run)] if remote else [(ci,) for ci in run]
             for u in units:
-                folded = remote and not caching and len(u) == len(group)
+                folded = remote and len(u) == len(group) and (not caching or group.stop <= tail)
                 steps.append(("task", u, folded))
                 dests = None if folded or dest is None else tuple(dest(ci, chunks[ci]) for ci in u)
                 plan.tasks.append((tuple(chunks[ci] for ci in u), folded, {}, dests))
@@ -235,51 +230,74 @@ def _outputs(tasks: list[Any], state: dict[str, Any], *, workers: int | None, da
 
 
 class _Transport:
-    """Where pool workers put their results, and the state arrays they map (one scratch folder per pass).
+    """Where pool workers put their results, and the spec arrays they map (one scratch folder per pass).
 
-    Results go to the cache entry of their chunk when caching, else to a
-    scratch file in ``/dev/shm`` (memory) deleted once merged. State arrays
-    over 64 kB (the reference) are written there once instead of being
-    pickled with every task.
+    Results of the chunks from ``tail`` on go to their cache entry when
+    caching; the others to a scratch file in ``/dev/shm`` (memory) deleted
+    once merged (in this process: kept in memory). Spec arrays over 64 kB
+    (the reference) are written there once instead of being pickled with
+    every task.
     """
 
-    def __init__(self, cache: Any, keys: list[str | None], stage: str, *, pool: bool, idents: Identities | None) -> None:
-        self.cache, self.keys, self.stage, self.pool, self.idents = cache, keys, stage, pool, idents
+    def __init__(self, cache: Any, keys: list[str | None], stage: str, *, pool: bool, idents: Identities | None, tail: int = 0) -> None:
+        self.cache, self.keys, self.stage, self.pool, self.idents, self.tail = cache, keys, stage, pool, idents, tail
         self.dir: str | None = None
         if pool:
             shm = "/dev/shm"
             base = shm if os.path.isdir(shm) and os.access(shm, os.W_OK) else None
             self.dir = tempfile.mkdtemp(prefix="ese-run-", dir=base)
 
-    def state(self, state: dict[str, Any]) -> dict[str, Any]:
+    def spec(self, spec: PassSpec) -> PassSpec:
         if self.dir is None:
-            return state
-        out = {}
-        for k, v in state.items():
-            if isinstance(v, np.ndarray) and v.nbytes > 1 << 16:
-                path = write_arrays(os.path.join(self.dir, f"state-{k}.arr"), {"a": v})
-                v = SharedArray(str(path))
-            out[k] = v
-        return out
+            return spec
+
+        def shared(name: str, a: np.ndarray) -> Any:
+            if a.nbytes <= 1 << 16:
+                return a
+            return SharedArray(str(write_arrays(os.path.join(self.dir, f"spec-{name}.arr"), {"a": a})))
+
+        return spec.replace_arrays(shared)
 
     def dest(self, ci: int, chunk: Chunk) -> Dest | None:
+        scratch = None if self.dir is None else os.path.join(self.dir, f"{self.stage}-{ci}.arr")
         if self.cache is not None:
+            store = ci >= self.tail  # the last group's chunks keep entries; the others reach the cache at checkpoints
             if self.keys[ci] is not None:
-                return Dest(str(self.cache.path_for(self.keys[ci])))
-            return Dest(None, cache_dir=str(self.cache.folder), known=self.idents.known(chunk.items), reuse=not self.cache.fresh)
-        if self.dir is None:
-            return None
-        return Dest(os.path.join(self.dir, f"{self.stage}-{ci}.arr"), scratch=True)
+                return Dest(str(self.cache.path_for(self.keys[ci]))) if store else (None if scratch is None else Dest(scratch, scratch=True))
+            return Dest(None if store else scratch, scratch=not store, cache_dir=str(self.cache.folder), known=self.idents.known(chunk.items),
+                        reuse=not self.cache.fresh)
+        return None if scratch is None else Dest(scratch, scratch=True)
 
     def close(self) -> None:
         if self.dir is not None:
             shutil.rmtree(self.dir, ignore_errors=True)
 
 
+def _tail(chunks: Sequence[Chunk]) -> int:
+    """The first chunk of the last group (never folded into a prefix: renders appended later change its last chunk)."""
+    return (len(chunks) - 1) // GROUP * GROUP if chunks else 0
+
+
+def _keys(cache: Any, idents: Identities | None, chunks: Sequence[Chunk], opts: dict[str, Any], *, dask: Any) -> list[str | None]:
+    """Each chunk's cache key, ``None`` while a file's hash is unknown (its worker then keys it)."""
+    from ..cache import chunk_key
+
+    # Files the index does not know are hashed here only when something
+    # could be reused (a first run leaves it to the workers), or when the
+    # workers are remote and cannot key chunks into a client-side cache.
+    if dask is not None or cache.holds_entries():
+        idents.hash_unknown()
+    keys: list[str | None] = []
+    for c in chunks:
+        ids = [idents.of(it.index) for it in c.items]
+        keys.append(None if any(x is None for x in ids) else chunk_key(opts, ids))
+    return keys
+
+
 def run_pass(
     stage: str,
     chunks: Sequence[Chunk],
-    state: dict[str, Any],
+    spec: PassSpec | dict[str, Any],
     *,
     workers: int | None,
     dask: Any,
@@ -291,38 +309,32 @@ def run_pass(
 ) -> tuple[Any, dict[str, int]]:
     """Reduce every chunk of one pass, from the cache where possible; merged in a fixed order.
 
-    Returns the merged result and ``{"reused": renders from the cache, "total": renders}``.
-    ``ledger`` carries the files that crashed workers from one pass to the next.
+    ``spec``: the pass's :class:`~ese_toolkit.spec.PassSpec` (a mapping of
+    its fields is converted, :func:`~ese_toolkit.spec.pass_spec`); the cache
+    key is derived from its keyed fields. Returns the merged result and
+    ``{"reused": renders from the cache, "total": renders}``. ``ledger``
+    carries the files that crashed workers from one pass to the next.
     """
+    spec = pass_spec(stage, spec)
     ledger = CrashLedger() if ledger is None else ledger
-    from ..cache import chunk_key
-
-    keys: list[str | None] = [None] * len(chunks)
-    opts = None
-    if cache is not None:
-        # Files the index does not know are hashed here only when something
-        # could be reused (a first run leaves it to the workers), or when the
-        # workers are remote and cannot key chunks into a client-side cache.
-        if dask is not None or cache.holds_entries():
-            idents.hash_unknown()
-        opts = _key_options(stage, state)
-        for ci, c in enumerate(chunks):
-            ids = [idents.of(it.index) for it in c.items]
-            keys[ci] = None if any(x is None for x in ids) else chunk_key(opts, ids)
+    opts = None if cache is None else spec.key_options(__version__)
+    keys = [None] * len(chunks) if cache is None else _keys(cache, idents, chunks, opts, dask=dask)
     start, total = _stored_prefix(cache, stage, keys, chunks)
     reused = sum(len(c.items) for c in chunks[:start])
     cached = [k is not None and cache.has(k) for k in keys]
-    transport = _Transport(cache, keys, stage, pool=dask is None and (workers is None or workers > 1), idents=idents)
-    plan = _plan(chunks, start, cached, remote=dask is not None, caching=cache is not None, dest=None if dask is not None else transport.dest)
+    tail = _tail(chunks)
+    transport = _Transport(cache, keys, stage, pool=dask is None and (workers is None or workers > 1), idents=idents, tail=tail)
+    plan = _plan(chunks, start, cached, remote=dask is not None, caching=cache is not None, dest=None if dask is not None else transport.dest,
+                 tail=tail)
     plan.tasks = [ledger.amend(t) for t in plan.tasks]
     advance, close = progress_callback(progress, sum(len(c.items) for c in chunks), description)
     if advance and reused:
         advance(reused)
-    run = _Merger(stage, chunks, state, cache, keys, advance, idents)
+    run = _Merger(spec, chunks, cache, keys, advance, idents, saved=start)
     run.reused = reused
     outputs = None
     try:
-        task_state = {**transport.state(state), "stage": stage, "key_opts": opts}
+        task_state = {"spec": transport.spec(spec), "key_opts": opts}
         outputs = _outputs(plan.tasks, task_state, workers=workers, dask=dask, advance=advance, sizes=plan.sizes, ledger=ledger)
         for done, steps in plan.groups:
             run.kind.merge(total, run.group(steps, outputs))
@@ -339,19 +351,18 @@ def run_pass(
 
 
 class _Merger:
-    """Merges one pass's groups in order, reading and writing the cache as it goes."""
+    """Merges one pass's groups in order, reading the cache as it goes and writing it at checkpoints."""
 
-    def __init__(self, stage: str, chunks: Sequence[Chunk], state: dict[str, Any], cache: Any, keys: list[str | None], advance: Any,
-                 idents: Identities | None = None) -> None:
-        self.stage, self.chunks, self.state, self.cache, self.keys, self.advance = stage, chunks, state, cache, keys, advance
-        self.idents = idents
-        self.kind = pass_kind(stage)
+    def __init__(self, spec: PassSpec, chunks: Sequence[Chunk], cache: Any, keys: list[str | None], advance: Any,
+                 idents: Identities | None = None, *, saved: int = 0) -> None:
+        self.spec, self.chunks, self.cache, self.keys, self.advance = spec, chunks, cache, keys, advance
+        self.stage, self.idents = spec.stage, idents
+        self.kind = pass_kind(spec.stage)
         self.store_failed = False
         self.reused = 0
         self.last_checkpoint = time.monotonic()
-        # The prefix never takes the group of the last chunk: that is the
-        # chunk renders appended later change.
-        self.full_groups = (len(chunks) - 1) // GROUP * GROUP
+        self.full_groups = _tail(chunks)
+        self.saved = saved  # chunks the stored prefix covers
 
     def group(self, steps: list[tuple[str, tuple[int, ...], bool]], outputs: Iterator[Any]) -> Any:
         acc = self.kind.empty()
@@ -363,21 +374,36 @@ class _Merger:
             for ci, r in zip(unit, [out] if folded else out):
                 if isinstance(r, Spilled):
                     r = self._spilled(ci, r)
-                elif self.cache is not None and self.keys[ci] is not None:
-                    self._store(ci, r)
+                else:
+                    if isinstance(r, Keyed):
+                        r = self._keyed(ci, r)
+                    self._keep(ci, r)
                 self.kind.merge(acc, r)
         return acc
 
-    def _store(self, ci: int, r: Any) -> None:
-        """Keep a result in the cache; a cache that cannot be written (a full disk) only costs its reuse."""
+    def _reduce(self, ci: int) -> Any:
+        return self.kind.reduce(self.chunks[ci], **self.spec.kwargs())
+
+    def _keep(self, ci: int, r: Any) -> None:
+        """Store a result of the last group in its own entry (the others reach the cache at checkpoints)."""
+        if self.cache is not None and self.keys[ci] is not None and ci >= self.full_groups:
+            self._write(lambda: self.cache.save(self.keys[ci], self.kind.to_arrays(r, self.chunks[ci])))
+
+    def _write(self, fn: Any) -> None:
+        """Write to the cache; a cache that cannot be written (a full disk) only costs its reuse."""
         try:
-            self.cache.save(self.keys[ci], self.kind.to_arrays(r, self.chunks[ci]))
+            fn()
         except OSError as exc:
             if not self.store_failed:
                 import warnings
 
-                warnings.warn(f"cache not written ({exc.strerror or exc}): this run will not be resumable", RuntimeWarning, stacklevel=2)
+                warnings.warn(f"cache not written ({exc.strerror or exc}): this run will not be resumable", RuntimeWarning, stacklevel=3)
             self.store_failed = True
+
+    def _keyed(self, ci: int, k: Keyed) -> Any:
+        self.keys[ci] = k.key
+        self.idents.learn(k.hashes)
+        return k.result
 
     def _spilled(self, ci: int, s: Spilled) -> Any:
         """A result a worker wrote: mapped, not copied (merging copies what it keeps)."""
@@ -394,9 +420,8 @@ class _Merger:
             self.keys[ci] = s.key
             self.idents.learn(s.hashes)
         if r is None:  # cannot happen unless the disk is full: compute it here
-            r = self.kind.reduce(self.chunks[ci], **self.state)
-            if self.cache is not None and self.keys[ci] is not None:
-                self._store(ci, r)
+            r = self._reduce(ci)
+            self._keep(ci, r)
         elif not s.scratch:
             self.cache.used.add(self.keys[ci])
             if s.reused:
@@ -407,8 +432,8 @@ class _Merger:
         chunk = self.chunks[ci]
         r = self.kind.from_arrays(self.cache.load(self.keys[ci]), chunk)
         if r is None:  # damaged entry: compute it here
-            r = self.kind.reduce(chunk, **self.state)
-            self._store(ci, r)
+            r = self._reduce(ci)
+            self._keep(ci, r)
         else:
             self.reused += len(chunk.items)
         if self.advance:
@@ -416,13 +441,13 @@ class _Merger:
         return r
 
     def checkpoint(self, total: Any, done: int) -> None:
-        """Compact whole groups into the prefix entry now and then, and at the end, above the budget."""
-        if (
-            self.cache is not None
-            and done % GROUP == 0
-            and done <= self.full_groups
-            and self.kind.nbytes(total) * len(self.chunks) > CACHE_BUDGET
-            and (done == self.full_groups or time.monotonic() - self.last_checkpoint > CHECKPOINT_S)
-        ):
-            self.cache.save_prefix(self.stage, self.keys[:done], self.kind.to_arrays(total, _prefix_chunk(self.chunks, done)))
-            self.last_checkpoint = time.monotonic()
+        """After the group ending at chunk ``done``: store the merged prefix every :data:`CHECKPOINT_S` s and at the last full group."""
+        if self.cache is None or done % GROUP or done > self.full_groups or done <= self.saved:
+            return
+        if done < self.full_groups and time.monotonic() - self.last_checkpoint < CHECKPOINT_S:
+            return
+        keys = self.keys[:done]
+        if any(k is None for k in keys):  # a chunk its worker could not key (a full disk): no prefix
+            return
+        self._write(lambda: self.cache.save_prefix(self.stage, keys, self.kind.to_arrays(total, _prefix_chunk(self.chunks, done))))
+        self.saved, self.last_checkpoint = done, time.monotonic()
