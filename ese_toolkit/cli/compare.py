@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Optional
 
@@ -77,69 +76,62 @@ def compare_cli(
     baseline, candidate = set_argument(baseline, what="BASELINE"), set_argument(candidate, what="CANDIDATE")
     if out is not None:
         _refuse_inside(out, baseline, candidate)
-    plan = None
-    if sequential:  # one look of a sequence: the level is this look's share of alpha (ese_toolkit.gates.sequential)
-        from ..errors import InputError
-        from ..gates.sequential import begin_look
-
-        seq_dir = out if out is not None else save_dir  # the looks are recorded in the folder compare always writes, else --save-dir
-        if seq_dir is None:
-            raise InputError("--sequential needs --out DIR (or --save-dir DIR), the folder where the looks are recorded (DIR/sequential.json)")
-        settings = {"equal_time": equal_time, "confidence": confidence, "seed": seed, "color": color, "layer": layer, "channels": channels,
-                    "reference_layer": reference_layer, "reference_channels": reference_channels, "input_transfer": input_transfer}
-        plan = begin_look(seq_dir, {"baseline": baseline, "candidate": candidate}, gate="compare", alpha=alpha, spending=spending,
-                          settings=settings, references=(reference,))
-
-    result = compare(
-        baseline,
-        candidate,
-        reference=reference,
-        alpha=plan.alpha_look if plan is not None else alpha,
-        equal_time=equal_time,
-        confidence=confidence,
-        seed=seed,
-        color=color,
-        layer=layer,
-        channels=parse_channels(channels),
-        reference_layer=reference_layer,
-        reference_channels=parse_channels(reference_channels),
-        workers=workers,
-        inconclusive=inconclusive,
-        allow_different_references=allow_different_references,
-        save_dir=save_dir,
-        input_transfer=input_transfer,
-        crop=parse_crop(crop),
-    )
+    settings = {"equal_time": equal_time, "confidence": confidence, "seed": seed, "color": color, "layer": layer, "channels": channels,
+                "reference_layer": reference_layer, "reference_channels": reference_channels, "input_transfer": input_transfer}
+    seq = _begin_sequence(out if out is not None else save_dir, baseline, candidate, reference, alpha=alpha, spending=spending,
+                          settings=settings) if sequential else None
+    result = compare(baseline, candidate, reference=reference, alpha=seq[0].alpha_look if seq is not None else alpha, equal_time=equal_time,
+                     confidence=confidence, seed=seed, color=color, layer=layer, channels=parse_channels(channels), reference_layer=reference_layer,
+                     reference_channels=parse_channels(reference_channels), workers=workers, inconclusive=inconclusive,
+                     allow_different_references=allow_different_references, save_dir=save_dir, input_transfer=input_transfer, crop=parse_crop(crop))
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)
-        json_path.write_text(json.dumps(result.to_dict(), indent=2, ensure_ascii=False) + "\n")
+        result.write_json(json_path)
     ci_outputs(result, junit=junit, inconclusive=inconclusive)
     written = _write_out(result, out) if out is not None else []
+    typer.echo(_head(result))
+    if seq is not None:
+        from ..gates.sequential import finish_look
+
+        look_line = finish_look(seq[0], seq[1], result, verdict_paths=(json_path, out / "verdict.json" if out is not None else None))[1]
+        if not quiet:
+            typer.echo(f"  {look_line}")
+    if not quiet:
+        _details(result, [str(p) for p in (json_path, junit) if p is not None] + [str(p) for p in written])
+    raise typer.Exit(result.exit_code())
+
+
+def _begin_sequence(seq_dir: Optional[Path], baseline: str, candidate: str, reference: Optional[Path], *, alpha: float, spending: str,
+                    settings: dict) -> tuple:
+    """``(plan, folder)`` of one look of a sequence: the level is this look's share of alpha (:mod:`ese_toolkit.gates.sequential`)."""
+    from ..errors import InputError
+    from ..gates.sequential import begin_look
+
+    if seq_dir is None:  # the looks are recorded in the folder compare always writes, else --save-dir
+        raise InputError("--sequential needs --out DIR (or --save-dir DIR), the folder where the looks are recorded (DIR/sequential.json)")
+    plan = begin_look(seq_dir, {"baseline": baseline, "candidate": candidate}, gate="compare", alpha=alpha, spending=spending,
+                      settings=settings, references=(reference,))
+    return plan, seq_dir
+
+
+def _head(result) -> str:
+    """The verdict line."""
     head = result.verdict.upper() + (" + BIASED CANDIDATE" if result.biased else "")
     if result.is_inconclusive and result.verdict != "inconclusive":
         head += " + INCONCLUSIVE BIAS CHECK"
     first = result.messages[0]
-    typer.echo(f"{head}: {first[len(result.verdict) + 2:] if first.startswith(result.verdict + ': ') else first}")
-    if plan is not None:
-        from ..gates.sequential import finish_look
+    return f"{head}: {first[len(result.verdict) + 2:] if first.startswith(result.verdict + ': ') else first}"
 
-        seq_paths = (json_path, out / "verdict.json" if out is not None else None)
-        look_line = finish_look(plan, seq_dir, result, verdict_paths=seq_paths)[1]
-        if not quiet:
-            typer.echo(f"  {look_line}")
-    if not quiet:
-        typer.echo(f"  {result.metric}: baseline {result.baseline:.6g} ({result.n_baseline} renders), candidate {result.candidate:.6g} ({result.n_candidate} renders)")
-        for m in result.messages[1:]:
-            typer.echo(f"  {m}")
-        mean = result.bands[result.bands["band"] == "mean"]
-        typer.echo("  mean power ratio by frequency: " + ", ".join(f"{r.range} {r.ratio:.3g} [{r.low:.3g}, {r.high:.3g}]" for r in mean.itertuples()))
-        files = [str(p) for p in (json_path, junit) if p is not None] + [str(p) for p in written]
-        if files:
-            typer.echo(f"  wrote {', '.join(files)}")
-    if result.verdict == "regression" or result.biased:
-        raise typer.Exit(1)
-    if result.failed:
-        raise typer.Exit(3)
+
+def _details(result, files: list[str]) -> None:
+    """The lines after the verdict: the metric of both sides, the messages, the mean power ratio per range, what was written."""
+    typer.echo(f"  {result.metric}: baseline {result.baseline:.6g} ({result.n_baseline} renders), candidate {result.candidate:.6g} ({result.n_candidate} renders)")
+    for m in result.messages[1:]:
+        typer.echo(f"  {m}")
+    mean = result.bands[result.bands["band"] == "mean"]
+    typer.echo("  mean power ratio by frequency: " + ", ".join(f"{r.range} {r.ratio:.3g} [{r.low:.3g}, {r.high:.3g}]" for r in mean.itertuples()))
+    if files:
+        typer.echo(f"  wrote {', '.join(files)}")
 
 
 def _refuse_inside(out: Path, *sides: str) -> None:
@@ -156,7 +148,6 @@ def _write_out(result, out: Path) -> list[Path]:
     from ..ci import write_compare_report
 
     out.mkdir(parents=True, exist_ok=True)
-    verdict = out / "verdict.json"
-    verdict.write_text(json.dumps(result.to_dict(), indent=2, ensure_ascii=False) + "\n")
+    verdict = result.write_json(out / "verdict.json")
     result.bands.to_csv(out / "bands.csv", index=False)
     return [verdict, out / "bands.csv", write_compare_report(result, out / "report.html")]

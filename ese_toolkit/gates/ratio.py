@@ -250,9 +250,8 @@ def mse_ratio_test(
 ) -> RatioTest:
     r"""The ratio ``E_c / E_b`` of two independent render sets' expected MSEs: interval and one-sided tests.
 
-    ``E`` is ``mean_n MSE_n`` (or ``mean_n MSE_n x mean_n t_n`` when times
-    are given: the inverse efficiency of an equal-time comparison). With
-    ``theta = log E_c - log E_b`` and its delta-method standard error ``se``:
+    ``E`` is ``mean_n MSE_n`` (or ``mean_n MSE_n x mean_n t_n`` when times are given: the inverse efficiency
+    of an equal-time comparison). With ``theta = log E_c - log E_b`` and its delta-method standard error ``se``:
 
     - Interval: each set is resampled independently ``n_boot`` times and
       ``T* = (theta* - theta) / se*`` (each side's resample variance floored
@@ -269,9 +268,8 @@ def mse_ratio_test(
       at N = 40, alpha 0.05, heavy against light tails). The reported
       p-value is the larger of the two, so it is valid whenever either test
       is: exact for an unchanged renderer, asymptotically valid for
-      different shapes. (The bootstrap-t alone rejects 3-6 times too often
-      at alpha = 0.005 on skewed MSE at N = 32-40, e.g. the toy path tracer
-      against itself.)
+      different shapes. (The bootstrap-t alone rejects 3-6 times too often at alpha = 0.005 on skewed
+      MSE at N = 32-40, e.g. the toy path tracer against itself.)
 
     - Equal time (times given): a render's ``(MSE_n, t_n)`` is one unit.
       ``theta`` adds ``log mean t``; ``se^2`` adds ``var(t) / (N tbar^2)``
@@ -285,9 +283,8 @@ def mse_ratio_test(
       carries the verdict (measured: 0.015 and 0.010 wrong verdicts of 200
       at alpha 0.01, ``benchmarks/calibrate_compare.py --only timing``).
 
-    On very skewed values any test of the mean is off at small N;
-    :class:`SideTail` of each side and :func:`shape_test` say when
-    (:func:`ratio_verdict` turns such verdicts into "inconclusive").
+    On very skewed values any test of the mean is off at small N; :class:`SideTail` of each side and
+    :func:`shape_test` say when (:func:`ratio_verdict` turns such verdicts into "inconclusive").
 
     Examples
     --------
@@ -308,11 +305,7 @@ def mse_ratio_test(
     tails = (side_tail(mb * tb.mean() if equal_time else mb), side_tail(mc * tc.mean() if equal_time else mc))
     args = (int(mb.size), int(mc.size), eb, ec, equal_time, *tails)
     if eb == 0 or ec == 0:
-        if eb == ec:
-            return RatioTest(1.0, 1.0, 1.0, confidence, 1.0, 1.0, method + " (both zero)", *args)
-        if eb == 0:
-            return RatioTest(math.inf, math.inf, math.inf, confidence, 0.0, 1.0, method + " (baseline zero)", *args)
-        return RatioTest(0.0, 0.0, 0.0, confidence, 1.0, 0.0, method + " (candidate zero)", *args)
+        return _zero_side(eb, ec, confidence, method, args)
     thb, vb = _log_stats(mb, tb)
     thc, vc = _log_stats(mc, tc)
     theta = float(thc - thb)
@@ -322,10 +315,30 @@ def mse_ratio_test(
         pw = 0.0 if theta > 0 else 1.0
         pb = 0.0 if theta < 0 else 1.0
         return RatioTest(ratio, ratio, ratio, confidence, pw, pb, method + " (no spread)", *args)
+    return _studentized((mb, tb, float(vb)), (mc, tc, float(vc)), theta, se, confidence=confidence, seed=seed, n_boot=n_boot, method=method,
+                        args=args)
+
+
+def _zero_side(eb: float, ec: float, confidence: float, method: str, args: tuple) -> RatioTest:
+    """The test when a side's ``E`` is zero: the ratio is 1, infinite or 0, without resampling."""
+    if eb == ec:
+        return RatioTest(1.0, 1.0, 1.0, confidence, 1.0, 1.0, method + " (both zero)", *args)
+    if eb == 0:
+        return RatioTest(math.inf, math.inf, math.inf, confidence, 0.0, 1.0, method + " (baseline zero)", *args)
+    return RatioTest(0.0, 0.0, 0.0, confidence, 1.0, 0.0, method + " (candidate zero)", *args)
+
+
+def _studentized(base: tuple, cand: tuple, theta: float, se: float, *, confidence: float, seed: int, n_boot: int, method: str,
+                 args: tuple) -> RatioTest:
+    """The bootstrap-t interval and the larger of the bootstrap-t and permutation p-values (:func:`mse_ratio_test`).
+
+    ``base``, ``cand``: ``(MSE, times or None, delta-method variance of log E)`` of each side.
+    """
+    (mb, tb, vb), (mc, tc, vc) = base, cand
     rng = np.random.default_rng(seed)
     bb, bvb = _boot_log(mb, tb, rng, n_boot)
     bc, bvc = _boot_log(mc, tc, rng, n_boot)
-    bse = np.sqrt(np.maximum(bvb, float(vb) / mb.size) + np.maximum(bvc, float(vc) / mc.size))
+    bse = np.sqrt(np.maximum(bvb, vb / mb.size) + np.maximum(bvc, vc / mc.size))
     tstar = (bc - bb - theta) / bse
     tstar = tstar[np.isfinite(tstar)]
     a = (1 - confidence) / 2
@@ -334,8 +347,8 @@ def mse_ratio_test(
     pw_boot, pb_boot = _pvalues(tstar, tobs)
     pw_perm, pb_perm = _pvalues(_permutation_t(mb, mc, tb, tc, rng, n_boot), tobs)
     return RatioTest(
-        ratio, math.exp(theta - qhi * se), math.exp(theta - qlo * se), confidence, max(pw_boot, pw_perm), max(pb_boot, pb_perm), method, *args,
-        shape_p=shape_test(mb, mc), p_worse_bootstrap=pw_boot, p_worse_permutation=pw_perm,
+        math.exp(theta), math.exp(theta - qhi * se), math.exp(theta - qlo * se), confidence, max(pw_boot, pw_perm), max(pb_boot, pb_perm),
+        method, *args, shape_p=shape_test(mb, mc), p_worse_bootstrap=pw_boot, p_worse_permutation=pw_perm,
     )
 
 #: The verdicts of the regression gate.

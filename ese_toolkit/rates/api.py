@@ -116,8 +116,7 @@ def convergence(
 
     References
     ----------
-    .. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the
-       Error of Light Transport Algorithms. CGF 38(4), EGSR 2019.
+    .. [1] A. Celarek, W. Jakob, M. Wimmer, J. Lehtinen. Quantifying the Error of Light Transport Algorithms. CGF 38(4), EGSR 2019.
     .. [2] B. Efron, R. Tibshirani. An Introduction to the Bootstrap, 1993.
 
     Examples
