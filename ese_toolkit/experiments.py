@@ -116,9 +116,19 @@ def error_expectation(
         raise InputError(f"seed must be a non-negative integer; got {seed!r}")
 
     grid = _grid(n_max, per_decade)
+    trad, proxy = _stream_curves(grid, pixels, int(seed))
+    df = pd.DataFrame(
+        {"N": grid, "closed_form": TOY_VARIANCE / grid.astype(np.float64), "traditional": trad, "proxy": proxy}
+    )
+    df.attrs.update({"exact": TOY_EXACT, "variance": TOY_VARIANCE, "epsilon": TOY_EPSILON})
+    return df
+
+
+def _stream_curves(grid: np.ndarray, pixels: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(traditional, proxy)`` at every ``N`` of ``grid``: the samples streamed in chunks with running sums per pixel."""
     trad = np.empty(grid.size)
     proxy = np.empty(grid.size)
-    rng = np.random.default_rng(int(seed))
+    rng = np.random.default_rng(seed)
     sum1 = np.zeros(pixels)  # running sum of f - I per pixel
     sum2 = np.zeros(pixels)  # running sum of (f - I)^2 per pixel
     done = 0
@@ -141,8 +151,4 @@ def error_expectation(
         sum2 = c2[:, -1].copy()
         done += size
         g = stop
-    df = pd.DataFrame(
-        {"N": grid, "closed_form": TOY_VARIANCE / grid.astype(np.float64), "traditional": trad, "proxy": proxy}
-    )
-    df.attrs.update({"exact": TOY_EXACT, "variance": TOY_VARIANCE, "epsilon": TOY_EPSILON})
-    return df
+    return trad, proxy
