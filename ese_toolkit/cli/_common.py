@@ -11,7 +11,9 @@ from typing import Any, TypeVar
 import typer
 
 __all__ = ["guarded", "fail", "echo_err", "parse_channels", "input_transfer_option", "INPUT_TRANSFER_HELP", "ci_outputs",
-           "renders_argument", "set_argument", "RENDERS_HELP", "cli_wording", "crop_option", "CROP_HELP", "parse_crop", "workers_option", "dask_option", "WORKERS_HELP", "DASK_HELP"]
+           "renders_argument", "set_argument", "RENDERS_HELP", "cli_wording", "crop_option", "CROP_HELP", "parse_crop", "workers_option", "dask_option", "WORKERS_HELP", "DASK_HELP",
+           "COLOR_HELP", "LAYER_HELP", "CHANNELS_HELP", "REFERENCE_LAYER_HELP", "REFERENCE_CHANNELS_HELP", "color_option", "layer_option",
+           "channels_option", "reference_layer_option", "reference_channels_option", "cli_read_spec"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -203,3 +205,61 @@ def parse_crop(text: str | None) -> tuple[int, int, int, int] | None:
     from ..analysis.crop import parse_crop as parse
 
     return parse(text)
+
+
+#: Help of ``--color`` (analyze, check, compare, convergence; :data:`ese_toolkit.color.COLOR_MODES`).
+COLOR_HELP = (
+    "'luminance' (Y = 0.212671 R + 0.715160 G + 0.072169 B, the paper's: one value per pixel) or 'rgb' (every channel on its own: "
+    "the squared error averaged over them; check tests each pixel and channel)."
+)
+#: Help of ``--layer`` (analyze, check, compare, convergence; ``docs/inputs.md``).
+LAYER_HELP = "EXR layer or part to read, e.g. 'ViewLayer.Combined'. Default: unprefixed R,G,B (or Y), else the only RGB layer."
+#: Help of ``--channels``.
+CHANNELS_HELP = (
+    "Channels within the layer, e.g. 'R,G,B' or 'Y'. Luminance mode needs R,G,B or one channel; --color rgb uses every channel given."
+)
+#: Help of ``--reference-layer`` (analyze, check, compare).
+REFERENCE_LAYER_HELP = "Layer of the reference. Default: the renders' --layer, else the reference's only R,G,B layer."
+#: Help of ``--reference-channels`` (analyze, check, compare).
+REFERENCE_CHANNELS_HELP = "Channels of the reference. Default: the renders' channels."
+
+
+def color_option() -> Any:
+    """The ``--color`` option every command that reads renders shares."""
+    return typer.Option("luminance", "--color", help=COLOR_HELP)
+
+
+def layer_option() -> Any:
+    """The ``--layer`` option every command that reads renders shares."""
+    return typer.Option(None, "--layer", help=LAYER_HELP)
+
+
+def channels_option() -> Any:
+    """The ``--channels`` option every command that reads renders shares."""
+    return typer.Option(None, "--channels", help=CHANNELS_HELP)
+
+
+def reference_layer_option() -> Any:
+    """The ``--reference-layer`` option of the commands that read a reference image."""
+    return typer.Option(None, "--reference-layer", help=REFERENCE_LAYER_HELP)
+
+
+def reference_channels_option() -> Any:
+    """The ``--reference-channels`` option of the commands that read a reference image."""
+    return typer.Option(None, "--reference-channels", help=REFERENCE_CHANNELS_HELP)
+
+
+def cli_read_spec(*, layer: str | None = None, channels: str | None = None, reference_layer: str | None = None,
+                  reference_channels: str | None = None, color: str = "luminance", crop: str | None = None,
+                  input_transfer: str | None = None) -> Any:
+    """The :class:`~ese_toolkit.spec.ReadSpec` of the read options as typed (``--channels R,G,B``, ``--crop X,Y,W,H``).
+
+    Examples
+    --------
+    >>> cli_read_spec(channels="R,G,B", crop="0,0,8,8").crop
+    (0, 0, 8, 8)
+    """
+    from ..spec import ReadSpec
+
+    return ReadSpec(layer=layer, channels=parse_channels(channels), reference_layer=reference_layer,
+                    reference_channels=parse_channels(reference_channels), color=color, crop=parse_crop(crop), input_transfer=input_transfer)

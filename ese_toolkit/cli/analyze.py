@@ -11,8 +11,8 @@ from typing import Optional
 
 import typer
 
-from ._common import (RENDERS_HELP, crop_option, dask_option, echo_err, guarded, input_transfer_option, parse_channels, parse_crop,
-                      renders_argument, workers_option)
+from ._common import (RENDERS_HELP, channels_option, cli_read_spec, color_option, crop_option, dask_option, echo_err, guarded,
+                      input_transfer_option, layer_option, reference_channels_option, reference_layer_option, renders_argument, workers_option)
 from .app import app
 
 __all__ = ["analyze_cli", "parse_borders", "print_summary"]
@@ -72,7 +72,7 @@ def analyze_cli(
     reference: Optional[Path] = typer.Option(None, "--reference", "-r", help="The converged reference image. Default: reference.exr beside renders/, else the mean of the renders (reference-less, two passes)."),
     out: Path = typer.Option(Path("ese-analysis"), "--out", "-o", help="Output folder (created). Never inside the input folder."),
     convention: str = typer.Option("normalized", help="Spectrum convention: 'normalized' (|FFT|^2/(HW), flat at sigma^2 for white noise, any aspect) or 'paper' (Celarek et al. 2019: square crop, unnormalised, polar resampling)."),
-    color: str = typer.Option("luminance", help="'luminance' (Y = 0.212671 R + 0.715160 G + 0.072169 B, the paper's) or 'rgb' (squared error averaged over R, G, B)."),
+    color: str = color_option(),
     relative: Optional[str] = typer.Option(None, help="Relative error: 'paper' (e/(Y_ref+1e-3)), 'simpleimageio' (d^2/(r^2+0.01)) or 'pbrt' (d^2/(r+0.01)^2). Default: absolute error."),
     time_normalize: Optional[bool] = typer.Option(None, "--time-normalize/--no-time-normalize", help="Multiply the errors of the spectra, ESE, SDpp and error images by sqrt(mean render time) (power x s: the paper's equal-time figures). E[MSE], RMSE and renders.csv mse stay raw; E[MSE] x mean time (MSE·s) is printed beside them whenever every render's time is known. Default: on when every render's time is known."),
     borders: str = typer.Option("10,20,50,80,90", help="Percentile borders of the ensemble bands."),
@@ -80,12 +80,12 @@ def analyze_cli(
     interval: str = typer.Option("bootstrap-t", help="E[MSE] interval: 'bootstrap-t' (studentized; holds up on heavy-tailed MSE), 'bca', 'percentile' or 'normal'."),
     workers: Optional[int] = workers_option(),
     dask: Optional[str] = dask_option(),
-    cache: bool = typer.Option(True, "--cache/--no-cache", help="Keep each chunk's result in OUT/.ese-cache as it is computed, so an interrupted run resumes and renders added later are folded in without recomputing the rest. A changed file or option invalidates only what it affects."),
+    cache: bool = typer.Option(True, "--cache/--no-cache", help="Keep the run's state in OUT/.ese-cache (written every few seconds and at the end), so an interrupted run resumes and renders added later are folded in without recomputing the rest. A changed option, or a changed or inserted file, recomputes from where it takes effect."),
     fresh: bool = typer.Option(False, "--fresh", help="Ignore what the cache holds and recompute everything (the cache is rewritten)."),
-    layer: Optional[str] = typer.Option(None, help="EXR layer or part to read, e.g. 'ViewLayer.Combined'. Default: unprefixed R,G,B (or Y), else the only RGB layer."),
-    channels: Optional[str] = typer.Option(None, help="Channels within the layer, e.g. 'R,G,B' or 'Y'. Luminance mode needs R,G,B or one channel; --color rgb uses every channel given."),
-    reference_layer: Optional[str] = typer.Option(None, "--reference-layer", help="Layer of the reference. Default: the renders' --layer, else the reference's only R,G,B layer."),
-    reference_channels: Optional[str] = typer.Option(None, "--reference-channels", help="Channels of the reference. Default: the renders' channels."),
+    layer: Optional[str] = layer_option(),
+    channels: Optional[str] = channels_option(),
+    reference_layer: Optional[str] = reference_layer_option(),
+    reference_channels: Optional[str] = reference_channels_option(),
     input_transfer: Optional[str] = input_transfer_option(),
     crop: Optional[str] = crop_option(),
     name: Optional[str] = typer.Option(None, help="Label in plots and tables. Default: the renderer and integrator from the metadata, else parent/child of the renders' folder."),
@@ -109,6 +109,8 @@ def analyze_cli(
     from ..parallel import import_in_background, start
 
     renders = renders_argument(renders)
+    read = cli_read_spec(layer=layer, channels=channels, reference_layer=reference_layer, reference_channels=reference_channels, color=color,
+                         crop=crop, input_transfer=input_transfer)
     if dask is None:
         start(workers)  # fork the workers first, then import what the outputs need while they run
     import_in_background(*(("matplotlib.figure", "matplotlib.backends.backend_agg", "ese_toolkit.plots") if plots else ()), "ese_toolkit.report")
@@ -117,29 +119,10 @@ def analyze_cli(
     with warnings.catch_warnings(record=True) as caught, _drop_new_cache_on_error(out, new_out, EseError):
         for category in (SkipWarning, LayoutWarning, IndependenceWarning):
             warnings.simplefilter("always", category)
-        result = analyze(
-            renders,
-            reference,
-            convention=convention,
-            color=color,
-            relative=relative if relative is not None else False,
-            time_normalize=time_normalize,
-            borders=parse_borders(borders),
-            confidence=confidence,
-            interval=interval,
-            workers=workers,
-            dask=dask,
-            layer=layer,
-            channels=parse_channels(channels),
-            reference_layer=reference_layer,
-            reference_channels=parse_channels(reference_channels),
-            name=name,
-            progress=not quiet and sys.stderr.isatty(),
-            cache_dir=(out / ".ese-cache") if cache else None,
-            fresh=fresh,
-            input_transfer=input_transfer,
-        crop=parse_crop(crop),
-        )
+        result = analyze(renders, reference, read=read, convention=convention, relative=relative if relative is not None else False,
+                         time_normalize=time_normalize, borders=parse_borders(borders), confidence=confidence, interval=interval, workers=workers,
+                         dask=dask, name=name, progress=not quiet and sys.stderr.isatty(), cache_dir=(out / ".ese-cache") if cache else None,
+                         fresh=fresh)
     for w in caught:
         if issubclass(w.category, (SkipWarning, LayoutWarning, IndependenceWarning)):
             echo_err(f"ese: warning: {w.message}")
