@@ -9,7 +9,8 @@ from typing import Optional
 
 import typer
 
-from ._common import (RENDERS_HELP, ci_outputs, crop_option, dask_option, echo_err, guarded, input_transfer_option, parse_channels, parse_crop,
+from ._common import (RENDERS_HELP, channels_option, ci_outputs, color_option, crop_option, layer_option, reference_channels_option,
+                      reference_layer_option, dask_option, echo_err, guarded, input_transfer_option, parse_channels, parse_crop,
                       renders_argument, workers_option)
 from .app import app
 
@@ -63,11 +64,11 @@ def check_cli(
     max_value: Optional[float] = typer.Option(None, "--max-value", help="Upper bound on pixel values, for judging constant regions darker than the reference. Default: the largest value seen in renders and reference."),
     inconclusive: str = typer.Option("fail", "--inconclusive", help="What an INCONCLUSIVE verdict exits with: 'fail' (default, exit 3) or 'pass' (exit 0)."),
     image_test: bool = typer.Option(True, "--image-test/--no-image-test", help="Also test the whole-image mean (catches a small bias spread over every pixel)."),
-    color: str = typer.Option("luminance", "--color", help="'luminance' (one test per pixel) or 'rgb' (one per pixel and channel)."),
-    layer: Optional[str] = typer.Option(None, "--layer", help="EXR layer or part to read."),
-    channels: Optional[str] = typer.Option(None, "--channels", help="Channels within the layer, e.g. 'R,G,B'."),
-    reference_layer: Optional[str] = typer.Option(None, "--reference-layer", help="Layer of the reference. Default: the renders' --layer, else the reference's only R,G,B layer."),
-    reference_channels: Optional[str] = typer.Option(None, "--reference-channels", help="Channels of the reference. Default: the renders' channels."),
+    color: str = color_option(),
+    layer: Optional[str] = layer_option(),
+    channels: Optional[str] = channels_option(),
+    reference_layer: Optional[str] = reference_layer_option(),
+    reference_channels: Optional[str] = reference_channels_option(),
     input_transfer: Optional[str] = input_transfer_option(),
     crop: Optional[str] = crop_option(),
     workers: Optional[int] = workers_option(),

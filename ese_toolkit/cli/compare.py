@@ -7,7 +7,8 @@ from typing import Optional
 
 import typer
 
-from ._common import ci_outputs, crop_option, guarded, input_transfer_option, parse_channels, parse_crop, set_argument, workers_option
+from ._common import (channels_option, ci_outputs, color_option, crop_option, layer_option, reference_channels_option, reference_layer_option,
+                      guarded, input_transfer_option, parse_channels, parse_crop, set_argument, workers_option)
 from .app import app
 
 __all__ = ["compare_cli"]
@@ -55,11 +56,11 @@ def compare_cli(
     inconclusive: str = typer.Option("fail", "--inconclusive", help="'fail' (default: exit 3) or 'pass' (exit 0) when the gate cannot reach a calibrated verdict."),
     allow_different_references: bool = typer.Option(False, "--allow-different-references", help="Compare sets analysed against different references (by pixel digest) instead of refusing them (exit 2)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap and permutation resampling (results are reproducible)."),
-    color: str = typer.Option("luminance", "--color", help="'luminance' or 'rgb' (for render folders)."),
-    layer: Optional[str] = typer.Option(None, "--layer", help="EXR layer or part to read."),
-    channels: Optional[str] = typer.Option(None, "--channels", help="Channels within the layer, e.g. 'R,G,B'."),
-    reference_layer: Optional[str] = typer.Option(None, "--reference-layer", help="Layer of the reference. Default: the renders' --layer, else the reference's only R,G,B layer."),
-    reference_channels: Optional[str] = typer.Option(None, "--reference-channels", help="Channels of the reference. Default: the renders' channels."),
+    color: str = color_option(),
+    layer: Optional[str] = layer_option(),
+    channels: Optional[str] = channels_option(),
+    reference_layer: Optional[str] = reference_layer_option(),
+    reference_channels: Optional[str] = reference_channels_option(),
     workers: Optional[int] = workers_option(),
     input_transfer: Optional[str] = input_transfer_option(),
     crop: Optional[str] = crop_option(),

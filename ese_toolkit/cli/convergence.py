@@ -7,7 +7,8 @@ from typing import Optional
 
 import typer
 
-from ._common import crop_option, dask_option, guarded, input_transfer_option, parse_channels, parse_crop, set_argument, workers_option
+from ._common import (channels_option, color_option, crop_option, layer_option,
+                      dask_option, guarded, input_transfer_option, parse_channels, parse_crop, set_argument, workers_option)
 from .app import app
 
 __all__ = ["convergence_cli"]
@@ -56,9 +57,9 @@ def convergence_cli(
     n_boot: int = typer.Option(2000, "--boot", help="Bootstrap replicates."),
     seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap (results are reproducible)."),
     self_check: bool = typer.Option(True, "--self/--no-self", help="Self-convergence of the largest set (a second pass over its renders)."),
-    color: str = typer.Option("luminance", "--color", help="'luminance' or 'rgb'."),
-    layer: Optional[str] = typer.Option(None, "--layer", help="EXR layer or part to read."),
-    channels: Optional[str] = typer.Option(None, "--channels", help="Channels within the layer, e.g. 'R,G,B'."),
+    color: str = color_option(),
+    layer: Optional[str] = layer_option(),
+    channels: Optional[str] = channels_option(),
     workers: Optional[int] = workers_option(),
     dask: Optional[str] = dask_option(),
     input_transfer: Optional[str] = input_transfer_option(),
