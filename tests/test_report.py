@@ -167,10 +167,10 @@ def test_summary_table_has_raw_mse_and_mse_x_mean_time(toy):
 
 
 def test_not_independent_is_said_once(toy):
-    import copy
+    import dataclasses
 
-    a = copy.copy(toy["pt"])
-    a.options = {**a.options, "independence": {"independent": False, "message": "renders are not independent (same seed?): x = y"}}
+    pt = toy["pt"]  # a frozen Analysis: a changed copy
+    a = dataclasses.replace(pt, options={**pt.options, "independence": {"independent": False, "message": "renders are not independent (same seed?): x = y"}})
     text = render_report([a])
     assert text.count("renders are not independent (same seed?): x = y") == 1 and "class='note independence'" in text
 

@@ -65,3 +65,19 @@ def test_every_result_writes_its_json_as_before(renders, tmp_path):
     assert p["verdict"].read_text() == json.dumps(c.to_dict(), indent=2, ensure_ascii=False) + "\n" == c.to_json()
     text = Result.json_text(a, {"unit": "MSE\u00b7s", "x": float("nan")})
     assert json.loads(text) == {"unit": "MSE\u00b7s", "x": None} and "\\u00b7" in text
+
+
+def test_analysis_is_frozen_with_independence_assessed_before_it_is_built(renders):
+    """Duplicated renders: the built Analysis already says so (options, interval, messages); nothing can be set afterwards."""
+    from ese_toolkit.independence import IndependenceWarning
+
+    ref, good = renders
+    with pytest.warns(IndependenceWarning, match="not independent"):
+        a = analyze([good[0]] * 3 + good[1:6], ref, workers=1, examples=False)
+    ind = a.options["independence"]
+    assert ind["independent"] is False and ind["duplicate_groups"] == [["array_0000", "array_0001", "array_0002"]]
+    assert a.expected_mse.reliable is False and ind["message"] in a.expected_mse.note and a.messages[-1] == ind["message"]
+    b = analyze(good, ref, workers=1, examples=False)
+    assert b.options["independence"]["independent"] is True and "independent" not in (b.expected_mse.note or "") and len(b.messages) == 1
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        b.n = 3

@@ -64,7 +64,6 @@ from ..spectra import full_from_streaming
 from ..spec import ErrorPass, MeanPass, ReadSpec, read_spec
 from ..stats import INTERVAL_METHODS, Moments, expected_mse_interval, rounding_zero
 from .kernel import DIGEST_METHOD
-from ..independence import apply_independence
 from .layout import LayoutWarning, mixed_inputs, resolve_layout
 from .crop import with_crop
 from .read import SAME_PIXELS, Item, Skip, first_reasons, items_and_reference, load_item, probe_shape, read_reference_image
@@ -153,10 +152,9 @@ def analyze(
                        color=spec.color, borders=borders, confidence=confidence, interval=interval, fresh=fresh)
     options["mixed"] = _mixed(res, warn=warn)
     pixels = res.pixels if reference is not None else ref.pixels
-    result = _result(res, pixels, skipped, ref.shape, scale, options, confidence=confidence, interval=interval, borders=borders)
+    result = _result(res, pixels, skipped, ref.shape, scale, options, confidence=confidence, interval=interval, borders=borders, warn=warn)
     if examples:
         result.examples.update(_examples(result, items, res.index, err, math.sqrt(scale)))
-    apply_independence(result, warn=warn)
     return result
 
 
@@ -374,8 +372,9 @@ def _method_options(convention: str, quantity: str, rel: str | None, time_normal
     return out
 
 
-def _result(res: ChunkResult, pixels: Moments, skipped, shape, scale: float, options: dict[str, Any], *, confidence, interval, borders) -> Analysis:
-    """The :class:`Analysis` from the merged error pass."""
+def _result(res: ChunkResult, pixels: Moments, skipped, shape, scale: float, options: dict[str, Any], *, confidence, interval, borders,
+            warn: bool = True) -> Analysis:
+    """The :class:`Analysis` from the merged error pass, its renders' independence assessed first (:meth:`Analysis.assessed`)."""
     from ..ensemble import ensemble_columns
     from ..spectra import radial_frequencies
 
@@ -386,7 +385,8 @@ def _result(res: ChunkResult, pixels: Moments, skipped, shape, scale: float, opt
     em = expected_mse_interval(mse, confidence=confidence, method=interval)
     err = res.error
     position = {i: k for k, i in enumerate(res.index)}
-    return Analysis(
+    return Analysis.assessed(
+        warn=warn,
         n=len(mse),
         width=int(shape[1]),
         height=int(shape[0]),

@@ -29,7 +29,7 @@ from .read import refuse_input_folder
 __all__ = ["Analysis", "load"]
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class Analysis(Result):
     """The result of :func:`analyze`: every number of the method for one render set.
 
@@ -96,6 +96,33 @@ class Analysis(Result):
 
     #: summary.json and options.json escape non-ASCII characters (as they always have).
     json_ascii = True
+
+    @classmethod
+    def assessed(cls, *, warn: bool = True, **fields: Any) -> Analysis:
+        """An :class:`Analysis` of ``fields`` whose renders' independence is assessed before it is built (:mod:`ese_toolkit.independence`).
+
+        ``options["independence"]`` gets the assessment's ``to_dict()``, the
+        ``expected_mse`` interval is marked unreliable when the renders are
+        not independent (:func:`~ese_toolkit.independence.mark_interval`),
+        and, with ``warn``, one :class:`~ese_toolkit.independence.IndependenceWarning`
+        names the groups. Fields without the streamed data (``digests``,
+        ``pair_index``, ``pair_sq_diff``, ``error_variance_sum``) are built as they are.
+        """
+        import warnings
+        from types import SimpleNamespace
+
+        from ..independence import IndependenceWarning, independence_from_analysis, mark_interval
+
+        keys = ("digests", "pair_index", "pair_sq_diff", "error_variance_sum", "files")
+        try:
+            ind = independence_from_analysis(SimpleNamespace(**{k: fields.get(k) for k in keys}))
+        except ValueError:
+            return cls(**fields)
+        fields["options"]["independence"] = ind.to_dict()
+        fields["expected_mse"] = mark_interval(fields["expected_mse"], ind)
+        if warn and not ind.independent:
+            warnings.warn(ind.message, IndependenceWarning, stacklevel=3)
+        return cls(**fields)
 
     # Convenience -------------------------------------------------------------
     @property
