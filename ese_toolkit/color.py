@@ -9,10 +9,11 @@ References
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LUMINANCE", "COLOR_MODES", "RELATIVE_FORMS", "to_scalar", "error_image"]
+__all__ = ["LUMINANCE", "ColorMode", "COLOR_MODES", "RELATIVE_FORMS", "to_scalar", "error_image"]
 
 #: Rec. 709 luminance weights, as in the paper's code.
 LUMINANCE = np.array([0.212671, 0.715160, 0.072169])
@@ -30,10 +31,47 @@ def _rgb(x: np.ndarray) -> np.ndarray:
     return x  # every channel read (R,G,B by default; R,G,B,A or X,Y,Z when chosen)
 
 
-#: Colour mode -> ``f(H x W x C) -> H x W x c``: ``luminance`` (c = 1) or ``rgb`` (c = C, every channel read).
-COLOR_MODES: dict[str, Callable[[np.ndarray], np.ndarray]] = {
-    "luminance": _luminance,
-    "rgb": _rgb,
+def _luminance_std(std: np.ndarray) -> np.ndarray:
+    # luminance of RGB std is bounded above by sum_c w_c s_c (perfectly correlated channels)
+    return (std[:, :, :3] @ LUMINANCE)[:, :, None] if std.ndim == 3 and std.shape[2] >= 3 else to_scalar(std, "luminance")
+
+
+def _rgb_std(std: np.ndarray) -> np.ndarray:
+    return to_scalar(std, "rgb")
+
+
+@dataclass(frozen=True)
+class ColorMode:
+    """One colour mode: the scalar the error is computed on, and what every stage needs to know of it.
+
+    Calling it is its kernel, ``mode(H x W x C) -> H x W x c`` (float64).
+    ``weights``: the channel weights of a weighted sum (the fused C kernels
+    take them: ``None`` when every channel stays its own scalar);
+    ``per_channel``: each channel read is tested and averaged on its own
+    (then the channel count of the layout matters downstream);
+    ``mse_over``: the words after "mean over pixels" in the MSE's estimator;
+    ``std``: an upper bound of the scalar's std from the channels' std images.
+    """
+
+    name: str
+    kernel: Callable[[np.ndarray], np.ndarray]
+    weights: np.ndarray | None
+    per_channel: bool
+    mse_over: str
+    std: Callable[[np.ndarray], np.ndarray]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return self.kernel(x)
+
+    def out_channels(self, n_in: int | None) -> int:
+        """Scalar channels per pixel for ``n_in`` channels read (``None``: RGB, 3)."""
+        return int(n_in or 3) if self.per_channel else 1
+
+
+#: Colour mode name -> :class:`ColorMode` (callable: ``f(H x W x C) -> H x W x c``): ``luminance`` (c = 1) or ``rgb`` (c = C, every channel read).
+COLOR_MODES: dict[str, ColorMode] = {
+    "luminance": ColorMode("luminance", _luminance, LUMINANCE, per_channel=False, mse_over="", std=_luminance_std),
+    "rgb": ColorMode("rgb", _rgb, None, per_channel=True, mse_over=" and RGB channels", std=_rgb_std),
 }
 
 #: Relative-error form -> (description, ``f(d, r) -> scaled error``); the MSE of

@@ -58,7 +58,7 @@ import numpy as np
 
 from .. import __version__
 from .._validate import check_borders, check_choice, check_probability
-from ..color import RELATIVE_FORMS, error_image, to_scalar
+from ..color import COLOR_MODES, RELATIVE_FORMS, error_image, to_scalar
 from ..errors import InputError
 from ..spectra import full_from_streaming
 from ..spec import ErrorPass, MeanPass, ReadSpec, read_spec
@@ -309,7 +309,7 @@ def _spill_folder(items: Sequence[Item], reference: Any, dask: Any, *, color: st
         h, w = int(dw[1][1] - dw[0][1] + 1), int(dw[1][0] - dw[0][0] + 1)
     except Exception:  # not an EXR, or no data window: pass 2 decodes again
         return None
-    need = len(items) * h * w * 8 * (1 if color == "luminance" else int(n_channels or 3))
+    need = len(items) * h * w * 8 * COLOR_MODES[color].out_channels(n_channels)
     tmp = tempfile.gettempdir()
     if need > SPILL_BUDGET or need * 4 > shutil.disk_usage(tmp).free:
         return None

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ..color import COLOR_MODES
 from ..errors import EseError, InputError
 from ..result import Result
 from ..spectra import convention_of
@@ -243,7 +244,7 @@ class Analysis(Result):
             d["spp"] = self.mean_spp
         d["caption"] = self.caption
         d["estimators"] = {
-            "mse": "MSE_n = mean over pixels" + (" and RGB channels" if o.get("color") == "rgb" else "") + " of e_n^2",
+            "mse": "MSE_n = mean over pixels" + (COLOR_MODES[o["color"]].mse_over if o.get("color") in COLOR_MODES else "") + " of e_n^2",
             "error": o.get("error_form"),
             "expected_mse": "E[MSE] = mean_n MSE_n (Celarek et al. 2019, estimate C); interval: " + self.expected_mse.method,
             "rmse": "sqrt(E[MSE])",

@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from .._validate import check_probability
+from ..color import COLOR_MODES
 from ..errors import InputError
 from ..stats import Interval
 
@@ -397,6 +398,6 @@ def self_convergence(
         raise InputError("self-convergence needs a reference (--reference, or reference.exr beside the renders): without one it estimates nothing")
     ref_px, _ = read_reference(ref, layer=layer, channels=channels, transfer=input_transfer, crop=crop)
     acc = selfconv_pass(items, to_scalar(ref_px, color), info=info, color=color, layer=layer, channels=channels, transfer=input_transfer,
-                        shape=ref_px.shape[:2], n_channels=ref_px.shape[2] if color == "rgb" else None, workers=workers, dask=dask,
+                        shape=ref_px.shape[:2], n_channels=ref_px.shape[2] if COLOR_MODES[color].per_channel else None, workers=workers, dask=dask,
                         cache_dir=cache_dir, progress=progress)
     return acc.result(confidence=confidence)

@@ -1,0 +1,36 @@
+"""Colour modes (ese_toolkit.color.COLOR_MODES): each entry carries its kernel and what the stages need of it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ese_toolkit.color import COLOR_MODES, LUMINANCE, ColorMode, to_scalar
+
+
+def test_luminance_std_bound_is_exact_for_perfectly_correlated_channels():
+    """std(Y) <= sum_c w_c s_c, with equality when the channels move together (X_c = a_c Z + b_c, a_c > 0)."""
+    rng = np.random.default_rng(3)
+    z = rng.normal(size=(200, 4, 5))
+    a, b = np.array([0.5, 2.0, 1.5]), np.array([0.1, 0.0, 0.3])
+    x = z[..., None] * a + b  # 200 draws of a 4 x 5 x 3 image
+    std = x.std(axis=0, ddof=1)
+    y = (x @ LUMINANCE).std(axis=0, ddof=1)[:, :, None]
+    bound = COLOR_MODES["luminance"].std(std)
+    assert bound.shape == (4, 5, 1) and np.allclose(bound, y, rtol=1e-12)
+    independent = rng.normal(size=(200, 4, 5, 3)) * a + b  # independent channels: strictly below the bound
+    s2 = independent.std(axis=0, ddof=1)
+    assert np.all((independent @ LUMINANCE).std(axis=0, ddof=1)[:, :, None] < COLOR_MODES["luminance"].std(s2))
+    assert np.array_equal(COLOR_MODES["rgb"].std(std), std)
+
+
+@pytest.mark.parametrize("name", sorted(COLOR_MODES))
+def test_a_mode_is_its_kernel(name):
+    mode = COLOR_MODES[name]
+    assert isinstance(mode, ColorMode) and mode.name == name
+    x = np.random.default_rng(0).random((3, 4, 3))
+    got = mode(x)
+    want = x @ LUMINANCE if name == "luminance" else x
+    assert np.array_equal(got.reshape(3, 4, -1), want.reshape(3, 4, -1)) and np.array_equal(to_scalar(x, name), got)
+    assert mode.out_channels(None) == (3 if mode.per_channel else 1) and mode.out_channels(4) == (4 if mode.per_channel else 1)
+    assert (mode.weights is None) == mode.per_channel
