@@ -1,46 +1,55 @@
-"""``compare`` decodes the candidate once: its bias check's pass keeps the decoded planes for its analysis.
+"""``compare`` decodes the candidate once: its bias check's moments ride on its analysis.
 
 When the candidate is a folder of renders whose reference is known before
-anything is read (given, or found beside them), :func:`bias_first` runs its
-bias check first, on the stream's workers (:mod:`.stream`), keeping each
-chunk's decoded planes in a temporary folder; the candidate's analysis then
-reads them instead of the files (``analyze(spill_dir=)``, same bits), and
-:func:`release` deletes them. They go to ``/dev/shm`` when it has room
-(about ``N x H x W x C x 4`` bytes, with a margin of four), else to the
-temporary folder; without room anywhere the analysis decodes as before.
+anything is read (given, or found beside them), :meth:`CandidateBias.plan`
+prepares its bias check (the files, the layout, the reference, the
+``"gates"`` pass's settings: :func:`~.inputs.plan_renders`) and gives the
+candidate's analysis a ``"gates"`` rider (:data:`GATES_RIDER`,
+:class:`~ese_toolkit.analysis.stages.Riders`): every render the analysis'
+error pass decodes is also folded into the gate's tile pyramid of moments
+(:class:`~.accumulate.GateAccumulator`), on the analysis' workers, in chunk
+order, with the chunk cache. After the analyses, :meth:`CandidateBias.result`
+turns the merged moments into the check's render set
+(:func:`~.inputs.renders_of`) and runs the bias test on them
+(:func:`~.check.check` of a :class:`~.inputs.GateRenders`): the same
+numbers as ``check(candidate, reference)``, without a second decode. A user
+error of the check (too few renders, identical renders, ...) is raised
+there, after the analyses, as when the check ran last.
 """
 
 from __future__ import annotations
 
-import shutil
-import tempfile
-from concurrent.futures import Future
 from typing import Any
 
+import numpy as np
+
+from ..analysis.stages import Rider, Riders, register_rider
 from ..errors import EseError
 
-__all__ = ["EarlyCheck", "bias_first", "bias_in_pool", "release"]
-
-#: ``(renders, reference, future of the CheckResult, folder of decoded planes or None)``.
-EarlyCheck = tuple[Any, Any, Future, "str | None"]
+__all__ = ["GATES_RIDER", "CandidateBias"]
 
 
-def _spill_room(renders: Any, reference: Any) -> str | None:
-    """A temporary folder for the decoded planes, or ``None`` when the disk holds less than four times what they need."""
-    from ..io import discover_renders, read_header
+def _start(state: Any) -> Any:
+    from .accumulate import GateAccumulator
+
+    return GateAccumulator(levels=state["gates_levels"], skewness=state["gates_skewness"], color=state["color"],
+                           n_channels=state["gates_n_channels"], reference=state["gates_reference"],
+                           reference_digest=state["gates_reference_digest"])
+
+
+def _feed(acc: Any, item: Any, planes: tuple[np.ndarray, ...], t: Any, spp: Any, digest: str) -> None:
+    """One decoded render into the gate's accumulators; one the gate leaves out (the reference, a channel count) is recorded as skipped."""
+    from ..analysis.read import Skip
 
     try:
-        n = len(discover_renders(renders).paths)
-        dw = read_header(reference).get("dataWindow")
-        need = n * int(dw[1][1] - dw[0][1] + 1) * int(dw[1][0] - dw[0][0] + 1) * 4 * 4
-    except Exception:  # not an EXR reference, or an unusual folder: decode twice rather than guess
-        return None
-    import os
+        acc.add(planes, index=item.index, name=item.name, digest=digest, time_s=t, spp=spp)
+    except Skip as why:
+        acc.skip(item.index, item.name, str(why))
 
-    for tmp in ("/dev/shm", tempfile.gettempdir()):  # memory first: the planes are read back within seconds
-        if os.path.isdir(tmp) and os.access(tmp, os.W_OK) and need * 4 <= shutil.disk_usage(tmp).free:
-            return tempfile.mkdtemp(prefix="ese-decoded-", dir=tmp)
-    return None
+
+#: The bias gate's moments fed by the analysis' error pass (``Riders({"gates": {...}})``; options: :meth:`CandidateBias.riders`).
+GATES_RIDER = Rider("gates", _start, _feed, lambda acc, item, why: acc.skip(item.index, item.name, why), lambda acc: acc.finish())
+register_rider("gates", GATES_RIDER)
 
 
 def _known_reference(candidate: Any, reference: Any) -> Any:
@@ -59,46 +68,57 @@ def _known_reference(candidate: Any, reference: Any) -> Any:
         return None
 
 
-def bias_in_pool(candidate: Any, reference: Any, *, workers: int | None, check_opts: dict[str, Any]) -> EarlyCheck | None:
-    """Start a candidate render folder's bias check in one worker of the pool, to run while the sides are analysed.
+class CandidateBias:
+    """The candidate's bias check in two stages around its analysis: :meth:`plan` before, :meth:`result` after.
 
-    ``None`` unless its reference is known now, or when no pool can start.
-    The candidate is decoded twice (by the check and by its analysis), on
-    both cores at once.
+    ``candidate``, ``reference``: what is checked; ``check_opts``: the
+    options of :func:`~.check.check` (``alpha`` and the read options);
+    ``plan``: the render plan (:func:`~.inputs.plan_renders`) or ``None``
+    when preparing it failed with ``error`` (raised by :meth:`result`).
     """
-    from ..parallel import start, submit
-    from .check import check
 
-    ref = _known_reference(candidate, reference)
-    if ref is None:
-        return None
-    start(workers)
-    fut = submit(check, candidate, ref, **check_opts)
-    return None if fut is None else (candidate, ref, fut, None)
+    def __init__(self, candidate: Any, reference: Any, check_opts: dict[str, Any], plan: Any, error: EseError | None = None) -> None:
+        self.candidate, self.reference, self.check_opts = candidate, reference, dict(check_opts)
+        self.plan_, self.error = plan, error
+        self._riders: Riders | None = None
 
+    @classmethod
+    def plan(cls, candidate: Any, reference: Any, check_opts: dict[str, Any]) -> CandidateBias | None:
+        """The check of a candidate render folder prepared before its analysis; ``None`` unless its reference is known now."""
+        from .check import AUTO_LEVELS
+        from .inputs import plan_renders
 
-def bias_first(candidate: Any, reference: Any, *, workers: int | None, check_opts: dict[str, Any]) -> EarlyCheck | None:
-    """Check a candidate render folder for bias now, keeping its decoded planes; ``None`` unless its reference is known.
+        ref = _known_reference(candidate, reference)
+        if ref is None:
+            return None
+        read = {k: check_opts.get(k) for k in ("layer", "channels", "reference_layer", "reference_channels", "input_transfer", "crop")}
+        try:
+            got = plan_renders(candidate, ref, levels=AUTO_LEVELS, color=check_opts.get("color", "luminance"), **read)
+        except EseError as exc:
+            return cls(candidate, ref, check_opts, None, exc)
+        return cls(candidate, ref, check_opts, got)
 
-    A user error of the check (too few renders, identical renders, ...) is
-    kept in the future and raised where the bias check's result is used, after
-    the analyses, as when the check ran last.
-    """
-    from .check import check
+    def riders(self) -> Riders | None:
+        """The ``"gates"`` rider for the candidate's analysis (``analyze(riders=)``); ``None`` when there is nothing to feed."""
+        if self.plan_ is None:
+            return None
+        st = self.plan_.state
+        self._riders = Riders({"gates": {"levels": st["levels"], "skewness": st["skewness"], "n_channels": st["n_channels"],
+                                         "reference": st["reference"], "reference_digest": st["reference_digest"]}})
+        return self._riders
 
-    ref = _known_reference(candidate, reference)
-    if ref is None:
-        return None
-    spill = _spill_room(candidate, ref)
-    fut: Future = Future()
-    try:
-        fut.set_result(check(candidate, ref, workers=workers, spill_dir=spill, **check_opts))
-    except EseError as exc:
-        fut.set_exception(exc)
-    return candidate, ref, fut, spill
+    def checks(self, source: Any, reference: Any) -> bool:
+        """Whether this is the check of ``source`` against ``reference``."""
+        return source is self.candidate and str(reference) == str(self.reference)
 
+    def result(self) -> Any:
+        """The :class:`~.result.CheckResult` from the moments that rode on the analysis (checked here if none did)."""
+        from .check import check
+        from .inputs import renders_of
 
-def release(early: EarlyCheck | None) -> None:
-    """Delete the decoded planes :func:`bias_first` kept."""
-    if early is not None and early[3] is not None:
-        shutil.rmtree(early[3], ignore_errors=True)
+        if self.error is not None:
+            raise self.error
+        total = None if self._riders is None else self._riders.results.get("gates")
+        if total is None:  # the analysis fed no rider (it did not run, or failed): check on its own
+            return check(self.candidate, self.reference, **self.check_opts)
+        return check(renders_of(self.plan_, total), self.reference, **self.check_opts)

@@ -133,7 +133,8 @@ def check(
         A folder, glob, list of paths, ``N x H x W (x C)`` array, list of
         arrays, or an :class:`~ese_toolkit.analysis.Analysis` (its renders
         are re-read from its input folder when it exists; otherwise the
-        verdict is inconclusive: mean and std alone cannot be screened).
+        verdict is inconclusive: mean and std alone cannot be screened);
+        or a :class:`~.inputs.GateRenders` already read (``compare``'s rider, :mod:`.candidate`).
     reference
         The reference image (path or array); ``None``: the mean of
         ``reference_runs``, else ``reference.exr`` beside the renders.
@@ -240,7 +241,7 @@ def check(
             return _bare_analysis(renders, alpha=alpha, correction=correction, test=chosen)
         renders, reference = src
     crop = _region(crop, reference_std, reference_runs)
-    s = read_renders(renders, reference, levels=levels, progress=progress, find_reference=reference_runs is None,
+    s = renders if isinstance(renders, GateRenders) else read_renders(renders, reference, levels=levels, progress=progress, find_reference=reference_runs is None,
                      reference_layer=reference_layer, reference_channels=reference_channels, input_transfer=input_transfer,
                      workers=workers, dask=dask, cache_dir=cache_dir if crop is None else None, fresh=fresh, spill_dir=spill_dir, crop=crop, **opts)
     r = read_reference_set(s, reference, reference_std, reference_n, reference_runs, chosen, levels=levels, **opts)

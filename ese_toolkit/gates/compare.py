@@ -70,6 +70,7 @@ from ..errors import EseError, InputError
 from ..parallel import import_in_background
 from ..result import INCONCLUSIVE_POLICIES, Result
 from .bands import FREQUENCY_RANGES, bands_table
+from .candidate import CandidateBias
 from .check import check
 from .plots import plot_compare
 from .ratio import N_BOOT, SideTail
@@ -270,35 +271,12 @@ def _bias_source(candidate: Any, an_c, cand_renders: bool, reference: Any, messa
     return src, ref
 
 
-def _early_check(candidate: Any, reference: Any, workers: int | None, check_opts: dict[str, Any]) -> tuple[Any, ...] | None:
-    """The candidate's bias check, started before the analyses when its reference is known.
-
-    With a worker pool it runs in one of the pool's workers, alongside both
-    sides' analyses (the check's own pass stays in that worker), which keeps
-    both cores busy; with one worker it runs first and keeps its decoded
-    planes for the candidate's analysis (:mod:`.candidate`), so the
-    candidate is decoded once. Measured at 1920x1080, N = 32, 2 cores
-    (docs/benchmarks.md): overlapping is 1.4x faster than decoding once,
-    whose planes cost a write and a read of ``N x H x W x C x 4`` bytes.
-    """
-    from .candidate import bias_first, bias_in_pool
-
-    if workers is not None and workers <= 1:
-        return bias_first(candidate, reference, workers=workers, check_opts=check_opts)
-    return bias_in_pool(candidate, reference, workers=workers, check_opts=check_opts)
-
-
-def _bias_result(early: tuple[Any, ...] | None, source: tuple[Any, Any], check_opts: dict[str, Any], messages: list[str]) -> CheckResult:
-    """The bias check of ``source`` (the one started early when it checked the same thing, else run now), said in ``messages``."""
-    from concurrent.futures.process import BrokenProcessPool
-
-    bias = None
-    if early is not None and early[0] is source[0] and str(early[1]) == str(source[1]):
-        try:
-            bias = early[2].result()
-        except BrokenProcessPool:  # its worker died: check here
-            pass
-    if bias is None:
+def _bias_result(early: Any, source: tuple[Any, Any], check_opts: dict[str, Any], messages: list[str]) -> CheckResult:
+    """The bias check of ``source``, said in ``messages``: from the moments that rode on the candidate's analysis when it is
+    the check planned before it (:class:`~.candidate.CandidateBias`), else a pass of its own (a saved candidate's renders)."""
+    if early is not None and early.checks(*source):
+        bias = early.result()
+    else:
         bias = check(source[0], source[1], **check_opts)
     bv = _bias_verdict(bias)
     word = {"unbiased": "candidate unbiased", "biased": "candidate BIASED"}.get(bv, f"candidate bias check {bv.upper()}")
@@ -359,36 +337,27 @@ def compare(
     Parameters
     ----------
     baseline, candidate
-        Render folders (or anything :func:`ese_toolkit.analysis.analyze`
-        reads), folders saved by ``ese analyze --out`` (so a baseline is
-        analysed once and reused), or :class:`~ese_toolkit.analysis.Analysis` objects.
+        Render folders (or anything :func:`ese_toolkit.analysis.analyze` reads), folders saved by ``ese analyze --out``
+        (so a baseline is analysed once and reused), or :class:`~ese_toolkit.analysis.Analysis` objects.
     reference
-        Reference for render folders and the bias check. Default: a render
-        folder's own ``reference.exr``, else the mean of its renders (MSE is
-        then variance only; the messages say so).
+        Reference for render folders and the bias check. Default: a render folder's own ``reference.exr``, else the
+        mean of its renders (MSE is then variance only; the messages say so).
     alpha
         False-alarm level of the whole gate for an unchanged, unbiased renderer.
     equal_time
-        ``True``: compare ``E[MSE] x mean time``; ``False``: ``E[MSE]``;
-        ``None``: equal samples when both sides' spp are known and equal or a
-        side lacks times, else equal time.
+        ``True``: compare ``E[MSE] x mean time``; ``False``: ``E[MSE]``; ``None``: equal samples when both sides'
+        spp are known and equal or a side lacks times, else equal time.
     confidence, seed, n_boot
         Coverage of the intervals; seed and replicates of the resampling.
-    color, layer, channels, reference_layer, reference_channels, workers
-        Passed to :func:`ese_toolkit.analysis.analyze` for render folders.
+    color, layer, channels, reference_layer, reference_channels, workers, input_transfer, crop
+        Passed to :func:`ese_toolkit.analysis.analyze` for render folders, and to the bias check (a saved analysis
+        must have been made of the same ``crop``). The candidate's renders are decoded once: its check rides on its analysis.
     inconclusive
         ``"fail"`` (default) or ``"pass"``: what an inconclusive gate does.
     allow_different_references
         Compare sides analysed against different references (by pixel digest) instead of refusing them.
     save_dir
         When the gate fails, write the JSON verdict, the band table and a plot there.
-    input_transfer
-        How 8-bit or sRGB render files are decoded (``"srgb"``, ``"linear"``);
-        ``None``: they are refused (:mod:`ese_toolkit.io.transfer`).
-    crop
-        ``(x, y, w, h)`` in pixels of the data window: both sides and the
-        bias check read that region (:mod:`ese_toolkit.analysis.crop`); a
-        saved analysis must have been made of it.
 
     Returns
     -------
@@ -406,23 +375,12 @@ def compare(
     ('regression', 4.0, True, False)
     """
     alpha, confidence = _checked(alpha, confidence, color, inconclusive, equal_time, seed, allow_different_references)
-    channels = tuple(channels) if channels is not None else None
     messages: list[str] = []
-    from ..analysis.crop import check_crop
-
-    ref_opts = {"reference_layer": reference_layer, "reference_channels": tuple(reference_channels) if reference_channels is not None else None,
-                "input_transfer": input_transfer, "crop": check_crop(crop)}
-    opts = {"color": color, "layer": layer, "channels": channels, "workers": workers, "messages": messages, **ref_opts}
-    check_opts = {"alpha": alpha / 2, "color": color, "layer": layer, "channels": channels, **ref_opts}
-    early = _early_check(candidate, reference, workers, check_opts)
+    opts, check_opts = _read_options(color, layer, channels, reference_layer, reference_channels, input_transfer, crop, alpha=alpha)
+    early = CandidateBias.plan(candidate, reference, check_opts)  # the candidate's bias check rides on its analysis: one decode
     import_in_background("pandas")  # the band table is a DataFrame: import pandas while the sides are analysed (0.35 s)
-    from .candidate import release
-
-    try:
-        an_b, an_c, cand_renders, scales, ref_record, ref_warnings = _sides(baseline, candidate, reference, {**opts, "early": early},
-                                                                            allow_different_references)
-    finally:
-        release(early)
+    an_b, an_c, cand_renders, scales, ref_record, ref_warnings = _sides(baseline, candidate, reference, {**opts, "workers": workers,
+                                                                        "messages": messages}, allow_different_references, early=early)
     source = _bias_source(candidate, an_c, cand_renders, reference, messages)
     bias_run = (early, source, check_opts) if source is not None else None
     result = _decide(an_b, an_c, scales, bias_run, messages, ref_warnings, equal_time=equal_time, alpha=alpha,
@@ -433,11 +391,23 @@ def compare(
     return result
 
 
-def _sides(baseline: Any, candidate: Any, reference: Any, opts: dict[str, Any], allow_different: bool) -> tuple:
-    """Both sides as analyses, checked as a pair: ``(an_b, an_c, candidate renders at hand, radial scales, reference record, warnings)``."""
-    early = opts.pop("early", None)
+def _read_options(color, layer, channels, reference_layer, reference_channels, input_transfer, crop, *, alpha: float) -> tuple[dict, dict]:
+    """``(what both sides' analyses read, the bias check's options at alpha / 2)``."""
+    from ..analysis.crop import check_crop
+
+    read = {"color": color, "layer": layer, "channels": tuple(channels) if channels is not None else None, "reference_layer": reference_layer,
+            "reference_channels": tuple(reference_channels) if reference_channels is not None else None, "input_transfer": input_transfer,
+            "crop": check_crop(crop)}
+    return read, {"alpha": alpha / 2, **read}
+
+
+def _sides(baseline: Any, candidate: Any, reference: Any, opts: dict[str, Any], allow_different: bool, *, early: Any = None) -> tuple:
+    """Both sides as analyses, checked as a pair: ``(an_b, an_c, candidate renders at hand, radial scales, reference record, warnings)``.
+
+    ``early``: the candidate's planned bias check (:class:`~.candidate.CandidateBias`), whose rider the candidate's analysis feeds.
+    """
     an_b, _, scale_b = as_analysis(baseline, reference, role="baseline", **opts)
-    an_c, cand_renders, scale_c = as_analysis(candidate, reference, role="candidate", spill_dir=early[3] if early else None, **opts)
+    an_c, cand_renders, scale_c = as_analysis(candidate, reference, role="candidate", riders=early.riders() if early else None, **opts)
     check_pair(an_b, an_c, opts["messages"])
     ref_warnings: list[str] = []
     ref_record = check_references(an_b, an_c, allow_different=allow_different, messages=ref_warnings)

@@ -20,7 +20,7 @@ from .accumulate import scalar_planes
 from .pixel import PixelMoments, pixel_moments, tile_means, tile_variance_of_mean
 from .result import input_label
 
-__all__ = ["GateRenders", "ReferenceSet", "read_renders", "read_reference_set", "scalar_std"]
+__all__ = ["GateRenders", "RenderPlan", "ReferenceSet", "read_renders", "plan_renders", "renders_of", "read_reference_set", "scalar_std"]
 
 
 @dataclass(eq=False)
@@ -50,7 +50,7 @@ def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progres
                  reference_layer=None, reference_channels=None, find_reference: bool = True, input_transfer: str | None = None,
                  workers: int | None = None, dask: Any = None, cache_dir: Any = None, fresh: bool = False, spill_dir: Any = None,
                  crop: tuple[int, int, int, int] | None = None) -> GateRenders:
-    """Stream the renders once into moments (with skewness) at every size in ``levels``.
+    """Stream the renders once into moments (with skewness) at every size in ``levels``: :func:`plan_renders`, one pass, :func:`renders_of`.
 
     The input is listed once (:func:`ese_toolkit.analysis.read.items_and_reference`),
     the layer and channels are resolved once for the run
@@ -65,10 +65,52 @@ def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progres
     ``spill_dir``: the decoded planes are kept there for ``analyze(spill_dir=)``;
     ``crop``: the region every render and the reference is read of (:mod:`ese_toolkit.analysis.crop`).
     """
-    from ..analysis.layout import mixed_inputs, resolve_layout
+    from ..analysis.stream import run_stream
+
+    plan = plan_renders(renders, reference, levels=levels, layer=layer, channels=channels, color=color, reference_layer=reference_layer,
+                        reference_channels=reference_channels, find_reference=find_reference, input_transfer=input_transfer, crop=crop)
+    state = plan.state
+    if spill_dir is not None and dask is None:
+        state = {**state, "spill": str(spill_dir), "spill_channels": plan.layout.n_channels}
+    total, _ = run_stream("gates", plan.items, state, info=plan.info, workers=workers, dask=dask, cache_dir=cache_dir, fresh=fresh,
+                          progress=progress)
+    return renders_of(plan, total)
+
+
+@dataclass(frozen=True, eq=False)
+class RenderPlan:
+    """What the check's pass over the renders needs, known before it runs (:func:`plan_renders`).
+
+    ``items`` and ``info`` (:func:`ese_toolkit.analysis.read.items_and_reference`),
+    ``beside`` (the reference found beside the renders, or the one given),
+    ``layout`` (:class:`~ese_toolkit.analysis.layout.Layout`), ``ref_px``
+    (the reference's pixels or ``None``), ``state`` (the ``"gates"`` pass's
+    settings, :func:`.stream.gate_state`), ``label``, ``crop``.
+    """
+
+    items: Sequence[Any]
+    info: dict[str, Any]
+    beside: Any
+    layout: Any
+    ref_px: np.ndarray | None
+    state: dict[str, Any]
+    label: str
+    crop: tuple[int, int, int, int] | None = None
+
+
+def plan_renders(renders: Any, reference: Any, *, levels: Sequence[int], layer, channels, color, reference_layer=None,
+                 reference_channels=None, find_reference: bool = True, input_transfer: str | None = None,
+                 crop: tuple[int, int, int, int] | None = None) -> RenderPlan:
+    """The first half of :func:`read_renders`: the items, the layout, the reference and the ``"gates"`` pass's settings.
+
+    The pass itself may be the check's own (:func:`read_renders`) or ride
+    on an analysis of the same renders (``compare``,
+    :mod:`ese_toolkit.gates.candidate`); :func:`renders_of` finishes either.
+    """
+    from ..analysis.layout import resolve_layout
     from ..analysis.crop import with_crop
     from ..analysis.read import items_and_reference, read_reference_image
-    from .stream import gate_moments
+    from .stream import gate_state
 
     items, found, info = items_and_reference(renders, reference if (reference is not None or find_reference) else None)
     items = with_crop(items, crop)
@@ -87,13 +129,28 @@ def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progres
             ref_s = _scalar_image(ref_px, color)
         except ValueError:
             ref_s = None  # reported by read_reference_set
-    pm = gate_moments(items, info=info, found_reference=beside, shape=shape0, color=color, tile=1, also_tiles=levels, skewness=True,
-                      layer=lay.layer, channels=lay.channels, transfer=lay.transfer, reference=ref_s, reference_digest=digest,
-                      workers=workers, dask=dask, cache_dir=cache_dir, fresh=fresh, progress=progress, spill_dir=spill_dir,
-                      spill_channels=lay.n_channels)
+    state = gate_state(items, shape=shape0, color=color, tile=1, also_tiles=levels, skewness=True, layer=lay.layer, channels=lay.channels,
+                       transfer=lay.transfer, reference=ref_s, reference_digest=digest)
+    return RenderPlan(items, info, beside, lay, ref_px, state, input_label(renders), crop)
+
+
+def renders_of(plan: RenderPlan, total: Any) -> GateRenders:
+    """The second half of :func:`read_renders`: the merged ``"gates"`` chunk results of ``plan``'s items as a :class:`GateRenders`.
+
+    Raises
+    ------
+    InputError
+        Fewer than 2 usable renders.
+    """
+    from ..analysis.layout import mixed_inputs
+    from .stream import moments_of
+
+    pm = moments_of(total, n_items=len(plan.items), shape=plan.state["shape"], tile=1, color=plan.state["color"], skewness=True,
+                    found_reference=plan.beside, info=plan.info)
     note = mixed_inputs(pm.names, pm.spp, pm.time_s)[1]
-    return GateRenders(pm, input_label(renders), ref_px, [f"skipped {nm}: {why}" for nm, why in pm.skipped] + ([note] if note else []),
-                     {"layer": lay.reference_layer, "channels": lay.reference_channels}, crop)
+    lay = plan.layout
+    return GateRenders(pm, plan.label, plan.ref_px, [f"skipped {nm}: {why}" for nm, why in pm.skipped] + ([note] if note else []),
+                       {"layer": lay.reference_layer, "channels": lay.reference_channels}, plan.crop)
 
 
 def scalar_std(std: np.ndarray, color: str) -> np.ndarray:

@@ -36,10 +36,10 @@ def is_saved_analysis(x: Any) -> bool:
 
 
 def as_analysis(x: Any, reference: Any, *, role: str, color, layer, channels, reference_layer, reference_channels, workers,
-                messages: list[str], input_transfer: str | None = None, spill_dir: Any = None, crop: Any = None) -> tuple[Any, bool, float]:
+                messages: list[str], input_transfer: str | None = None, riders: Any = None, crop: Any = None) -> tuple[Any, bool, float]:
     """``(analysis, renders_at_hand, scale)``: ``analysis.mse`` is raw MSE; the raw radial spectra are ``analysis.radial / scale``.
 
-    ``spill_dir``: the decoded planes a bias check of the same renders kept (``analyze(spill_dir=)``);
+    ``riders``: accumulators a render folder's analysis feeds (``analyze(riders=)``: the candidate's bias check);
     ``crop``: the region read (``analyze(crop=)``); a given analysis must have been made of the same region.
     """
     from ..analysis import Analysis, SkipWarning, analyze, load
@@ -59,7 +59,7 @@ def as_analysis(x: Any, reference: Any, *, role: str, color, layer, channels, re
             try:
                 an = analyze(x, reference, time_normalize=False, color=color, layer=layer, channels=channels, reference_layer=reference_layer,
                              reference_channels=reference_channels, workers=workers, examples=False, input_transfer=input_transfer,
-                             spill_dir=spill_dir, crop=crop)
+                             riders=riders, crop=crop)
             except InputError as exc:
                 raise InputError(f"{role}: {exc}") from None
         for w in caught:

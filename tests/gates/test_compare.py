@@ -124,8 +124,8 @@ def test_same_spp_with_times_is_equal_samples_and_reports_the_time_ratio(tmp_pat
     assert forced.equal_time and forced.verdict == "improvement" and "rests on the timing of two runs" in forced.mode_reason
 
 
-def test_bias_check_runs_first_on_the_stream_and_the_candidate_is_decoded_once(tmp_path, monkeypatch):
-    """compare checks the candidate first (on the stream's workers), keeping its decoded planes for its analysis:
+def test_bias_check_rides_on_the_analysis_and_the_candidate_is_decoded_once(tmp_path, monkeypatch):
+    """compare's bias check of the candidate rides on the candidate's analysis (:mod:`ese_toolkit.gates.candidate`):
     every render file is decoded once, and 1 and 2 workers give the same numbers."""
     from collections import Counter
     from pathlib import Path
