@@ -27,7 +27,7 @@ import numpy as np
 
 from ._validate import check_choice, check_names, check_optional_str
 
-__all__ = ["ReadSpec", "read_spec", "PassSpec", "MeanPass", "ErrorPass", "GatesPass", "SelfConvPass", "PASS_SPECS", "keyed", "unkeyed",
+__all__ = ["ReadSpec", "read_spec", "read_options", "PassSpec", "MeanPass", "ErrorPass", "GatesPass", "SelfConvPass", "PASS_SPECS", "keyed", "unkeyed",
            "pass_spec", "register_pass_spec"]
 
 
@@ -124,6 +124,28 @@ def read_spec(read: ReadSpec | None = None, **options: Any) -> ReadSpec:
 
         raise InputError(f"give the read options in read= or as keywords, not both; got read= and {', '.join(given)}")
     return read
+
+
+def read_options(read: ReadSpec | None = None, **keywords: Any) -> dict[str, Any]:
+    """The validated values of the read keywords an API takes (:func:`read_spec`), as keywords again.
+
+    For an API that takes only some of the read options: a ``read=`` spec
+    that sets another (``reference_layer`` for ``convergence``) is refused
+    with ``InputError`` rather than ignored.
+
+    Examples
+    --------
+    >>> read_options(ReadSpec(layer="beauty"), layer=None, crop=None)
+    {'layer': 'beauty', 'crop': None}
+    """
+    spec = read_spec(read, **keywords)
+    default = ReadSpec()
+    unused = [f.name for f in fields(spec) if f.name not in keywords and getattr(spec, f.name) != getattr(default, f.name)]
+    if unused:
+        from .errors import InputError
+
+        raise InputError(f"read sets {', '.join(unused)}, which this command does not use; got read={spec!r}")
+    return {k: getattr(spec, k) for k in keywords}
 
 
 def keyed(default: Any = None) -> Any:

@@ -135,3 +135,17 @@ def test_analyze_with_read_equals_the_keywords():
     assert not np.array_equal(a.mse, c.mse)  # the read spec was used, not ignored
     with pytest.raises(InputError, match="not both"):
         ese.analyze(renders, ref, read=ReadSpec(color="rgb"), crop=(0, 0, 4, 4), workers=1)
+
+
+def test_convergence_with_read_equals_the_keywords_and_refuses_what_it_does_not_use():
+    from ese_toolkit.render.toy import reference, render
+
+    ref = reference(16, 16)
+    sets = [[render("is", width=16, height=16, spp=s, seed=1000 * s + k) for k in range(12)] for s in (1, 4, 16)]
+    kw = {"reference": ref, "budgets": [1, 4, 16], "n_boot": 100, "self_check": False}
+    a = ese.convergence(sets, color="rgb", crop=(2, 0, 8, 12), **kw)
+    b = ese.convergence(sets, read=ReadSpec(color="rgb", crop=(2, 0, 8, 12)), **kw)
+    c = ese.convergence(sets, **kw)
+    assert a.beta.value == b.beta.value and a.beta.value != c.beta.value
+    with pytest.raises(InputError, match="reference_layer, which this command does not use"):
+        ese.convergence(sets, read=ReadSpec(reference_layer="beauty"), **kw)

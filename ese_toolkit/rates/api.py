@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from ..spec import ReadSpec, read_options
 from .._validate import check_choice, check_probability
 from ..errors import InputError
 from ..stats import Interval
@@ -80,7 +81,7 @@ def convergence(
     label: str | None = None,
     progress: Any = False,
     input_transfer: str | None = None,
-    crop: Sequence[int] | None = None,
+    crop: Sequence[int] | None = None, read: ReadSpec | None = None,
 ) -> Convergence:
     """Measure how one algorithm converges from render sets at increasing budgets [1]_ (bootstrap intervals [2]_).
 
@@ -94,8 +95,8 @@ def convergence(
     budget, budgets
         ``"spp"`` or ``"time"`` (mean over each set's renders); ``None``: spp
         when every set has it, else time. Or explicit budgets, one per set.
-    color, layer, channels, input_transfer, crop
-        What is read (:func:`ese_toolkit.analyze`): ``"luminance"`` or ``"rgb"``; 8-bit decoding;
+    color, layer, channels, input_transfer, crop, read
+        What is read (:func:`ese_toolkit.analyze`; or as one :class:`~ese_toolkit.spec.ReadSpec`): ``"luminance"`` or ``"rgb"``; 8-bit decoding;
         ``(x, y, w, h)`` of the data window (a saved analysis is taken as it was made).
     confidence, method, n_boot, seed
         Coverage of every interval; the bootstrap interval of the rates and ratios (a key of
@@ -133,7 +134,7 @@ def convergence(
     sets = list(sets)
     if len(sets) < 2:
         raise InputError(f"convergence needs render sets at 2 or more budgets; got {len(sets)}")
-    read = {"color": color, "layer": layer, "channels": channels, "input_transfer": input_transfer, "workers": workers, "dask": dask, "crop": crop}
+    read = {**read_options(read, color=color, layer=layer, channels=channels, input_transfer=input_transfer, crop=crop), "workers": workers, "dask": dask}
     data, ridden = _read_sets(sets, reference=reference, ride=_riding(len(sets), self_check, budgets), progress=progress, **read)
     _check_sets(data)
     axis, b = choose_budget(data, budget, budgets)
