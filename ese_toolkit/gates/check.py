@@ -72,13 +72,12 @@ import numpy as np
 from .._validate import check_choice, check_positive_int, check_probability
 from ..color import COLOR_MODES
 from ..errors import InputError
-from .constant import constant_log_bound, tile_constant_log_bound
 from .corrections import CORRECTIONS
 from .identical import all_identical, identical_tests, refuse_identical
 from .image import ImageTest, image_mean_test
 from .inputs import ReferenceSet, GateRenders, read_reference_set, read_renders
-from .levels import LevelInput, covered_pixels, test_level
-from .pixel import TESTS, equals_reference, tile_means
+from .multiscale import test_tile_levels
+from .pixel import TESTS, equals_reference
 from .precision import ReferenceInfo, reference_info, resolve_precision
 from .result import CheckResult, LevelResult, save_failure
 from .screen import DEFAULT_RULE, SKEW_RULES
@@ -257,7 +256,7 @@ def check(
     if identical:
         results, covered, img = _identical(s, r, ctx, precision)
     else:
-        results, covered = _test_levels(s, r, levels, alpha=alpha * (1 - img_share), correction=correction, screen=screen,
+        results, covered = test_tile_levels(s, r, levels, alpha=alpha * (1 - img_share), correction=correction, screen=screen,
                                         max_value=max_value, precision=precision)
         img = _image(s, r, alpha * img_share, screen, precision) if image_test else None
     ctx = replace(ctx, messages=tuple(s.messages))
@@ -409,43 +408,6 @@ def _bare_analysis(an, *, alpha: float, correction: str, test: str) -> CheckResu
         image_statistic=None, image_bias=None, skipped=tuple(an.skipped), t_map=empty, method="none (no renders)",
         inconclusive_reasons=(why,), toolkit_version=__version__,
     )
-
-
-def _levels_for(levels: Sequence[int], shape: tuple[int, int]) -> list[int]:
-    out = [k for k in levels if k == 1 or min(shape) >= 2 * k]
-    return out or [min(levels)]
-
-
-def _test_levels(s: GateRenders, r: ReferenceSet, levels, *, alpha, correction, screen, max_value,
-                 precision: float = 0.0) -> tuple[list[LevelResult], np.ndarray]:
-    """Every level's result (with its coverage) and the ``H x W`` mask of pixels some level covers."""
-    pm = s.moments
-    m1, v1, g1 = pm.at_tile(1)
-    ref1 = r.at(1)[0]
-    abs1 = np.abs(ref1)
-    varying = v1 > 0
-    logb = None
-    if pm.min_value >= 0 and float(np.min(ref1)) >= 0:
-        bound = max_value if max_value is not None else max(pm.max_value, r.max_value)
-        logb = constant_log_bound(m1, ref1, pm.n, bound, tol=precision * abs1 if precision else None)
-    else:
-        s.messages.append("negative values: the constant-region bound needs non-negative estimates, constant tiles are not judged")
-    ks = _levels_for(levels, s.shape)
-    alpha_k = alpha / len(ks)  # Bonferroni over the levels that fit the image
-    results, covered = [], np.zeros(s.shape, bool)
-    for k in ks:
-        m, v, g = pm.at_tile(k)
-        rm, rv, rg = r.at(k)
-        const, lb = tile_constant_log_bound(varying, logb if logb is not None else np.zeros(m1.shape), k)
-        x = LevelInput(
-            k, pm.n, m, v, g, rm, rv, r.n if rv is not None else None, const, lb if logb is not None else None,
-            rg, r.n if rg is not None else None, v1, g1, precision * tile_means(abs1, k) if precision else None,
-        )
-        res, cov = test_level(x, alpha=alpha_k, correction=correction, screen=screen)
-        pix = covered_pixels(cov, k, s.shape)
-        results.append(replace(res, coverage=float(pix.mean())))
-        covered |= pix
-    return results, covered
 
 
 def _image(s: GateRenders, r: ReferenceSet, alpha: float, screen: bool, precision: float = 0.0) -> ImageTest:

@@ -218,7 +218,7 @@ def pixel_moments(
                         workers=workers, dask=dask, cache_dir=cache_dir, progress=progress)
 
 
-def t_test(mean, var, n, ref, ref_var=None, ref_n=None, tol=None):
+def t_test(mean, var, n, ref, ref_var=None, ref_n=None, tol=None, *, where=None):
     """t, df and two-sided p per element; zero-variance elements are decided exactly.
 
     ``tol`` (per element, or ``None``) is the reference's own precision
@@ -226,16 +226,20 @@ def t_test(mean, var, n, ref, ref_var=None, ref_n=None, tol=None):
     divided by its standard error, and a zero-variance element within it
     equals the reference.
 
+    ``where`` (a boolean mask of the elements' shape, or ``None``: all): the
+    elements whose p-value is wanted; elsewhere ``p`` is NaN, except at
+    zero-variance elements, whose p is always given (it is exact). Every
+    operation is elementwise, so an element's ``t`` and ``p`` have the same
+    bits whatever the mask or however the arrays are split.
+
     (Johnson's 1978 skewness-corrected t was tried for skewed pixels: it
     added the noise of the sample skewness to t and broke the calibration on
     Gaussian data at N = 20, so skewed pixels are screened out instead.)
     """
-    from scipy import special  # stdtr(df, -|t|) is scipy.stats.t.sf(|t|, df), without importing scipy.stats
-
     v1 = var / n
     if ref_var is None:
         se2 = v1
-        df = np.full(np.shape(mean), float(n - 1))
+        df = float(n - 1)
     else:
         v2 = ref_var / ref_n
         se2 = v1 + v2
@@ -243,11 +247,37 @@ def t_test(mean, var, n, ref, ref_var=None, ref_n=None, tol=None):
             df = se2 * se2 / (v1 * v1 / (n - 1) + v2 * v2 / (ref_n - 1))
         df = np.where(np.isfinite(df), df, float(min(n, ref_n) - 1))
     diff = shrink_difference(mean - ref, tol)
-    zero = ~(se2 > 0)
-    equal = zero & (equals_reference(mean, ref) | (diff == 0))
-    num = diff
+    zero = ~(np.asarray(se2) > 0)
+    if zero.shape != diff.shape:
+        shape = np.broadcast_shapes(zero.shape, diff.shape)
+        zero, diff = np.broadcast_to(zero, shape).copy(), np.broadcast_to(diff, shape)
+    equal = _equal_where(zero, mean, ref, diff)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = num / np.sqrt(se2)
-    t = np.where(zero, np.where(equal, 0.0, np.copysign(np.inf, diff)), t)
-    p = np.where(zero, np.where(equal, 1.0, 0.0), 2.0 * special.stdtr(np.maximum(df, 1.0), -np.abs(t)))
-    return t, p, zero, equal
+        t = diff / np.sqrt(se2)
+    if zero.any():
+        t = np.where(zero, np.where(equal, 0.0, np.copysign(np.inf, diff)), t)
+    return t, _p_two_sided(t, df, zero, equal, where), zero, equal
+
+
+def _equal_where(zero: np.ndarray, mean, ref, diff: np.ndarray) -> np.ndarray:
+    """``zero & (equals_reference(mean, ref) | (diff == 0))``, evaluated only at the zero-variance elements."""
+    equal = np.zeros(np.shape(zero), dtype=bool)
+    if zero.any():
+        m, r = np.broadcast_to(mean, equal.shape), np.broadcast_to(ref, equal.shape)
+        equal[zero] = equals_reference(m[zero], r[zero]) | (diff[zero] == 0)
+    return equal
+
+
+def _p_two_sided(t: np.ndarray, df, zero: np.ndarray, equal: np.ndarray, where: np.ndarray | None) -> np.ndarray:
+    """``2 stdtr(max(df, 1), -|t|)`` where asked and the variance is positive; exactly 1 (equal) or 0 at zero variance."""
+    from scipy import special  # stdtr(df, -|t|) is scipy.stats.t.sf(|t|, df), without importing scipy.stats
+
+    if where is None and not zero.any():
+        return 2.0 * special.stdtr(np.maximum(df, 1.0), -np.abs(t))
+    p = np.full(np.shape(t), np.nan)
+    p[zero] = np.where(equal[zero], 1.0, 0.0)
+    ask = ~zero if where is None else (np.asarray(where, dtype=bool) & ~zero)
+    if ask.any():
+        d = np.maximum(df, 1.0)
+        p[ask] = 2.0 * special.stdtr(np.broadcast_to(d, ask.shape)[ask] if np.ndim(d) else d, -np.abs(t[ask]))
+    return p

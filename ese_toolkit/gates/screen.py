@@ -60,6 +60,7 @@ __all__ = [
     "DEFAULT_RULE",
     "tail_factor",
     "z_for",
+    "PixelCumulants",
     "pooled_skewness",
     "neighbourhood_tail",
     "normal_skewness_max",
@@ -112,6 +113,61 @@ def _expand(s: np.ndarray, pool: int, shape: tuple[int, int]) -> np.ndarray:
     return np.repeat(np.repeat(s, pool, axis=0), pool, axis=1)[: shape[0], : shape[1]]
 
 
+class PixelCumulants:
+    """The pixels' variance and third cumulant ``G1 s^3``, and their sums over square blocks, computed once per block size.
+
+    Every tile level pools the pixels' cumulants over blocks of ``POOL``
+    pixels or more (:func:`pooled_skewness`); levels up to ``POOL`` share
+    one block size, so a run sums them once, not once per level. The sums
+    are :func:`~ese_toolkit.gates.accumulate.tile_sums` of the same arrays
+    (the same bits as summing them at every level). :meth:`block_sums` is
+    safe to call from several threads (a lock guards the cache).
+
+    Examples
+    --------
+    >>> pc = PixelCumulants(np.ones((4, 4, 1)), np.zeros((4, 4, 1)))
+    >>> sk3, sv, npix = pc.block_sums(2)
+    >>> sv[:, :, 0].tolist(), npix[:, :, 0].tolist()
+    ([[4.0, 4.0], [4.0, 4.0]], [[4, 4], [4, 4]])
+    """
+
+    def __init__(self, variance: np.ndarray, skewness: np.ndarray) -> None:
+        import threading
+
+        self.variance = np.where(variance > 0, variance, 0.0)
+        self.k3 = np.nan_to_num(np.asarray(skewness, dtype=np.float64)) * self.variance**1.5
+        self._sums: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._lock = threading.Lock()
+
+    def block_sums(self, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(sum k3, sum variance, pixels)`` over the ``size x size`` blocks (edge blocks hold fewer pixels)."""
+        with self._lock:
+            got = self._sums.get(size)
+        if got is None:
+            (sk3, _), (sv, cnt) = tile_sums(self.k3, size), tile_sums(self.variance, size)
+            got = (sk3, sv, cnt[:, :, None])
+            with self._lock:
+                got = self._sums.setdefault(size, got)
+        return got
+
+    def rows(self, start: int, stop: int) -> PixelCumulants:
+        """The block rows ``start`` to ``stop`` of every :meth:`block_sums` (for one row range of a level)."""
+        return _BlockRows(self, start, stop)  # type: ignore[return-value]
+
+
+class _BlockRows:
+    """A row range of a :class:`PixelCumulants`' block sums (the sums are the parent's, computed once)."""
+
+    def __init__(self, parent: PixelCumulants, start: int, stop: int) -> None:
+        self.parent, self.start, self.stop = parent, start, stop
+
+    def block_sums(self, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return tuple(x[self.start : self.stop] for x in self.parent.block_sums(size))  # type: ignore[return-value]
+
+    def rows(self, start: int, stop: int) -> _BlockRows:
+        return _BlockRows(self.parent, self.start + start, self.start + stop)
+
+
 def pooled_skewness(
     variance: np.ndarray,
     skewness: np.ndarray,
@@ -122,6 +178,8 @@ def pooled_skewness(
     pixel_skewness: np.ndarray | None = None,
     pool: int = POOL,
     rule: str | None = None,
+    pixels: PixelCumulants | None = None,
+    rows: tuple[int, int] | None = None,
 ) -> np.ndarray:
     """Per element of a ``k x k`` tile level, the skewness pooled over its enclosing ``pool x pool``-pixel neighbourhood.
 
@@ -148,6 +206,16 @@ def pooled_skewness(
     magnitude, it replaces it (positive: a missed bright tail); ``"pooled"``
     is the block estimate alone.
 
+    ``pixels``: the pixels' cumulants and their block sums, shared by every
+    level of a run (:class:`PixelCumulants`; the same bits as
+    ``pixel_variance``/``pixel_skewness``, which it replaces).
+
+    ``rows``: ``(a, e)``, only the element rows ``a`` to ``e`` (multiples
+    of the block ``max(1, pool // k)``, or ``e`` the last row), read with one
+    block of rows around them (the tail's window is at most a block): the
+    same bits as those rows of the whole level, so a level can be split
+    across threads.
+
     Examples
     --------
     >>> v = np.ones((4, 4, 1)); g = np.zeros((4, 4, 1)); g[0, 0] = 4.0
@@ -159,6 +227,9 @@ def pooled_skewness(
     rule = DEFAULT_RULE if rule is None else rule
     if rule not in SKEW_RULES:
         raise ValueError(f"rule must be one of {', '.join(SKEW_RULES)}; got {rule!r}")
+    if rows is not None and tuple(rows) != (0, np.shape(variance)[0]):
+        return _pooled_rows(variance, skewness, rows, n=n, k=k, pixel_variance=pixel_variance, pixel_skewness=pixel_skewness,
+                            pool=pool, rule=rule, pixels=pixels)
     var = np.asarray(variance, dtype=np.float64)
     ok = var > 0
     g = np.where(ok, np.nan_to_num(np.asarray(skewness, dtype=np.float64)), 0.0)
@@ -170,12 +241,11 @@ def pooled_skewness(
     with np.errstate(divide="ignore", invalid="ignore"):
         margin = 2.0 * np.sqrt(6.0 / (n * cnt))
         est = [shrink(k3 / w, margin), shrink(gs / cnt, margin)]
-        if pixel_variance is not None and pixel_skewness is not None:
-            pv = np.where(pixel_variance > 0, pixel_variance, 0.0)
-            pk3 = np.nan_to_num(np.asarray(pixel_skewness, dtype=np.float64)) * pv**1.5
-            sk3, sv = tile_sums(pk3, k * b)[0], tile_sums(pv, k * b)
-            npix = sv[1][:, :, None]
-            est.append(shrink(sk3 / sv[0] ** 1.5 * np.sqrt(npix / (k * k)), 2.0 * np.sqrt(6.0 / (n * npix)) / k))
+        if pixels is None and pixel_variance is not None and pixel_skewness is not None:
+            pixels = PixelCumulants(pixel_variance, pixel_skewness)
+        if pixels is not None:
+            sk3, sv, npix = pixels.block_sums(k * b)
+            est.append(shrink(sk3 / sv**1.5 * np.sqrt(npix / (k * k)), 2.0 * np.sqrt(6.0 / (n * npix)) / k))
     est = [np.nan_to_num(e) for e in est]
     out = est[0]
     for e in est[1:]:
@@ -185,6 +255,22 @@ def pooled_skewness(
         tail = neighbourhood_tail(var, skewness, n=n, k=k, pool=pool)
         out = np.where(np.isfinite(out) & (tail > np.abs(np.nan_to_num(out))), tail, out)
     return out
+
+
+def _pooled_rows(variance, skewness, rows, *, n, k, pixel_variance, pixel_skewness, pool, rule, pixels) -> np.ndarray:
+    """:func:`pooled_skewness` of the element rows ``rows``, from those rows and one block of rows on each side."""
+    a, e = (int(x) for x in rows)
+    h = np.shape(variance)[0]
+    b = max(1, pool // k)
+    if not (0 <= a < e <= h) or a % b or (e % b and e != h):
+        raise ValueError(f"rows must be block-aligned (block {b}) within 0..{h}; got {rows!r}")
+    lo, hi = max(a - b, 0), min(e + b, h)  # the tail's window reaches r = pool // (2k) <= b rows
+    if pixels is None and pixel_variance is not None and pixel_skewness is not None:
+        pixels = PixelCumulants(pixel_variance[lo * k : hi * k], pixel_skewness[lo * k : hi * k])
+    elif pixels is not None:
+        pixels = pixels.rows(lo // b, -(-hi // b))
+    out = pooled_skewness(variance[lo:hi], skewness[lo:hi], n=n, k=k, pool=pool, rule=rule, pixels=pixels)
+    return out[a - lo : e - lo]
 
 
 def neighbourhood_tail(variance: np.ndarray, skewness: np.ndarray, *, n: int, k: int = 1, pool: int = POOL) -> np.ndarray:
