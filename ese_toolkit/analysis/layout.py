@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ..color import COLOR_MODES
 from ..errors import InputError, ReadError
 from ..spec import ReadSpec, read_spec
 from .crop import cropped_size
@@ -423,7 +424,7 @@ def resolve_layout(
     follow = ref_ch if (ref_default and not (color == "luminance" and ref_ch == ("Y",))) else None
     first, key, ch = _render_layout(items, layer=layer, channels=channels, follow=follow)
     ch = _for_color(ch, color, "renders'")
-    if color == "rgb" and ref_ch is not None and len(ref_ch) != len(ch):
+    if COLOR_MODES[color].per_channel and ref_ch is not None and len(ref_ch) != len(ch):
         raise InputError(
             f"the reference has {len(ref_ch)} channels ({','.join(ref_ch)}), the renders {len(ch)} ({','.join(ch)}); "
             "choose matching ones with --channels/--reference-channels"
