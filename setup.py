@@ -1,4 +1,4 @@
-"""Build the C kernels of the toy integrator, the analysis and the bias gate (everything else is in pyproject.toml)."""
+"""Build the C kernels: the toy integrator, the EXR reader, and the analysis' and bias gate's one kernel module (everything else is in pyproject.toml)."""
 
 from setuptools import Extension, setup
 
@@ -19,11 +19,6 @@ setup(
             "ese_toolkit.io._exr",
             sources=["ese_toolkit/io/_exr.c"],
             extra_compile_args=["-O3", "-std=c99"],
-        ),
-        Extension(
-            "ese_toolkit.gates._gates",
-            sources=["ese_toolkit/gates/_gates.c"],
-            extra_compile_args=["-O3", "-std=c99", "-ffp-contract=off"],
         ),
     ]
 )

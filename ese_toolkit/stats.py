@@ -1,9 +1,11 @@
 """Streaming accumulators and the expected-MSE confidence intervals.
 
-:class:`Moments` is a mergeable mean/variance accumulator (Welford's update
-[2]_ and Chan et al.'s pairwise merge [3]_) in float64, so chunks computed by
-separate processes or Dask workers combine exactly as one pass would (up to
-floating-point rounding, made deterministic by merging in a fixed order).
+:class:`Moments` and :class:`ShiftedMoments` (re-exported from
+:mod:`ese_toolkit.moments`) are the stream's one moments algorithm: shifted
+sums within a chunk, merged by Chan et al.'s [3]_ and Pébay's [6]_ pairwise
+formulas in float64, so chunks computed by separate processes or Dask workers
+combine exactly as one pass would (up to floating-point rounding, made
+deterministic by merging in a fixed order).
 
 :func:`expected_mse_interval` estimates ``E[MSE]`` (the poster's estimate "C")
 as the mean of the per-render MSE values, with a confidence interval chosen
@@ -37,9 +39,11 @@ import numpy as np
 
 from ._validate import check_choice, check_probability
 from .errors import InputError
+from .moments import Moments, ShiftedMoments
 
 __all__ = [
     "Moments",
+    "ShiftedMoments",
     "Interval",
     "INTERVAL_METHODS",
     "MIN_RENDERS",
@@ -50,119 +54,6 @@ __all__ = [
     "HEAVY_SHARE",
     "rounding_zero",
 ]
-
-
-class Moments:
-    """Mergeable running mean and variance (and optionally skewness) of equally shaped arrays, in float64.
-
-    With ``third=True`` it also keeps the third central moment (Pébay's
-    update and merge [6]_), for the sample skewness.
-
-    Examples
-    --------
-    >>> a, b = Moments(), Moments()
-    >>> for x in (1.0, 2.0): a.add(np.array(x))
-    >>> for x in (3.0, 4.0, 5.0): b.add(np.array(x))
-    >>> a.merge(b)
-    >>> a.n, float(a.mean), float(a.variance)
-    (5, 3.0, 2.5)
-    """
-
-    __slots__ = ("n", "mean", "m2", "m3", "third")
-
-    def __init__(self, *, third: bool = False) -> None:
-        self.n = 0
-        self.third = bool(third)
-        self.mean: np.ndarray | None = None
-        self.m2: np.ndarray | None = None
-        self.m3: np.ndarray | None = None
-
-    def add(self, x: np.ndarray) -> None:
-        """Welford update with one sample."""
-        x = np.asarray(x, dtype=np.float64)
-        if self.mean is None:
-            self.n = 1
-            self.mean = x.copy()
-            self.m2 = np.zeros_like(self.mean)
-            if self.third:
-                self.m3 = np.zeros_like(self.mean)
-            return
-        if x.shape != self.mean.shape:
-            raise ValueError(f"expected shape {self.mean.shape}; got {x.shape}")
-        n1 = self.n
-        self.n += 1
-        delta = x - self.mean
-        dn = delta / self.n
-        if self.third:
-            term = delta * dn * n1
-            self.m3 += term * dn * (self.n - 2) - 3.0 * dn * self.m2
-        self.mean += dn
-        self.m2 += delta * (x - self.mean)
-
-    def merge(self, other: Moments) -> None:
-        """Chan et al.'s (and Pébay's) pairwise combination; ``other`` is left unchanged."""
-        if other.n == 0:
-            return
-        if self.third and not other.third:
-            raise ValueError("cannot merge moments without a third moment into ones with it")
-        if self.n == 0:
-            self.n, self.mean, self.m2 = other.n, other.mean.copy(), other.m2.copy()
-            self.m3 = other.m3.copy() if self.third else None
-            return
-        if other.mean.shape != self.mean.shape:
-            raise ValueError(f"cannot merge shape {other.mean.shape} into {self.mean.shape}")
-        na, nb = self.n, other.n
-        n = na + nb
-        delta = other.mean - self.mean
-        if self.third:
-            self.m3 = (
-                self.m3
-                + other.m3
-                + delta**3 * (na * nb * (na - nb) / (n * n))
-                + 3.0 * delta * (na * other.m2 - nb * self.m2) / n
-            )
-        self.mean = self.mean + delta * (nb / n)
-        self.m2 = self.m2 + other.m2 + delta * delta * (na * nb / n)
-        self.n = n
-
-    @property
-    def variance(self) -> np.ndarray:
-        """Sample variance (N-1 denominator); NaN for fewer than 2 samples."""
-        if self.n < 2:
-            return np.full_like(self.mean, np.nan) if self.mean is not None else np.array(np.nan)
-        return self.m2 / (self.n - 1)
-
-    @property
-    def std(self) -> np.ndarray:
-        return np.sqrt(self.variance)
-
-    @property
-    def skewness(self) -> np.ndarray:
-        """Adjusted Fisher-Pearson sample skewness ``G1`` (as ``scipy.stats.skew(bias=False)``); NaN where the variance is 0."""
-        if not self.third:
-            raise ValueError("skewness needs Moments(third=True)")
-        n = self.n
-        if n < 3:
-            return np.full_like(self.mean, np.nan)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            g1 = np.sqrt(n) * self.m3 / self.m2**1.5
-            return np.where(self.m2 > 0, g1 * np.sqrt(n * (n - 1)) / (n - 2), np.nan)
-
-    def to_dict(self) -> dict[str, np.ndarray]:
-        d = {"n": np.array(self.n), "mean": self.mean, "m2": self.m2}
-        if self.third:
-            d["m3"] = self.m3
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict[str, np.ndarray]) -> Moments:
-        m = cls(third="m3" in d)
-        m.n = int(d["n"])
-        m.mean = None if m.n == 0 else np.asarray(d["mean"], dtype=np.float64)
-        m.m2 = None if m.n == 0 else np.asarray(d["m2"], dtype=np.float64)
-        if m.third and m.n:
-            m.m3 = np.asarray(d["m3"], dtype=np.float64)
-        return m
 
 
 @dataclass(frozen=True)

@@ -170,3 +170,61 @@ def test_luminance_of_planes_fused_equals_numpy(dtype):
     pl = _renders(rng, 1, (17, 9), dtype, 3)[0]
     np.testing.assert_array_equal(kernel.luminance(pl), kernel.luminance(pl, fused=False))
     np.testing.assert_array_equal(kernel.luminance(pl), kernel.scalar_image(np.stack(pl, axis=-1), "luminance")[:, :, 0])
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_third_moment_shifted_add_fused_equals_numpy(dtype):
+    rng = np.random.default_rng(31)
+    xs = [rng.lognormal(0, 2, (9, 11, 2)).astype(dtype) for _ in range(7)]
+    out = []
+    for fused in (True, False):
+        k = xs[0].astype(np.float64)
+        s, q, c, tmp = np.zeros_like(k), np.zeros_like(k), np.zeros_like(k), np.empty_like(k)
+        for x in xs[1:]:
+            kernel.shifted_add(x, k, s, q, tmp, c=c, fused=fused)
+        out.append((s, q, c))
+    for a, b in zip(*out):
+        np.testing.assert_array_equal(a, b)
+    d = np.stack(xs[1:]).astype(np.float64) - xs[0]
+    np.testing.assert_allclose(out[0][2], (d**3).sum(axis=0), rtol=1e-12)
+
+
+def test_third_moment_finish_and_merge_fused_equal_numpy_and_two_pass():
+    """shifted_moments(c=) and merge_into(third=) in C give numpy's bits, and the two-pass moments of the data."""
+    from ese_toolkit.stats import Moments, ShiftedMoments
+
+    rng = np.random.default_rng(32)
+    x = rng.gamma(0.3, 2.0, (23, 6, 8)) * (rng.random((23, 6, 8)) < 0.7)
+    x[:, 0, 0] = 0.125  # constant
+    parts = []
+    for lo, hi in ((0, 1), (1, 9), (9, 12), (12, 23)):
+        acc = ShiftedMoments(third=True)
+        for xi in x[lo:hi]:
+            acc.add(xi)
+        parts.append(acc)
+    got = []
+    for fused in (True, False):
+        total = Moments(third=True)
+        for p in parts:
+            got_p = kernel.shifted_moments(p.k, p.s, p.q, p.n, c=p.c, fused=fused)
+            m = Moments(third=True)
+            m.n, (m.mean, m.m2, m.m3) = p.n, got_p
+            if total.n == 0:
+                total.n, total.mean, total.m2, total.m3 = m.n, m.mean.copy(), m.m2.copy(), m.m3.copy()
+                continue
+            n = total.n + m.n
+            kernel.merge_into(total.mean, total.m2, m.mean, m.m2, total.n * m.n / n, m.n / n, third=(total.m3, m.m3, total.n, m.n),
+                              fused=fused)
+            total.n = n
+        got.append(total)
+    for a, b in ((got[0].mean, got[1].mean), (got[0].m2, got[1].m2), (got[0].m3, got[1].m3)):
+        np.testing.assert_array_equal(a, b)
+    c = x - x.mean(axis=0)
+    np.testing.assert_allclose(got[0].mean, x.mean(axis=0), rtol=1e-13)
+    np.testing.assert_allclose(got[0].m2, (c * c).sum(axis=0), rtol=1e-11)
+    np.testing.assert_allclose(got[0].m3, (c**3).sum(axis=0), rtol=1e-9, atol=1e-12)
+    assert got[0].m2[0, 0] == 0.0 and got[0].m3[0, 0] == 0.0
+    whole = Moments(third=True)
+    for p in parts:
+        whole.merge(p.moments())  # the class path: the same kernels
+    np.testing.assert_array_equal(whole.m3, got[0].m3)

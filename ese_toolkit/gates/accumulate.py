@@ -1,15 +1,19 @@
-"""The per-render arithmetic of the bias gate's read loop: tile means at every level and the moment update.
+"""The per-render arithmetic of the bias gate's read loop and its per-chunk accumulator.
 
 - :func:`tile_pyramid`: the ``k x k`` tile means of one render at every
   requested size, the sums at ``2k`` built from the ``2 x 2`` block sums at
   ``k`` (an image pyramid), so the full image is summed once, not once per
   level; edge tiles hold the pixels they have, as in :func:`.pixel.tile_means`
   (equal to it to rounding: only the order of the additions differs).
-- :func:`moments_add`: one Welford update with the third central moment
-  (Pébay [1]_) of a :class:`~ese_toolkit.stats.Moments`, in one pass over
-  memory by a small C kernel (``_gates.c``) that performs the same
-  floating-point operations in the same order as :meth:`Moments.add`
-  (bit-identical; ``tests/gates/test_accumulate.py``), which is the fallback.
+- :class:`GateAccumulator`: one chunk's accumulators, fed one decoded render
+  at a time: per tile size the moments with the third central moment by the
+  stream's one moments algorithm (:class:`~ese_toolkit.moments.ShiftedMoments`
+  within the chunk: sums about the chunk's first render; merged between
+  chunks by Chan's and Pébay's formulas [1]_, :func:`merge_gate`), the image
+  means, extremes, pair differences and self-convergence. Its result is a
+  :class:`GateChunk`.
+- :func:`scalar_planes`: the one scalar image of a render or the reference
+  (:func:`ese_toolkit.analysis.kernel.scalar_planes`).
 
 References
 ----------
@@ -26,19 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from ..stats import Moments
+from ..moments import Moments, ShiftedMoments
 
-__all__ = ["FUSED", "scalar_planes", "tile_sums", "tile_counts", "tile_pyramid", "moments_add", "sq_diff", "GateChunk", "GateAccumulator",
-           "merge_gate"]
-
-try:
-    from . import _gates
-except ImportError:  # pragma: no cover - built with the package
-    _gates = None
-
-#: Whether the fused C moment update is in use (else :meth:`Moments.add`, same bits).
-FUSED = _gates is not None
-
+__all__ = ["scalar_planes", "tile_sums", "tile_counts", "tile_pyramid", "sq_diff", "GateChunk", "GateAccumulator", "merge_gate"]
 
 def scalar_planes(planes: Sequence[np.ndarray], color: str) -> np.ndarray:
     """One render's ``H x W`` channel planes in the colour mode, as float64 ``H x W x c``.
@@ -137,36 +131,6 @@ def tile_pyramid(y: np.ndarray, sizes: Sequence[int], *, counts: dict[int, np.nd
     return out
 
 
-def moments_add(acc: Moments, x: np.ndarray, *, fused: bool | None = None) -> None:
-    """Fold float64 ``x`` into ``acc`` (as ``acc.add(x)``, bit for bit), in one pass when the C kernel is built.
-
-    ``fused``: ``None`` (default) uses the kernel when built; ``False`` always
-    :meth:`Moments.add`.
-
-    Examples
-    --------
-    >>> a, b = Moments(third=True), Moments(third=True)
-    >>> for v in (1.0, 2.0, 6.0):
-    ...     moments_add(a, np.array([v])); b.add(np.array([v]))
-    >>> bool(a.m3[0] == b.m3[0]), float(a.skewness[0]) > 0
-    (True, True)
-    """
-    use = FUSED if fused is None else bool(fused) and FUSED
-    if (
-        not use
-        or acc.mean is None
-        or not isinstance(x, np.ndarray)
-        or x.dtype != np.float64
-        or x.shape != acc.mean.shape
-        or not x.flags.c_contiguous
-        or not acc.mean.flags.c_contiguous
-    ):
-        acc.add(x)
-        return
-    _gates.welford(x, acc.mean, acc.m2, acc.m3 if acc.third else None, acc.n + 1)
-    acc.n += 1
-
-
 def sq_diff(a: np.ndarray, b: np.ndarray) -> float:
     """``sum (b - a)^2`` in one pass, without BLAS threads (the pair difference of :mod:`ese_toolkit.independence`)."""
     r = (b - a).reshape(-1)
@@ -249,7 +213,8 @@ class GateAccumulator:
         from ..rates import SelfConvergenceAccumulator
 
         self.color, self.n_channels, self.reference_digest = color, n_channels, reference_digest
-        self._res = GateChunk(levels={int(k): Moments(third=skewness) for k in dict.fromkeys(levels)})
+        self._res = GateChunk()
+        self._levels = {int(k): ShiftedMoments(third=skewness) for k in dict.fromkeys(levels)}
         self._res.selfconv = None if reference is None else SelfConvergenceAccumulator(reference)
         self._counts: dict[int, np.ndarray] = {}
         self._done = False
@@ -283,8 +248,8 @@ class GateAccumulator:
             raise RuntimeError("GateAccumulator.add after finish()")
         y = self.scalar(planes, digest)
         res = self._res
-        for k, tm in tile_pyramid(y, tuple(res.levels), counts=self._counts).items():
-            moments_add(res.levels[k], tm)
+        for k, tm in tile_pyramid(y, tuple(self._levels), counts=self._counts).items():
+            self._levels[k].add(tm)
         res.means.append(y.mean(axis=(0, 1)))
         res.lo, res.hi = min(res.lo, float(y.min())), max(res.hi, float(y.max()))
         if res.last is not None:
@@ -306,6 +271,7 @@ class GateAccumulator:
     def finish(self) -> GateChunk:
         """The chunk's result (skips in input order); the accumulator takes no more renders."""
         self._done = True
+        self._res.levels = {k: m.moments() for k, m in self._levels.items()}
         self._res.skipped.sort()
         return self._res
 

@@ -1,17 +1,19 @@
 """The bias gate's read pass on the shared runner: per-chunk moments at every tile level, merged in chunk order.
 
 A chunk of renders (:func:`ese_toolkit.analysis.runner.chunks_of`) is read by
-:func:`gate_chunk` into a :class:`GateChunk`: per tile size the Welford
-moments with the third central moment (:func:`.accumulate.moments_add`),
-per render its image mean, digest, time and spp, the squared differences of
-consecutive renders, the extreme values and the self-convergence
-accumulator against the reference. :func:`merge_gate` folds chunk results
-in chunk order (Chan et al.'s and Pébay's pairwise merge [1]_; the pair
-that straddles two chunks is measured from the first and last scalar image
-each chunk keeps), so the numbers are the same bits for any worker count,
-with the cache or without, and on Dask. The pass is the runner's
-``"gates"`` stage (:mod:`ese_toolkit.analysis.stages`): it gets the pool,
-Dask, the cache and crash recovery of :func:`ese_toolkit.analyze`.
+:func:`gate_chunk` through a :class:`~.accumulate.GateAccumulator` into a
+:class:`GateChunk`: per tile size the moments with the third central moment
+(the stream's one moments algorithm, :mod:`ese_toolkit.moments`: sums
+shifted by the chunk's first render), per render its image mean, digest,
+time and spp, the squared differences of consecutive renders, the extreme
+values and the self-convergence accumulator against the reference.
+:func:`merge_gate` folds chunk results in chunk order (Chan et al.'s and
+Pébay's pairwise merge [1]_, in place in C; the pair that straddles two
+chunks is measured from the first and last scalar image each chunk keeps),
+so the numbers are the same bits for any worker count, with the cache or
+without, and on Dask. The pass is the runner's ``"gates"`` stage
+(:mod:`ese_toolkit.analysis.stages`): it gets the pool, Dask, the cache and
+crash recovery of :func:`ese_toolkit.analyze`.
 
 References
 ----------

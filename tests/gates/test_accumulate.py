@@ -1,11 +1,12 @@
-"""The gate's read-loop arithmetic against its definitions: the tile pyramid, the fused moment update, scipy.special."""
+"""The gate's read-loop arithmetic against its definitions: the tile pyramid, the chunk accumulator, scipy.special."""
 
 import numpy as np
 import pytest
 
 from ese_toolkit.gates import check, pixel_moments, tile_means
-from ese_toolkit.gates.accumulate import FUSED, moments_add, scalar_planes, tile_counts, tile_pyramid, tile_sums
-from ese_toolkit.stats import Moments
+from ese_toolkit.analysis.read import Skip
+from ese_toolkit.gates.accumulate import GateAccumulator, merge_gate, scalar_planes, tile_counts, tile_pyramid, tile_sums
+from ese_toolkit.stats import Moments, ShiftedMoments
 
 
 def _reference_tile_means(y, k):
@@ -53,40 +54,99 @@ def _renders(rng, n, shape):
     return x
 
 
-@pytest.mark.skipif(not FUSED, reason="C kernel not built")
+def _two_pass(t):
+    """Mean, M2 and M3 over the first axis by two passes (the definition)."""
+    m = t.mean(axis=0)
+    c = t - m
+    return m, (c * c).sum(axis=0), (c**3).sum(axis=0)
+
+
 @pytest.mark.parametrize("third", [True, False])
-def test_fused_update_is_bit_identical_to_moments_add(rng, third):
-    x = _renders(rng, 40, (9, 11, 2))
-    a, b = Moments(third=third), Moments(third=third)
-    for xi in x:
-        moments_add(a, np.ascontiguousarray(xi))
-        b.add(xi)
-    assert a.n == b.n == 40
-    np.testing.assert_array_equal(a.mean, b.mean)
-    np.testing.assert_array_equal(a.m2, b.m2)
-    if third:
-        np.testing.assert_array_equal(a.m3, b.m3)
-
-
-def test_moments_add_matches_two_pass_moments(rng):
+def test_shifted_chunk_moments_match_two_pass_moments(rng, third):
     x = _renders(rng, 60, (5, 7))
-    acc = Moments(third=True)
+    acc = ShiftedMoments(third=third)
     for xi in x:
-        moments_add(acc, xi)
-    np.testing.assert_allclose(acc.mean, x.mean(axis=0), rtol=1e-12)
-    np.testing.assert_allclose(acc.variance, x.var(axis=0, ddof=1), rtol=1e-10, atol=1e-300)
-    m3 = ((x - x.mean(axis=0)) ** 3).sum(axis=0)
-    np.testing.assert_allclose(acc.m3, m3, rtol=1e-8, atol=1e-12 * np.abs(m3).max())
+        acc.add(xi)
+    m = acc.moments()
+    mean, m2, m3 = _two_pass(x)
+    assert m.n == 60 and m.third == third
+    np.testing.assert_allclose(m.mean, mean, rtol=1e-12)
+    np.testing.assert_allclose(m.m2, m2, rtol=1e-10, atol=1e-300)
+    if third:
+        np.testing.assert_allclose(m.m3, m3, rtol=1e-8, atol=1e-12 * np.abs(m3).max())
+        assert np.all(m.m3[:3, :3] == 0.0) and np.all(m.m2[:3, :3] == 0.0)  # the constant region: exactly 0, not rounding
+    else:
+        assert m.m3 is None
 
 
-def test_moments_add_falls_back_on_other_inputs(rng):
-    acc = Moments(third=True)
-    moments_add(acc, np.ones((2, 2)))
-    moments_add(acc, np.ones((2, 2), np.float32), fused=True)  # not float64: Moments.add
-    moments_add(acc, np.asfortranarray(rng.random((2, 2))))  # not C-contiguous
-    assert acc.n == 3
+def test_accumulator_merged_in_chunks_matches_one_pass_and_keeps_constant_pixels_exact(rng):
+    """Chunks of 1, 4 and 7 renders merged by Pébay's formulas equal the two-pass moments; constant pixels stay exactly 0."""
+    x = _renders(rng, 12, (9, 11))
+    total = None
+    for lo, hi in ((0, 1), (1, 5), (5, 12)):
+        acc = GateAccumulator(levels=(1, 2), skewness=True, color="luminance")
+        for i in range(lo, hi):
+            acc.add((x[i],), index=i, name=f"r{i}", digest=str(i))
+        r = acc.finish()
+        if total is None:
+            total = r
+        else:
+            merge_gate(total, r)
+    assert total.index == list(range(12))
+    for k in (1, 2):
+        t = np.stack([tile_means(xi[:, :, None], k) for xi in x])
+        mean, m2, m3 = _two_pass(t)
+        m = total.levels[k]
+        np.testing.assert_allclose(m.mean, mean, rtol=1e-12)
+        np.testing.assert_allclose(m.m2, m2, rtol=1e-10, atol=1e-300)
+        np.testing.assert_allclose(m.m3, m3, rtol=1e-8, atol=1e-11 * np.abs(m3).max())
+    assert np.all(total.levels[1].m2[:3, :3] == 0.0) and np.all(total.levels[1].m3[:3, :3] == 0.0)
+    np.testing.assert_allclose(total.d2, [np.sum((x[i + 1] - x[i]) ** 2) for i in range(11)], rtol=1e-12)
+
+
+def test_shifted_sums_beat_naive_sums_on_a_large_offset(rng):
+    """Data at 1e6 with spread 1e-2: the shift keeps the variance; sum-of-squares would lose every digit."""
+    x = 1e6 + rng.normal(0, 1e-2, (200, 4, 4))
+    acc = ShiftedMoments(third=True)
+    for xi in x:
+        acc.add(xi)
+    m = acc.moments()
+    np.testing.assert_allclose(m.variance, x.var(axis=0, ddof=1), rtol=1e-6)
+    naive = ((x * x).sum(axis=0) - x.sum(axis=0) ** 2 / len(x)) / (len(x) - 1)
+    assert np.max(np.abs(naive / x.var(axis=0, ddof=1) - 1)) > 1e-2  # what the shift protects against
+
+
+def test_accumulator_skips_the_reference_and_wrong_channels(rng):
+    acc = GateAccumulator(levels=(1,), skewness=True, color="rgb", n_channels=3, reference_digest="ref")
+    planes = tuple(rng.random((4, 5)) for _ in range(3))
+    with pytest.raises(Skip, match="is the reference"):
+        acc.add(planes, index=0, name="a", digest="ref")
+    with pytest.raises(Skip, match="wrong channel count: 2"):
+        acc.add(planes[:2], index=1, name="b", digest="b")
+    lum = GateAccumulator(levels=(1,), skewness=False, color="luminance")
+    with pytest.raises(Skip, match="luminance needs"):
+        lum.add(planes[:2], index=1, name="b", digest="b")
+    y = acc.add(planes, index=2, name="c", digest="c")
+    acc.skip(1, "b", "wrong channel count: 2")
+    r = acc.finish()
+    assert r.index == [2] and r.skipped == [(1, "b", "wrong channel count: 2")]
+    np.testing.assert_array_equal(y, np.stack(planes, axis=-1))
+    with pytest.raises(RuntimeError, match="after finish"):
+        acc.add(planes, index=3, name="d", digest="d")
+
+
+def test_moments_merge_rejects_mismatches():
+    a, b = Moments(third=True), Moments()
+    a.add(np.ones(2))
+    b.add(np.ones(2))
+    with pytest.raises(ValueError, match="without a third moment"):
+        a.merge(b)
+    c = Moments(third=True)
+    c.add(np.ones(3))
+    with pytest.raises(ValueError, match="cannot merge shape"):
+        a.merge(c)
     with pytest.raises(ValueError, match="expected shape"):
-        moments_add(acc, np.ones((3, 2)))
+        a.add(np.ones((3, 2)))
 
 
 def test_scalar_planes_luminance_and_rgb(rng):
