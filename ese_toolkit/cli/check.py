@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 from typing import Optional
@@ -126,8 +125,7 @@ def check_cli(
     )
     paths = result.save(out)
     if json_path is not None:
-        json_path.parent.mkdir(parents=True, exist_ok=True)
-        json_path.write_text(json.dumps(result.to_dict(), indent=2, ensure_ascii=False) + "\n")
+        result.write_json(json_path)
     ci_outputs(result, junit=junit, inconclusive=inconclusive)
     head = result.messages[0]
     typer.echo(f"{result.verdict.upper()}: {head.split(': ', 1)[1] if head.startswith(result.verdict + ': ') else head}")
@@ -147,10 +145,7 @@ def check_cli(
             for m in result.messages[1:]:
                 typer.echo(f"  {m}")
         typer.echo(f"  wrote {paths['verdict'].parent}/ ({', '.join(p.name for p in paths.values())})" + _more(result, verbose, junit))
-    if result.verdict == "biased":
-        raise typer.Exit(1)
-    if result.verdict == "inconclusive" and inconclusive == "fail":
-        raise typer.Exit(3)
+    raise typer.Exit(result.exit_code(inconclusive=inconclusive))
 
 
 def _more(result, verbose: bool, junit: Optional[Path]) -> str:
