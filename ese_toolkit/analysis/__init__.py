@@ -11,6 +11,7 @@ chunks, with its cache and crash recovery), :mod:`.result` (the
 from __future__ import annotations
 
 from .core import SkipWarning, analyze
-from .result import Analysis, load
+from .result import Analysis
+from .saved import load
 
 __all__ = ["Analysis", "analyze", "load", "SkipWarning"]

@@ -3,7 +3,7 @@
 This module is the entry point; the stages live beside it: :mod:`.read`
 (items, reference, skip reasons), :mod:`.kernel` (one render), :mod:`.reduce`
 (chunks and their accumulators), :mod:`.runner` (a pass, with its cache),
-:mod:`.result` (:class:`Analysis`, save, load).
+:mod:`.result` (:class:`Analysis`, save), :mod:`.saved` (load).
 
 The pipeline streams: each render is read, turned into an error image, reduced
 to its MSE and radial power average, and folded into mergeable float64
@@ -68,7 +68,8 @@ from .layout import LayoutWarning, mixed_inputs, resolve_layout
 from .crop import with_crop
 from .read import SAME_PIXELS, Item, Skip, first_reasons, items_and_reference, load_item, probe_shape, read_reference_image
 from .reduce import Chunk, ChunkResult
-from .result import Analysis, load
+from .result import Analysis
+from .saved import load
 from .runner import CrashLedger, identities, open_cache, run_pass
 
 __all__ = ["Analysis", "analyze", "load", "SkipWarning"]
