@@ -1,21 +1,28 @@
-"""Persisting chunk results so an interrupted or extended analysis resumes.
+"""Persisting a pass's state so an interrupted or extended analysis resumes.
 
-:func:`ese_toolkit.analysis.analyze` cuts the renders into content-defined
-chunks (:func:`ese_toolkit.parallel.chunk_bounds`) and stores each chunk's
-result — its per-render rows and its mergeable float64 accumulators — in one
-file named by a key: the hash of the options that shape the result (the
-reference's identity, convention, colour, relative form, layer, channels,
-image shape, the pass) and of the identities of the chunk's files. So
+:func:`ese_toolkit.analysis.analyze` (and every pass of the stream) cuts the
+renders into content-defined chunks (:func:`ese_toolkit.parallel.chunk_bounds`);
+a chunk's result — its per-render rows and its mergeable float64
+accumulators — is keyed by the hash of the options that shape it (the
+pass's keyed :class:`~ese_toolkit.spec.PassSpec` fields: the reference's
+identity, convention, colour, relative form, layer, channels, image shape,
+the pass) and of the identities of the chunk's files. The cache is written
+at checkpoints, not per chunk (:mod:`ese_toolkit.analysis.runner`):
 
-- a killed run loses at most the chunks that were in flight;
-- the cache stays small: every few seconds the chunks merged so far (in
-  their fixed order) are compacted into one *prefix* entry per pass and their
-  chunk files deleted, so it holds one set of accumulators plus a handful of
-  chunks, not one set per chunk;
+- every :data:`~ese_toolkit.analysis.runner.CHECKPOINT_S` seconds, and when
+  the pass ends, the groups of chunks merged so far (in their fixed order)
+  are stored as one *prefix* entry per pass, with the keys of the chunks it
+  merges; only the chunks of the last group keep entries of their own. So
+  the cache holds one set of accumulators plus a handful of chunks whatever
+  the number of renders, and writes about that much per run (at 512 x 512,
+  120 renders: 36 MB instead of the 290 MB one entry per chunk wrote);
+- a killed run loses what was merged since its last checkpoint;
 - renders added to the folder later are folded in: appending after the last
-  name reuses the prefix and recomputes only the chunks after it; a file
-  inserted or changed inside the prefix invalidates the prefix (its merged
-  accumulators cannot be split), and those renders are computed again;
+  name reuses the prefix and the last group's entries, and computes only the
+  chunks after them; a file inserted or changed inside the prefix
+  invalidates the prefix (its merged accumulators cannot be split), and
+  those renders are computed again (the product decision of issue 18: a
+  rerun of a changed render set costs a fresh run, a grown one only its growth);
 - a changed file or option gives a new key, so a stale result is never used;
 - merging cached and fresh chunk results in chunk order gives exactly the
   bits of a run without the cache.
