@@ -237,3 +237,22 @@ def test_writes_at_checkpoints_not_per_chunk(tmp_path, monkeypatch, checkpoint_s
     b = ese.analyze(d, ref, workers=1, cache_dir=tmp_path / "c", examples=False)
     assert written == [] and b.options["cache"]["reused"] == 120
     _same(a, b)
+
+
+@pytest.mark.dask
+def test_dask_folds_prefix_groups_and_caches_the_last_group(tmp_path):
+    # On Dask with a cache, the groups before the last are folded remotely
+    # (one result per group, merged in the same order) and reach the cache at
+    # checkpoints; a local rerun reuses everything; the bits are a plain run's.
+    pytest.importorskip("distributed")
+    d = tmp_path / "renders"
+    _write(d, _names(0, 120))
+    ref = np.full((16, 20, 3), 0.5)
+    on_dask = ese.analyze(d, ref, workers=2, dask="local", cache_dir=tmp_path / "c", examples=False)
+    n_chunks = len(chunk_bounds(sorted(p.name for p in d.glob("*.exr"))))
+    assert len(list((tmp_path / "c" / "chunks").glob("*.arr"))) == n_chunks - (n_chunks - 1) // GROUP * GROUP
+    again = ese.analyze(d, ref, workers=1, cache_dir=tmp_path / "c", examples=False)
+    assert again.options["cache"]["reused"] == 120
+    plain = ese.analyze(d, ref, workers=1, examples=False)
+    _same(on_dask, plain)
+    _same(again, plain)
