@@ -3,18 +3,23 @@
 Everything here works on one render at a time and returns arrays; the chunk
 reduction (:mod:`.reduce`) folds the results into accumulators.
 
-- :func:`scalar_image`: the scalar channel(s) of a render (luminance
-  ``Y = 0.212671 R + 0.715160 G + 0.072169 B`` or RGB), in float64;
+- :func:`scalar_planes`: the one scalar image of a render or a reference
+  (luminance ``Y = (0.212671 R + 0.715160 G) + 0.072169 B`` or RGB, float64),
+  from its planes; :func:`scalar_image` from interleaved pixels (the same
+  operations);
 - :func:`error_terms`: the error image ``e`` (absolute or relative), its
   half power spectrum and radial average (:func:`ese_toolkit.spectra.streaming_terms`);
 - :func:`pixel_digest`: a hash of the decoded pixels (xxh3-128 when
   ``xxhash`` is installed, else BLAKE2b-128), to spot duplicated renders;
-- :func:`shifted_add`: the per-sample update of the shifted-data moments;
+- :func:`shifted_add`, :func:`shifted_moments`, :func:`merge_into`: the
+  stream's one moments algorithm (:mod:`ese_toolkit.moments`): the per-sample
+  update of the shifted-data sums (with the third power for the bias gate),
+  their moments, and Chan's (and Pébay's) merge;
 - on the separate channel planes OpenEXR decodes (no interleaving):
   :func:`all_finite`, :func:`pixels_update` (the renders' moments) and
   :func:`luminance_update` (error image, its moments, MSE and the pair
   difference, in one pass); :func:`power_update` (power spectrum sum and
-  radial average); :func:`merge_into` (Chan's merge of two moment sets).
+  radial average).
 
 Luminance-minus-reference and the moment update run in a small C extension
 (``_kernels.c``) that fuses numpy's passes over memory into one; it performs
@@ -31,14 +36,16 @@ References
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 
 import numpy as np
 
-from ..color import LUMINANCE, RELATIVE_FORMS, to_scalar
+from ..color import COLOR_MODES, LUMINANCE, RELATIVE_FORMS
 from ..independence import DIGEST_METHOD, pixel_digest  # one digest for the analysis and the gates
 from ..spectra import CONVENTIONS, half_annuli, streaming_terms
 
 __all__ = [
+    "scalar_planes",
     "scalar_image",
     "luminance_error",
     "error_terms",
@@ -65,8 +72,39 @@ FUSED = _kernels is not None
 
 
 
+def scalar_planes(planes: Sequence[np.ndarray], color: str) -> np.ndarray:
+    """The one scalar image of a render or a reference: its ``H x W`` channel planes in the colour mode, float64 ``H x W x c``.
+
+    A mode with weights (``"luminance"``: :data:`ese_toolkit.color.LUMINANCE`)
+    gives ``c = 1``, ``(w0 x0 + w1 x1) + w2 x2`` of the first planes
+    (:func:`luminance`, one C pass on contiguous float32/float64 planes, the
+    same operations in numpy otherwise), or the only plane; a mode without
+    (``"rgb"``) keeps every plane (``c = C``). The renders of every pass
+    (:func:`luminance_update` performs the same operations) and the gates'
+    reference go through it.
+
+    Raises
+    ------
+    ValueError
+        A weighted mode given fewer planes than weights (but more than one).
+
+    Examples
+    --------
+    >>> scalar_planes((np.ones((1, 2), np.float32),) * 3, "luminance").shape
+    (1, 2, 1)
+    >>> scalar_planes((np.ones((1, 2)),) * 2, "rgb").shape
+    (1, 2, 2)
+    """
+    w = COLOR_MODES[color].weights
+    if w is None:
+        return np.stack([np.asarray(p, dtype=np.float64) for p in planes], axis=-1)
+    if len(planes) != 1 and len(planes) < len(w):
+        raise ValueError(f"{color} needs 1 or >= {len(w)} channels; got {len(planes)}")
+    return luminance(tuple(planes[: len(w)]), weights=w)[:, :, None]
+
+
 def scalar_image(px: np.ndarray, color: str) -> np.ndarray:
-    """The ``H x W x c`` float64 scalar image of ``px`` (:func:`ese_toolkit.color.to_scalar`).
+    """The ``H x W x c`` float64 scalar image of interleaved pixels ``px`` (``H x W x C``, or ``H x W``): :func:`scalar_planes` of its channels.
 
     Luminance is summed channel by channel into one float64 image, without a
     float64 copy of all channels.
@@ -77,16 +115,13 @@ def scalar_image(px: np.ndarray, color: str) -> np.ndarray:
     array([[1., 1.],
            [1., 1.]])
     """
-    if color == "luminance" and px.ndim == 3 and px.shape[-1] >= 3:
-        y = np.multiply(px[..., 0], LUMINANCE[0], dtype=np.float64)
-        y += np.multiply(px[..., 1], LUMINANCE[1], dtype=np.float64)
-        y += np.multiply(px[..., 2], LUMINANCE[2], dtype=np.float64)
-        return y[..., None]
-    return to_scalar(px, color)
+    x = np.asarray(px)
+    planes = (x,) if x.ndim == 2 else tuple(x[..., c] for c in range(x.shape[-1]))
+    return scalar_planes(planes, color)
 
 
-def luminance_error(px: np.ndarray, ref_scalar: np.ndarray, *, fused: bool | None = None) -> np.ndarray:
-    """``Y(px) - ref_scalar`` as an ``H x W x 1`` float64 image (``Y``: :func:`scalar_image`).
+def luminance_error(px: np.ndarray, ref_scalar: np.ndarray, *, weights: np.ndarray | None = None, fused: bool | None = None) -> np.ndarray:
+    """``Y(px) - ref_scalar`` as an ``H x W x 1`` float64 image (``Y``: :func:`scalar_image`; ``weights``: default :data:`~ese_toolkit.color.LUMINANCE`).
 
     ``fused``: use the C kernel (default: when built); the result is the same.
 
@@ -98,15 +133,20 @@ def luminance_error(px: np.ndarray, ref_scalar: np.ndarray, *, fused: bool | Non
     """
     use_c = FUSED if fused is None else fused and FUSED
     ok = px.ndim == 3 and px.shape[-1] >= 3 and px.dtype in (np.float32, np.float64) and ref_scalar.dtype == np.float64
+    w = LUMINANCE if weights is None else weights
     if not (use_c and ok):
-        y = scalar_image(px, "luminance")
-        return np.subtract(y, ref_scalar, out=None if np.shares_memory(y, px) else y)
+        x = np.asarray(px)
+        planes = (x,) if x.ndim == 2 else tuple(x[..., c] for c in range(x.shape[-1]))
+        if len(planes) == 2:
+            raise ValueError("luminance needs 1 or >= 3 channels; got 2")
+        y = luminance(planes[:3], weights=w)[..., None]
+        return np.subtract(y, ref_scalar, out=y)
     x = np.ascontiguousarray(px)
     ref = np.ascontiguousarray(ref_scalar)
     out = np.empty(px.shape[:2] + (1,), dtype=np.float64)
     if ref.size != out.size:
         raise ValueError(f"reference of {ref.size} values for an image of {out.size} pixels")
-    _kernels.luma_error(out, x, ref, x.itemsize, x.shape[-1], *LUMINANCE)
+    _kernels.luma_error(out, x, ref, x.itemsize, x.shape[-1], *(float(v) for v in w))
     return out
 
 
@@ -154,8 +194,9 @@ def error_terms(
     ``relative``, a key of :data:`ese_toolkit.color.RELATIVE_FORMS`); ``P``
     and ``radial`` as :func:`ese_toolkit.spectra.streaming_terms` defines them.
     """
-    if color == "luminance":
-        e = luminance_error(px, ref_scalar)
+    w = COLOR_MODES[color].weights
+    if w is not None:
+        e = luminance_error(px, ref_scalar, weights=w)
     else:
         e = scalar_image(px, color) - ref_scalar
     if relative:
@@ -220,28 +261,31 @@ def _shifted_update(x: np.ndarray, k: np.ndarray, s: np.ndarray, q: np.ndarray, 
         shifted_add(x, k, s, q, np.empty_like(k), fused=False)
 
 
-def luminance(planes: tuple[np.ndarray, ...], *, fused: bool | None = None) -> np.ndarray:
+def luminance(planes: tuple[np.ndarray, ...], *, weights: np.ndarray | None = None, fused: bool | None = None) -> np.ndarray:
     """``Y = (0.212671 x0 + 0.715160 x1) + 0.072169 x2`` of the first three planes, or the only plane, as float64 ``H x W``.
 
-    The same operations in the same order as :func:`scalar_image` and the C kernels.
+    ``weights``: other weights for the three planes (default
+    :data:`ese_toolkit.color.LUMINANCE`). The same operations in the same
+    order as :func:`scalar_planes` and the C kernels.
 
     Examples
     --------
     >>> luminance((np.ones((1, 2), np.float32),) * 3).tolist()
     [[1.0, 1.0]]
     """
+    w = LUMINANCE if weights is None else weights
     if len(planes) == 1:
         return np.array(planes[0], dtype=np.float64)
-    if len(planes) < 3:
-        raise ValueError(f"luminance needs 3 planes (R, G, B) or one; got {len(planes)}")
+    if len(planes) < 3 or len(w) != 3:
+        raise ValueError(f"luminance needs 3 planes (R, G, B) or one, and 3 weights; got {len(planes)} planes")
     size = _itemsize(tuple(planes))
     if _use_c(fused) and size is not None:
         y = np.empty(planes[0].shape)
-        _kernels.luma_planes(tuple(planes), size, y, *LUMINANCE)
+        _kernels.luma_planes(tuple(planes), size, y, *(float(v) for v in w))
         return y
-    y = np.multiply(planes[0], LUMINANCE[0], dtype=np.float64)
-    y += np.multiply(planes[1], LUMINANCE[1], dtype=np.float64)
-    y += np.multiply(planes[2], LUMINANCE[2], dtype=np.float64)
+    y = np.multiply(planes[0], w[0], dtype=np.float64)
+    y += np.multiply(planes[1], w[1], dtype=np.float64)
+    y += np.multiply(planes[2], w[2], dtype=np.float64)
     return y
 
 
@@ -255,11 +299,13 @@ def luminance_update(
     pixels: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
     pixels_first: bool,
     *,
+    weights: np.ndarray | None = None,
     fused: bool | None = None,
 ) -> tuple[float, float]:
     """One render in luminance mode: ``out = Y - ref``, its moments, the pixel moments; ``(sum e^2, sum (prev - e)^2)``.
 
-    ``Y`` is :func:`luminance` of the planes; ``error`` and ``pixels`` are the ``(k, s,
+    ``Y`` is :func:`luminance` of the planes (``weights``: default
+    :data:`~ese_toolkit.color.LUMINANCE`); ``error`` and ``pixels`` are the ``(k, s,
     q)`` of the shifted-data moments (:func:`pixels_update`), ``pixels``
     ``None`` to skip them; ``prev``: the previous render's ``out`` (or
     ``None``, then the second sum is 0). One pass over memory in C.
@@ -272,15 +318,16 @@ def luminance_update(
     >>> round(e2, 9), d2
     (4.0, 0.0)
     """
+    w = LUMINANCE if weights is None else weights
     size = _itemsize(planes)
     ok = size is not None and len(planes) != 2 and ref_scalar.dtype == np.float64 and ref_scalar.flags.c_contiguous
     if _use_c(fused) and ok:
         pk, ps, pq = pixels if pixels is not None else (None, None, None)
         return _kernels.render_update(
-            tuple(planes), size, planes[0].shape[1], ref_scalar, *LUMINANCE, out, prev, *error, bool(error_first),
+            tuple(planes), size, planes[0].shape[1], ref_scalar, *(float(v) for v in w), out, prev, *error, bool(error_first),
             pk, ps, pq, bool(pixels_first),
         )
-    np.subtract(luminance(planes)[:, :, None], ref_scalar, out=out)
+    np.subtract(luminance(planes, weights=w)[:, :, None], ref_scalar, out=out)
     sum_e2 = float(np.square(out).sum(axis=1).sum())
     sum_d2 = 0.0 if prev is None else float(np.square(prev - out).sum(axis=1).sum())
     _shifted_update(out, *error, error_first)

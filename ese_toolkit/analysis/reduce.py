@@ -30,7 +30,7 @@ from ..arrayfile import read_arrays, write_arrays
 from ..parallel import mark
 from ..stats import Moments
 from ..color import RELATIVE_FORMS
-from .kernel import luminance, luminance_update, merge_into, pixel_digest, pixels_update, power_update, scalar_image, shifted_add, shifted_moments
+from .kernel import luminance_update, merge_into, pixel_digest, pixels_update, power_update, scalar_image, scalar_planes, shifted_add, shifted_moments
 from .read import Item, Skip, load_planes, reference_skip, validate_planes
 
 __all__ = [
@@ -330,11 +330,8 @@ def mean_chunk(chunk: Chunk, *, layer, channels, shape, n_channels, transfer: st
 
 
 def _scalar(planes: tuple[np.ndarray, ...], color: str) -> np.ndarray:
-    """The scalar image of one render (``H x W x c`` float64), as the error pass computes it."""
-    if color == "luminance" and len(planes) != 2:
-        return luminance(planes)[:, :, None]
-    px = planes[0][:, :, None] if len(planes) == 1 else np.stack(planes, axis=-1)
-    return scalar_image(px, color)
+    """The scalar image of one render (``H x W x c`` float64): the one scalar kernel, :func:`.kernel.scalar_planes`."""
+    return scalar_planes(planes, color)
 
 
 def _spill_path(folder: str, chunk: Chunk) -> str:

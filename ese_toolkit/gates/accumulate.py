@@ -30,36 +30,10 @@ from typing import Any
 
 import numpy as np
 
+from ..analysis.kernel import scalar_planes  # the one scalar kernel, re-exported for the gates
 from ..moments import Moments, ShiftedMoments
 
 __all__ = ["scalar_planes", "tile_sums", "tile_counts", "tile_pyramid", "sq_diff", "GateChunk", "GateAccumulator", "merge_gate"]
-
-def scalar_planes(planes: Sequence[np.ndarray], color: str) -> np.ndarray:
-    """One render's ``H x W`` channel planes in the colour mode, as float64 ``H x W x c``.
-
-    ``"luminance"``: :func:`ese_toolkit.analysis.kernel.luminance` (the
-    analysis' operations, ``c = 1``; in one pass by the C kernel when the
-    planes are contiguous float32 or float64, same bits); ``"rgb"``: every
-    plane (``c = C``).
-
-    Raises
-    ------
-    ValueError
-        Luminance of 2 planes.
-
-    Examples
-    --------
-    >>> scalar_planes((np.ones((1, 2), np.float32),) * 3, "luminance").shape
-    (1, 2, 1)
-    """
-    if color == "luminance":
-        from ..analysis.kernel import luminance
-
-        if len(planes) == 2:
-            raise ValueError("luminance needs 1 or >= 3 channels; got 2")
-        return luminance(tuple(planes[:3]) if len(planes) >= 3 else tuple(planes))[:, :, None]
-    return np.stack([np.asarray(p, dtype=np.float64) for p in planes], axis=-1)
-
 
 def _block2(s: np.ndarray) -> np.ndarray:
     """Sums of the ``2 x 2`` blocks of ``h x w x c`` (a last odd row or column is its own block)."""

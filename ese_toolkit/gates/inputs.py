@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from ..color import LUMINANCE, to_scalar
+from ..analysis.kernel import scalar_image
+from ..color import COLOR_MODES
 from ..errors import InputError
-from .accumulate import scalar_planes
 from .pixel import PixelMoments, pixel_moments, tile_means, tile_variance_of_mean
 from .result import input_label
 
@@ -126,7 +126,7 @@ def plan_renders(renders: Any, reference: Any, *, levels: Sequence[int], layer, 
         ref_px, digest = got.pixels, got.digest
         shape0 = ref_px.shape[:2]
         try:
-            ref_s = _scalar_image(ref_px, color)
+            ref_s = scalar_image(ref_px, color)
         except ValueError:
             ref_s = None  # reported by read_reference_set
     state = gate_state(items, shape=shape0, color=color, tile=1, also_tiles=levels, skewness=True, layer=lay.layer, channels=lay.channels,
@@ -154,10 +154,8 @@ def renders_of(plan: RenderPlan, total: Any) -> GateRenders:
 
 
 def scalar_std(std: np.ndarray, color: str) -> np.ndarray:
-    """Std in the colour mode; luminance of RGB std is bounded above by ``sum_c w_c s_c`` (perfectly correlated channels)."""
-    if color == "luminance" and std.shape[2] >= 3:
-        return (std[:, :, :3] @ LUMINANCE)[:, :, None]
-    return to_scalar(std, color)
+    """Std in the colour mode (:attr:`ese_toolkit.color.ColorMode.std`); luminance of RGB std is bounded above by ``sum_c w_c s_c`` (perfectly correlated channels)."""
+    return COLOR_MODES[color].std(std)
 
 
 @dataclass(eq=False)
@@ -205,7 +203,7 @@ def read_reference_set(s: GateRenders, reference, reference_std, reference_n, re
     if ref_px.shape[:2] != tuple(shape):
         raise InputError(f"the reference is {ref_px.shape[1]}x{ref_px.shape[0]} but the renders are {shape[1]}x{shape[0]} (width x height)")
     try:
-        ref_s = _scalar_image(ref_px, color)
+        ref_s = scalar_image(ref_px, color)
     except ValueError as exc:
         raise InputError(f"unusable reference: {exc}") from None
     if ref_s.shape[2] != nch:
@@ -220,11 +218,6 @@ def read_reference_set(s: GateRenders, reference, reference_std, reference_n, re
         else:
             s.messages.append("test='t': the reference's std was given but is ignored (the reference is taken as exact)")
     return ReferenceSet(chosen, ref_s, q, None, reference_n if reference_std is not None else None, ref_s.mean(axis=(0, 1)), ivar)
-
-
-def _scalar_image(px: np.ndarray, color: str) -> np.ndarray:
-    """An interleaved ``H x W x C`` image in the colour mode with the renders' operations (:func:`.accumulate.scalar_planes`)."""
-    return scalar_planes(tuple(px[:, :, c] for c in range(px.shape[2])), color)
 
 
 def _read_std(reference_std: Any, *, layer, channels) -> np.ndarray:
