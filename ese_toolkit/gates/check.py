@@ -69,24 +69,21 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import check_choice, check_positive_int, check_probability
-from ..color import COLOR_MODES
+from .._validate import check_choice, check_probability
 from ..errors import InputError
 from .corrections import CORRECTIONS
-from .identical import all_identical, identical_tests, refuse_identical
+from .gather import AUTO_LEVELS, CheckInputs, check_read_options, gather_check
+from .identical import identical_tests, refuse_identical
 from .image import ImageTest, image_mean_test
-from .inputs import ReferenceSet, GateRenders, read_reference_set, read_renders
+from .inputs import GateRenders, ReferenceSet
 from .multiscale import test_tile_levels
-from .pixel import TESTS, equals_reference
-from .precision import ReferenceInfo, reference_info, resolve_precision
-from .result import CheckResult, LevelResult, save_failure
+from .pixel import equals_reference
+from .precision import ReferenceInfo, resolve_precision
+from .result import CheckResult, LevelResult, check_output_folder, save_failure
 from .screen import DEFAULT_RULE, SKEW_RULES
 from .verdict import IMAGE_SHARE, METHOD, UNCOVERED_SHARE, VerdictContext, build_result
 
-__all__ = ["AUTO_LEVELS", "IMAGE_SHARE", "UNCOVERED_SHARE", "METHOD", "check"]
-
-#: Tile sizes ``tile="auto"`` tests, each at a Bonferroni share of alpha (sizes with fewer than 2x2 tiles are dropped).
-AUTO_LEVELS = (1, 2, 4, 8, 16, 32, 64)
+__all__ = ["AUTO_LEVELS", "IMAGE_SHARE", "UNCOVERED_SHARE", "METHOD", "CheckInputs", "check", "gather_check", "run_check", "check_run_options"]
 
 
 def check(
@@ -123,88 +120,20 @@ def check(
 ) -> CheckResult:
     r"""Test whether a set of renders is unbiased against a reference (the bias gate).
 
-    The method (tile levels, the whole image, the verdict) is described in
-    the module's docstring, :mod:`ese_toolkit.gates.check`, with its references.
-
-    Parameters
-    ----------
-    renders
-        A folder, glob, list of paths, ``N x H x W (x C)`` array, list of
-        arrays, or an :class:`~ese_toolkit.analysis.Analysis` (its renders
-        are re-read from its input folder when it exists; otherwise the
-        verdict is inconclusive: mean and std alone cannot be screened);
-        or a :class:`~.inputs.GateRenders` already read (``compare``'s rider, :mod:`.candidate`).
-    reference
-        The reference image (path or array); ``None``: the mean of
-        ``reference_runs``, else ``reference.exr`` beside the renders.
-    alpha
-        Significance level of the whole gate. Default 0.01.
-    correction
-        A key of :data:`~ese_toolkit.gates.CORRECTIONS`, within each level.
-    test
-        ``"auto"``, ``"t"`` or ``"welch"`` (:data:`~ese_toolkit.gates.TESTS`).
-    reference_std, reference_n
-        The reference's per-pixel std image (of its per-sample estimates)
-        and its sample count: they enable Welch. In luminance mode an RGB std
-        is reduced to the upper bound ``sum_c w_c q_c``.
-    reference_runs
-        Instead: independent reference renders; their mean is the reference
-        and their variance (and skewness, screened too) enters Welch.
-    tile
-        ``"auto"`` (default): the levels :data:`AUTO_LEVELS`; an integer
-        ``K``: the single level ``K``; ``None``: per pixel only.
-    screen
-        Apply the pooled-skewness screen (default), with the rule
-        :data:`~ese_toolkit.gates.screen.DEFAULT_RULE`, or the one a key of
-        :data:`~ese_toolkit.gates.screen.SKEW_RULES` names. ``False`` t-tests every
-        varying element: the naive test, miscalibrated on skewed noise.
-    image_test
-        Also test the whole-image mean.
-    max_value
-        Upper bound on a pixel value for the constant-region bound below the
-        reference (default: the largest value seen in renders and reference).
-    inconclusive_reasons
-        Reasons from outside that make an otherwise unbiased verdict
-        inconclusive. Renders that are not independent (duplicate pixels or
-        correlated errors, :mod:`ese_toolkit.independence`) make every verdict
-        inconclusive: the tests assume independent renders.
-    layer, channels, color
-        What to read; ``"luminance"`` (one test per element) or ``"rgb"``.
-        Resolved once per run (:func:`ese_toolkit.analysis.layout.resolve_layout`).
-    reference_layer, reference_channels
-        What to read from the reference; default: the renders' choice, else
-        its only R,G,B layer.
-    reference_precision
-        A difference within ``reference_precision * |reference|`` is not
-        significant. Default: from the reference's storage and spp
-        (:func:`~ese_toolkit.gates.precision.accumulation_precision`).
-    reference_spp
-        The reference's spp (default: its sidecar or header), for the default
-        precision and the reference's noise in the self-convergence floor.
-    save_dir
-        When given and the verdict is not unbiased, write the p-value maps,
-        the plot and the JSON verdict there (prefixed, never overwriting).
-    progress
-        Show a progress bar while reading.
-    input_transfer
-        How 8-bit or sRGB files are decoded: ``"srgb"``, ``"linear"``; ``None``:
-        they are refused (:mod:`ese_toolkit.io.transfer`).
-    workers, dask
-        Local processes that read the renders (``None``: all cores; 1: this
-        process), or Dask (``"local"``, an address, a Client), as for
-        :func:`ese_toolkit.analyze`; the result does not depend on them, bit for bit.
-    cache_dir, fresh
-        Keep each chunk's moments there (:mod:`ese_toolkit.cache`), so a rerun
-        reads only what changed; ``fresh``: ignore what it holds.
-    spill_dir
-        Keep each chunk's decoded planes in this folder, for
-        ``analyze(renders, spill_dir=)`` to read instead of decoding the
-        files again (how :func:`~ese_toolkit.gates.compare` decodes the candidate once).
-    crop
-        ``(x, y, w, h)`` in pixels of the data window: the renders and the
-        reference are read of that region (:mod:`ese_toolkit.analysis.crop`),
-        recorded in ``inputs["crop"]``; not with ``reference_std`` or
-        ``reference_runs``; a cropped run does not use ``cache_dir``.
+    Two stages: :func:`gather_check` reads the renders once and the
+    reference (its options: ``test``, ``tile``, ``reference_std``,
+    ``reference_n``, ``reference_runs``, ``reference_spp``, ``layer``,
+    ``channels``, ``reference_layer``, ``reference_channels``, ``color``,
+    ``progress``, ``input_transfer``, ``workers``, ``dask``, ``cache_dir``,
+    ``fresh``, ``spill_dir``, ``crop``), then :func:`run_check` tests at
+    ``alpha`` (``correction``, ``screen``, ``image_test``, ``max_value``,
+    ``inconclusive_reasons``, ``reference_precision``, ``save_dir``). Every
+    option is checked, and ``save_dir`` too (:func:`~.result.check_output_folder`),
+    before any file is read. The method is described in the module's
+    docstring, :mod:`ese_toolkit.gates.check`, with its references.
+    ``renders`` may also be an :class:`~ese_toolkit.analysis.Analysis`: its
+    renders are re-read from its input folder when it exists; otherwise the
+    verdict is inconclusive (mean and std alone cannot be screened).
 
     Returns
     -------
@@ -226,81 +155,110 @@ def check(
     >>> check(1.1 * ref + rng.normal(0, 0.2, (30, 16, 16)), ref).verdict
     'biased'
     """
-    alpha = check_probability("alpha", alpha)
-    _check_scalars(correction, color, max_value, reference_spp, reference_precision)
-    if isinstance(screen, str):
-        check_choice("screen", screen, SKEW_RULES)
-    levels, chosen, reference_n = _options(tile, test, reference, reference_std, reference_n, reference_runs)
-    opts = {"layer": layer, "channels": tuple(channels) if channels is not None else None, "color": color}
+    run = {"alpha": alpha, "correction": correction, "screen": screen, "image_test": image_test, "max_value": max_value,
+           "inconclusive_reasons": tuple(inconclusive_reasons), "reference_precision": reference_precision, "save_dir": save_dir}
+    check_run_options(**run)
     from ..analysis import Analysis
 
     if isinstance(renders, Analysis):
+        chosen = check_read_options(tile, test, reference, reference_std, reference_n, reference_runs)[1]
         src = _analysis_source(renders, reference)
         if src is None:
-            return _bare_analysis(renders, alpha=alpha, correction=correction, test=chosen)
+            return _bare_analysis(renders, alpha=run["alpha"], correction=correction, test=chosen)
         renders, reference = src
-    crop = _region(crop, reference_std, reference_runs)
-    s = renders if isinstance(renders, GateRenders) else read_renders(renders, reference, levels=levels, progress=progress, find_reference=reference_runs is None,
-                     reference_layer=reference_layer, reference_channels=reference_channels, input_transfer=input_transfer,
-                     workers=workers, dask=dask, cache_dir=cache_dir if crop is None else None, fresh=fresh, spill_dir=spill_dir, crop=crop, **opts)
-    r = read_reference_set(s, reference, reference_std, reference_n, reference_runs, chosen, levels=levels, **opts)
-    ref_used = reference_runs if reference_runs is not None else (s.moments.found_reference if reference is None else reference)
-    info = reference_info(ref_used, runs=reference_runs is not None, **(s.reference_args or {"layer": layer, "channels": opts["channels"]}))
-    precision, note = resolve_precision(info, reference_precision=reference_precision, reference_spp=reference_spp)
-    ref_spp = reference_spp if reference_spp is not None else info.spp
-    blocking, identical = _diagnostics(s, r, ref_spp)
-    ctx = VerdictContext(alpha, correction, chosen, _rule(screen), (*blocking, *inconclusive_reasons), bool(blocking) and not identical,
-                         identical, precision, note, ref_spp, _inputs(renders, ref_used, s, reference_runs is not None), info.digest,
-                         skipped=tuple(s.moments.skipped))
+    if save_dir is not None:
+        check_output_folder(save_dir, inputs=(renders, reference_runs), what="save_dir", hint="choose another save_dir")
+    inputs = gather_check(renders, reference, test=test, tile=tile, reference_std=reference_std, reference_n=reference_n,
+                          reference_runs=reference_runs, reference_spp=reference_spp, layer=layer, channels=channels,
+                          reference_layer=reference_layer, reference_channels=reference_channels, color=color, progress=progress,
+                          input_transfer=input_transfer, workers=workers, dask=dask, cache_dir=cache_dir, fresh=fresh,
+                          spill_dir=spill_dir, crop=crop)
+    return run_check(inputs, **run)
+
+
+def check_run_options(*, alpha: float, correction: str, screen: bool | str, image_test: bool, max_value: float | None,
+                      inconclusive_reasons: Sequence[str], reference_precision: float | None, save_dir: Any) -> float:
+    """Validate :func:`run_check`'s options (before any work); return ``alpha`` as a float."""
+    alpha = check_probability("alpha", alpha)
+    check_choice("correction", correction, CORRECTIONS)
+    if max_value is not None and not (np.isfinite(max_value) and max_value > 0):
+        raise InputError(f"max_value must be a positive number; got {max_value!r}")
+    resolve_precision(ReferenceInfo(), reference_precision=reference_precision, reference_spp=None)
+    if isinstance(screen, str):
+        check_choice("screen", screen, SKEW_RULES)
+    if isinstance(inconclusive_reasons, str):
+        raise InputError("inconclusive_reasons must be a sequence of reasons, not one string")
+    return alpha
+
+
+def run_check(
+    inputs: CheckInputs,
+    *,
+    alpha: float = 0.01,
+    correction: str = "sidak",
+    screen: bool | str = True,
+    image_test: bool = True,
+    max_value: float | None = None,
+    inconclusive_reasons: Sequence[str] = (),
+    reference_precision: float | None = None,
+    save_dir: str | PathLike | None = None,
+) -> CheckResult:
+    """Test gathered renders (:func:`gather_check`) at ``alpha``: the tile levels, the whole image and the verdict.
+
+    ``inputs`` is not changed, so it can be tested again (another alpha,
+    correction or screen) without reading anything.
+
+    Parameters
+    ----------
+    inputs
+        The renders' moments and the reference, read once.
+    alpha
+        Significance level of the whole gate. Default 0.01.
+    correction
+        A key of :data:`~ese_toolkit.gates.CORRECTIONS`, within each level.
+    screen
+        Apply the pooled-skewness screen (default), with the rule
+        :data:`~ese_toolkit.gates.screen.DEFAULT_RULE`, or the one a key of
+        :data:`~ese_toolkit.gates.screen.SKEW_RULES` names. ``False`` t-tests every
+        varying element: the naive test, miscalibrated on skewed noise.
+    image_test
+        Also test the whole-image mean.
+    max_value
+        Upper bound on a pixel value for the constant-region bound below the
+        reference (default: the largest value seen in renders and reference).
+    inconclusive_reasons
+        Reasons from outside that make an otherwise unbiased verdict
+        inconclusive (renders that are not independent always do).
+    reference_precision
+        A difference within ``reference_precision * |reference|`` is not
+        significant. Default: from the reference's storage and spp
+        (:func:`~ese_toolkit.gates.precision.accumulation_precision`).
+    save_dir
+        When given and the verdict is not unbiased, write the p-value maps,
+        the plot and the JSON verdict there (prefixed, never overwriting).
+    """
+    alpha = check_run_options(alpha=alpha, correction=correction, screen=screen, image_test=image_test, max_value=max_value,
+                              inconclusive_reasons=inconclusive_reasons, reference_precision=reference_precision, save_dir=save_dir)
+    s, r = inputs.renders, inputs.reference
+    precision, note = resolve_precision(inputs.info, reference_precision=reference_precision, reference_spp=inputs.reference_spp)
+    ctx = VerdictContext(alpha, correction, inputs.test, _rule(screen), (*inputs.blocking, *inconclusive_reasons),
+                         bool(inputs.blocking) and not inputs.identical, inputs.identical, precision, note, inputs.spp, dict(inputs.inputs),
+                         inputs.info.digest, skipped=tuple(s.moments.skipped))
+    notes: tuple[str, ...] = ()
     img_share = IMAGE_SHARE if image_test else 0.0
-    if identical:
+    if inputs.identical:
         results, covered, img = _identical(s, r, ctx, precision)
     else:
-        results, covered = test_tile_levels(s, r, levels, alpha=alpha * (1 - img_share), correction=correction, screen=screen,
-                                        max_value=max_value, precision=precision)
+        results, covered, notes = test_tile_levels(s, r, inputs.levels, alpha=alpha * (1 - img_share), correction=correction,
+                                                   screen=screen, max_value=max_value, precision=precision)
         img = _image(s, r, alpha * img_share, screen, precision) if image_test else None
-    ctx = replace(ctx, messages=tuple(s.messages))
+    ctx = replace(ctx, messages=(*inputs.messages, *notes))
     result = build_result(s.n, r.n, s.moments.at_tile(1)[1], results, covered, img, ctx)
-    if identical and result.verdict != "biased":  # copies of one render never pass, whatever --inconclusive says
+    if inputs.identical and result.verdict != "biased":  # copies of one render never pass, whatever --inconclusive says
         refuse_identical(s.n, s.moments.digests[0], equal=False, bias=img.relative_bias, has_variance=True, z=img.statistic)
     if save_dir is not None and not result.passed:
         save_failure(result, save_dir, f"check-{s.label}")
     return result
-
-
-def _diagnostics(s: GateRenders, r: ReferenceSet, ref_spp: float | None) -> tuple[list[str], bool]:
-    """Independence (an inconclusive reason when violated), whether all renders are identical, and the
-    self-convergence message (with the reference's own noise when it is known) from the read pass."""
-    from ..independence import independence
-    from ..rates import bias_message
-
-    pm = s.moments
-    ind = independence(pm.digests, pm.pair_index, pm.pair_sq_diff, float(np.sum(pm.variance)), files=pm.names)
-    noise, how = _reference_noise(s, r, ref_spp)
-    if pm.self_convergence is not None:
-        margin = 2.0 * np.sqrt(2.0 / max(pm.mean.size, 1))  # two sd of the realized mean square over the pixels
-        s.messages.append(bias_message(pm.self_convergence, reference_noise=noise, reference_noise_how=how, reference_noise_margin=margin))
-    v = float(np.mean(pm.at_tile(1)[1]))
-    if noise is not None and r.at(1)[1] is None and v > 0 and noise > 0.1 * v / pm.n:
-        s.messages.append(
-            f"the reference's own noise ({how}) is {noise / (v / pm.n):.2g}x the variance of the renders' mean, but the one-sample "
-            "t-test takes the reference as exact: give its variance (reference_std with reference_n, or reference_runs) for Welch's test"
-        )
-    return ([] if ind.independent else [ind.message]), all_identical(pm.digests)
-
-
-def _reference_noise(s: GateRenders, r: ReferenceSet, ref_spp: float | None) -> tuple[float | None, str]:
-    """The reference's pixel-mean variance: from its own variance when given, else ``v x spp_render / spp_reference``."""
-    rv = r.at(1)[1]
-    if rv is not None and r.n:
-        return float(np.mean(rv)) / r.n, f"its variance over {r.n} samples or runs"
-    spp = s.moments.spp
-    spp = spp[np.isfinite(spp)]
-    if ref_spp is None or not spp.size:
-        return None, ""
-    v = float(np.mean(s.moments.at_tile(1)[1]))
-    sr = float(np.median(spp))
-    return v * sr / ref_spp, f"a render's variance x {sr:g}/{ref_spp:g} spp"
 
 
 def _identical(s: GateRenders, r: ReferenceSet, ctx, precision: float) -> tuple[list[LevelResult], np.ndarray, ImageTest]:
@@ -319,63 +277,9 @@ def _identical(s: GateRenders, r: ReferenceSet, ctx, precision: float) -> tuple[
     return [replace(level, coverage=float(cov.mean()))], cov, img
 
 
-def _region(crop: Any, reference_std: Any, reference_runs: Any) -> tuple[int, int, int, int] | None:
-    """The checked crop; refused with a std image or reference runs (they are not read cropped)."""
-    from ..analysis.crop import check_crop
-
-    crop = check_crop(crop)
-    if crop is not None and (reference_std is not None or reference_runs is not None):
-        raise InputError("crop works with a reference image only, not with reference_std or reference_runs")
-    return crop
-
-
-def _inputs(renders: Any, reference: Any, s: GateRenders, runs: bool) -> dict[str, Any]:
-    """What was tested, for verdict.json: the renders (source, names read) and the reference."""
-    from ..io.discovery import is_pathlike
-
-    src = s.moments.source.get("input") or (str(renders) if is_pathlike(renders) else "arrays")
-    ref = str(reference) if is_pathlike(reference) else ("arrays" if reference is not None else None)
-    return {"renders": str(src), "render_files": list(s.moments.names), "reference": ref, "reference_kind": "runs" if runs else "image",
-            "crop": list(s.crop) if s.crop is not None else None}
-
-
 def _rule(screen: bool | str) -> str | None:
     """The screen's rule by name (``None``: no screen)."""
     return (DEFAULT_RULE if screen is True else screen) if screen else None
-
-
-def _check_scalars(correction, color, max_value, reference_spp, reference_precision) -> None:
-    """Validate the options that are one value each."""
-    check_choice("correction", correction, CORRECTIONS)
-    check_choice("color", color, COLOR_MODES)
-    if max_value is not None and not (np.isfinite(max_value) and max_value > 0):
-        raise InputError(f"max_value must be a positive number; got {max_value!r}")
-    if reference_spp is not None and not (np.isfinite(reference_spp) and reference_spp >= 1):
-        raise InputError(f"reference_spp must be a number of samples >= 1; got {reference_spp!r}")
-    resolve_precision(ReferenceInfo(), reference_precision=reference_precision, reference_spp=None)
-
-
-def _options(tile, test, reference, reference_std, reference_n, reference_runs):
-    """Validate the tile and test options; return ``(levels, chosen test, reference_n)``."""
-    check_choice("test", test, TESTS)
-    if isinstance(tile, str) and tile != "auto":
-        raise InputError(f"tile must be a positive integer, 'auto' or None; got {tile!r}")
-    levels = AUTO_LEVELS if tile == "auto" else (1,) if tile is None else (check_positive_int("tile", tile),)
-    if reference_n is not None:
-        reference_n = check_positive_int("reference_n", reference_n, minimum=2)
-    if reference_std is not None and reference_runs is not None:
-        raise InputError("give the reference's variance either as reference_std or as reference_runs, not both")
-    if reference_runs is not None and reference is not None:
-        raise InputError("with reference_runs the reference is the runs' mean; do not give a reference image too")
-    if reference_std is not None and reference_n is None:
-        raise InputError("reference_std needs reference_n, the number of samples the reference averages")
-    if reference_n is not None and reference_std is None:
-        raise InputError("reference_n only applies with reference_std")
-    has_var = reference_std is not None or reference_runs is not None
-    if test == "welch" and not has_var:
-        raise InputError("test='welch' needs the reference's variance: reference_std with reference_n, or reference_runs")
-    chosen = ("welch" if has_var else "t") if test == "auto" else test
-    return tuple(levels), chosen, reference_n
 
 
 def _analysis_source(an, reference) -> tuple[Any, Any] | None:

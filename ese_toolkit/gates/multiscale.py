@@ -83,14 +83,14 @@ class PixelShared:
         return const, (lsum if self.log_bound is not None else None)
 
 
-def _shared(s: Any, r: Any, *, max_value: float | None, precision: float, screen: bool | str) -> PixelShared:
-    """The per-pixel arrays every level uses (the renders' moments at size 1, the reference, the bound)."""
+def _shared(s: Any, r: Any, *, max_value: float | None, precision: float, screen: bool | str) -> tuple[PixelShared, tuple[str, ...]]:
+    """The per-pixel arrays every level uses (the renders' moments at size 1, the reference, the bound), and a note."""
     pm = s.moments
     m1, v1, g1 = pm.at_tile(1)
     ref1 = r.at(1)[0]
     varying = v1 > 0
     constant = not bool(varying.all())
-    logb = None
+    logb, notes = None, ()
     if pm.min_value >= 0 and float(np.min(ref1)) >= 0:
         logb = np.zeros(m1.shape)
         if constant:
@@ -100,10 +100,10 @@ def _shared(s: Any, r: Any, *, max_value: float | None, precision: float, screen
             tol = precision * np.abs(ref1[c]) if precision else None
             logb[c] = constant_log_bound(m1[c], ref1[c], pm.n, b, tol=tol)
     else:
-        s.messages.append("negative values: the constant-region bound needs non-negative estimates, constant tiles are not judged")
+        notes = ("negative values: the constant-region bound needs non-negative estimates, constant tiles are not judged",)
     pixels = PixelCumulants(v1, g1) if (screen and g1 is not None) else None
     abs_is_ref = r.runs is None and not bool(np.signbit(ref1).any())
-    return PixelShared(m1, v1, g1, ref1, varying, constant, logb, pixels, abs_is_ref)
+    return PixelShared(m1, v1, g1, ref1, varying, constant, logb, pixels, abs_is_ref), notes
 
 
 def _level_input(s: Any, r: Any, sh: PixelShared, k: int, precision: float) -> LevelInput:
@@ -124,8 +124,8 @@ SPLIT_ELEMENTS = 200_000
 
 
 def test_tile_levels(s: Any, r: Any, levels: Sequence[int], *, alpha: float, correction: str, screen: bool | str,
-                     max_value: float | None, precision: float = 0.0) -> tuple[list[LevelResult], np.ndarray]:
-    """Every level's result (with its coverage) and the ``H x W`` mask of pixels some level covers.
+                     max_value: float | None, precision: float = 0.0) -> tuple[list[LevelResult], np.ndarray, tuple[str, ...]]:
+    """Every level's result (with its coverage), the ``H x W`` mask of pixels some level covers, and notes for the messages.
 
     ``s``/``r``: the renders' moments (:class:`~.inputs.GateRenders`) and the
     reference (:class:`~.inputs.ReferenceSet`); each level that fits the
@@ -135,7 +135,7 @@ def test_tile_levels(s: Any, r: Any, levels: Sequence[int], *, alpha: float, cor
     :data:`SPLIT_ELEMENTS` elements in :data:`~.threads.THREADS` ranges),
     then each level's correction and coverage.
     """
-    sh = _shared(s, r, max_value=max_value, precision=precision, screen=screen)
+    sh, notes = _shared(s, r, max_value=max_value, precision=precision, screen=screen)
     ks = levels_for(levels, s.shape)
     alpha_k = alpha / len(ks)  # Bonferroni over the levels that fit the image
     sizes = sorted({k * max(1, POOL // k) for k in ks}) if sh.pixels is not None else []
@@ -158,4 +158,4 @@ def test_tile_levels(s: Any, r: Any, levels: Sequence[int], *, alpha: float, cor
     covered = np.zeros(s.shape, bool)
     for _, pix in done:
         covered |= pix
-    return [res for res, _ in done], covered
+    return [res for res, _ in done], covered, notes

@@ -15,7 +15,7 @@ from ..result import Result
 from .corrections import CORRECTION_NAMES
 from .pixel import TESTS
 
-__all__ = ["RULE", "VERDICTS", "LevelResult", "CheckResult", "unique_prefix", "save_failure", "input_label", "format_p"]
+__all__ = ["RULE", "VERDICTS", "LevelResult", "CheckResult", "unique_prefix", "save_failure", "input_label", "format_p", "check_output_folder"]
 
 
 VERDICTS = ("unbiased", "biased", "inconclusive")
@@ -287,6 +287,67 @@ def unique_prefix(out: Path, stem: str) -> str:
         if not any(out.glob(f"{pre}*")):
             return pre
         i += 1
+
+
+def _input_folders(inputs: Any) -> list[Path]:
+    """The folders the inputs live in: a folder itself, a glob's folder, the folders of listed files."""
+    from ..io.discovery import is_pathlike
+
+    out: list[Path] = []
+    for x in inputs:
+        if x is None:
+            continue
+        if isinstance(x, (list, tuple)):
+            out += _input_folders(x)
+        elif is_pathlike(x):
+            p = Path(str(x))
+            p = p.parent if any(c in str(x) for c in "*?[") else p
+            if p.is_dir():
+                out.append(p.resolve())
+            elif p.is_file():
+                out.append(p.parent.resolve())
+    return list(dict.fromkeys(out))
+
+
+def check_output_folder(out: str | PathLike, *, inputs: Any = (), what: str = "output folder", hint: str = "choose another --out") -> Path:
+    """Refuse an output folder before any work: inside a folder of the ``inputs`` (inputs are never written to), a file, or not writable.
+
+    ``inputs``: folders, globs, files or lists of them (arrays are skipped).
+    The folder is not created here.
+
+    Raises
+    ------
+    InputError
+        One readable line naming the folder and why.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> d = Path(tempfile.mkdtemp())
+    >>> check_output_folder(d / "out", inputs=(d / "renders",)) == d / "out"
+    True
+    >>> check_output_folder(d / "out", inputs=(d,))  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ese_toolkit.errors.InputError: the output folder ... is inside the input folder ...; choose another --out (inputs are never written to)
+    """
+    import os
+
+    from ..errors import InputError
+
+    o = Path(out)
+    r = o.resolve()
+    for d in _input_folders(inputs if isinstance(inputs, (list, tuple)) else (inputs,)):
+        if r == d or d in r.parents:
+            raise InputError(f"the {what} {o} is inside the input folder {d}; {hint} (inputs are never written to)")
+    if o.exists() and not o.is_dir():
+        raise InputError(f"the {what} {o} is a file, not a folder; {hint}")
+    base = r
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
+        raise InputError(f"the {what} {o} cannot be written ({base} is not a writable folder); {hint}")
+    return o
 
 
 def save_failure(result: Any, save_dir: str | PathLike, stem: str) -> None:
