@@ -256,3 +256,23 @@ def test_dask_folds_prefix_groups_and_caches_the_last_group(tmp_path):
     plain = ese.analyze(d, ref, workers=1, examples=False)
     _same(on_dask, plain)
     _same(again, plain)
+
+
+def test_a_cache_that_cannot_be_written_only_costs_its_reuse(tmp_path, monkeypatch):
+    import ese_toolkit.analysis.tasks as tasks
+    import ese_toolkit.cache as cache
+
+    def full(path, arrays):
+        raise OSError(28, "No space left on device")
+
+    d = tmp_path / "renders"
+    _write(d, _names(0, 80))
+    ref = np.full((16, 20, 3), 0.5)
+    monkeypatch.setattr(runner, "CHECKPOINT_S", 0.0)
+    monkeypatch.setattr(cache, "write_arrays", full)
+    monkeypatch.setattr(tasks, "write_arrays", full)
+    with pytest.warns(RuntimeWarning, match="cache not written .*No space left on device.*not be resumable") as caught:
+        a = ese.analyze(d, ref, workers=1, cache_dir=tmp_path / "c", examples=False)
+    assert sum("cache not written" in str(w.message) for w in caught) == 1  # said once
+    _same(a, ese.analyze(d, ref, workers=1, examples=False))
+    assert not list((tmp_path / "c").glob("prefix-*.arr"))
