@@ -125,3 +125,14 @@ def test_unknown_rider_is_refused():
         Riders({"nope": {}})
     with pytest.raises(TypeError):
         Riders(["selfconv"])
+
+
+@pytest.mark.dask
+def test_riders_on_dask_give_the_same_bits():
+    fix = Path(__file__).resolve().parents[1] / "fixtures"
+    ref = fix / "cbox_path_spp1" / "reference.exr"
+    sets = [fix / f"cbox_path_spp{s}" / "renders" for s in (1, 2, 8)]
+    one = ese.convergence(sets, reference=ref, budget="spp", workers=1, n_boot=200)
+    on_dask = ese.convergence(sets, reference=ref, budget="spp", dask="local", workers=2, n_boot=200)
+    assert on_dask.self_convergence.to_dict() == one.self_convergence.to_dict()
+    assert on_dask.to_dict() == one.to_dict()
