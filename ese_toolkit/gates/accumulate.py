@@ -35,6 +35,7 @@ from ..moments import Moments, ShiftedMoments
 
 __all__ = ["scalar_planes", "tile_sums", "tile_counts", "tile_pyramid", "sq_diff", "GateChunk", "GateAccumulator", "merge_gate"]
 
+
 def _block2(s: np.ndarray) -> np.ndarray:
     """Sums of the ``2 x 2`` blocks of ``h x w x c`` (a last odd row or column is its own block)."""
     h, w = s.shape[:2]
@@ -259,8 +260,8 @@ def merge_gate(acc: GateChunk, r: GateChunk) -> None:
         acc.d2.append(sq_diff(acc.last, r.first))
     for k in _ROWS:
         getattr(acc, k).extend(getattr(r, k))
-    if r.first is not None:
-        acc.first = r.first if acc.first is None else acc.first
+    if r.last is not None:  # r holds renders (its first may be left out: the first chunk's pairs with nothing)
+        acc.first = r.first if acc.first is None and acc.last is None else acc.first
         acc.last = r.last
     for k, m in r.levels.items():
         acc.levels.setdefault(k, Moments(third=m.third)).merge(m)

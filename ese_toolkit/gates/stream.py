@@ -182,9 +182,10 @@ def gate_to_arrays(r: GateChunk, chunk: Chunk) -> dict[str, np.ndarray]:
         "levels": np.asarray(list(r.levels), dtype=np.int64),
         "third": np.asarray([m.third for m in r.levels.values()], dtype=bool),
     }
-    for key in ("first", "last"):
-        if getattr(r, key) is not None:
-            d[key] = getattr(r, key)
+    if r.first is not None and first > 0:  # the first chunk's first render pairs with nothing: not shipped
+        d["first"] = r.first
+    if r.last is not None:
+        d["last"] = r.last
     for k, m in r.levels.items():
         d[f"m{k}_n"] = np.asarray(m.n)
         if m.n:
@@ -214,6 +215,8 @@ def gate_from_arrays(d: Mapping[str, np.ndarray] | None, chunk: Chunk) -> GateCh
         r.d2 = [float(x) for x in d["d2"]]
         r.lo, r.hi = (float(x) for x in d["lo_hi"])
         r.first, r.last = d.get("first"), d.get("last")
+        if r.last is not None and r.first is None and first > 0:  # a first chunk's entry reused after a render was put before it
+            return None
         for k, third in zip(d["levels"], d["third"]):
             m = Moments(third=bool(third))
             m.n = int(d[f"m{k}_n"])

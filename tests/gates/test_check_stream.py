@@ -153,3 +153,34 @@ def test_rgb_mode_gives_the_same_bits_on_two_workers(folder):
     one = check(folder, workers=1, alpha=0.05, color="rgb")
     assert one.t_map.shape[2] == 3
     _same(check(folder, workers=2, alpha=0.05, color="rgb"), one)
+
+
+def test_the_first_chunk_ships_no_first_image_and_a_render_put_before_it_recomputes_it(tmp_path):
+    """The first chunk's first scalar image pairs with nothing, so its cache form leaves it out; that entry read for a
+    chunk that is no longer first (a render was put before it) is damaged, not a silently missing pair; a cached run
+    after such an insertion gives the bits of a run without cache, with every pair difference."""
+    import dataclasses as dc
+
+    from ese_toolkit.analysis.read import items_and_reference
+    from ese_toolkit.analysis.stream import chunks_of
+    from ese_toolkit.gates.stream import gate_chunk, gate_from_arrays, gate_to_arrays
+
+    names = [f"r_{i:03d}.exr" for i in range(1, 30)]
+    root = _folder(tmp_path / "set", names)
+    items, _, _ = items_and_reference(root / "renders", None)
+    chunk = chunks_of(items)[0]
+    r = gate_chunk(chunk, levels=(1, 2), skewness=True, color="luminance", layer=None, channels=None, shape=SHAPE[:2], n_channels=None)
+    d = gate_to_arrays(r, chunk)
+    assert "first" not in d and "last" in d and r.first is not None
+    back = gate_from_arrays(d, chunk)
+    assert back is not None and back.first is None and np.array_equal(back.last, r.last)
+    moved = type(chunk)(tuple(dc.replace(it, index=it.index + 1) for it in chunk.items))
+    assert gate_from_arrays(d, moved) is None
+    cache = tmp_path / "c"
+    check(root, workers=1, alpha=0.05, cache_dir=cache)
+    rng = np.random.default_rng(9)
+    write_exr(root / "renders" / "r_000.exr", np.full(SHAPE, 0.5) + rng.gamma(0.6, 0.3, SHAPE) - 0.18)
+    warm = check(root, workers=2, alpha=0.05, cache_dir=cache)
+    _same(warm, check(root, workers=1, alpha=0.05))
+    pm = pixel_moments(root / "renders", tile=1, workers=2, not_render=root / "reference.exr")
+    assert len(pm.pair_sq_diff) == pm.n - 1 == 29 and np.all(np.isfinite(pm.pair_sq_diff))
