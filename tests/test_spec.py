@@ -149,3 +149,20 @@ def test_convergence_with_read_equals_the_keywords_and_refuses_what_it_does_not_
     assert a.beta.value == b.beta.value and a.beta.value != c.beta.value
     with pytest.raises(InputError, match="reference_layer, which this command does not use"):
         ese.convergence(sets, read=ReadSpec(reference_layer="beauty"), **kw)
+
+
+def test_check_and_compare_with_read_equal_the_keywords():
+    rng = np.random.default_rng(9)
+    ref = np.full((24, 20, 3), 0.5)
+    renders = [ref + rng.normal(0, 0.1, ref.shape) for _ in range(12)]
+    kw = {"workers": 1}
+    a = ese.check(renders, ref, color="rgb", crop=(2, 4, 12, 16), **kw)
+    b = ese.check(renders, ref, read=ReadSpec(color="rgb", crop=(2, 4, 12, 16)), **kw)
+    c = ese.check(renders, ref, **kw)
+    assert a.to_dict() == b.to_dict() and a.to_dict() != c.to_dict()
+    with pytest.raises(InputError, match="not both"):
+        ese.check(renders, ref, read=ReadSpec(color="rgb"), color="rgb", layer="x")
+    base = ese.analyze([x * 0.98 for x in renders], ref, crop=(2, 4, 12, 16), workers=1, examples=False, warn=False)
+    d = ese.compare(base, renders, reference=ref, read=ReadSpec(crop=(2, 4, 12, 16)), n_boot=200, workers=1)
+    e = ese.compare(base, renders, reference=ref, crop=(2, 4, 12, 16), n_boot=200, workers=1)
+    assert d.ratio == e.ratio and d.verdict == e.verdict and d.bias.to_dict() == e.bias.to_dict()

@@ -69,6 +69,7 @@ from typing import Any
 
 import numpy as np
 
+from ..spec import ReadSpec, read_options
 from .._validate import check_choice, check_probability
 from ..errors import InputError
 from .corrections import CORRECTIONS
@@ -116,16 +117,15 @@ def check(
     cache_dir: str | PathLike | None = None,
     fresh: bool = False,
     spill_dir: str | PathLike | None = None,
-    crop: Sequence[int] | None = None,
+    crop: Sequence[int] | None = None, read: ReadSpec | None = None,
 ) -> CheckResult:
     r"""Test whether a set of renders is unbiased against a reference (the bias gate).
 
-    Two stages: :func:`gather_check` reads the renders once and the
-    reference (its options: ``test``, ``tile``, ``reference_std``,
-    ``reference_n``, ``reference_runs``, ``reference_spp``, ``layer``,
-    ``channels``, ``reference_layer``, ``reference_channels``, ``color``,
-    ``progress``, ``input_transfer``, ``workers``, ``dask``, ``cache_dir``,
-    ``fresh``, ``spill_dir``, ``crop``), then :func:`run_check` tests at
+    Two stages: :func:`gather_check` reads the renders once and the reference (its options: ``test``, ``tile``,
+    ``reference_std``, ``reference_n``, ``reference_runs``, ``reference_spp``, ``progress``, ``workers``, ``dask``,
+    ``cache_dir``, ``fresh``, ``spill_dir``; what is read: ``layer``, ``channels``, ``reference_layer``,
+    ``reference_channels``, ``color``, ``input_transfer``, ``crop``, or them all as ``read``, a
+    :class:`~ese_toolkit.spec.ReadSpec`), then :func:`run_check` tests at
     ``alpha`` (``correction``, ``screen``, ``image_test``, ``max_value``,
     ``inconclusive_reasons``, ``reference_precision``, ``save_dir``). Every
     option is checked, and ``save_dir`` too (:func:`~.result.check_output_folder`),
@@ -168,11 +168,11 @@ def check(
         renders, reference = src
     if save_dir is not None:
         check_output_folder(save_dir, inputs=(renders, reference_runs), what="save_dir", hint="choose another save_dir")
+    read = read_options(read, layer=layer, channels=channels, reference_layer=reference_layer, reference_channels=reference_channels,
+                        color=color, input_transfer=input_transfer, crop=crop)
     inputs = gather_check(renders, reference, test=test, tile=tile, reference_std=reference_std, reference_n=reference_n,
-                          reference_runs=reference_runs, reference_spp=reference_spp, layer=layer, channels=channels,
-                          reference_layer=reference_layer, reference_channels=reference_channels, color=color, progress=progress,
-                          input_transfer=input_transfer, workers=workers, dask=dask, cache_dir=cache_dir, fresh=fresh,
-                          spill_dir=spill_dir, crop=crop)
+                          reference_runs=reference_runs, reference_spp=reference_spp, progress=progress, workers=workers, dask=dask,
+                          cache_dir=cache_dir, fresh=fresh, spill_dir=spill_dir, **read)
     return run_check(inputs, **run)
 
 
