@@ -10,8 +10,8 @@ error pass decodes is also folded into the gate's tile pyramid of moments
 (:class:`~.accumulate.GateAccumulator`), on the analysis' workers, in chunk
 order, with the chunk cache. After the analyses, :meth:`CandidateBias.result`
 turns the merged moments into the check's render set
-(:func:`~.inputs.renders_of`) and runs the bias test on them
-(:func:`~.check.check` of a :class:`~.inputs.GateRenders`): the same
+(:func:`~.inputs.renders_of`) and runs the staged bias test on them
+(:func:`~.check.gather_check`, :func:`~.check.run_check`): the same
 numbers as ``check(candidate, reference)``, without a second decode. A user
 error of the check (too few renders, identical renders, ...) is raised
 there, after the analyses, as when the check ran last.
@@ -112,8 +112,12 @@ class CandidateBias:
         return source is self.candidate and str(reference) == str(self.reference)
 
     def result(self) -> Any:
-        """The :class:`~.result.CheckResult` from the moments that rode on the analysis (checked here if none did)."""
-        from .check import check
+        """The :class:`~.result.CheckResult` from the moments that rode on the analysis (checked here if none did).
+
+        The staged check (:func:`~.check.gather_check` of the rider's :class:`~.inputs.GateRenders`, then
+        :func:`~.check.run_check` at ``alpha``): what ``check(candidate, reference, **check_opts)`` gives, bit for bit.
+        """
+        from .check import check, gather_check, run_check
         from .inputs import renders_of
 
         if self.error is not None:
@@ -121,4 +125,5 @@ class CandidateBias:
         total = None if self._riders is None else self._riders.results.get("gates")
         if total is None:  # the analysis fed no rider (it did not run, or failed): check on its own
             return check(self.candidate, self.reference, **self.check_opts)
-        return check(renders_of(self.plan_, total), self.reference, **self.check_opts)
+        read = {k: v for k, v in self.check_opts.items() if k != "alpha"}
+        return run_check(gather_check(renders_of(self.plan_, total), self.reference, **read), alpha=self.check_opts["alpha"])

@@ -62,6 +62,7 @@ from typing import Any
 
 import numpy as np
 
+from ..spec import ReadSpec, read_options
 from .. import __version__
 from .._json import jsonable
 from .._validate import check_choice, check_probability
@@ -330,7 +331,7 @@ def compare(
     allow_different_references: bool = False,
     save_dir: str | PathLike | None = None,
     input_transfer: str | None = None,
-    crop: Sequence[int] | None = None,
+    crop: Sequence[int] | None = None, read: ReadSpec | None = None,
 ) -> CompareResult:
     """Is the candidate renderer worse than the baseline? (the regression gate; the method is in the module's docstring).
 
@@ -349,15 +350,14 @@ def compare(
         spp are known and equal or a side lacks times, else equal time.
     confidence, seed, n_boot
         Coverage of the intervals; seed and replicates of the resampling.
-    color, layer, channels, reference_layer, reference_channels, workers, input_transfer, crop
-        Passed to :func:`ese_toolkit.analysis.analyze` for render folders, and to the bias check (a saved analysis
-        must have been made of the same ``crop``). The candidate's renders are decoded once: its check rides on its analysis.
+    color, layer, channels, reference_layer, reference_channels, workers, input_transfer, crop, read
+        To :func:`~ese_toolkit.analysis.analyze` for render folders (``read``: a :class:`~ese_toolkit.spec.ReadSpec`) and the bias
+        check, which rides on the candidate's analysis (one decode; a saved analysis must be of the same ``crop``).
     inconclusive
         ``"fail"`` (default) or ``"pass"``: what an inconclusive gate does.
-    allow_different_references
-        Compare sides analysed against different references (by pixel digest) instead of refusing them.
-    save_dir
-        When the gate fails, write the JSON verdict, the band table and a plot there.
+    allow_different_references, save_dir
+        Compare sides analysed against different references (by pixel digest) instead of refusing them. When the
+        gate fails, write the JSON verdict, the band table and a plot in ``save_dir``.
 
     Returns
     -------
@@ -376,7 +376,8 @@ def compare(
     """
     alpha, confidence = _checked(alpha, confidence, color, inconclusive, equal_time, seed, allow_different_references)
     messages: list[str] = []
-    opts, check_opts = _read_options(color, layer, channels, reference_layer, reference_channels, input_transfer, crop, alpha=alpha)
+    opts, check_opts = _read_options(**read_options(read, color=color, layer=layer, channels=channels, reference_layer=reference_layer,
+                                                    reference_channels=reference_channels, input_transfer=input_transfer, crop=crop), alpha=alpha)
     early = CandidateBias.plan(candidate, reference, check_opts)  # the candidate's bias check rides on its analysis: one decode
     import_in_background("pandas")  # the band table is a DataFrame: import pandas while the sides are analysed (0.35 s)
     an_b, an_c, cand_renders, scales, ref_record, ref_warnings = _sides(baseline, candidate, reference, {**opts, "workers": workers,
