@@ -71,7 +71,7 @@ def test_pixel_moments_equal_without_prefetch(monkeypatch, tmp_path, rng):
     (tmp_path / "r_9.exr").write_bytes(b"broken")
     y = np.asarray(ref @ np.array([0.2126, 0.7152, 0.0722]))[:, :, None]
     a = pixel.pixel_moments(tmp_path, also_tiles=(2, 4), skewness=True, reference=y)
-    import ese_toolkit.gates.stream as stream  # the gates' chunk reduction decodes ahead
+    import ese_toolkit.analysis.decoded as stream  # the stream's decode stage (the gates' chunks read through it) decodes ahead
 
     monkeypatch.setattr(stream, "prefetch", lambda f, items: pf.prefetch(f, items, depth=0))
     b = pixel.pixel_moments(tmp_path, also_tiles=(2, 4), skewness=True, reference=y)

@@ -243,6 +243,25 @@ class GateAccumulator:
         """Record a render left out (unreadable, wrong size, crashed a worker, ...)."""
         self._res.skipped.append((int(index), str(name), str(reason)))
 
+    def take(self, item: Any, planes: Sequence[np.ndarray] | None, *, digest: str | None = None, time_s: float | None = None,
+             spp: float | None = None, reason: str | None = None) -> np.ndarray | None:
+        """:meth:`add` one decoded render of the stream (``item``: its ``index`` and ``name``), or :meth:`skip` it with ``reason``.
+
+        A render this gate leaves out (the reference's pixels, a channel
+        count, luminance of 2 planes) is recorded as skipped too. Returns its
+        scalar image, or ``None`` when it was skipped.
+        """
+        from ..analysis.read import Skip
+
+        if planes is None:
+            self.skip(item.index, item.name, str(reason))
+            return None
+        try:
+            return self.add(planes, index=item.index, name=item.name, digest=str(digest), time_s=time_s, spp=spp)
+        except Skip as exc:
+            self.skip(item.index, item.name, str(exc))
+            return None
+
     def finish(self) -> GateChunk:
         """The chunk's result (skips in input order); the accumulator takes no more renders."""
         self._done = True

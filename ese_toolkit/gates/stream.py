@@ -24,7 +24,6 @@ References
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -32,32 +31,11 @@ import numpy as np
 
 from ..analysis.reduce import Chunk, render_rows
 from ..analysis.stages import PassKind, register_pass
-from ..parallel import mark
-from ..prefetch import Failed, prefetch
 from ..stats import Moments
 from .accumulate import GateAccumulator, GateChunk, merge_gate, sq_diff
 
 __all__ = ["GateAccumulator", "GateChunk", "gate_chunk", "merge_gate", "gate_to_arrays", "gate_from_arrays", "gate_bytes", "sq_diff",
            "gate_moments", "gate_state", "moments_of"]
-
-
-def _load(it: Any, *, layer, channels, transfer) -> Any:
-    from ..analysis.read import load_planes
-
-    mark(it.index)  # decoded in the prefetch thread: a crash names this item
-    return load_planes(it, layer=layer, channels=channels, transfer=transfer)
-
-
-def _decoded(got: Any, shape) -> tuple[tuple[np.ndarray, ...], Any, Any, str]:
-    """``(planes, time, spp, digest)`` of one decoded item; raises ``Skip``/``ValueError`` to skip it."""
-    from ..analysis.read import validate_planes
-    from ..independence import pixel_digest
-
-    if isinstance(got, Failed):
-        raise got.error
-    planes, t, s = got
-    validate_planes(planes, tuple(shape), None)
-    return planes, t, s, pixel_digest(planes)
 
 
 class _Spill:
@@ -79,21 +57,22 @@ class _Spill:
         self.rows["skipped_index"].append(it.index)
         self.rows["skipped_reason"].append(why)
 
-    def add(self, it: Any, got: Any, digest: str | None) -> None:
+    def add(self, it: Any, got: Any) -> None:
+        """One item of :func:`~ese_toolkit.analysis.decoded.decoded`: kept, or its skip reason (revalidated with the analysis' channel count)."""
+        from ..analysis.decoded import Unused
         from ..analysis.read import Skip, validate_planes
 
-        if isinstance(got, Failed):
-            if isinstance(got.error, Skip):
-                return self.skip(it, str(got.error))
-            self.ok = False
-            return None
-        planes, t, s = got
+        if isinstance(got, Unused):
+            if got.failed:  # the analysis would not skip it: decode that chunk again there
+                self.ok = False
+                return None
+            return self.skip(it, got.reason)
         try:
-            validate_planes(planes, self.shape, self.n_channels)
+            validate_planes(got.planes, self.shape, self.n_channels)
         except Skip as exc:
             return self.skip(it, str(exc))
-        for k, v in (("index", it.index), ("y", np.stack(planes, axis=-1)), ("digest", digest), ("time_s", np.nan if t is None else float(t)),
-                     ("spp", np.nan if s is None else float(s))):
+        for k, v in (("index", it.index), ("y", np.stack(got.planes, axis=-1)), ("digest", got.digest),
+                     ("time_s", np.nan if got.time_s is None else float(got.time_s)), ("spp", np.nan if got.spp is None else float(got.spp))):
             self.rows[k].append(v)
         return None
 
@@ -125,35 +104,18 @@ def gate_chunk(chunk: Chunk, *, levels: Sequence[int], skewness: bool, color: st
     worker; ``spill``: a folder where the decoded planes are kept for the
     analysis of the same renders (:class:`_Spill`; ``spill_channels``: its channel count).
     """
-    from ..analysis.read import Skip
+    from ..analysis.decoded import Decoded, decoded
 
-    crashed = crashed or {}
     acc = GateAccumulator(levels=levels, skewness=skewness, color=color, n_channels=n_channels, reference=reference,
                           reference_digest=reference_digest)
     keep = None if spill is None else _Spill(spill, shape, spill_channels)
-    todo = []
-    for it in chunk.items:
-        if it.index not in crashed:
-            todo.append(it)
-            continue
-        acc.skip(it.index, it.name, crashed[it.index])
+    for it, got in decoded(chunk.items, layer=layer, channels=channels, shape=shape, transfer=transfer, crashed=crashed):
         if keep is not None:
-            keep.skip(it, crashed[it.index])
-    load = functools.partial(_load, layer=layer, channels=channels, transfer=transfer)
-    for it, got in prefetch(load, todo):
-        try:
-            planes, t, s, digest = _decoded(got, shape)
-        except (Skip, ValueError) as exc:
-            if keep is not None:
-                keep.add(it, got, None)
-            acc.skip(it.index, it.name, str(exc))
-            continue
-        if keep is not None:
-            keep.add(it, got, digest)
-        try:
-            acc.add(planes, index=it.index, name=it.name, digest=digest, time_s=t, spp=s)
-        except Skip as exc:
-            acc.skip(it.index, it.name, str(exc))
+            keep.add(it, got)
+        if isinstance(got, Decoded):
+            acc.take(it, got.planes, digest=got.digest, time_s=got.time_s, spp=got.spp)
+        else:
+            acc.take(it, None, reason=got.reason)
     if keep is not None:
         keep.write(chunk)
     return acc.finish()
