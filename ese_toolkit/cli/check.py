@@ -80,15 +80,12 @@ def check_cli(
     sequential: bool = typer.Option(False, "--sequential", help="Each run into the same --out is one look at a growing render set, tested at its share of --alpha (alpha x 6/(pi^2 k^2) at look k), so re-checking after INCONCLUSIVE keeps the false-alarm rate at alpha. State: OUT/sequential.json. docs/ci.md, 'Sequential looks'."),
     spending: str = typer.Option("basel", "--spending", help="With --sequential: how alpha is spent over looks, 'basel' (alpha x 6/(pi^2 k^2), default) or 'geometric' (alpha / 2^k)."),
 ) -> None:
-    from ..analysis.read import refuse_input_folder
-    from ..errors import InputError
-    from ..gates import check
+    from ..gates.result import check_output_folder
 
-    if inconclusive not in ("pass", "fail"):
-        raise InputError(f"--inconclusive must be 'pass' or 'fail'; got {inconclusive!r}")
     renders = renders_argument(renders)
-    refuse_input_folder(out, _input_dirs(renders, reference_runs))  # before any work
-
+    _check_policy(inconclusive)
+    check_output_folder(out, inputs=(renders, reference_runs))  # before any work
+    _start(workers, dask)
     plan = None
     if sequential:  # one look of a sequence: the level is this look's share of alpha (ese_toolkit.gates.sequential)
         from ..gates.sequential import begin_look
@@ -97,55 +94,63 @@ def check_cli(
                     "layer": layer, "channels": channels, "reference_layer": reference_layer, "reference_channels": reference_channels, "reference_n": reference_n,
                     "reference_precision": reference_precision, "reference_spp": reference_spp, "input_transfer": input_transfer}
         plan = begin_look(out, renders, gate="check", alpha=alpha, spending=spending, settings=settings, references=(reference, reference_std, reference_runs))
-    result = check(
-        renders,
-        reference,
-        alpha=plan.alpha_look if plan is not None else alpha,
-        correction=correction,
-        test=test,
-        reference_std=reference_std,
-        reference_n=reference_n,
-        reference_runs=reference_runs,
-        tile=_parse_tile(tile),
-        screen=screen,
-        image_test=image_test,
-        max_value=max_value,
-        layer=layer,
-        channels=parse_channels(channels),
-        reference_layer=reference_layer,
-        reference_channels=parse_channels(reference_channels),
-        color=color,
-        reference_precision=reference_precision,
-        reference_spp=reference_spp,
-        progress=not quiet and sys.stderr.isatty(),
-        input_transfer=input_transfer,
-        crop=parse_crop(crop),
-        workers=workers,
-        dask=dask,
-    )
+    from ..gates import check
+
+    result = check(renders, reference, alpha=plan.alpha_look if plan is not None else alpha, correction=correction, test=test, reference_std=reference_std,
+                   reference_n=reference_n, reference_runs=reference_runs, tile=_parse_tile(tile), screen=screen, image_test=image_test, max_value=max_value,
+                   layer=layer, channels=parse_channels(channels), reference_layer=reference_layer, reference_channels=parse_channels(reference_channels),
+                   color=color, reference_precision=reference_precision, reference_spp=reference_spp, progress=not quiet and sys.stderr.isatty(),
+                   input_transfer=input_transfer, crop=parse_crop(crop), workers=workers, dask=dask)
     paths = result.save(out)
     if json_path is not None:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
         result.write_json(json_path)
     ci_outputs(result, junit=junit, inconclusive=inconclusive)
+    _report(result, paths, plan=plan, out=out, json_path=json_path, junit=junit, quiet=quiet, verbose=verbose)
+    code = result.exit_code(inconclusive=inconclusive)
+    if code:
+        raise typer.Exit(code)
+
+
+def _check_policy(inconclusive: str) -> None:
+    from ..errors import InputError
+
+    if inconclusive not in ("pass", "fail"):
+        raise InputError(f"--inconclusive must be 'pass' or 'fail'; got {inconclusive!r}")
+
+
+def _start(workers: Optional[int], dask: Optional[str]) -> None:
+    """Fork the workers first, then import what the tests and the figure need while they read (:mod:`ese_toolkit.parallel`)."""
+    from ..parallel import import_in_background, start
+
+    if dask is None:
+        start(workers)
+    import_in_background("scipy.special", "scipy.ndimage", "ese_toolkit.independence", "ese_toolkit.rates", "matplotlib.figure",
+                         "matplotlib.backends.backend_agg", "ese_toolkit.plots.layout", "ese_toolkit.plots.fork")
+
+
+def _report(result, paths, *, plan, out: Path, json_path: Optional[Path], junit: Optional[Path], quiet: bool, verbose: bool) -> None:
+    """The verdict line; unless ``quiet``, the look, the summary, the notes (``verbose``: all) and what was written."""
     head = result.messages[0]
     typer.echo(f"{result.verdict.upper()}: {head.split(': ', 1)[1] if head.startswith(result.verdict + ': ') else head}")
+    look_line = None
     if plan is not None:
         from ..gates.sequential import finish_look
 
         look_line = finish_look(plan, out, result, verdict_paths=(paths["verdict"], json_path))[1]
-        if not quiet:
-            typer.echo(f"  {look_line}")
-    if not quiet:
-        if not verbose:  # skipped renders are warnings, as analyze prints them (not part of the three lines)
-            for m in result.messages[1:]:
-                if m.startswith("skipped "):
-                    echo_err(f"ese: warning: {m}")
-        typer.echo(f"  {result.summary_line()}")
-        if verbose:
-            for m in result.messages[1:]:
-                typer.echo(f"  {m}")
-        typer.echo(f"  wrote {paths['verdict'].parent}/ ({', '.join(p.name for p in paths.values())})" + _more(result, verbose, junit))
-    raise typer.Exit(result.exit_code(inconclusive=inconclusive))
+    if quiet:
+        return
+    if look_line:
+        typer.echo(f"  {look_line}")
+    if not verbose:  # skipped renders are warnings, as analyze prints them (not part of the three lines)
+        for m in result.messages[1:]:
+            if m.startswith("skipped "):
+                echo_err(f"ese: warning: {m}")
+    typer.echo(f"  {result.summary_line()}")
+    if verbose:
+        for m in result.messages[1:]:
+            typer.echo(f"  {m}")
+    typer.echo(f"  wrote {paths['verdict'].parent}/ ({', '.join(p.name for p in paths.values())})" + _more(result, verbose, junit))
 
 
 def _more(result, verbose: bool, junit: Optional[Path]) -> str:
@@ -165,11 +170,3 @@ def _parse_tile(text: str) -> int | str:
         return int(text)
     except ValueError:
         raise InputError(f"--tile must be 'auto' or a whole number of pixels; got {text!r}") from None
-
-
-def _input_dirs(*inputs) -> dict:
-    d = {}
-    for i, x in enumerate(inputs):
-        if x is not None and Path(str(x)).is_dir():
-            d["input_dir" if i == 0 else "renders_dir"] = str(Path(str(x)).resolve())
-    return d

@@ -237,9 +237,13 @@ class CheckResult(Result):
 
     def save(self, out_dir: str | PathLike, *, prefix: str = "") -> dict[str, Path]:
         """Write ``{prefix}p_map.exr`` (raw p; ``p_adjusted.exr`` too), ``{prefix}t_map.exr`` (signed t: where the mean is off, and which way),
-        ``{prefix}p_hist.png`` and ``{prefix}verdict.json``."""
-        from ..io import write_exr
-        from .plots import plot_check
+        ``{prefix}p_hist.png`` and ``{prefix}verdict.json``.
+
+        The figure is drawn in a forked child while this process writes the
+        maps and the JSON (:func:`ese_toolkit.plots.fork.run_split`; here,
+        when it cannot fork or the child fails): the files are the same.
+        """
+        from ..plots.fork import run_split
 
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -250,13 +254,24 @@ class CheckResult(Result):
             "plot": out / f"{prefix}p_hist.png",
             "verdict": out / f"{prefix}verdict.json",
         }
-        write_exr(paths["p_map"], self.p_map)
-        write_exr(paths["p_adjusted"], self.p_adjusted)
-        write_exr(paths["t_map"], self.t_map if self.t_map is not None else np.full(self.p_map.shape, np.nan))
-        plot_check(self, paths["plot"])
-        self.write_json(paths["verdict"])
+        cost = {"plot": 1.0, "maps": 0.5 * self.p_map.size / 2e6, "verdict": 0.01}  # measured: a figure ~0.2 s, 3 maps at 2 Mpx ~0.1 s
+        run_split(("plot", "maps", "verdict"), lambda part: self._write(part, paths), cost=cost.__getitem__)
         return paths
 
+    def _write(self, parts: Any, paths: Mapping[str, Path]) -> None:
+        """Write the named outputs of :meth:`save` (``"maps"``, ``"plot"``, ``"verdict"``)."""
+        from ..io import write_exr
+        from .plots import plot_check
+
+        for what in parts:
+            if what == "maps":
+                write_exr(paths["p_map"], self.p_map)
+                write_exr(paths["p_adjusted"], self.p_adjusted)
+                write_exr(paths["t_map"], self.t_map if self.t_map is not None else np.full(self.p_map.shape, np.nan))
+            elif what == "plot":
+                plot_check(self, paths["plot"])
+            else:
+                self.write_json(paths["verdict"])
 
 RULE = (
     "biased when any family rejects at its share of alpha: each tile level's elements (t-tests that pass the pooled-skewness "

@@ -241,3 +241,19 @@ def test_errors_use_the_option_names(render_folder, tmp_path):
     assert r.exit_code == 2 and "--workers must be a positive integer; got 0" in r.output and "None" not in r.output, r.output
     r = _run("check", render_folder, "--tile", "0", "--out", tmp_path / "o3")
     assert r.exit_code == 2 and r.output.startswith("ese: error: --tile must be") and "None" not in r.output, r.output
+
+
+def test_the_output_folder_is_checked_before_any_work(render_folder, tmp_path):
+    afile = tmp_path / "taken"
+    afile.write_text("x")
+    files = sorted(str(p) for p in (render_folder / "renders").glob("*.exr"))
+    for args, says in (
+        (("check", tmp_path / "missing", "--out", afile), "is a file, not a folder"),  # before the missing renders are noticed
+        (("check", *files, "--out", render_folder / "renders" / "o"), "is inside the input folder"),  # the folder of listed files
+        (("check", f"{render_folder}/renders/*.exr", "--out", render_folder / "renders" / "o"), "is inside the input folder"),
+    ):
+        r = _run(*args)
+        assert r.exit_code == 2, r.output
+        lines = [ln for ln in r.output.splitlines() if ln.strip()]
+        assert len(lines) == 1 and says in lines[0], r.output
+    assert not (render_folder / "renders" / "o").exists()
