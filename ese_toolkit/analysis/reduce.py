@@ -29,7 +29,7 @@ import numpy as np
 from ..arrayfile import read_arrays, write_arrays
 from ..parallel import mark
 from ..stats import Moments
-from ..color import RELATIVE_FORMS
+from ..color import COLOR_MODES, RELATIVE_FORMS
 from .kernel import luminance_update, merge_into, pixel_digest, pixels_update, power_update, scalar_image, scalar_planes, shifted_add, shifted_moments
 from .read import Item, Skip, load_planes, reference_skip, validate_planes
 
@@ -351,12 +351,13 @@ class _ErrorPass:
 
     def add(self, planes: tuple[np.ndarray, ...]) -> tuple[float, float | None, np.ndarray]:
         """``(MSE, D with the previous render or None, radial average)`` of one render, accumulated."""
-        fused = self.color == "luminance" and not self.relative and len(planes) != 2
+        weights = COLOR_MODES[self.color].weights  # a weighted-sum mode (luminance) is fused with its weights
+        fused = weights is not None and not self.relative and len(planes) != 2
         if fused:
             e = self.spare if self.spare is not None else np.empty(self.ref.shape)
             err, efirst = self.error.slots(e.shape)
             pix, pfirst = self.pixels.slots(planes[0].shape + (len(planes),)) if self.accumulate_pixels else (None, False)
-            e2, d2 = luminance_update(planes, self.ref, e, self.prev, err, efirst, pix, pfirst)
+            e2, d2 = luminance_update(planes, self.ref, e, self.prev, err, efirst, pix, pfirst, weights=weights)
         else:
             px = planes[0][:, :, None] if len(planes) == 1 else np.stack(planes, axis=-1)
             e = scalar_image(px, self.color) - self.ref

@@ -31,6 +31,7 @@ import numpy as np
 
 from ..analysis.reduce import Chunk, render_rows
 from ..analysis.stages import PassKind, register_pass
+from ..color import COLOR_MODES
 from ..stats import Moments
 from .accumulate import GateAccumulator, GateChunk, merge_gate, sq_diff
 
@@ -237,10 +238,11 @@ def gate_state(items: Sequence[Any], *, shape: tuple[int, int] | None, color: st
     from ..analysis.read import probe_shape
 
     n_ch = None
-    if items and (shape is None or (color == "rgb" and channels is None)):
+    per_channel = COLOR_MODES[color].per_channel  # every channel its own scalar: the count matters
+    if items and (shape is None or (per_channel and channels is None)):
         probed, c = probe_shape(items, layer=layer, channels=channels, transfer=transfer)
-        shape, n_ch = shape or probed, (c if color == "rgb" else None)
-    if color == "rgb" and channels is not None:
+        shape, n_ch = shape or probed, (c if per_channel else None)
+    if per_channel and channels is not None:
         n_ch = len(channels)
     return {"levels": tuple(dict.fromkeys([tile, *also_tiles])), "skewness": skewness, "color": color, "layer": layer, "channels": channels,
             "shape": tuple(shape or (0, 0)), "n_channels": n_ch, "transfer": transfer, "reference": reference,
