@@ -20,9 +20,11 @@ at checkpoints, not per chunk (:mod:`ese_toolkit.analysis.runner`):
 - renders added to the folder later are folded in: appending after the last
   name reuses the prefix and the last group's entries, and computes only the
   chunks after them; a file inserted or changed inside the prefix
-  invalidates the prefix (its merged accumulators cannot be split), and
-  those renders are computed again (the product decision of issue 18: a
-  rerun of a changed render set costs a fresh run, a grown one only its growth);
+  invalidates it (its merged accumulators cannot be split): the run resumes
+  from the longest older prefix before it (up to :data:`OLDER_PREFIXES`
+  are kept, :func:`thin_prefixes`), and the renders after it are computed
+  again (the product decision of issue 18: a grown render set costs only its
+  growth, a changed one about the second half from the change on);
 - a changed file or option gives a new key, so a stale result is never used;
 - merging cached and fresh chunk results in chunk order gives exactly the
   bits of a run without the cache.
@@ -52,7 +54,7 @@ import json
 import mmap
 import os
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -61,12 +63,40 @@ import numpy as np
 
 from .arrayfile import atomic_file, read_arrays, write_arrays
 
-__all__ = ["FORMAT", "RACY_S", "ChunkCache", "hash_file", "stat_signature", "known_hashes", "chunk_key", "atomic_write_bytes"]
+__all__ = ["FORMAT", "RACY_S", "OLDER_PREFIXES", "thin_prefixes", "ChunkCache", "hash_file", "stat_signature", "known_hashes", "chunk_key", "atomic_write_bytes"]
 
 #: Bumped whenever what a cache entry holds changes.
 FORMAT = 4
 #: Files modified less than this many seconds before the run are not cached.
 RACY_S = 2.0
+#: Older prefixes kept beside the latest (one per power of two below its length: about 1/2, 1/4, 1/8 of it).
+OLDER_PREFIXES = 3
+
+
+def thin_prefixes(lengths: Sequence[int], latest: int, *, keep: int | None = None) -> list[int]:
+    """Which older prefix lengths to keep beside the latest one: the longest at most ``2**j`` for the ``keep`` largest ``2**j < latest``.
+
+    Each level's holder only changes while the latest is below it, so
+    thinning after every checkpoint keeps what a later one needs, and a file
+    changed at chunk ``c`` (beyond the lowest level) costs at most about the
+    chunks from ``c / 2`` on.
+
+    Examples
+    --------
+    >>> thin_prefixes([4, 8, 12, 16, 20, 24, 28], 32)
+    [16, 8, 4]
+    >>> thin_prefixes([4, 12], 16)
+    [4]
+    """
+    keep = OLDER_PREFIXES if keep is None else keep
+    out: list[int] = []
+    level = 1 << max(int(latest) - 1, 1).bit_length() - 1  # the largest power of two below latest
+    while level >= 1 and len(out) < keep:
+        best = max((m for m in lengths if m <= level), default=None)
+        if best is not None and best not in out:
+            out.append(best)
+        level //= 2
+    return out
 
 
 def atomic_write_bytes(path: str | PathLike, data: bytes) -> None:
@@ -204,28 +234,68 @@ class ChunkCache:
         self.folder.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(self.folder / "index.json", (json.dumps({"format": FORMAT, "files": files}) + "\n").encode())
 
-    def _prefix_path(self, stage: str) -> Path:
-        return self.folder / f"prefix-{stage}.arr"
+    def _prefix_path(self, stage: str, m: int | None = None) -> Path:
+        """The latest prefix of ``stage`` (``m=None``), or the older one that merges ``m`` chunks."""
+        return self.folder / (f"prefix-{stage}.arr" if m is None else f"prefix-{stage}.{m}.arr")
 
-    def load_prefix(self, stage: str) -> tuple[list[str], dict[str, np.ndarray]] | None:
-        """The stored prefix of ``stage``: the keys of the chunks it merges, and its arrays."""
-        if self.fresh:
-            return None
+    def _read_prefix(self, path: Path) -> tuple[list[str], dict[str, np.ndarray]] | None:
         try:
-            data = dict(read_arrays(self._prefix_path(stage)))
-            keys = [str(k) for k in data.pop("prefix_keys")]
-        except (OSError, ValueError, KeyError):  # missing or damaged: start from the chunk files
+            data = dict(read_arrays(path))
+            keys = [str(k) for k in np.asarray(data.pop("prefix_keys")).reshape(-1)]
+        except (OSError, ValueError, KeyError):  # missing or damaged
             return None
         return keys, data
+
+    def _older_prefixes(self, stage: str) -> dict[int, Path]:
+        out = {}
+        for p in self.folder.glob(f"prefix-{stage}.*.arr"):
+            m = p.name[len(f"prefix-{stage}.") : -len(".arr")]
+            if m.isdigit():
+                out[int(m)] = p
+        return out
+
+    def load_prefixes(self, stage: str) -> Iterator[tuple[list[str], dict[str, np.ndarray]]]:
+        """The stored prefixes of ``stage``, longest first: the keys of the chunks each merges, and its arrays.
+
+        A damaged one is left out (the caller then starts from a shorter one, or the chunk files).
+        """
+        if self.fresh:
+            return
+        older = self._older_prefixes(stage)
+        for path in [self._prefix_path(stage), *(older[m] for m in sorted(older, reverse=True))]:
+            got = self._read_prefix(path)
+            if got is not None:
+                yield got
+
+    def load_prefix(self, stage: str) -> tuple[list[str], dict[str, np.ndarray]] | None:
+        """The latest stored prefix of ``stage``: the keys of the chunks it merges, and its arrays."""
+        return None if self.fresh else self._read_prefix(self._prefix_path(stage))
 
     def save_prefix(self, stage: str, keys: Sequence[str], arrays: Mapping[str, np.ndarray]) -> None:
         """Store the merged result of the chunks ``keys`` (in order), then drop their chunk files.
 
         This compaction keeps the cache at one merged set of accumulators plus
-        the few chunks not yet folded in, whatever the number of renders.
+        the few chunks not yet folded in, whatever the number of renders. The
+        previous prefix is kept (renamed, not rewritten) when it is a prefix of
+        this one; of those older prefixes, at most :data:`OLDER_PREFIXES`
+        survive, one per power of two below this one's length
+        (:func:`thin_prefixes`), so a file changed inside the latest one costs
+        about the chunks from half its position on, not all of them.
         """
         self._ensure()
-        write_arrays(self._prefix_path(stage), {"prefix_keys": np.asarray(list(keys), dtype=str), **arrays})
+        keys = list(keys)
+        latest = self._prefix_path(stage)
+        prev = None if self.fresh else self._read_prefix(latest)
+        older = self._older_prefixes(stage)
+        if prev is not None and len(prev[0]) < len(keys) and prev[0] == keys[: len(prev[0])]:
+            older[len(prev[0])] = self._prefix_path(stage, len(prev[0]))
+            os.replace(latest, older[len(prev[0])])
+        keep = set(thin_prefixes(sorted(older), len(keys)))
+        for m, path in older.items():
+            got = self._read_prefix(path) if m in keep else None
+            if got is None or got[0] != keys[:m]:
+                path.unlink(missing_ok=True)
+        write_arrays(latest, {"prefix_keys": np.asarray(keys, dtype=str), **arrays})
         for k in keys:
             self.used.discard(k)
             try:

@@ -276,3 +276,31 @@ def test_a_cache_that_cannot_be_written_only_costs_its_reuse(tmp_path, monkeypat
     assert sum("cache not written" in str(w.message) for w in caught) == 1  # said once
     _same(a, ese.analyze(d, ref, workers=1, examples=False))
     assert not list((tmp_path / "c").glob("prefix-*.arr"))
+
+
+def test_a_changed_file_resumes_from_the_longest_prefix_before_it(tmp_path, monkeypatch):
+    # With checkpoints after every group, shorter prefixes (about 1/2, 1/4 of
+    # the latest) are kept: a file changed in the second half of the set costs
+    # the renders after the kept prefix before it, not the whole set.
+    from ese_toolkit.cache import thin_prefixes
+
+    monkeypatch.setattr(runner, "CHECKPOINT_S", 0.0)
+    d, c = tmp_path / "renders", tmp_path / "c"
+    _write(d, _names(0, 120))
+    ref = np.full((16, 20, 3), 0.5)
+    ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
+    bounds = chunk_bounds(sorted(p.name for p in d.glob("*.exr")))
+    tail = (len(bounds) - 1) // GROUP * GROUP
+    kept = sorted(int(p.name.split(".")[1]) for p in c.glob("prefix-error.*.arr"))
+    assert kept == sorted(thin_prefixes(range(GROUP, tail, GROUP), tail)) and kept  # e.g. 4 and 8 beside 16
+    victim = bounds[max(kept)][0]  # the first render after the longest older prefix
+    time.sleep(0.01)
+    _write(d, [f"r_{victim:03d}.exr"], seed=5)
+    r = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
+    before = sum(len(b) for b in bounds[: max(kept)])
+    assert r.options["cache"]["reused"] >= before, (r.options["cache"], before)
+    _same(r, ese.analyze(d, ref, workers=1, examples=False))
+    # an option change: no older prefix of the other options survives the next checkpoint
+    ese.analyze(d, ref, workers=1, cache_dir=c, color="rgb", examples=False)
+    again = ese.analyze(d, ref, workers=1, cache_dir=c, color="rgb", examples=False)
+    assert again.options["cache"]["reused"] == 120

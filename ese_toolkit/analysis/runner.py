@@ -8,9 +8,11 @@ the same bits.
 
 The cache (:mod:`ese_toolkit.cache`) is written at checkpoints, not per
 chunk: every :data:`CHECKPOINT_S` seconds, and when the pass ends, the
-groups merged so far are stored as one prefix entry; only the chunks of the
-last group (those renders appended later change) keep entries of their own.
-A killed run resumes from its last checkpoint. See ``docs/scale.md``.
+groups merged so far are stored as one prefix entry (a few shorter ones are
+kept, :func:`~ese_toolkit.cache.thin_prefixes`); only the chunks of the last
+group (those renders appended later change) keep entries of their own. A
+killed run resumes from its last checkpoint; a changed file resumes from the
+longest prefix before it. See ``docs/scale.md``.
 """
 
 from __future__ import annotations
@@ -205,11 +207,9 @@ def _plan(chunks: Sequence[Chunk], start: int, cached: list[bool], *, remote: bo
 
 
 def _stored_prefix(cache: Any, stage: str, keys: list[str | None], chunks: Sequence[Chunk]) -> tuple[int, Any]:
-    """A stored prefix (whole groups, merged in order) that still matches the chunks."""
+    """The longest stored prefix (whole groups, merged in order) that still matches the chunks."""
     kind = pass_kind(stage)
-    got = cache.load_prefix(stage) if cache is not None else None
-    if got is not None:
-        pkeys, arrays = got
+    for pkeys, arrays in (cache.load_prefixes(stage) if cache is not None else ()):
         m = len(pkeys)
         if m and m % GROUP == 0 and pkeys == keys[:m]:
             r = kind.from_arrays(arrays, _prefix_chunk(chunks, m))
