@@ -116,23 +116,19 @@ def check(
     dask: Any = None,
     cache_dir: str | PathLike | None = None,
     fresh: bool = False,
-    spill_dir: str | PathLike | None = None,
     crop: Sequence[int] | None = None, read: ReadSpec | None = None,
 ) -> CheckResult:
     r"""Test whether a set of renders is unbiased against a reference (the bias gate).
 
-    Two stages: :func:`gather_check` reads the renders once and the reference (its options: ``test``, ``tile``,
-    ``reference_std``, ``reference_n``, ``reference_runs``, ``reference_spp``, ``progress``, ``workers``, ``dask``,
-    ``cache_dir``, ``fresh``, ``spill_dir``; what is read: ``layer``, ``channels``, ``reference_layer``,
-    ``reference_channels``, ``color``, ``input_transfer``, ``crop``, or them all as ``read``, a
-    :class:`~ese_toolkit.spec.ReadSpec`), then :func:`run_check` tests at
-    ``alpha`` (``correction``, ``screen``, ``image_test``, ``max_value``,
-    ``inconclusive_reasons``, ``reference_precision``, ``save_dir``). Every
-    option is checked, and ``save_dir`` too (:func:`~.result.check_output_folder`),
-    before any file is read. The method is described in the module's
-    docstring, :mod:`ese_toolkit.gates.check`, with its references.
-    ``renders`` may also be an :class:`~ese_toolkit.analysis.Analysis`: its
-    renders are re-read from its input folder when it exists; otherwise the
+    :func:`gather_check` reads the renders once and the reference (its
+    options: the read options and ``test``, ``tile``, the reference's
+    variance and spp), then :func:`run_check` tests at ``alpha`` (with
+    ``correction``, ``screen``, ``image_test``, ``max_value``,
+    ``inconclusive_reasons``, ``reference_precision``, ``save_dir``); see
+    them for each parameter. Every option, and ``save_dir``, is checked
+    before any file is read. The method and its references: the module's
+    docstring. ``renders`` may be an :class:`~ese_toolkit.analysis.Analysis`:
+    its renders are re-read from its input folder when it exists, else the
     verdict is inconclusive (mean and std alone cannot be screened).
 
     Returns
@@ -157,22 +153,18 @@ def check(
     """
     run = {"alpha": alpha, "correction": correction, "screen": screen, "image_test": image_test, "max_value": max_value,
            "inconclusive_reasons": tuple(inconclusive_reasons), "reference_precision": reference_precision, "save_dir": save_dir}
-    check_run_options(**run)
-    from ..analysis import Analysis
-
-    if isinstance(renders, Analysis):
-        chosen = check_read_options(tile, test, reference, reference_std, reference_n, reference_runs)[1]
-        src = _analysis_source(renders, reference)
-        if src is None:
-            return _bare_analysis(renders, alpha=run["alpha"], correction=correction, test=chosen)
-        renders, reference = src
+    run["alpha"] = check_run_options(**run)
+    renders, reference, bare = _unwrap_analysis(renders, reference, alpha=run["alpha"], correction=correction,
+                                                test=lambda: check_read_options(tile, test, reference, reference_std, reference_n, reference_runs)[1])
+    if bare is not None:
+        return bare
     if save_dir is not None:
         check_output_folder(save_dir, inputs=(renders, reference_runs), what="save_dir", hint="choose another save_dir")
     read = read_options(read, layer=layer, channels=channels, reference_layer=reference_layer, reference_channels=reference_channels,
                         color=color, input_transfer=input_transfer, crop=crop)
     inputs = gather_check(renders, reference, test=test, tile=tile, reference_std=reference_std, reference_n=reference_n,
                           reference_runs=reference_runs, reference_spp=reference_spp, progress=progress, workers=workers, dask=dask,
-                          cache_dir=cache_dir, fresh=fresh, spill_dir=spill_dir, **read)
+                          cache_dir=cache_dir, fresh=fresh, **read)
     return run_check(inputs, **run)
 
 
@@ -280,6 +272,19 @@ def _identical(s: GateRenders, r: ReferenceSet, ctx, precision: float) -> tuple[
 def _rule(screen: bool | str) -> str | None:
     """The screen's rule by name (``None``: no screen)."""
     return (DEFAULT_RULE if screen is True else screen) if screen else None
+
+
+def _unwrap_analysis(renders: Any, reference: Any, *, alpha: float, correction: str, test: Any) -> tuple[Any, Any, CheckResult | None]:
+    """An :class:`~ese_toolkit.analysis.Analysis` as its renders and reference on disk, or (not at hand) the inconclusive result."""
+    from ..analysis import Analysis
+
+    if not isinstance(renders, Analysis):
+        return renders, reference, None
+    chosen = test()
+    src = _analysis_source(renders, reference)
+    if src is None:
+        return renders, reference, _bare_analysis(renders, alpha=alpha, correction=correction, test=chosen)
+    return (*src, None)
 
 
 def _analysis_source(an, reference) -> tuple[Any, Any] | None:

@@ -84,7 +84,6 @@ def gather_check(
     dask: Any = None,
     cache_dir: str | PathLike | None = None,
     fresh: bool = False,
-    spill_dir: str | PathLike | None = None,
     crop: Sequence[int] | None = None,
 ) -> CheckInputs:
     """Read the renders (once) and the reference into the bias gate's :class:`CheckInputs`.
@@ -98,8 +97,8 @@ def gather_check(
     or ``reference_runs``: the reference's variance (Welch); ``reference_spp``;
     what to read (``layer``, ``channels``, ``reference_layer``,
     ``reference_channels``, ``color``, ``input_transfer``, ``crop``); how
-    (``progress``, ``workers``, ``dask``, ``cache_dir``, ``fresh``,
-    ``spill_dir``). The numbers do not depend on how.
+    (``progress``, ``workers``, ``dask``, ``cache_dir``, ``fresh``). The
+    numbers do not depend on how.
 
     Raises
     ------
@@ -117,8 +116,8 @@ def gather_check(
     else:
         s = read_renders(renders, reference, levels=levels, progress=progress, find_reference=reference_runs is None,
                          reference_layer=reference_layer, reference_channels=reference_channels, input_transfer=input_transfer,
-                         workers=workers, dask=dask, cache_dir=cache_dir if crop is None else None, fresh=fresh, spill_dir=spill_dir,
-                         crop=crop, **opts)
+                         workers=workers, dask=dask, cache_dir=cache_dir if crop is None else None, fresh=fresh, crop=crop,
+                         **opts)
     r = read_reference_set(s, reference, reference_std, reference_n, reference_runs, chosen, levels=levels, **opts)
     runs = reference_runs is not None
     ref_used = reference_runs if runs else (s.moments.found_reference if reference is None else reference)

@@ -206,15 +206,10 @@ def pooled_skewness(
     magnitude, it replaces it (positive: a missed bright tail); ``"pooled"``
     is the block estimate alone.
 
-    ``pixels``: the pixels' cumulants and their block sums, shared by every
-    level of a run (:class:`PixelCumulants`; the same bits as
-    ``pixel_variance``/``pixel_skewness``, which it replaces).
-
-    ``rows``: ``(a, e)``, only the element rows ``a`` to ``e`` (multiples
-    of the block ``max(1, pool // k)``, or ``e`` the last row), read with one
-    block of rows around them (the tail's window is at most a block): the
-    same bits as those rows of the whole level, so a level can be split
-    across threads.
+    ``pixels`` (:class:`PixelCumulants`, shared by a run's levels) replaces
+    ``pixel_variance``/``pixel_skewness`` with the same bits; ``rows=(a, e)``:
+    only element rows ``a`` to ``e`` (block-aligned), the same bits as the
+    whole level's (:func:`_pooled_rows`), so a level can be split over threads.
 
     Examples
     --------
