@@ -34,3 +34,20 @@ def test_a_mode_is_its_kernel(name):
     assert np.array_equal(got.reshape(3, 4, -1), want.reshape(3, 4, -1)) and np.array_equal(to_scalar(x, name), got)
     assert mode.out_channels(None) == (3 if mode.per_channel else 1) and mode.out_channels(4) == (4 if mode.per_channel else 1)
     assert (mode.weights is None) == mode.per_channel
+
+
+def test_a_new_weighted_mode_is_one_entry(monkeypatch):
+    """A weighted-sum mode added to COLOR_MODES runs through the analysis' fused kernel and its fallback with its own weights."""
+    from ese_toolkit import analyze
+
+    w = np.array([0.0, 1.0, 0.0])
+    green = ColorMode("green", lambda x: x[..., 1:2], w, per_channel=False, mse_over=" (green)", std=lambda s: s[..., 1:2])
+    monkeypatch.setitem(COLOR_MODES, "green", green)
+    rng = np.random.default_rng(11)
+    ref = rng.random((10, 12, 3))
+    renders = [ref + rng.normal(0, 0.1, ref.shape) * np.array([3.0, 1.0, 5.0]) for _ in range(6)]
+    a = analyze(renders, ref, color="green", workers=1, examples=False)
+    truth = np.array([np.mean((r[..., 1] - ref[..., 1]) ** 2) for r in renders])
+    assert np.allclose(a.mse, truth, rtol=1e-13, atol=0)
+    assert not np.allclose(analyze(renders, ref, workers=1, examples=False).mse, truth)  # luminance weighs the noisy channels
+    assert "(green)" in a.summary()["estimators"]["mse"]
