@@ -15,6 +15,9 @@ turns the merged moments into the check's render set
 numbers as ``check(candidate, reference)``, without a second decode. A user
 error of the check (too few renders, identical renders, ...) is raised
 there, after the analyses, as when the check ran last.
+
+:func:`analyze_with_check` does the same for one render folder: its
+analysis and its bias check from one decode (``ese analyze --check``).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import numpy as np
 from ..analysis.stages import Rider, Riders, register_rider
 from ..errors import EseError
 
-__all__ = ["GATES_RIDER", "CandidateBias"]
+__all__ = ["GATES_RIDER", "CandidateBias", "analyze_with_check"]
 
 
 def _start(state: Any) -> Any:
@@ -127,3 +130,29 @@ class CandidateBias:
             return check(self.candidate, self.reference, **self.check_opts)
         read = {k: v for k, v in self.check_opts.items() if k != "alpha"}
         return run_check(gather_check(renders_of(self.plan_, total), self.reference, **read), alpha=self.check_opts["alpha"])
+
+
+def analyze_with_check(renders: Any, reference: Any = None, *, alpha: float = 0.01, color: str = "luminance", layer: str | None = None,
+                       channels: Any = None, reference_layer: str | None = None, reference_channels: Any = None,
+                       input_transfer: str | None = None, crop: Any = None, **analyze_options: Any) -> tuple[Any, Any]:
+    """``(Analysis, CheckResult)`` of a render folder from one decode: the bias check rides on the analysis.
+
+    The same numbers as ``analyze(renders, reference, ...)`` and ``check(renders, reference, alpha=alpha, ...)``
+    run one after the other (``analyze_options``: the other options of :func:`ese_toolkit.analysis.analyze`).
+
+    Raises
+    ------
+    InputError
+        No reference (given, or ``reference.exr`` beside the renders): the check needs one; what either raises.
+    """
+    from ..analysis import analyze
+    from ..errors import InputError
+
+    read = {"color": color, "layer": layer, "channels": tuple(channels) if channels is not None else None, "reference_layer": reference_layer,
+            "reference_channels": tuple(reference_channels) if reference_channels is not None else None, "input_transfer": input_transfer,
+            "crop": crop}
+    bias = CandidateBias.plan(renders, reference, {"alpha": alpha, **read})
+    if bias is None:
+        raise InputError("the bias check needs a reference: give one, or put reference.exr beside the renders")
+    an = analyze(renders, reference, riders=bias.riders(), **read, **analyze_options)
+    return an, bias.result()

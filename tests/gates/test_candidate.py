@@ -103,3 +103,31 @@ def test_a_check_error_is_raised_after_the_analyses(sides, tmp_path):
     write_exr(tmp_path / "one" / "r_0.exr", img)
     with pytest.raises(InputError, match="^baseline: need at least 2 renders"):
         compare(tmp_path / "one", tmp_path / "copies", reference=sides / "ref.exr", workers=1, n_boot=300)
+
+
+def test_analyze_with_check_is_analyze_then_check_from_one_decode(sides, tmp_path, monkeypatch):
+    import ese_toolkit as ese
+    from ese_toolkit.gates.candidate import analyze_with_check
+
+    an_own = ese.analyze(sides / "cand", sides / "ref.exr", workers=1, examples=False)
+    ck_own = check(sides / "cand", sides / "ref.exr", alpha=0.02, workers=1)
+    opened: Counter = Counter()
+    inner = readers.READ_IMAGE_METHODS["OpenEXR"]
+
+    def counting(path, **kw):
+        opened[Path(path).name] += 1
+        return inner(path, **kw)
+
+    monkeypatch.setitem(readers.READ_IMAGE_METHODS, "OpenEXR", counting)
+    an, ck = analyze_with_check(sides / "cand", sides / "ref.exr", alpha=0.02, workers=1, examples=False, cache_dir=tmp_path / "c")
+    assert [opened[f"r_{i:03d}.exr"] for i in range(1, 20)] == [1] * 19
+    _same_check(ck, ck_own)
+    assert ck.verdict == "biased"
+    np.testing.assert_array_equal(an.mse, an_own.mse)
+    np.testing.assert_array_equal(an.sdpp_image, an_own.sdpp_image)
+    opened.clear()
+    an2, ck2 = analyze_with_check(sides / "cand", sides / "ref.exr", alpha=0.02, workers=1, examples=False, cache_dir=tmp_path / "c")
+    assert not any(opened[f"r_{i:03d}.exr"] for i in range(1, 20))  # both from the cache: the rider's moments are in the entries
+    _same_check(ck2, ck_own)
+    with pytest.raises(InputError, match="needs a reference"):
+        analyze_with_check(sides / "cand", None, workers=1)
