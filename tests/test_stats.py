@@ -201,3 +201,30 @@ def test_third_moment_merge_gives_scipy_skewness(rng, split):
     np.testing.assert_allclose(a.variance, xs.var(axis=0, ddof=1), rtol=1e-12)
     c = Moments.from_dict(a.to_dict())
     np.testing.assert_allclose(c.skewness, a.skewness)
+
+
+def test_merge_updates_in_place_without_image_sized_temporaries(rng):
+    """The chunk merge the main process runs is one C pass: no image-sized numpy temporaries (it used to allocate ~10)."""
+    import tracemalloc
+
+    from ese_toolkit.stats import ShiftedMoments
+
+    parts = []
+    for lo in (0, 5):
+        s = ShiftedMoments(third=True)
+        for x in rng.gamma(0.5, 1.0, (5, 512, 512)):
+            s.add(x)
+        parts.append(s.moments())
+    acc = Moments(third=True)
+    acc.merge(parts[0])  # the first merge copies
+    arrays = (acc.mean, acc.m2, acc.m3)
+    before = [a.copy() for a in (parts[1].mean, parts[1].m2, parts[1].m3)]
+    tracemalloc.start()
+    acc.merge(parts[1])
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 0.25 * parts[0].mean.nbytes  # 2 MB arrays; a single temporary would show
+    assert all(a is b for a, b in zip(arrays, (acc.mean, acc.m2, acc.m3)))  # updated in place
+    for a, b in zip(before, (parts[1].mean, parts[1].m2, parts[1].m3)):
+        np.testing.assert_array_equal(a, b)  # the merged-in moments are left as they were
+    assert acc.n == 10
