@@ -28,9 +28,9 @@ import numpy as np
 
 from ..arrayfile import read_arrays, write_arrays
 from ..parallel import mark
-from ..stats import Moments
+from ..stats import Moments, ShiftedMoments
 from ..color import COLOR_MODES, RELATIVE_FORMS
-from .kernel import luminance_update, merge_into, pixel_digest, pixels_update, power_update, scalar_image, scalar_planes, shifted_add, shifted_moments
+from .kernel import luminance_update, merge_into, pixel_digest, pixels_update, power_update, scalar_image, scalar_planes
 from .read import Item, Skip, load_planes, reference_skip, validate_planes
 
 __all__ = [
@@ -88,54 +88,9 @@ class Sum:
         return self.total / self.n
 
 
-class Shifted:
-    """Per-chunk moments as sums about the chunk's first sample, then :class:`~ese_toolkit.stats.Moments`.
-
-    ``d = x - K``; ``mean = K + sum(d) / n``; ``M2 = sum(d^2) - sum(d)^2 / n``.
-    Shifting by a sample keeps the subtraction benign (the shifted-data
-    algorithm, Chan, Golub and LeVeque 1983) at a third of Welford's
-    per-sample cost.
-
-    Examples
-    --------
-    >>> s = Shifted()
-    >>> for x in (1.0, 2.0, 4.0): s.add(np.array([x]))
-    >>> m = s.moments()
-    >>> round(float(m.mean[0]), 12), round(float(m.variance[0]), 12)
-    (2.333333333333, 2.333333333333)
-    """
-
-    __slots__ = ("n", "k", "s", "q", "tmp")
-
-    def __init__(self) -> None:
-        self.n = 0
-        self.k = self.s = self.q = self.tmp = None
-
-    def add(self, x: np.ndarray) -> None:
-        if self.k is None:
-            self.k = np.array(x, dtype=np.float64)
-            self.s = np.zeros_like(self.k)
-            self.q = np.zeros_like(self.k)
-        else:
-            if self.tmp is None:
-                self.tmp = np.empty_like(self.k)
-            shifted_add(x, self.k, self.s, self.q, self.tmp)
-        self.n += 1
-
-    def slots(self, shape: tuple[int, ...]) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], bool]:
-        """``((k, s, q), first)`` for one more sample that a kernel adds in place (counted now)."""
-        first = self.k is None
-        if first:
-            self.k, self.s, self.q = np.empty(shape), np.empty(shape), np.empty(shape)
-        self.n += 1
-        return (self.k, self.s, self.q), first
-
-    def moments(self) -> Moments:
-        m = Moments()
-        if self.n:
-            m.n = self.n
-            m.mean, m.m2 = shifted_moments(self.k, self.s, self.q, self.n)
-        return m
+#: Per-chunk moments as sums about the chunk's first sample (``add``, ``slots`` for the fused kernels, ``moments()``):
+#: the stream's one moments algorithm, :class:`ese_toolkit.moments.ShiftedMoments` (two moments here).
+Shifted = ShiftedMoments
 
 
 @dataclass
