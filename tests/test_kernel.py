@@ -34,20 +34,25 @@ def test_luminance_error_nan_propagates_and_strided_input():
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_shifted_add_fused_equals_numpy(dtype):
+@pytest.mark.parametrize("third", [False, True])
+def test_shifted_add_fused_equals_numpy(dtype, third):
     rng = np.random.default_rng(12)
     xs = [rng.lognormal(0, 2, (9, 11, 3)).astype(dtype) for _ in range(6)]
     out = []
     for fused in (True, False):
         k = xs[0].astype(np.float64)
-        s, q, tmp = np.zeros_like(k), np.zeros_like(k), np.empty_like(k)
+        s, q, c, tmp = np.zeros_like(k), np.zeros_like(k), np.zeros_like(k), np.empty_like(k)
         for x in xs[1:]:
-            kernel.shifted_add(x, k, s, q, tmp, fused=fused)
-        out.append((s, q))
-    np.testing.assert_array_equal(out[0][0], out[1][0])
-    np.testing.assert_array_equal(out[0][1], out[1][1])
+            kernel.shifted_add(x, k, s, q, tmp, c=c if third else None, fused=fused)
+        out.append((s, q, c))
+    for a, b in zip(*out):
+        np.testing.assert_array_equal(a, b)
     d = np.stack(xs[1:]).astype(np.float64) - xs[0]
     np.testing.assert_allclose(out[0][1], (d * d).sum(axis=0), rtol=1e-13)
+    if third:
+        np.testing.assert_allclose(out[0][2], (d**3).sum(axis=0), rtol=1e-12)
+    else:
+        assert not out[0][2].any()
 
 
 def test_in_place_merge_equals_moments_merge():
@@ -170,23 +175,6 @@ def test_luminance_of_planes_fused_equals_numpy(dtype):
     pl = _renders(rng, 1, (17, 9), dtype, 3)[0]
     np.testing.assert_array_equal(kernel.luminance(pl), kernel.luminance(pl, fused=False))
     np.testing.assert_array_equal(kernel.luminance(pl), kernel.scalar_image(np.stack(pl, axis=-1), "luminance")[:, :, 0])
-
-
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_third_moment_shifted_add_fused_equals_numpy(dtype):
-    rng = np.random.default_rng(31)
-    xs = [rng.lognormal(0, 2, (9, 11, 2)).astype(dtype) for _ in range(7)]
-    out = []
-    for fused in (True, False):
-        k = xs[0].astype(np.float64)
-        s, q, c, tmp = np.zeros_like(k), np.zeros_like(k), np.zeros_like(k), np.empty_like(k)
-        for x in xs[1:]:
-            kernel.shifted_add(x, k, s, q, tmp, c=c, fused=fused)
-        out.append((s, q, c))
-    for a, b in zip(*out):
-        np.testing.assert_array_equal(a, b)
-    d = np.stack(xs[1:]).astype(np.float64) - xs[0]
-    np.testing.assert_allclose(out[0][2], (d**3).sum(axis=0), rtol=1e-12)
 
 
 def test_third_moment_finish_and_merge_fused_equal_numpy_and_two_pass():
