@@ -261,8 +261,6 @@ class GatesPass(PassSpec):
     color: str = keyed("luminance")
     reference: np.ndarray | None = keyed()
     reference_digest: str | None = keyed()
-    spill: str | None = unkeyed(_SPILL_WHY)
-    spill_channels: int | None = unkeyed(_SPILL_WHY)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)

@@ -18,7 +18,7 @@ DECISIONS = {
                         "gates_reference", "gates_reference_digest"},
               "unkeyed": {"spill"}},
     "gates": {"keyed": {"layer", "channels", "transfer", "shape", "n_channels", "levels", "skewness", "color", "reference", "reference_digest"},
-              "unkeyed": {"spill", "spill_channels"}},
+              "unkeyed": set()},
     "selfconv": {"keyed": {"layer", "channels", "transfer", "shape", "n_channels", "reference", "color"}, "unkeyed": set()},
 }
 

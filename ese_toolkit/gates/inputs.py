@@ -48,7 +48,7 @@ class GateRenders:
 
 def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progress: Any, layer, channels, color,
                  reference_layer=None, reference_channels=None, find_reference: bool = True, input_transfer: str | None = None,
-                 workers: int | None = None, dask: Any = None, cache_dir: Any = None, fresh: bool = False, spill_dir: Any = None,
+                 workers: int | None = None, dask: Any = None, cache_dir: Any = None, fresh: bool = False,
                  crop: tuple[int, int, int, int] | None = None) -> GateRenders:
     """Stream the renders once into moments (with skewness) at every size in ``levels``: :func:`plan_renders`, one pass, :func:`renders_of`.
 
@@ -62,17 +62,13 @@ def read_renders(renders: Any, reference: Any, *, levels: Sequence[int], progres
     ``input_transfer`` decodes 8-bit/sRGB files (:mod:`ese_toolkit.io.transfer`).
     The pass runs on ``workers`` local processes or ``dask``, with a chunk
     cache in ``cache_dir`` (:mod:`.stream`); the numbers do not depend on them.
-    ``spill_dir``: the decoded planes are kept there for ``analyze(spill_dir=)``;
     ``crop``: the region every render and the reference is read of (:mod:`ese_toolkit.analysis.crop`).
     """
     from ..analysis.stream import run_stream
 
     plan = plan_renders(renders, reference, levels=levels, layer=layer, channels=channels, color=color, reference_layer=reference_layer,
                         reference_channels=reference_channels, find_reference=find_reference, input_transfer=input_transfer, crop=crop)
-    state = plan.state
-    if spill_dir is not None and dask is None:
-        state = {**state, "spill": str(spill_dir), "spill_channels": plan.layout.n_channels}
-    total, _ = run_stream("gates", plan.items, state, info=plan.info, workers=workers, dask=dask, cache_dir=cache_dir, fresh=fresh,
+    total, _ = run_stream("gates", plan.items, plan.state, info=plan.info, workers=workers, dask=dask, cache_dir=cache_dir, fresh=fresh,
                           progress=progress)
     return renders_of(plan, total)
 

@@ -39,86 +39,28 @@ __all__ = ["GateAccumulator", "GateChunk", "gate_chunk", "merge_gate", "gate_to_
            "gate_moments", "gate_state", "moments_of"]
 
 
-class _Spill:
-    """A chunk's decoded planes kept for the analysis' error pass (:func:`ese_toolkit.analysis.reduce.error_chunk`'s ``spill``).
-
-    The file is what ``mean_chunk`` writes (``scalar-<first index>.arr``:
-    the used items' planes as decoded, their digests, times and spp, and
-    the skip reasons the analysis would give, with its channel count), so
-    that pass reads it instead of decoding: same bits. A chunk with an
-    item whose decoder failed other than by a skip is not spilled.
-    """
-
-    def __init__(self, folder: str, shape, n_channels: int | None) -> None:
-        self.folder, self.shape, self.n_channels = folder, tuple(shape), n_channels
-        self.rows: dict[str, list[Any]] = {"index": [], "y": [], "digest": [], "time_s": [], "spp": [], "skipped_index": [], "skipped_reason": []}
-        self.ok = True
-
-    def skip(self, it: Any, why: str) -> None:
-        self.rows["skipped_index"].append(it.index)
-        self.rows["skipped_reason"].append(why)
-
-    def add(self, it: Any, got: Any) -> None:
-        """One item of :func:`~ese_toolkit.analysis.decoded.decoded`: kept, or its skip reason (revalidated with the analysis' channel count)."""
-        from ..analysis.decoded import Unused
-        from ..analysis.read import Skip, validate_planes
-
-        if isinstance(got, Unused):
-            if got.failed:  # the analysis would not skip it: decode that chunk again there
-                self.ok = False
-                return None
-            return self.skip(it, got.reason)
-        try:
-            validate_planes(got.planes, self.shape, self.n_channels)
-        except Skip as exc:
-            return self.skip(it, str(exc))
-        for k, v in (("index", it.index), ("y", np.stack(got.planes, axis=-1)), ("digest", got.digest),
-                     ("time_s", np.nan if got.time_s is None else float(got.time_s)), ("spp", np.nan if got.spp is None else float(got.spp))):
-            self.rows[k].append(v)
-        return None
-
-    def write(self, chunk: Chunk) -> None:
-        import os
-
-        from ..arrayfile import write_arrays
-
-        if not self.ok:
-            return
-        r = self.rows
-        write_arrays(os.path.join(self.folder, f"scalar-{chunk.items[0].index}.arr"), {  # the name error_chunk looks for
-            "index": np.asarray(r["index"], dtype=np.int64), **{f"y{k}": y for k, y in enumerate(r["y"])},
-            "digest": np.asarray(r["digest"], dtype=str), "time_s": np.asarray(r["time_s"], dtype=np.float64),
-            "spp": np.asarray(r["spp"], dtype=np.float64), "skipped_index": np.asarray(r["skipped_index"], dtype=np.int64),
-            "skipped_reason": np.asarray(r["skipped_reason"], dtype=str)})
-
-
 def gate_chunk(chunk: Chunk, *, levels: Sequence[int], skewness: bool, color: str, layer, channels, shape: tuple[int, int],
                n_channels: int | None, transfer: str | None = None, reference: np.ndarray | None = None,
-               reference_digest: str | None = None, crashed: Mapping[int, str] | None = None, spill: str | None = None,
-               spill_channels: int | None = None) -> GateChunk:
+               reference_digest: str | None = None, crashed: Mapping[int, str] | None = None) -> GateChunk:
     """Read one chunk into a :class:`GateChunk` (the next render is decoded in a thread while one is reduced).
 
     ``n_channels``: the scalar image's channel count every render must give
     (``None``: any); ``reference``: the reference in the colour mode, for
     self-convergence; ``reference_digest``: a render with these pixels is
     the reference and is skipped; ``crashed``: items skipped for killing a
-    worker; ``spill``: a folder where the decoded planes are kept for the
-    analysis of the same renders (:class:`_Spill`; ``spill_channels``: its channel count).
+    worker. The renders come from the stream's decode stage
+    (:func:`ese_toolkit.analysis.decoded.decoded`) into a
+    :class:`~.accumulate.GateAccumulator`.
     """
     from ..analysis.decoded import Decoded, decoded
 
     acc = GateAccumulator(levels=levels, skewness=skewness, color=color, n_channels=n_channels, reference=reference,
                           reference_digest=reference_digest)
-    keep = None if spill is None else _Spill(spill, shape, spill_channels)
     for it, got in decoded(chunk.items, layer=layer, channels=channels, shape=shape, transfer=transfer, crashed=crashed):
-        if keep is not None:
-            keep.add(it, got)
         if isinstance(got, Decoded):
             acc.take(it, got.planes, digest=got.digest, time_s=got.time_s, spp=got.spp)
         else:
             acc.take(it, None, reason=got.reason)
-    if keep is not None:
-        keep.write(chunk)
     return acc.finish()
 
 
@@ -198,15 +140,12 @@ def gate_from_arrays(d: Mapping[str, np.ndarray] | None, chunk: Chunk) -> GateCh
 def gate_moments(items: Sequence[Any], *, info: dict[str, Any], found_reference: Any, shape: tuple[int, int] | None, color: str,
                  tile: int, also_tiles: Sequence[int], skewness: bool, layer, channels, transfer: str | None = None,
                  reference: np.ndarray | None = None, reference_digest: str | None = None, workers: int | None = 1, dask: Any = None,
-                 cache_dir: Any = None, fresh: bool = False, progress: Any = False, spill_dir: Any = None,
-                 spill_channels: int | None = None) -> Any:
+                 cache_dir: Any = None, fresh: bool = False, progress: Any = False) -> Any:
     """The :class:`~.pixel.PixelMoments` of ``items`` from one ``"gates"`` pass of the stream (:func:`ese_toolkit.analysis.stream.run_stream`).
 
     ``shape``: ``(H, W)`` every render must have (``None``: the first
     readable render's); in ``"rgb"`` mode the channel count is the layout's
-    (``channels``), else the first readable render's. ``spill_dir``: keep
-    the decoded planes there for an analysis of the same items
-    (``analyze(spill_dir=)``; the layout's ``spill_channels``); ignored on Dask.
+    (``channels``), else the first readable render's.
 
     Raises
     ------
@@ -217,8 +156,6 @@ def gate_moments(items: Sequence[Any], *, info: dict[str, Any], found_reference:
 
     state = gate_state(items, shape=shape, color=color, tile=tile, also_tiles=also_tiles, skewness=skewness, layer=layer, channels=channels,
                        transfer=transfer, reference=reference, reference_digest=reference_digest)
-    if spill_dir is not None and dask is None:
-        state.update(spill=str(spill_dir), spill_channels=spill_channels)
     total, _ = run_stream("gates", items, state, info=info, workers=workers, dask=dask, cache_dir=cache_dir, fresh=fresh, progress=progress)
     return moments_of(total, n_items=len(items), shape=state["shape"], tile=tile, color=color, skewness=skewness,
                       found_reference=found_reference, info=info)
