@@ -81,7 +81,7 @@ from .multiscale import test_tile_levels
 from .pixel import equals_reference
 from .precision import ReferenceInfo, resolve_precision
 from .result import CheckResult, LevelResult, check_output_folder, save_failure
-from .screen import DEFAULT_RULE, SKEW_RULES
+from .screen import DEFAULT_RULE, SKEW_RULES, PixelCumulants
 from .verdict import IMAGE_SHARE, METHOD, UNCOVERED_SHARE, VerdictContext, build_result
 
 __all__ = ["AUTO_LEVELS", "IMAGE_SHARE", "UNCOVERED_SHARE", "METHOD", "CheckInputs", "check", "gather_check", "run_check", "check_run_options"]
@@ -241,9 +241,11 @@ def run_check(
     if inputs.identical:
         results, covered, img = _identical(s, r, ctx, precision)
     else:
+        _, v1, g1 = s.moments.at_tile(1)
+        pixels = PixelCumulants(v1, g1) if (screen and g1 is not None) else None  # shared by the levels and the image test
         results, covered, notes = test_tile_levels(s, r, inputs.levels, alpha=alpha * (1 - img_share), correction=correction,
-                                                   screen=screen, max_value=max_value, precision=precision)
-        img = _image(s, r, alpha * img_share, screen, precision) if image_test else None
+                                                   screen=screen, max_value=max_value, precision=precision, pixels=pixels)
+        img = _image(s, r, alpha * img_share, screen, precision, pixels) if image_test else None
     ctx = replace(ctx, messages=(*inputs.messages, *notes))
     result = build_result(s.n, r.n, s.moments.at_tile(1)[1], results, covered, img, ctx)
     if inputs.identical and result.verdict != "biased":  # copies of one render never pass, whatever --inconclusive says
@@ -319,14 +321,14 @@ def _bare_analysis(an, *, alpha: float, correction: str, test: str) -> CheckResu
     )
 
 
-def _image(s: GateRenders, r: ReferenceSet, alpha: float, screen: bool, precision: float = 0.0) -> ImageTest:
+def _image(s: GateRenders, r: ReferenceSet, alpha: float, screen: bool, precision: float = 0.0, pixels: PixelCumulants | None = None) -> ImageTest:
     from .image import image_mean_skewness
 
     pm = s.moments
     g = None
     if screen:
         _, v1, g1 = pm.at_tile(1)
-        g = image_mean_skewness(pm.image_means, v1, g1)
+        g = image_mean_skewness(pm.image_means, v1, g1, pixels=pixels)
     rn = r.n if r.image_var is not None else None
     tol = precision * np.abs(r.at(1)[0]).mean(axis=(0, 1)) if precision else None
     return image_mean_test(pm.image_means, r.image_mean, reference_variance=r.image_var, reference_n=rn, skewness=g, alpha=alpha, tolerance=tol)

@@ -20,7 +20,7 @@ import numpy as np
 from ..stats import Moments
 from .corrections import CORRECTIONS
 from .pixel import t_test
-from .screen import renders_needed, shrink, skew_testable, z_for
+from .screen import PixelCumulants, renders_needed, shrink, skew_testable, z_for
 
 __all__ = ["ImageTest", "image_mean_skewness", "image_mean_test"]
 
@@ -44,7 +44,7 @@ class ImageTest:
     renders_needed: int | None = None
 
 
-def image_mean_skewness(image_means: np.ndarray, variance: np.ndarray, skewness: np.ndarray) -> np.ndarray:
+def image_mean_skewness(image_means: np.ndarray, variance: np.ndarray, skewness: np.ndarray, *, pixels: PixelCumulants | None = None) -> np.ndarray:
     """Per channel, the larger of the N image means' own sample skewness (less twice its standard error) and the pixels' pooled one (less
     twice its standard error for normal pixels of equal variance).
 
@@ -52,7 +52,9 @@ def image_mean_skewness(image_means: np.ndarray, variance: np.ndarray, skewness:
     sums over pixels, so its skewness is ``sum_p k3_p / (sum_p var_p)^1.5``
     with ``k3_p = G1_p s_p^3``: pooled over every pixel, it sees the tail
     that a few rare bright paths put into the image mean even when the N
-    image means happened to miss it.
+    image means happened to miss it. ``pixels``: those ``k3_p`` and
+    variances already computed for the tile levels (:class:`~.screen.PixelCumulants`
+    of ``variance`` and ``skewness``; the same bits).
 
     Examples
     --------
@@ -67,8 +69,11 @@ def image_mean_skewness(image_means: np.ndarray, variance: np.ndarray, skewness:
     with np.errstate(divide="ignore", invalid="ignore"):
         own = np.where(m2 > 0, m3 / m2**1.5 * np.sqrt(n * (n - 1)) / max(n - 2, 1), 0.0)
         own = shrink(own, 2.0 * math.sqrt(6.0 * n * (n - 1) / ((n - 2) * (n + 1) * (n + 3)))) if n > 2 else own * 0.0
-        v = np.where(np.asarray(variance) > 0, variance, 0.0)
-        k3 = np.nan_to_num(np.asarray(skewness)) * v**1.5
+        if pixels is not None:
+            v, k3 = pixels.variance, pixels.k3
+        else:
+            v = np.where(np.asarray(variance) > 0, variance, 0.0)
+            k3 = np.nan_to_num(np.asarray(skewness)) * v**1.5
         pooled = k3.sum(axis=(0, 1)) / v.sum(axis=(0, 1)) ** 1.5
         npix = np.maximum((v > 0).sum(axis=(0, 1)), 1)
     pooled = shrink(np.nan_to_num(pooled), 2.0 * np.sqrt(6.0 / (n * npix)))

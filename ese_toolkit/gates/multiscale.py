@@ -83,7 +83,8 @@ class PixelShared:
         return const, (lsum if self.log_bound is not None else None)
 
 
-def _shared(s: Any, r: Any, *, max_value: float | None, precision: float, screen: bool | str) -> tuple[PixelShared, tuple[str, ...]]:
+def _shared(s: Any, r: Any, *, max_value: float | None, precision: float, screen: bool | str,
+            pixels: PixelCumulants | None = None) -> tuple[PixelShared, tuple[str, ...]]:
     """The per-pixel arrays every level uses (the renders' moments at size 1, the reference, the bound), and a note."""
     pm = s.moments
     m1, v1, g1 = pm.at_tile(1)
@@ -101,7 +102,10 @@ def _shared(s: Any, r: Any, *, max_value: float | None, precision: float, screen
             logb[c] = constant_log_bound(m1[c], ref1[c], pm.n, b, tol=tol)
     else:
         notes = ("negative values: the constant-region bound needs non-negative estimates, constant tiles are not judged",)
-    pixels = PixelCumulants(v1, g1) if (screen and g1 is not None) else None
+    if pixels is None and screen and g1 is not None:
+        pixels = PixelCumulants(v1, g1)
+    elif not screen or g1 is None:
+        pixels = None
     abs_is_ref = r.runs is None and not bool(np.signbit(ref1).any())
     return PixelShared(m1, v1, g1, ref1, varying, constant, logb, pixels, abs_is_ref), notes
 
@@ -124,18 +128,21 @@ SPLIT_ELEMENTS = 200_000
 
 
 def test_tile_levels(s: Any, r: Any, levels: Sequence[int], *, alpha: float, correction: str, screen: bool | str,
-                     max_value: float | None, precision: float = 0.0) -> tuple[list[LevelResult], np.ndarray, tuple[str, ...]]:
+                     max_value: float | None, precision: float = 0.0,
+                     pixels: PixelCumulants | None = None) -> tuple[list[LevelResult], np.ndarray, tuple[str, ...]]:
     """Every level's result (with its coverage), the ``H x W`` mask of pixels some level covers, and notes for the messages.
 
     ``s``/``r``: the renders' moments (:class:`~.inputs.GateRenders`) and the
     reference (:class:`~.inputs.ReferenceSet`); each level that fits the
-    image (:func:`levels_for`) is tested at ``alpha / L``. Three rounds on
+    image (:func:`levels_for`) is tested at ``alpha / L``. ``pixels``: the
+    :class:`~.screen.PixelCumulants` of the renders' pixel moments, when the
+    caller has them (the whole-image test shares them). Three rounds on
     the thread pool: the levels' inputs (the reference's tile means, the
     pixels' block sums), the row ranges of every level (a level of more than
     :data:`SPLIT_ELEMENTS` elements in :data:`~.threads.THREADS` ranges),
     then each level's correction and coverage.
     """
-    sh, notes = _shared(s, r, max_value=max_value, precision=precision, screen=screen)
+    sh, notes = _shared(s, r, max_value=max_value, precision=precision, screen=screen, pixels=pixels)
     ks = levels_for(levels, s.shape)
     alpha_k = alpha / len(ks)  # Bonferroni over the levels that fit the image
     sizes = sorted({k * max(1, POOL // k) for k in ks}) if sh.pixels is not None else []

@@ -51,6 +51,7 @@ import math
 import numpy as np
 
 from .accumulate import tile_sums
+from .threads import THREADS, run_all
 
 __all__ = [
     "SKEW_RHO",
@@ -83,6 +84,8 @@ SKEW_RULES: dict[str, str] = {
 }
 #: The rule :func:`pooled_skewness` applies unless told (``check(screen=True)``).
 DEFAULT_RULE = "pooled+tail"
+#: Pixels from which :class:`PixelCumulants` is computed in row ranges on :data:`~.threads.THREADS` threads.
+_SPLIT_ELEMENTS = 200_000
 
 
 def tail_factor(z: float) -> float:
@@ -134,8 +137,18 @@ class PixelCumulants:
     def __init__(self, variance: np.ndarray, skewness: np.ndarray) -> None:
         import threading
 
-        self.variance = np.where(variance > 0, variance, 0.0)
-        self.k3 = np.nan_to_num(np.asarray(skewness, dtype=np.float64)) * self.variance**1.5
+        var, g = np.asarray(variance), np.asarray(skewness, dtype=np.float64)
+        v0 = np.where(var[:0] > 0, var[:0], 0.0)  # the dtypes the whole-array expressions give
+        self.variance = np.empty(var.shape, v0.dtype)
+        self.k3 = np.empty(np.broadcast_shapes(g.shape, var.shape), (np.nan_to_num(g[:0]) * v0**1.5).dtype)
+
+        def fill(a: int, e: int) -> None:  # elementwise: any row split gives the same bits
+            v = self.variance[a:e] = np.where(var[a:e] > 0, var[a:e], 0.0)
+            self.k3[a:e] = np.nan_to_num(g[a:e]) * v**1.5
+
+        h = var.shape[0]
+        step = max(1, -(-h // (THREADS if var.size >= _SPLIT_ELEMENTS else 1)))
+        run_all([lambda a=a: fill(a, min(a + step, h)) for a in range(0, h, step)])
         self._sums: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._lock = threading.Lock()
 
