@@ -12,7 +12,8 @@ setup(
         ),
         Extension(
             "ese_toolkit.analysis._kernels",
-            sources=["ese_toolkit/analysis/_kernels.c"],
+            sources=["ese_toolkit/analysis/_kernels.c", "ese_toolkit/analysis/_moments.c"],
+            depends=["ese_toolkit/analysis/_moments.h"],
             extra_compile_args=["-O3", "-std=c99", "-ffp-contract=off"],
         ),
         Extension(
