@@ -112,6 +112,9 @@ def test_shifted_sums_beat_naive_sums_on_a_large_offset(rng):
         acc.add(xi)
     m = acc.moments()
     np.testing.assert_allclose(m.variance, x.var(axis=0, ddof=1), rtol=1e-6)
+    from scipy import stats
+
+    np.testing.assert_allclose(m.skewness, stats.skew(x, axis=0, bias=False), rtol=1e-4, atol=1e-6)
     naive = ((x * x).sum(axis=0) - x.sum(axis=0) ** 2 / len(x)) / (len(x) - 1)
     assert np.max(np.abs(naive / x.var(axis=0, ddof=1) - 1)) > 1e-2  # what the shift protects against
 
