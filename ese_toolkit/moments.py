@@ -203,15 +203,16 @@ class ShiftedMoments:
             shifted_add(x, self.k, self.s, self.q, self.tmp, c=self.c)
         self.n += 1
 
-    def slots(self, shape: tuple[int, ...]) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], bool]:
-        """``((k, s, q), first)`` for one more sample that a fused kernel adds in place (counted now; two moments only)."""
-        if self.third:
-            raise ValueError("slots() is for the two-moment kernels; this accumulator keeps a third moment")
+    def slots(self, shape: tuple[int, ...]) -> tuple[tuple[np.ndarray, ...], bool]:
+        """``((k, s, q), first)`` (``(k, s, q, c)`` with the third moment) for one more sample that a fused kernel adds in place (counted now)."""
         first = self.k is None
         if first:
             self.k, self.s, self.q = np.empty(shape), np.empty(shape), np.empty(shape)
+            self.c = np.empty(shape) if self.third else None
+        elif tuple(shape) != self.k.shape:
+            raise ValueError(f"expected shape {self.k.shape}; got {tuple(shape)}")
         self.n += 1
-        return (self.k, self.s, self.q), first
+        return ((self.k, self.s, self.q, self.c) if self.third else (self.k, self.s, self.q)), first
 
     def moments(self) -> Moments:
         """The merged form (a new :class:`Moments`; empty when no sample was added)."""

@@ -216,3 +216,37 @@ def test_third_moment_finish_and_merge_fused_equal_numpy_and_two_pass():
     for p in parts:
         whole.merge(p.moments())  # the class path: the same kernels
     np.testing.assert_array_equal(whole.m3, got[0].m3)
+
+
+@pytest.mark.parametrize("shape", [(7, 5, 1), (16, 33, 1), (1, 1, 1), (6, 9, 3), (5, 4, 2)])
+def test_gates_level_fused_equals_numpy_and_its_definition(shape):
+    """The gates' pixel level in one C pass: the shifted sums, the extremes and the 2 x 2 block sums and means, bit for bit."""
+    from ese_toolkit.gates.accumulate import tile_counts
+
+    rng = np.random.default_rng(41)
+    ys = [rng.lognormal(0, 2, shape) * (rng.random(shape) < 0.7) for _ in range(5)]
+    counts2 = tile_counts(shape[:2], 2)
+    got = []
+    for fused in (True, False):
+        slots = tuple(np.empty(shape) for _ in range(4))
+        rows = [kernel.gates_level(y, slots, i == 0, counts2, fused=fused) for i, y in enumerate(ys)]
+        got.append((rows, slots))
+    (ra, sa), (rb, sb) = got
+    for a, b in zip(sa, sb):
+        np.testing.assert_array_equal(a, b)
+    for (lo_a, hi_a, s_a, m_a), (lo_b, hi_b, s_b, m_b) in zip(ra, rb):
+        assert (lo_a, hi_a) == (lo_b, hi_b)
+        np.testing.assert_array_equal(s_a, s_b)
+        np.testing.assert_array_equal(m_a, m_b)
+    y = ys[-1]
+    lo, hi, s2, m2 = got[0][0][-1]
+    assert (lo, hi) == (y.min(), y.max())
+    np.testing.assert_array_equal(s2, kernel.block_sums2(y))
+    h, w = shape[:2]
+    for i in range((h + 1) // 2):
+        for j in range((w + 1) // 2):
+            np.testing.assert_allclose(m2[i, j], y[2 * i : 2 * i + 2, 2 * j : 2 * j + 2].mean(axis=(0, 1)), rtol=1e-14)
+    k, s, q, c = got[0][1]
+    d = np.stack(ys[1:]) - ys[0]
+    np.testing.assert_array_equal(k, ys[0])
+    np.testing.assert_allclose(c, (d**3).sum(axis=0), rtol=1e-12, atol=1e-300)

@@ -457,6 +457,7 @@ static PyMethodDef kernel_methods[] = {
     {"luma_planes", py_luma_planes, METH_VARARGS, luma_planes_doc},
     {"merge_moments", moments_merge, METH_VARARGS, moments_merge_doc},
     {"shifted_moments", moments_finish, METH_VARARGS, moments_finish_doc},
+    {"gates_level", moments_gates_level, METH_VARARGS, moments_gates_level_doc},
     {NULL, NULL, 0, NULL},
 };
 

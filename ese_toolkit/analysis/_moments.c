@@ -216,3 +216,89 @@ done:
     PyBuffer_Release(&m2b);
     return result;
 }
+
+/* The bias gate's pixel level in one pass over a render's scalar image y
+ * (h x w x c, float64): the shifted-sum update with the third power (first:
+ * k = y, sums 0), the extremes, and the 2 x 2 block sums of the next level
+ * in numpy's order, (y[2i,2j] + y[2i+1,2j]) + (y[2i,2j+1] + y[2i+1,2j+1])
+ * (a last odd row or column is its own block), with their means
+ * (sum / count). */
+const char moments_gates_level_doc[] =
+             "gates_level(y, h, w, c, k, s, q, cube, first, sums2, counts2, mean2)\n--\n\n"
+             "The gates' pixel level of one render in one pass: the shifted sums of y (float64\n"
+             "h x w x c) into k, s, q, cube (first: k = y, sums 0); the 2 x 2 block sums of y\n"
+             "into sums2 and sums2 / counts2 into mean2 (ceil(h/2) x ceil(w/2) (x c)). Returns\n"
+             "(min, max) of y.";
+
+static inline void block_cell(const double *y, Py_ssize_t w, Py_ssize_t c, Py_ssize_t i, Py_ssize_t j, Py_ssize_t ch, Py_ssize_t h,
+                              double *out)
+{
+    /* rows first, then columns, as kernel.block_sums2 adds them */
+    Py_ssize_t r0 = 2 * i, c0 = 2 * j;
+    int two_r = r0 + 1 < h, two_c = c0 + 1 < w;
+    double a = y[(r0 * w + c0) * c + ch];
+    if (two_r)
+        a = a + y[((r0 + 1) * w + c0) * c + ch];
+    if (two_c) {
+        double b = y[(r0 * w + c0 + 1) * c + ch];
+        if (two_r)
+            b = b + y[((r0 + 1) * w + c0 + 1) * c + ch];
+        a = a + b;
+    }
+    *out = a;
+}
+
+PyObject *moments_gates_level(PyObject *self, PyObject *args)
+{
+    Py_buffer yb, kb, sb, qb, cb, s2b, n2b, m2b;
+    Py_ssize_t h, w, c;
+    int first;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "y*nnnw*w*w*w*pw*y*w*", &yb, &h, &w, &c, &kb, &sb, &qb, &cb, &first, &s2b, &n2b, &m2b))
+        return NULL;
+    PyObject *result = NULL;
+    Py_ssize_t n = h * w * c, h2 = (h + 1) / 2, w2 = (w + 1) / 2, nd = (Py_ssize_t)sizeof(double);
+    if (h < 1 || w < 1 || c < 1 || yb.len != n * nd || kb.len != yb.len || sb.len != yb.len || qb.len != yb.len || cb.len != yb.len
+        || s2b.len != h2 * w2 * c * nd || m2b.len != s2b.len || n2b.len != h2 * w2 * nd) {
+        PyErr_SetString(PyExc_ValueError, "gates_level: buffer sizes do not match");
+        goto done;
+    }
+    {
+        const double *y = (const double *)yb.buf, *cnt = (const double *)n2b.buf;
+        double *k = (double *)kb.buf, *s = (double *)sb.buf, *q = (double *)qb.buf, *cube = (double *)cb.buf;
+        double *sums = (double *)s2b.buf, *mean = (double *)m2b.buf;
+        double lo = y[0], hi = y[0];
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < h2; i++) {  /* by pairs of rows: the blocks read what the update just read */
+            Py_ssize_t lo_i = 2 * i * w * c, hi_i = (2 * i + 2 < h ? 2 * i + 2 : h) * w * c;
+            for (Py_ssize_t t = lo_i; t < hi_i; t++) {
+                double x = y[t];
+                if (x < lo) lo = x;
+                if (x > hi) hi = x;
+                if (first) {
+                    shift_first(x, &k[t], &s[t], &q[t]);
+                    cube[t] = 0.0;
+                } else
+                    shift_add3(x, k[t], &s[t], &q[t], &cube[t]);
+            }
+            for (Py_ssize_t j = 0; j < w2; j++)
+                for (Py_ssize_t ch = 0; ch < c; ch++) {
+                    Py_ssize_t o = (i * w2 + j) * c + ch;
+                    block_cell(y, w, c, i, j, ch, h, &sums[o]);
+                    mean[o] = sums[o] / cnt[i * w2 + j];
+                }
+        }
+        Py_END_ALLOW_THREADS
+        result = Py_BuildValue("dd", lo, hi);
+    }
+done:
+    PyBuffer_Release(&yb);
+    PyBuffer_Release(&kb);
+    PyBuffer_Release(&sb);
+    PyBuffer_Release(&qb);
+    PyBuffer_Release(&cb);
+    PyBuffer_Release(&s2b);
+    PyBuffer_Release(&n2b);
+    PyBuffer_Release(&m2b);
+    return result;
+}

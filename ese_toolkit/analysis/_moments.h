@@ -53,8 +53,10 @@ static inline void chan_merge2(double delta, double *ma, double *m2a, double m2b
 PyObject *moments_shifted_add(PyObject *self, PyObject *args);
 PyObject *moments_merge(PyObject *self, PyObject *args);
 PyObject *moments_finish(PyObject *self, PyObject *args);
+PyObject *moments_gates_level(PyObject *self, PyObject *args);
 extern const char moments_shifted_add_doc[];
 extern const char moments_merge_doc[];
 extern const char moments_finish_doc[];
+extern const char moments_gates_level_doc[];
 
 #endif

@@ -57,6 +57,8 @@ __all__ = [
     "power_update",
     "merge_into",
     "shifted_moments",
+    "block_sums2",
+    "gates_level",
     "pixel_digest",
     "DIGEST_METHOD",
     "FUSED",
@@ -461,3 +463,60 @@ def shifted_moments(k: np.ndarray, s: np.ndarray, q: np.ndarray, n: int, *, c: n
     if c is None:
         return out
     return out + (c - (s / n) * (3.0 * q - 2.0 * t),)
+
+
+def block_sums2(s: np.ndarray) -> np.ndarray:
+    """Sums of the ``2 x 2`` blocks of ``h x w x c``, rows first then columns (a last odd row or column is its own block).
+
+    Examples
+    --------
+    >>> block_sums2(np.arange(15.0).reshape(3, 5, 1))[:, :, 0].tolist()
+    [[12.0, 20.0, 13.0], [21.0, 25.0, 14.0]]
+    """
+    h, w = s.shape[:2]
+    he, we = h - h % 2, w - w % 2
+    rows = np.empty(((h + 1) // 2, w) + s.shape[2:])
+    np.add(s[0:he:2], s[1:he:2], out=rows[: he // 2])
+    if h % 2:
+        rows[-1] = s[-1]
+    out = np.empty(((h + 1) // 2, (w + 1) // 2) + s.shape[2:])
+    np.add(rows[:, 0:we:2], rows[:, 1:we:2], out=out[:, : we // 2])
+    if w % 2:
+        out[:, -1] = rows[:, -1]
+    return out
+
+
+def gates_level(y: np.ndarray, slots: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], first: bool, counts2: np.ndarray, *,
+                fused: bool | None = None) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """The bias gate's pixel level of one render in one pass: ``(min, max, 2 x 2 block sums, their means)``.
+
+    ``y``: the scalar image (``H x W x c`` float64); ``slots``: the pixel
+    level's shifted sums ``(k, s, q, c)`` (:meth:`ese_toolkit.moments.ShiftedMoments.slots`),
+    updated in place (``first``: ``k = y``, sums 0); ``counts2``: the pixels
+    per ``2 x 2`` block (``ceil(H/2) x ceil(W/2)``). The same operations as
+    :func:`shifted_add`, :func:`block_sums2` and a division, in one C pass.
+
+    Examples
+    --------
+    >>> y = np.arange(6.0).reshape(2, 3, 1); k, s, q, c = (np.empty_like(y) for _ in range(4))
+    >>> lo, hi, s2, m2 = gates_level(y, (k, s, q, c), True, np.array([[4.0, 2.0]]))
+    >>> lo, hi, s2[:, :, 0].tolist(), m2[:, :, 0].tolist()
+    (0.0, 5.0, [[8.0, 7.0]], [[2.0, 3.5]])
+    """
+    k, s, q, c = slots
+    h, w = y.shape[:2]
+    nc = y.shape[2] if y.ndim == 3 else 1
+    sums2 = np.empty(((h + 1) // 2, (w + 1) // 2) + y.shape[2:])
+    mean2 = np.empty_like(sums2)
+    arrays = (y, k, s, q, c, counts2)
+    if _use_c(fused) and all(a.dtype == np.float64 and a.flags.c_contiguous for a in arrays):
+        lo, hi = _kernels.gates_level(y, h, w, nc, k, s, q, c, bool(first), sums2, counts2, mean2)
+        return lo, hi, sums2, mean2
+    if first:
+        k[...] = y
+        s[...] = q[...] = c[...] = 0.0
+    else:
+        shifted_add(y, k, s, q, np.empty_like(k), c=c, fused=False)
+    sums2[...] = block_sums2(y)
+    np.divide(sums2, counts2.reshape(counts2.shape + (1,) * (y.ndim - 2)), out=mean2)
+    return float(y.min()), float(y.max()), sums2, mean2

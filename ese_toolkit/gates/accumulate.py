@@ -30,25 +30,10 @@ from typing import Any
 
 import numpy as np
 
-from ..analysis.kernel import scalar_planes  # the one scalar kernel, re-exported for the gates
+from ..analysis.kernel import block_sums2, gates_level, scalar_planes  # scalar_planes: the one scalar kernel, re-exported for the gates
 from ..moments import Moments, ShiftedMoments
 
 __all__ = ["scalar_planes", "tile_sums", "tile_counts", "tile_pyramid", "sq_diff", "GateChunk", "GateAccumulator", "merge_gate"]
-
-
-def _block2(s: np.ndarray) -> np.ndarray:
-    """Sums of the ``2 x 2`` blocks of ``h x w x c`` (a last odd row or column is its own block)."""
-    h, w = s.shape[:2]
-    he, we = h - h % 2, w - w % 2
-    rows = np.empty(((h + 1) // 2, w) + s.shape[2:])
-    np.add(s[0:he:2], s[1:he:2], out=rows[: he // 2])
-    if h % 2:
-        rows[-1] = s[-1]
-    out = np.empty(((h + 1) // 2, (w + 1) // 2) + s.shape[2:])
-    np.add(rows[:, 0:we:2], rows[:, 1:we:2], out=out[:, : we // 2])
-    if w % 2:
-        out[:, -1] = rows[:, -1]
-    return out
 
 
 def tile_sums(a: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -72,13 +57,16 @@ def tile_counts(shape: tuple[int, int], k: int) -> np.ndarray:
     return (np.minimum(k, h - rows)[:, None] * np.minimum(k, w - cols)[None, :]).astype(np.float64)
 
 
-def tile_pyramid(y: np.ndarray, sizes: Sequence[int], *, counts: dict[int, np.ndarray] | None = None) -> dict[int, np.ndarray]:
+def tile_pyramid(y: np.ndarray, sizes: Sequence[int], *, counts: dict[int, np.ndarray] | None = None,
+                 known: dict[int, tuple[np.ndarray, np.ndarray]] | None = None) -> dict[int, np.ndarray]:
     """Tile means of ``H x W x c`` float64 ``y`` at every size in ``sizes`` (size 1: ``y`` itself).
 
     A size ``2k`` whose half ``k`` is also requested (or is 1) is summed from
-    the ``2 x 2`` blocks of the sums at ``k``; any other size is summed from
-    the image (:func:`tile_sums`). ``counts`` caches
-    :func:`tile_counts` per size across renders of one shape.
+    the ``2 x 2`` blocks of the sums at ``k`` (:func:`~ese_toolkit.analysis.kernel.block_sums2`);
+    any other size is summed from the image (:func:`tile_sums`). ``counts``
+    caches :func:`tile_counts` per size across renders of one shape;
+    ``known``: size -> ``(sums, means)`` already computed (the fused pixel
+    level's size 2, :func:`~ese_toolkit.analysis.kernel.gates_level`).
 
     Examples
     --------
@@ -96,8 +84,11 @@ def tile_pyramid(y: np.ndarray, sizes: Sequence[int], *, counts: dict[int, np.nd
         if k == 1:
             out[1] = y
             continue
+        if known and k in known:
+            sums[k], out[k] = known[k]
+            continue
         if k % 2 == 0 and k // 2 in sums:
-            sums[k] = _block2(sums[k // 2])
+            sums[k] = block_sums2(sums[k // 2])
         else:
             sums[k] = tile_sums(y, k)[0]
         if k not in counts:
@@ -223,10 +214,9 @@ class GateAccumulator:
             raise RuntimeError("GateAccumulator.add after finish()")
         y = self.scalar(planes, digest)
         res = self._res
-        for k, tm in tile_pyramid(y, tuple(self._levels), counts=self._counts).items():
-            self._levels[k].add(tm)
+        lo, hi = self._moments(y)
         res.means.append(y.mean(axis=(0, 1)))
-        res.lo, res.hi = min(res.lo, float(y.min())), max(res.hi, float(y.max()))
+        res.lo, res.hi = min(res.lo, lo), max(res.hi, hi)
         if res.last is not None:
             res.d2.append(sq_diff(res.last, y))
         else:
@@ -238,6 +228,24 @@ class GateAccumulator:
                      ("spp", np.nan if spp is None else float(spp))):
             getattr(res, k).append(v)
         return y
+
+    def _moments(self, y: np.ndarray) -> tuple[float, float]:
+        """Every level's moments updated with ``y``; its extremes. The pixel level, its extremes and the 2 x 2 level's
+        tile means in one pass when both levels are kept with the third moment (the same operations, same bits)."""
+        lv, known = self._levels, None
+        lo = hi = None
+        if 1 in lv and 2 in lv and lv[1].third and y.dtype == np.float64 and y.flags.c_contiguous:
+            if 2 not in self._counts:
+                self._counts[2] = tile_counts(y.shape[:2], 2)
+            slots, first = lv[1].slots(y.shape)
+            lo, hi, s2, m2 = gates_level(y, slots, first, self._counts[2])
+            known = {2: (s2, m2)}
+        for k, tm in tile_pyramid(y, tuple(lv), counts=self._counts, known=known).items():
+            if not (k == 1 and known):
+                lv[k].add(tm)
+        if lo is None:
+            lo, hi = float(y.min()), float(y.max())
+        return lo, hi
 
     def skip(self, index: int, name: str, reason: str) -> None:
         """Record a render left out (unreadable, wrong size, crashed a worker, ...)."""

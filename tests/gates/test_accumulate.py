@@ -278,3 +278,24 @@ def test_pixel_moments_from_exr_files_matches_an_independent_computation(tmp_pat
     assert pm.digests == tuple(pixel_digest(read_image(tmp_path / nm).pixels) for nm in good)
     np.testing.assert_allclose(pm.pair_sq_diff, [np.sum((y[i + 1] - y[i]) ** 2) for i in range(len(good) - 1)], rtol=1e-12)
     assert pm.min_value == pytest.approx(y.min()) and pm.max_value == pytest.approx(y.max())
+
+
+@pytest.mark.parametrize("color, c", [("luminance", 3), ("rgb", 3), ("luminance", 1)])
+def test_accumulator_fused_pixel_level_equals_the_level_by_level_definition(rng, color, c):
+    """The one-pass pixel level (shifted sums, extremes, 2 x 2 means) gives the bits of ShiftedMoments fed level by level."""
+    planes = [tuple(rng.gamma(0.5, 1.0, (13, 21)) for _ in range(c)) for _ in range(6)]
+    levels = (1, 2, 4, 8)
+    acc = GateAccumulator(levels=levels, skewness=True, color=color)
+    ref = {k: ShiftedMoments(third=True) for k in levels}
+    lo, hi = np.inf, -np.inf
+    for i, pl in enumerate(planes):
+        y = acc.add(pl, index=i, name=str(i), digest=str(i))
+        for k, tm in tile_pyramid(scalar_planes(pl, color), levels).items():
+            ref[k].add(tm)
+        lo, hi = min(lo, y.min()), max(hi, y.max())
+    r = acc.finish()
+    assert (r.lo, r.hi) == (lo, hi)
+    for k in levels:
+        want = ref[k].moments()
+        for a, b in ((r.levels[k].mean, want.mean), (r.levels[k].m2, want.m2), (r.levels[k].m3, want.m3)):
+            np.testing.assert_array_equal(a, b)
