@@ -81,7 +81,7 @@ def test_the_gate_sees_the_bias_and_every_family_has_numbers(serial):
 def test_two_workers_and_the_cache_give_the_same_bits(folder, serial, tmp_path):
     _same(check(folder, workers=2, alpha=0.05), serial)
     cold = check(folder, workers=2, alpha=0.05, cache_dir=tmp_path / "c")
-    assert any((tmp_path / "c" / "chunks").glob("*.arr"))
+    assert any((tmp_path / "c").rglob("*.arr"))  # chunk entries or a prefix (the cache writes at checkpoints)
     _same(cold, serial)
     warm = check(folder, workers=1, alpha=0.05, cache_dir=tmp_path / "c")  # every chunk from the cache
     _same(warm, serial)
