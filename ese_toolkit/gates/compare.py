@@ -379,7 +379,7 @@ def compare(
     opts, check_opts = _read_options(**read_options(read, color=color, layer=layer, channels=channels, reference_layer=reference_layer,
                                                     reference_channels=reference_channels, input_transfer=input_transfer, crop=crop), alpha=alpha)
     early = CandidateBias.plan(candidate, reference, check_opts)  # the candidate's bias check rides on its analysis: one decode
-    import_in_background("pandas")  # the band table is a DataFrame: import pandas while the sides are analysed (0.35 s)
+    import_in_background("pandas", "scipy.special", "scipy.ndimage")  # the band table's and the bias test's, while the sides are analysed
     an_b, an_c, cand_renders, scales, ref_record, ref_warnings = _sides(baseline, candidate, reference, {**opts, "workers": workers,
                                                                         "messages": messages}, allow_different_references, early=early)
     source = _bias_source(candidate, an_c, cand_renders, reference, messages)

@@ -43,7 +43,10 @@ def _read_sets(sets: Sequence[Any], *, reference: Any, ride: Sequence[bool], pro
     folder is decoded once; a saved analysis feeds nothing (its renders are read again if at hand).
     """
     from ..analysis.stages import Riders
+    from ..parallel import import_in_background
 
+    if any(ride):
+        import_in_background("scipy.special")  # the floor's interval (fit_floor), while the renders are read
     data, ridden = [], []
     for s, r in zip(sets, ride):
         riders = Riders({"selfconv": {}}) if r else None
