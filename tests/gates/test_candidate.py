@@ -131,3 +131,21 @@ def test_analyze_with_check_is_analyze_then_check_from_one_decode(sides, tmp_pat
     _same_check(ck2, ck_own)
     with pytest.raises(InputError, match="needs a reference"):
         analyze_with_check(sides / "cand", None, workers=1)
+
+
+def test_a_file_that_kills_the_decoder_is_skipped_by_both_with_its_signal(tmp_path, sides, crashing_workers):
+    import signal
+
+    rng = np.random.default_rng(8)
+    ref = np.full((14, 18, 3), 0.5)
+    ref[:, 9:] = (1.0, 0.6, 0.3)
+    (tmp_path / "cand").mkdir()
+    for i in range(20):
+        name = "r_007_abort.exr" if i == 7 else f"r_{i:03d}.exr"
+        write_exr(tmp_path / "cand" / name, ref * 1.04 + rng.gamma(0.5, 0.2, ref.shape) - 0.1)
+    r = compare(sides / "base", tmp_path / "cand", reference=sides / "ref.exr", workers=2, n_boot=300)
+    own = check(tmp_path / "cand", sides / "ref.exr", alpha=0.005, workers=2)
+    why = f"decoder crashed (signal {int(signal.SIGABRT)})"
+    assert ("r_007_abort.exr", why) in r.bias.skipped and ("r_007_abort.exr", why) in own.skipped
+    assert r.n_candidate == 19
+    _same_check(r.bias, own)
