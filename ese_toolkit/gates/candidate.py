@@ -76,13 +76,13 @@ class CandidateBias:
 
     ``candidate``, ``reference``: what is checked; ``check_opts``: the
     options of :func:`~.check.check` (``alpha`` and the read options);
-    ``plan``: the render plan (:func:`~.inputs.plan_renders`) or ``None``
-    when preparing it failed with ``error`` (raised by :meth:`result`).
+    ``render_plan``: the render plan (:func:`~.inputs.plan_renders`) or
+    ``None`` when preparing it failed with ``error`` (raised by :meth:`result`).
     """
 
-    def __init__(self, candidate: Any, reference: Any, check_opts: dict[str, Any], plan: Any, error: EseError | None = None) -> None:
+    def __init__(self, candidate: Any, reference: Any, check_opts: dict[str, Any], render_plan: Any, error: EseError | None = None) -> None:
         self.candidate, self.reference, self.check_opts = candidate, reference, dict(check_opts)
-        self.plan_, self.error = plan, error
+        self.render_plan, self.error = render_plan, error
         self._riders: Riders | None = None
 
     @classmethod
@@ -103,9 +103,9 @@ class CandidateBias:
 
     def riders(self) -> Riders | None:
         """The ``"gates"`` rider for the candidate's analysis (``analyze(riders=)``); ``None`` when there is nothing to feed."""
-        if self.plan_ is None:
+        if self.render_plan is None:
             return None
-        st = self.plan_.state
+        st = self.render_plan.state
         self._riders = Riders({"gates": {"levels": st["levels"], "skewness": st["skewness"], "n_channels": st["n_channels"],
                                          "reference": st["reference"], "reference_digest": st["reference_digest"]}})
         return self._riders
@@ -129,7 +129,7 @@ class CandidateBias:
         if total is None:  # the analysis fed no rider (it did not run, or failed): check on its own
             return check(self.candidate, self.reference, **self.check_opts)
         read = {k: v for k, v in self.check_opts.items() if k != "alpha"}
-        return run_check(gather_check(renders_of(self.plan_, total), self.reference, **read), alpha=self.check_opts["alpha"])
+        return run_check(gather_check(renders_of(self.render_plan, total), self.reference, **read), alpha=self.check_opts["alpha"])
 
 
 def analyze_with_check(renders: Any, reference: Any = None, *, alpha: float = 0.01, color: str = "luminance", layer: str | None = None,
