@@ -9,17 +9,20 @@ identity, convention, colour, relative form, layer, channels, image shape,
 the pass) and of the identities of the chunk's files. The cache is written
 at checkpoints, not per chunk (:mod:`ese_toolkit.analysis.runner`):
 
-- every :data:`~ese_toolkit.analysis.runner.CHECKPOINT_S` seconds, and when
-  the pass ends, the groups of chunks merged so far (in their fixed order)
-  are stored as one *prefix* entry per pass, with the keys of the chunks it
-  merges; only the chunks of the last group keep entries of their own. So
-  the cache holds one set of accumulators plus a handful of chunks whatever
-  the number of renders, and writes about that much per run (at 512 x 512,
-  120 renders: 36 MB instead of the 290 MB one entry per chunk wrote);
-- a killed run loses what was merged since its last checkpoint;
+- every :data:`~ese_toolkit.analysis.runner.CHECKPOINT_S` seconds, and
+  after the last whole group before the last chunk, the groups of chunks
+  merged so far (in their fixed order) are stored as one *prefix* entry per
+  pass, with the keys of the chunks it merges; when the pass ends, its
+  merged result is stored as the prefix of all its chunks. No chunk has an
+  entry of its own. So the cache holds a few sets of accumulators per pass
+  whatever the number of renders, and a run writes two of them (at 512 x
+  512, 120 renders: 36 MB instead of the 303 MB one entry per chunk wrote;
+  at 1920 x 1080, 32 renders, 141 MB instead of 423 MB);
+- a rerun maps the pass's result; a killed run loses what was merged since
+  its last checkpoint;
 - renders added to the folder later are folded in: appending after the last
-  name reuses the prefix and the last group's entries, and computes only the
-  chunks after them; a file inserted or changed inside the prefix
+  name reuses the prefix of the whole groups before the last chunk, and
+  computes the chunks after it; a file inserted or changed inside a prefix
   invalidates it (its merged accumulators cannot be split): the run resumes
   from the longest older prefix before it (up to :data:`OLDER_PREFIXES`
   are kept, :func:`thin_prefixes`), and the renders after it are computed
@@ -69,29 +72,31 @@ __all__ = ["FORMAT", "RACY_S", "OLDER_PREFIXES", "thin_prefixes", "ChunkCache", 
 FORMAT = 4
 #: Files modified less than this many seconds before the run are not cached.
 RACY_S = 2.0
-#: Older prefixes kept beside the latest (one per power of two below its length: about 1/2, 1/4, 1/8 of it).
+#: Older prefixes kept beside the latest and the longest older one (one per power of two below its length: about 1/2, 1/4, 1/8 of it).
 OLDER_PREFIXES = 3
 
 
 def thin_prefixes(lengths: Sequence[int], latest: int, *, keep: int | None = None) -> list[int]:
-    """Which older prefix lengths to keep beside the latest one: the longest at most ``2**j`` for the ``keep`` largest ``2**j < latest``.
+    """Which older prefix lengths to keep beside the latest one: the longest, and the longest at most ``2**j`` for the ``keep`` largest ``2**j < latest``.
 
-    Each level's holder only changes while the latest is below it, so
-    thinning after every checkpoint keeps what a later one needs, and a file
-    changed at chunk ``c`` (beyond the lowest level) costs at most about the
-    chunks from ``c / 2`` on.
+    The longest is where renders appended after the latest resume (a pass's
+    result is the latest prefix, the last whole group before it the
+    longest older one). Each level's holder only changes while the latest
+    is below it, so thinning after every checkpoint keeps what a later one
+    needs, and a file changed at chunk ``c`` (beyond the lowest level) costs
+    at most about the chunks from ``c / 2`` on.
 
     Examples
     --------
     >>> thin_prefixes([4, 8, 12, 16, 20, 24, 28], 32)
-    [16, 8, 4]
+    [28, 16, 8, 4]
     >>> thin_prefixes([4, 12], 16)
-    [4]
+    [12, 4]
     """
     keep = OLDER_PREFIXES if keep is None else keep
-    out: list[int] = []
+    out: list[int] = [max(lengths)] if len(lengths) else []
     level = 1 << max(int(latest) - 1, 1).bit_length() - 1  # the largest power of two below latest
-    while level >= 1 and len(out) < keep:
+    while level >= 1 and len(out) < keep + 1:
         best = max((m for m in lengths if m <= level), default=None)
         if best is not None and best not in out:
             out.append(best)

@@ -71,14 +71,14 @@ def test_added_changed_and_option_changes(tmp_path):
     _write(d, ["r_0305.exr"], seed=1)  # inserted (sorts among the r_03x files)
     _write(d, _names(70, 75))
     r = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
-    # inside the stored prefix: the prefix (merged accumulators) cannot be split, so only the last group's own entries are reused
-    assert 0 < r.options["cache"]["reused"] < 70 - 24, r.options["cache"]
+    # inside the stored prefixes: merged accumulators cannot be split, so the run resumes from the longest one before it
+    assert r.options["cache"]["reused"] < 70 - 24, r.options["cache"]
     _same(r, ese.analyze(d, ref, workers=1, examples=False))
     # a changed file: same name and size, new content
     time.sleep(0.01)
     _write(d, ["r_010.exr"], seed=7)
     r = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
-    assert 0 < r.options["cache"]["reused"] < r.n
+    assert r.options["cache"]["reused"] < r.n
     _same(r, ese.analyze(d, ref, workers=1, examples=False))
     # a changed sidecar (render time) invalidates its chunk too
     write_sidecar(d / "r_020.exr", time_s=3.0, spp=4)
@@ -89,9 +89,8 @@ def test_added_changed_and_option_changes(tmp_path):
     r = ese.analyze(d, ref, workers=1, cache_dir=c, color="rgb", examples=False)
     assert r.options["cache"]["reused"] == 0
     _same(r, ese.analyze(d, ref, workers=1, color="rgb", examples=False))
-    # only the last run's state is kept: its prefix and the chunks of its last group
-    n_chunks = len(chunk_bounds(r.files))
-    assert len(list((c / "chunks").glob("*.arr"))) == n_chunks - (n_chunks - 1) // GROUP * GROUP
+    # only the last run's state is kept: its prefixes, no chunk entries
+    assert not list((c / "chunks").glob("*.arr"))
     assert (c / "prefix-error.arr").is_file()
 
 
@@ -101,7 +100,7 @@ def test_damaged_entry_is_recomputed(tmp_path):
     ref = np.full((16, 20, 3), 0.5)
     c = tmp_path / "c"
     a = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
-    victim = sorted((c / "chunks").glob("*.arr"))[0]
+    victim = c / "prefix-error.arr"  # the pass's result: the only entry
     victim.write_bytes(victim.read_bytes()[:100])
     b = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
     assert b.options["cache"]["reused"] < 20
@@ -169,16 +168,16 @@ def test_cli_no_cache_writes_no_cache(tmp_path):
     assert r.exit_code == 0 and (tmp_path / "o" / ".ese-cache").is_dir() and "reused" not in r.output  # nothing reused: nothing said (issue 19)
 
 
-def test_the_cache_is_one_prefix_and_the_last_group(tmp_path):
-    # Chunk results are not written one by one: one prefix entry per pass
-    # (the merged accumulators) plus the last group's chunks; the cache does
-    # not grow with N, and the results stay bit-identical.
+def test_the_cache_is_a_few_prefixes_per_pass(tmp_path):
+    # Chunk results are not written one by one: a pass's merged result and
+    # the prefix of its whole groups before the last chunk, per pass; the
+    # cache does not grow with N, and the results stay bit-identical.
     d, c = tmp_path / "renders", tmp_path / "c"
     _write(d, _names(0, 120))
     first = ese.analyze(d, workers=1, cache_dir=c, examples=False)
     chunk_files = list((c / "chunks").glob("*.arr"))
     assert (c / "prefix-error.arr").is_file() and (c / "prefix-mean.arr").is_file()
-    assert len(chunk_files) <= 2 * GROUP  # per pass, only the last group keeps its own entries
+    assert not chunk_files
     again = ese.analyze(d, workers=2, cache_dir=c, examples=False)
     _same(first, again)
     assert again.options["cache"]["reused"] == 120
@@ -227,10 +226,11 @@ def test_writes_at_checkpoints_not_per_chunk(tmp_path, monkeypatch, checkpoint_s
     a = ese.analyze(d, ref, workers=1, cache_dir=tmp_path / "c", examples=False)
     chunks = [b for k, b in written if k == "chunk"]
     prefixes = [b for k, b in written if k == "prefix"]
-    assert len(chunks) == n_chunks - tail  # only the last group's chunks have entries
-    assert sum(chunks) + sum(prefixes) < n_chunks * max(chunks) * (0.5 if checkpoint_s > 60 else 1.2)  # about (1 + 2) / 18 of the old
-    # one prefix at the end; with checkpoints after every group, one per group
-    assert len(prefixes) == (1 if checkpoint_s > 60 else tail // GROUP)
+    assert not chunks  # no chunk has an entry of its own
+    # the last whole group and the pass's result; with checkpoints after every group, one per group and the result
+    assert len(prefixes) == (2 if checkpoint_s > 60 else tail // GROUP + 1)
+    per_chunk = max(prefixes)  # what one entry per chunk wrote, each (the same accumulators)
+    assert sum(prefixes) <= (2.2 if checkpoint_s > 60 else tail // GROUP + 1.2) * per_chunk < n_chunks * per_chunk
     _same(a, ese.analyze(d, ref, workers=1, examples=False))
     # a rerun writes nothing and reuses everything
     written.clear()
@@ -240,17 +240,16 @@ def test_writes_at_checkpoints_not_per_chunk(tmp_path, monkeypatch, checkpoint_s
 
 
 @pytest.mark.dask
-def test_dask_folds_prefix_groups_and_caches_the_last_group(tmp_path):
-    # On Dask with a cache, the groups before the last are folded remotely
-    # (one result per group, merged in the same order) and reach the cache at
-    # checkpoints; a local rerun reuses everything; the bits are a plain run's.
+def test_dask_folds_groups_with_a_cache(tmp_path):
+    # On Dask with a cache, whole groups are folded remotely (one result per
+    # group, merged in the same order) and reach the cache at checkpoints; a
+    # local rerun reuses everything; the bits are a plain run's.
     pytest.importorskip("distributed")
     d = tmp_path / "renders"
     _write(d, _names(0, 120))
     ref = np.full((16, 20, 3), 0.5)
     on_dask = ese.analyze(d, ref, workers=2, dask="local", cache_dir=tmp_path / "c", examples=False)
-    n_chunks = len(chunk_bounds(sorted(p.name for p in d.glob("*.exr"))))
-    assert len(list((tmp_path / "c" / "chunks").glob("*.arr"))) == n_chunks - (n_chunks - 1) // GROUP * GROUP
+    assert not list((tmp_path / "c" / "chunks").glob("*.arr")) and (tmp_path / "c" / "prefix-error.arr").is_file()
     again = ese.analyze(d, ref, workers=1, cache_dir=tmp_path / "c", examples=False)
     assert again.options["cache"]["reused"] == 120
     plain = ese.analyze(d, ref, workers=1, examples=False)
@@ -292,12 +291,12 @@ def test_a_changed_file_resumes_from_the_longest_prefix_before_it(tmp_path, monk
     bounds = chunk_bounds(sorted(p.name for p in d.glob("*.exr")))
     tail = (len(bounds) - 1) // GROUP * GROUP
     kept = sorted(int(p.name.split(".")[1]) for p in c.glob("prefix-error.*.arr"))
-    assert kept == sorted(thin_prefixes(range(GROUP, tail, GROUP), tail)) and kept  # e.g. 4 and 8 beside 16
-    victim = bounds[max(kept)][0]  # the first render after the longest older prefix
+    assert kept == sorted(thin_prefixes(range(GROUP, tail + 1, GROUP), len(bounds))) == [4, 8, 16]  # beside the result (18)
+    victim = bounds[8][0]  # the first render after the 8-chunk prefix
     time.sleep(0.01)
     _write(d, [f"r_{victim:03d}.exr"], seed=5)
     r = ese.analyze(d, ref, workers=1, cache_dir=c, examples=False)
-    before = sum(len(b) for b in bounds[: max(kept)])
+    before = sum(len(b) for b in bounds[:8])
     assert r.options["cache"]["reused"] >= before, (r.options["cache"], before)
     _same(r, ese.analyze(d, ref, workers=1, examples=False))
     # an option change: no older prefix of the other options survives the next checkpoint

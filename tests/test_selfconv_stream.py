@@ -42,7 +42,7 @@ def test_workers_cache_and_dask_give_the_same_bits(folder, tmp_path):
     assert one.levels_off and one.bias2.low <= 0.05**2 <= one.bias2.high
     _same(self_convergence(folder, workers=2), one)
     _same(self_convergence(folder, workers=2, cache_dir=tmp_path / "c"), one)
-    assert any((tmp_path / "c" / "chunks").glob("*.arr"))
+    assert (tmp_path / "c" / "prefix-selfconv.arr").is_file()  # the pass's result (the cache writes no chunk entries)
     _same(self_convergence(folder, workers=1, cache_dir=tmp_path / "c"), one)
 
 

@@ -7,12 +7,14 @@ the same code, so every backend (this process, local workers, Dask) gives
 the same bits.
 
 The cache (:mod:`ese_toolkit.cache`) is written at checkpoints, not per
-chunk: every :data:`CHECKPOINT_S` seconds, and when the pass ends, the
-groups merged so far are stored as one prefix entry (a few shorter ones are
-kept, :func:`~ese_toolkit.cache.thin_prefixes`); only the chunks of the last
-group (those renders appended later change) keep entries of their own. A
-killed run resumes from its last checkpoint; a changed file resumes from the
-longest prefix before it. See ``docs/scale.md``.
+chunk: every :data:`CHECKPOINT_S` seconds and after the last whole group
+that does not hold the last chunk, the groups merged so far are stored as
+one prefix entry (a few shorter ones are kept,
+:func:`~ese_toolkit.cache.thin_prefixes`); when the pass ends, its merged
+result is stored as the prefix of every chunk. A rerun maps that one entry;
+renders appended later (they change the last chunk) resume from the last
+whole group; a killed run resumes from its last checkpoint; a changed file
+from the longest prefix before it. See ``docs/scale.md``.
 """
 
 from __future__ import annotations
@@ -46,8 +48,9 @@ GROUP = 4
 #: Seconds between checkpoints: the groups merged so far are written to the
 #: cache as one prefix entry (a killed run loses at most this much work).
 #: Chunk results are not written one by one: at 512 x 512, 120 renders wrote
-#: 290 MB per run that way (one 17 MB entry per chunk); the checkpoints write
-#: one set of accumulators each, plus the last group's chunks at the end.
+#: 290 MB per run that way (one 17 MB entry per chunk), at 1920 x 1080, 32
+#: renders 423 MB; each checkpoint writes one set of accumulators, and the
+#: end of a pass one more (its merged result).
 CHECKPOINT_S = 5.0
 
 
@@ -171,11 +174,10 @@ class _Plan:
     sizes: list[int]
 
 
-def _plan(chunks: Sequence[Chunk], start: int, cached: list[bool], *, remote: bool, caching: bool, dest: Any = None, tail: int = 0) -> _Plan:
-    """Which chunks come from the cache and how the others are grouped into tasks.
+def _plan(chunks: Sequence[Chunk], start: int, cached: list[bool], *, remote: bool, dest: Any = None) -> _Plan:
+    """Which chunks come from the cache (entries an older run left) and how the others are grouped into tasks.
 
-    A remote task folds a whole group into one result unless the group's
-    chunks are cached one by one (from ``tail`` on, when caching).
+    A remote task folds a whole group into one result.
     """
     plan = _Plan([], [], [])
     for g0 in range(start, len(chunks), GROUP):
@@ -188,7 +190,7 @@ def _plan(chunks: Sequence[Chunk], start: int, cached: list[bool], *, remote: bo
                 return
             units = [tuple(run)] if remote else [(ci,) for ci in run]
             for u in units:
-                folded = remote and len(u) == len(group) and (not caching or group.stop <= tail)
+                folded = remote and len(u) == len(group)
                 steps.append(("task", u, folded))
                 dests = None if folded or dest is None else tuple(dest(ci, chunks[ci]) for ci in u)
                 plan.tasks.append((tuple(chunks[ci] for ci in u), folded, {}, dests))
@@ -207,11 +209,11 @@ def _plan(chunks: Sequence[Chunk], start: int, cached: list[bool], *, remote: bo
 
 
 def _stored_prefix(cache: Any, stage: str, keys: list[str | None], chunks: Sequence[Chunk]) -> tuple[int, Any]:
-    """The longest stored prefix (whole groups, merged in order) that still matches the chunks."""
+    """The longest stored prefix that still matches the chunks: whole groups merged in order, or every chunk (a pass's result)."""
     kind = pass_kind(stage)
     for pkeys, arrays in (cache.load_prefixes(stage) if cache is not None else ()):
         m = len(pkeys)
-        if m and m % GROUP == 0 and pkeys == keys[:m]:
+        if m and (m % GROUP == 0 or m == len(keys)) and pkeys == keys[:m]:
             r = kind.from_arrays(arrays, _prefix_chunk(chunks, m))
             if r is not None:
                 return m, kind.fold([r])  # a writable copy of the mapped file
@@ -232,15 +234,15 @@ def _outputs(tasks: list[Any], state: dict[str, Any], *, workers: int | None, da
 class _Transport:
     """Where pool workers put their results, and the spec arrays they map (one scratch folder per pass).
 
-    Results of the chunks from ``tail`` on go to their cache entry when
-    caching; the others to a scratch file in ``/dev/shm`` (memory) deleted
-    once merged (in this process: kept in memory). Spec arrays over 64 kB
-    (the reference) are written there once instead of being pickled with
-    every task.
+    Results go to a scratch file in ``/dev/shm`` (memory) deleted once
+    merged (in this process: they stay in memory); with a cache, a chunk
+    whose key is not known yet is keyed by its worker. Spec arrays over
+    64 kB (the reference) are written there once instead of being pickled
+    with every task.
     """
 
-    def __init__(self, cache: Any, keys: list[str | None], stage: str, *, pool: bool, idents: Identities | None, tail: int = 0) -> None:
-        self.cache, self.keys, self.stage, self.pool, self.idents, self.tail = cache, keys, stage, pool, idents, tail
+    def __init__(self, cache: Any, keys: list[str | None], stage: str, *, pool: bool, idents: Identities | None) -> None:
+        self.cache, self.keys, self.stage, self.pool, self.idents = cache, keys, stage, pool, idents
         self.dir: str | None = None
         if pool:
             shm = "/dev/shm"
@@ -260,12 +262,8 @@ class _Transport:
 
     def dest(self, ci: int, chunk: Chunk) -> Dest | None:
         scratch = None if self.dir is None else os.path.join(self.dir, f"{self.stage}-{ci}.arr")
-        if self.cache is not None:
-            store = ci >= self.tail  # the last group's chunks keep entries; the others reach the cache at checkpoints
-            if self.keys[ci] is not None:
-                return Dest(str(self.cache.path_for(self.keys[ci]))) if store else (None if scratch is None else Dest(scratch, scratch=True))
-            return Dest(None if store else scratch, scratch=not store, cache_dir=str(self.cache.folder), known=self.idents.known(chunk.items),
-                        reuse=not self.cache.fresh)
+        if self.cache is not None and self.keys[ci] is None:  # reaches the cache at a checkpoint: its worker keys it
+            return Dest(scratch, scratch=True, cache_dir=str(self.cache.folder), known=self.idents.known(chunk.items), reuse=not self.cache.fresh)
         return None if scratch is None else Dest(scratch, scratch=True)
 
     def close(self) -> None:
@@ -274,7 +272,7 @@ class _Transport:
 
 
 def _tail(chunks: Sequence[Chunk]) -> int:
-    """The first chunk of the last group (never folded into a prefix: renders appended later change its last chunk)."""
+    """The first chunk of the last group: the longest prefix of whole groups renders appended later leave valid (they change the last chunk)."""
     return (len(chunks) - 1) // GROUP * GROUP if chunks else 0
 
 
@@ -322,10 +320,8 @@ def run_pass(
     start, total = _stored_prefix(cache, stage, keys, chunks)
     reused = sum(len(c.items) for c in chunks[:start])
     cached = [k is not None and cache.has(k) for k in keys]
-    tail = _tail(chunks)
-    transport = _Transport(cache, keys, stage, pool=dask is None and (workers is None or workers > 1), idents=idents, tail=tail)
-    plan = _plan(chunks, start, cached, remote=dask is not None, caching=cache is not None, dest=None if dask is not None else transport.dest,
-                 tail=tail)
+    transport = _Transport(cache, keys, stage, pool=dask is None and (workers is None or workers > 1), idents=idents)
+    plan = _plan(chunks, start, cached, remote=dask is not None, dest=None if dask is not None else transport.dest)
     plan.tasks = [ledger.amend(t) for t in plan.tasks]
     advance, close = progress_callback(progress, sum(len(c.items) for c in chunks), description)
     if advance and reused:
@@ -339,6 +335,7 @@ def run_pass(
         for done, steps in plan.groups:
             run.kind.merge(total, run.group(steps, outputs))
             run.checkpoint(total, done)
+        run.finish(total)
     finally:
         if outputs is not None:
             outputs.close()
@@ -374,20 +371,13 @@ class _Merger:
             for ci, r in zip(unit, [out] if folded else out):
                 if isinstance(r, Spilled):
                     r = self._spilled(ci, r)
-                else:
-                    if isinstance(r, Keyed):
-                        r = self._keyed(ci, r)
-                    self._keep(ci, r)
+                elif isinstance(r, Keyed):
+                    r = self._keyed(ci, r)
                 self.kind.merge(acc, r)
         return acc
 
     def _reduce(self, ci: int) -> Any:
         return self.kind.reduce(self.chunks[ci], **self.spec.kwargs())
-
-    def _keep(self, ci: int, r: Any) -> None:
-        """Store a result of the last group in its own entry (the others reach the cache at checkpoints)."""
-        if self.cache is not None and self.keys[ci] is not None and ci >= self.full_groups:
-            self._write(lambda: self.cache.save(self.keys[ci], self.kind.to_arrays(r, self.chunks[ci])))
 
     def _write(self, fn: Any) -> None:
         """Write to the cache; a cache that cannot be written (a full disk) only costs its reuse."""
@@ -421,7 +411,6 @@ class _Merger:
             self.idents.learn(s.hashes)
         if r is None:  # cannot happen unless the disk is full: compute it here
             r = self._reduce(ci)
-            self._keep(ci, r)
         elif not s.scratch:
             self.cache.used.add(self.keys[ci])
             if s.reused:
@@ -433,7 +422,6 @@ class _Merger:
         r = self.kind.from_arrays(self.cache.load(self.keys[ci]), chunk)
         if r is None:  # damaged entry: compute it here
             r = self._reduce(ci)
-            self._keep(ci, r)
         else:
             self.reused += len(chunk.items)
         if self.advance:
@@ -446,6 +434,14 @@ class _Merger:
             return
         if done < self.full_groups and time.monotonic() - self.last_checkpoint < CHECKPOINT_S:
             return
+        self._save(total, done)
+
+    def finish(self, total: Any) -> None:
+        """At the end of the pass: store its merged result as the prefix of every chunk (what a rerun maps)."""
+        if self.cache is not None and self.saved < len(self.chunks):
+            self._save(total, len(self.chunks))
+
+    def _save(self, total: Any, done: int) -> None:
         keys = self.keys[:done]
         if any(k is None for k in keys):  # a chunk its worker could not key (a full disk): no prefix
             return

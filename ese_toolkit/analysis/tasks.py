@@ -2,9 +2,9 @@
 
 A task is ``(chunks, fold, crashed[, dests])`` (:func:`run_task`), run with
 the pass's :class:`~ese_toolkit.spec.PassSpec`. A pool worker writes each
-chunk's result (:func:`~.reduce.to_arrays` form) to its :class:`Dest` — the
-chunk's cache entry (the last group's chunks, :mod:`ese_toolkit.cache`), or
-a scratch file in ``/dev/shm`` — and returns a small :class:`Spilled`
+chunk's result (:func:`~.reduce.to_arrays` form) to its :class:`Dest` — a
+scratch file in ``/dev/shm`` (or a cache entry, :mod:`ese_toolkit.cache`) —
+and returns a small :class:`Spilled`
 instead of pickling 17 MB of accumulators through a pipe; the main process
 maps the file (:mod:`ese_toolkit.arrayfile`). Large spec arrays travel the
 same way, once per pass (:class:`SharedArray`). A worker given a chunk whose
