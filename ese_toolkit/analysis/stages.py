@@ -85,21 +85,31 @@ _RIDERS: dict[str, Rider] = {}
 RIDERS_LAZY: dict[str, str] = {"selfconv": "ese_toolkit.rates.stream", "gates": "ese_toolkit.gates.candidate"}
 
 
+def _register(table: dict[str, Any], name: str, value: Any, cls: type, arg: str) -> None:
+    """``table[name] = value``; ``TypeError`` unless ``value`` is a ``cls`` (the argument called ``arg``)."""
+    if not isinstance(value, cls):
+        raise TypeError(f"{arg} must be a {cls.__name__}; got {type(value).__name__}")
+    table[name] = value
+
+
+def _lookup(table: dict[str, Any], lazy: Mapping[str, str], name: str, what: str) -> Any:
+    """``table[name]``, importing the module ``lazy`` names for it first; ``ValueError`` naming the known ones."""
+    if name not in table and name in lazy:
+        importlib.import_module(lazy[name])
+    try:
+        return table[name]
+    except KeyError:
+        raise ValueError(f"unknown {what} {name!r}; known: {sorted({*table, *lazy})}") from None
+
+
 def register_rider(name: str, r: Rider) -> None:
     """Make ``r`` the rider called ``name``."""
-    if not isinstance(r, Rider):
-        raise TypeError(f"r must be a Rider; got {type(r).__name__}")
-    _RIDERS[name] = r
+    _register(_RIDERS, name, r, Rider, "r")
 
 
 def rider(name: str) -> Rider:
     """The :class:`Rider` called ``name``."""
-    if name not in _RIDERS and name in RIDERS_LAZY:
-        importlib.import_module(RIDERS_LAZY[name])
-    try:
-        return _RIDERS[name]
-    except KeyError:
-        raise ValueError(f"unknown rider {name!r}; known: {sorted({*_RIDERS, *RIDERS_LAZY})}") from None
+    return _lookup(_RIDERS, RIDERS_LAZY, name, "rider")
 
 
 class _Observer:
@@ -182,9 +192,7 @@ LAZY: dict[str, str] = {"gates": "ese_toolkit.gates.stream", "selfconv": "ese_to
 
 def register_pass(name: str, kind: PassKind) -> None:
     """Make ``kind`` the pass of stage ``name``."""
-    if not isinstance(kind, PassKind):
-        raise TypeError(f"kind must be a PassKind; got {type(kind).__name__}")
-    _KINDS[name] = kind
+    _register(_KINDS, name, kind, PassKind, "kind")
 
 
 def pass_kind(name: str) -> PassKind:
@@ -195,12 +203,7 @@ def pass_kind(name: str) -> PassKind:
     >>> pass_kind("error").empty().mse
     []
     """
-    if name not in _KINDS and name in LAZY:
-        importlib.import_module(LAZY[name])
-    try:
-        return _KINDS[name]
-    except KeyError:
-        raise ValueError(f"unknown pass stage {name!r}; known: {sorted({*_KINDS, *LAZY})}") from None
+    return _lookup(_KINDS, LAZY, name, "pass stage")
 
 
 class Riders:
