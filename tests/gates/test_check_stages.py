@@ -149,3 +149,17 @@ def test_gather_once_then_run_at_any_alpha():
     assert loose.p_value == direct.p_value and loose.p_map.tobytes() == direct.p_map.tobytes()
     assert strict.alpha == 0.001 and loose.p_value == strict.p_value  # the global p does not depend on alpha
     assert loose.verdict == "biased" and strict.verdict in ("biased", "unbiased")
+
+
+def test_the_outputs_are_the_same_files_with_or_without_the_forked_figure(tmp_path, monkeypatch):
+    from ese_toolkit.plots import fork
+
+    rng = np.random.default_rng(8)
+    ref = np.ones((24, 40))
+    res = check(1.1 * ref + rng.normal(0, 0.2, (12, 24, 40)), ref)
+    forked = res.save(tmp_path / "a")
+    monkeypatch.setattr(fork, "can_fork", lambda: False)
+    here = res.save(tmp_path / "b")
+    assert set(forked) == {"p_map", "p_adjusted", "t_map", "plot", "verdict"}
+    for k in forked:
+        assert forked[k].read_bytes() == here[k].read_bytes(), k
