@@ -6,10 +6,10 @@ zero moments), optionally with the third power for the bias gate's skewness;
 :meth:`ShiftedMoments.moments` turns them into the mergeable :class:`Moments`
 (mean, M2, M3 in float64), which merge in place by Chan et al.'s pairwise
 formula [2]_ and Pébay's for M3 [3]_. The arithmetic is one C module
-(``ese_toolkit/analysis/_kernels.c``, wrapped by :mod:`ese_toolkit.analysis.kernel`:
-:func:`~ese_toolkit.analysis.kernel.shifted_add`,
-:func:`~ese_toolkit.analysis.kernel.shifted_moments`,
-:func:`~ese_toolkit.analysis.kernel.merge_into`), with numpy fallbacks that
+(``ese_toolkit/analysis/_moments.c`` of the ``_kernels`` extension, wrapped by :mod:`ese_toolkit.analysis.moments_kernel`:
+:func:`~ese_toolkit.analysis.moments_kernel.shifted_add`,
+:func:`~ese_toolkit.analysis.moments_kernel.shifted_moments`,
+:func:`~ese_toolkit.analysis.moments_kernel.merge_into`), with numpy fallbacks that
 perform the same operations in the same order. The analysis (per-pixel and
 error moments) and the bias gate (its tile pyramid) both use it, so chunks
 computed by separate processes or Dask workers merged in a fixed order give
@@ -42,7 +42,7 @@ class Moments:
     samples are summed about a sample (:class:`ShiftedMoments`), and these
     merge by Chan et al.'s pairwise formula [2]_ (with Pébay's for the third
     central moment [3]_, ``third=True``, for the sample skewness), in place
-    and in one pass (:func:`ese_toolkit.analysis.kernel.merge_into`, C).
+    and in one pass (:func:`ese_toolkit.analysis.moments_kernel.merge_into`, C).
     :meth:`add` merges one sample (Welford's update [1]_ is its special case).
 
     Examples
@@ -88,7 +88,7 @@ class Moments:
         later ones update this accumulator's own arrays in one C pass, without
         image-sized temporaries.
         """
-        from .analysis.kernel import merge_into
+        from .analysis.moments_kernel import merge_into
 
         if other.n == 0:
             return
@@ -162,11 +162,11 @@ class ShiftedMoments:
 
     ``d = x - K``: ``mean = K + sum(d) / n``, ``M2 = sum(d^2) - sum(d)^2 / n``
     and (``third=True``) ``M3 = sum(d^3) - (sum(d) / n) (3 sum(d^2) - 2
-    sum(d)^2 / n)`` (:func:`ese_toolkit.analysis.kernel.shifted_moments`).
+    sum(d)^2 / n)`` (:func:`ese_toolkit.analysis.moments_kernel.shifted_moments`).
     Shifting by a sample keeps the subtraction benign (the shifted-data
     algorithm [2]_) and gives exactly zero moments for constant data, at a
     third of Welford's per-sample cost; one C pass per sample
-    (:func:`~ese_toolkit.analysis.kernel.shifted_add`). The analysis'
+    (:func:`~ese_toolkit.analysis.moments_kernel.shifted_add`). The analysis'
     per-pixel and error moments and the bias gate's tile pyramid use it;
     chunks merge as :class:`Moments` (:meth:`Moments.merge`).
 
@@ -188,7 +188,7 @@ class ShiftedMoments:
 
     def add(self, x: np.ndarray) -> None:
         """Fold in one sample (float32 or float64, the shape of the first)."""
-        from .analysis.kernel import shifted_add
+        from .analysis.moments_kernel import shifted_add
 
         if self.k is None:
             self.k = np.array(x, dtype=np.float64)
@@ -216,7 +216,7 @@ class ShiftedMoments:
 
     def moments(self) -> Moments:
         """The merged form (a new :class:`Moments`; empty when no sample was added)."""
-        from .analysis.kernel import shifted_moments
+        from .analysis.moments_kernel import shifted_moments
 
         m = Moments(third=self.third)
         if self.n:
