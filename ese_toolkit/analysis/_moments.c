@@ -281,6 +281,21 @@ PyObject *moments_gates_level(PyObject *self, PyObject *args)
                 } else
                     shift_add3(x, k[t], &s[t], &q[t], &cube[t]);
             }
+            if (c == 1 && 2 * i + 1 < h) {  /* the common case, without per-cell branches */
+                const double *a = y + 2 * i * w, *b = a + w;
+                double *so = sums + i * w2, *mo = mean + i * w2;
+                const double *co = cnt + i * w2;
+                for (Py_ssize_t j = 0; j < w / 2; j++) {
+                    double v = (a[2 * j] + b[2 * j]) + (a[2 * j + 1] + b[2 * j + 1]);
+                    so[j] = v;
+                    mo[j] = v / co[j];
+                }
+                if (w % 2) {
+                    so[w2 - 1] = a[w - 1] + b[w - 1];
+                    mo[w2 - 1] = so[w2 - 1] / co[w2 - 1];
+                }
+                continue;
+            }
             for (Py_ssize_t j = 0; j < w2; j++)
                 for (Py_ssize_t ch = 0; ch < c; ch++) {
                     Py_ssize_t o = (i * w2 + j) * c + ch;
