@@ -260,7 +260,7 @@ def pooled_skewness(
         out = np.where(np.abs(e) > np.abs(out), e, out)
     out = _expand(np.where(cnt > 0, out, np.nan), b, shape)
     if rule == "pooled+tail":
-        tail = neighbourhood_tail(var, skewness, n=n, k=k, pool=pool)
+        tail = neighbourhood_tail(var, skewness, n=n, k=k, pool=pool, abs_skewness=np.abs(g))  # |g| is the tail's |G1| (0 where no variance)
         out = np.where(np.isfinite(out) & (tail > np.abs(np.nan_to_num(out))), tail, out)
     return out
 
@@ -281,7 +281,8 @@ def _pooled_rows(variance, skewness, rows, *, n, k, pixel_variance, pixel_skewne
     return out[a - lo : e - lo]
 
 
-def neighbourhood_tail(variance: np.ndarray, skewness: np.ndarray, *, n: int, k: int = 1, pool: int = POOL) -> np.ndarray:
+def neighbourhood_tail(variance: np.ndarray, skewness: np.ndarray, *, n: int, k: int = 1, pool: int = POOL,
+                       abs_skewness: np.ndarray | None = None) -> np.ndarray:
     """The largest own sample skewness of the varying elements in a window centred on each element, less its normal-noise level.
 
     The window is ``2 r + 1`` elements square with ``r = pool // (2 k)``
@@ -293,6 +294,8 @@ def neighbourhood_tail(variance: np.ndarray, skewness: np.ndarray, *, n: int, k:
     are 0. An element whose ``n`` values hold one rare bright sample has
     an own skewness near ``(n - 2) / sqrt(n - 1)``; its neighbours, which
     most likely missed the same kind of tail and look unskewed, inherit it.
+    ``abs_skewness``: ``|G1|`` where the variance is positive and 0 elsewhere,
+    when the caller has it (:func:`pooled_skewness` does).
 
     Examples
     --------
@@ -303,8 +306,10 @@ def neighbourhood_tail(variance: np.ndarray, skewness: np.ndarray, *, n: int, k:
     """
     from scipy import ndimage
 
-    var = np.asarray(variance, dtype=np.float64)
-    g = np.where(var > 0, np.abs(np.nan_to_num(np.asarray(skewness, dtype=np.float64))), 0.0)
+    if abs_skewness is None:  # |G1| of the varying elements, 0 elsewhere (a caller that has it passes it)
+        var = np.asarray(variance, dtype=np.float64)
+        abs_skewness = np.where(var > 0, np.abs(np.nan_to_num(np.asarray(skewness, dtype=np.float64))), 0.0)
+    g = abs_skewness
     r = pool // (2 * max(int(k), 1))
     w = 2 * r + 1
     size = (w, w) + (1,) * (g.ndim - 2)
