@@ -72,14 +72,17 @@ class ReadSpec:
         from .color import COLOR_MODES
         from .io.transfer import check_transfer
 
-        put = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 (frozen: normalised once here)
-        put("layer", check_optional_str("layer", self.layer))
-        put("channels", check_names("channels", self.channels))
-        put("reference_layer", check_optional_str("reference_layer", self.reference_layer))
-        put("reference_channels", check_names("reference_channels", self.reference_channels))
-        check_choice("color", self.color, COLOR_MODES)
-        put("crop", check_crop(self.crop))
-        put("input_transfer", check_transfer(self.input_transfer))
+        checked = {
+            "layer": check_optional_str("layer", self.layer),
+            "channels": check_names("channels", self.channels),
+            "reference_layer": check_optional_str("reference_layer", self.reference_layer),
+            "reference_channels": check_names("reference_channels", self.reference_channels),
+            "color": check_choice("color", self.color, COLOR_MODES),
+            "crop": check_crop(self.crop),
+            "input_transfer": check_transfer(self.input_transfer),
+        }
+        for name, value in checked.items():  # frozen: normalised once, here
+            object.__setattr__(self, name, value)
 
     @classmethod
     def from_options(cls, **options: Any) -> ReadSpec:
