@@ -9,6 +9,7 @@ References
 from __future__ import annotations
 
 import functools
+import threading
 from dataclasses import dataclass, field, replace
 from os import PathLike
 from pathlib import Path
@@ -25,7 +26,7 @@ from .bias import BIAS2_METHOD, VARIANCE_METHOD
 from .efficiency import EFFICIENCY_UNIT, MSE_TIME_UNIT, efficiency, mse_x_mean_time
 from .read import refuse_input_folder
 
-__all__ = ["Analysis"]
+__all__ = ["Analysis", "SAVED_COMPRESSION"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -305,13 +306,51 @@ class Analysis(Result):
         images ``error_lowest|median|highest.exr``, ``mean_error.exr`` (the mean error ``X̄ - R``), ``independence.npz``
         (``digests``, ``pair_index``, ``pair_sq_diff``, ``error_variance_sum``),
         plots and ``report.html`` (with ``plots=False``: no PNG files, and a
-        report of the tables only).
-        """
-        from ..tables import write_csv
+        report of the tables only). The EXR files are float32, compressed
+        losslessly as :data:`SAVED_COMPRESSION` says.
 
+        The work overlaps (two cores): the figures' child process is forked
+        first (:func:`ese_toolkit.plots.save_analysis_plots`); this process
+        then writes the EXR files in a thread (OpenEXR releases the
+        interpreter lock) and the tables, and draws its share of the
+        figures; the report, which embeds them, comes last.
+        """
         out = Path(out_dir)
         refuse_input_folder(out, self.options)
         out.mkdir(parents=True, exist_ok=True)
+        _ = self.bias_variance  # once, before the fork: summary.json and the bias figure both need it
+        images = self._images()
+        writing: list[_Writes] = []
+
+        def alongside() -> None:  # needs no figure: runs while the figures' child draws
+            writing.append(_Writes.start(out, images))
+            self._write_tables(out)
+
+        try:
+            if plots:
+                from ..plots import save_analysis_plots
+
+                save_analysis_plots(self, out, alongside=alongside, alongside_cost=_WRITE_S + _write_seconds(images))
+            else:
+                alongside()
+            if report:
+                _report(self, out, figures_saved=plots)
+        finally:
+            for w in writing:
+                w.wait()
+        return out
+
+    def _images(self) -> dict[str, np.ndarray]:
+        """The EXR outputs by file stem (the spectrum in its display layout, DC centred)."""
+        spec = convention_of(self.options.get("convention")).display(self.power_image)
+        return {"mean": self.mean_image, "std": self.std_image, "sdpp": self.sdpp_image, "spectrum": spec,
+                **({"mean_error": self.mean_error_image} if self.mean_error_image.size else {}),
+                **{f"error_{k}": img for k, img in self.examples.items()}}
+
+    def _write_tables(self, out: Path) -> None:
+        """``summary.json``, ``renders.csv``, ``ese.csv``, ``radial.npz``, ``independence.npz``, ``options.json``."""
+        from ..tables import write_csv
+
         self.write_json(out / "summary.json")
         table = {"file": self.files, "mse": self.mse, "rmse": np.sqrt(self.mse)}
         if self.mean_time_s is not None:
@@ -330,11 +369,6 @@ class Analysis(Result):
             mse=self.mse,
             convention=np.array(self.options.get("convention", "")),
         )
-        spec = convention_of(self.options.get("convention")).display(self.power_image)
-        images = {"mean": self.mean_image, "std": self.std_image, "sdpp": self.sdpp_image, "spectrum": spec,
-                  **({"mean_error": self.mean_error_image} if self.mean_error_image.size else {}),
-                  **{f"error_{k}": img for k, img in self.examples.items()}}
-        writing = _write_images(out, images)
         np.savez_compressed(
             out / "independence.npz",
             digests=np.array(self.digests, dtype=str),
@@ -343,14 +377,6 @@ class Analysis(Result):
             error_variance_sum=np.float64(self.error_variance_sum),
         )
         self.write_json(out / "options.json", self.options)
-        if plots:
-            from ..plots import save_analysis_plots
-
-            save_analysis_plots(self, out)
-        if report:
-            _report(self, out, figures_saved=plots)
-        _wait(writing)
-        return out
 
 
 def _ese_table(self: Analysis) -> Any:
@@ -388,31 +414,54 @@ def _report(analysis: Analysis, out: Path, *, figures_saved: bool) -> None:
     write_report([analysis], out / "report.html", assets=out if figures_saved else None, figures=figures_saved)
 
 
-def _write_images(out: Path, images: dict[str, np.ndarray]) -> list[tuple[Path, np.ndarray, Any]]:
-    """Start writing ``OUT/<name>.exr`` for each image in the local worker pool (while the figures are drawn)."""
-    from ..io import write_exr
-    from ..parallel import submit
+#: Lossless compression of each EXR file :meth:`Analysis.save` writes, by stem (measured on render statistics,
+#: ``benchmarks/bench_outputs.py``, ``docs/benchmarks.md`` "Writing the outputs"): ZIP gains 0-6 % over
+#: no compression on float32 noise-like pixels and most of its gain on renders comes from constant regions
+#: (a black background: zero mean, spread and error), which RLE takes at about a third of ZIP's CPU; the
+#: spectrum has no constant region, so it is stored as it is. The pixels read back are the ones written.
+SAVED_COMPRESSION: dict[str, str] = {"mean": "RLE", "std": "RLE", "sdpp": "RLE", "mean_error": "RLE", "error_lowest": "RLE",
+                                     "error_median": "RLE", "error_highest": "RLE", "spectrum": "NO"}
 
-    jobs = []
-    for name, img in images.items():
-        path = out / f"{name}.exr"
-        fut = submit(write_exr, str(path), img)
-        if fut is None:
-            write_exr(path, img)
-        jobs.append((path, img, fut))
-    return jobs
+#: CPU seconds of the tables (JSON, CSV, npz), and per MB of float32 pixels by compression (to split the figures evenly).
+_WRITE_S = 0.05
+_S_PER_MB = {"NO": 0.0015, "RLE": 0.0035, "ZIPS": 0.009, "ZIP": 0.009, "PIZ": 0.035}
 
 
-def _wait(jobs: list[tuple[Path, np.ndarray, Any]]) -> None:
-    """Wait for :func:`_write_images`; a worker that died is replaced by writing here."""
-    from concurrent.futures.process import BrokenProcessPool
+def _compression(name: str) -> str:
+    return SAVED_COMPRESSION.get(name, "RLE")
 
-    from ..io import write_exr
 
-    for path, img, fut in jobs:
-        if fut is None:
-            continue
-        try:
-            fut.result()
-        except BrokenProcessPool:
-            write_exr(path, img)
+def _write_seconds(images: dict[str, np.ndarray]) -> float:
+    """Estimated CPU seconds of writing ``images`` (float32)."""
+    return sum(np.size(img) * 4e-6 * _S_PER_MB[_compression(k)] for k, img in images.items())
+
+
+@dataclass
+class _Writes:
+    """The EXR outputs being written by one thread of this process (OpenEXR compresses without the interpreter lock)."""
+
+    thread: threading.Thread
+    errors: list[BaseException]
+
+    @classmethod
+    def start(cls, out: Path, images: dict[str, np.ndarray]) -> _Writes:
+        from ..io import write_exr
+
+        errors: list[BaseException] = []
+
+        def run() -> None:
+            try:
+                for name, img in images.items():
+                    write_exr(out / f"{name}.exr", img, compression=_compression(name))
+            except BaseException as exc:  # raised again by wait(), in the caller's thread
+                errors.append(exc)
+
+        t = threading.Thread(target=run, name="ese-exr-writes")
+        t.start()
+        return cls(t, errors)
+
+    def wait(self) -> None:
+        """Wait for the files; an error writing one is raised here."""
+        self.thread.join()
+        if self.errors:
+            raise self.errors[0]

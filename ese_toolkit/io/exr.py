@@ -15,7 +15,7 @@ import numpy as np
 from ..errors import ReadError
 from .image import Image, select_group
 
-__all__ = ["read_exr", "read_exr_header", "read_exr_layers", "write_exr", "LOSSY_COMPRESSIONS"]
+__all__ = ["read_exr", "read_exr_header", "read_exr_layers", "write_exr", "LOSSY_COMPRESSIONS", "WRITE_COMPRESSIONS"]
 
 #: OpenEXR compressions that lose information, -> the pixel types they are lossy for.
 #: DWAA/DWAB quantise in a DCT basis (half and float); B44/B44A compress half
@@ -28,6 +28,13 @@ LOSSY_COMPRESSIONS: dict[str, frozenset[str]] = {
     "B44A": frozenset({"half"}),
     "PXR24": frozenset({"float"}),
 }
+
+
+#: Lossless compressions :func:`write_exr` writes, with what they cost and gain on float32 render statistics
+#: (``benchmarks/bench_outputs.py``; ``docs/benchmarks.md``, "Writing the outputs"): ``NO`` (a copy), ``RLE`` (runs of
+#: equal bytes after OpenEXR's byte split and predictor: constant regions such as a black background, about 3 ms/MB),
+#: ``ZIPS``/``ZIP`` (zlib per 1 or 16 lines: 1-6 % more on noisy pixels, 8-13 ms/MB), ``PIZ`` (wavelet + Huffman, 28-50 ms/MB).
+WRITE_COMPRESSIONS = ("NO", "RLE", "ZIPS", "ZIP", "PIZ")
 
 
 def _split(name: str) -> tuple[str, str]:
@@ -280,8 +287,9 @@ def write_exr(
     channels: Sequence[str] | None = None,
     attributes: Mapping[str, Any] | None = None,
     half: bool = False,
+    compression: str = "ZIP",
 ) -> None:
-    """Write an ``H x W`` or ``H x W x C`` array as a single-part, ZIP-compressed EXR.
+    """Write an ``H x W`` or ``H x W x C`` array as a single-part scanline EXR (ZIP-compressed by default).
 
     Parameters
     ----------
@@ -295,6 +303,13 @@ def write_exr(
         Extra header attributes (numbers and strings).
     half
         Write 16-bit half floats instead of 32-bit floats.
+    compression
+        One of :data:`WRITE_COMPRESSIONS` (all lossless: the pixels read back are the ones written).
+
+    Raises
+    ------
+    ValueError
+        A shape that is not an image, channel names that do not match its channels, or an unknown compression.
 
     Examples
     --------
@@ -303,9 +318,14 @@ def write_exr(
     >>> write_exr(p, np.ones((2, 3)), attributes={"spp": 4})
     >>> read_exr(p).pixels.shape
     (2, 3, 1)
+    >>> write_exr(p, np.ones((2, 3)), compression="RLE")
+    >>> read_exr(p).compression
+    'RLE'
     """
     import OpenEXR
 
+    if compression not in WRITE_COMPRESSIONS:
+        raise ValueError(f"compression must be one of {', '.join(WRITE_COMPRESSIONS)}; got {compression!r}")
     a = np.asarray(pixels)
     if a.ndim == 2:
         a = a[:, :, None]
@@ -316,7 +336,7 @@ def write_exr(
         raise ValueError(f"{a.shape[2]} channels but {len(names)} names: {names}")
     dtype = np.float16 if half else np.float32
     chans = {n: np.ascontiguousarray(a[:, :, i], dtype=dtype) for i, n in enumerate(names)}
-    header: dict[str, Any] = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    header: dict[str, Any] = {"compression": getattr(OpenEXR, f"{compression}_COMPRESSION"), "type": OpenEXR.scanlineimage}
     for k, v in (attributes or {}).items():
         header[k] = float(v) if isinstance(v, (float, np.floating)) else (int(v) if isinstance(v, (int, np.integer)) else str(v))
     with OpenEXR.File(header, chans) as f:

@@ -1,9 +1,10 @@
 """Drawing figures on two cores: half in a forked child, half here.
 
-Matplotlib draws in Python, on one core. The default figure set is six
+Matplotlib draws in Python, on one core. The default figure set is seven
 independent figures, so on a machine with two usable cores it is split in
-two parts of about equal cost (:data:`KIND_COST`): a forked child draws and
-writes one part while this process draws and writes the other. Forking
+two parts of about equal cost (:func:`kind_cost`: per kind and image size): a
+forked child draws and writes one part while this process writes the other
+outputs (``alongside``) and draws the rest. Forking
 shares the analysis and every imported module at no cost; the child writes
 its files and leaves with ``os._exit`` (no interpreter shutdown, no flushing
 of this process' buffers). If the child fails in any way (an exception, a
@@ -22,17 +23,32 @@ import time
 from collections.abc import Callable, Sequence
 from typing import TypeVar
 
-__all__ = ["KIND_COST", "CHILD_TIMEOUT", "usable_cpus", "can_fork", "split_by_cost", "run_split"]
+__all__ = ["KIND_COST", "KIND_COST_PER_MP", "CHILD_TIMEOUT", "kind_cost", "usable_cpus", "can_fork", "split_by_cost", "run_split"]
 
 T = TypeVar("T")
 
-#: Relative cost of drawing and writing each default figure (measured, warm, 512 x 512, 150 dpi).
-KIND_COST = {"ese": 0.08, "sdpp": 0.07, "errors": 0.12, "spectrum": 0.10, "mse": 0.08, "convergence": 0.10, "bias": 0.10, "thumbnails": 0.06}
+#: CPU seconds of drawing and writing each default figure whatever the image size (warm, 150 dpi; fitted with
+#: :data:`KIND_COST_PER_MP` to 512 x 512 and 1920 x 1080 analyses, ``benchmarks/bench_outputs.py``).
+KIND_COST = {"ese": 0.13, "sdpp": 0.09, "errors": 0.13, "spectrum": 0.11, "mse": 0.15, "convergence": 0.10, "bias": 0.16, "thumbnails": 0.10}
+
+#: CPU seconds more per megapixel of the analysis' images (the box averages, quantiles and tone mapping of the image panels).
+KIND_COST_PER_MP = {"sdpp": 0.02, "errors": 0.07, "spectrum": 0.05, "bias": 0.03, "thumbnails": 0.11}
 
 
 #: Seconds the child may take after this process finished its own part (at least; ten times that part if longer)
 #: before it is killed and its part drawn here (a fork that hangs must not hang the command).
 CHILD_TIMEOUT = 60.0
+
+
+def kind_cost(kind: str, megapixels: float = 0.0) -> float:
+    """Estimated CPU seconds of one default figure of an analysis of ``megapixels`` (:data:`KIND_COST`, :data:`KIND_COST_PER_MP`).
+
+    Examples
+    --------
+    >>> round(kind_cost("thumbnails", 2.0736), 3), kind_cost("ese", 2.0736), kind_cost("unknown")
+    (0.328, 0.13, 0.1)
+    """
+    return KIND_COST.get(kind, 0.1) + KIND_COST_PER_MP.get(kind, 0.0) * megapixels
 
 
 def usable_cpus() -> int:
@@ -48,15 +64,20 @@ def can_fork() -> bool:
     return hasattr(os, "fork") and usable_cpus() >= 2
 
 
-def split_by_cost(items: Sequence[T], cost: Callable[[T], float]) -> tuple[list[T], list[T]]:
+def split_by_cost(items: Sequence[T], cost: Callable[[T], float], *, start: tuple[float, float] = (0.0, 0.0)) -> tuple[list[T], list[T]]:
     """Two parts of about equal total cost (largest first, each to the lighter part), in the items' order.
+
+    ``start`` is the load each part has before any item (the work the second
+    part's process does besides its items).
 
     Examples
     --------
     >>> split_by_cost(["a", "b", "c", "d"], {"a": 3, "b": 1, "c": 1, "d": 1}.get)
     (['a'], ['b', 'c', 'd'])
+    >>> split_by_cost(["a", "b", "c", "d"], {"a": 3, "b": 1, "c": 1, "d": 1}.get, start=(0.0, 2.5))
+    (['a', 'c'], ['b', 'd'])
     """
-    loads = [0.0, 0.0]
+    loads = [float(start[0]), float(start[1])]
     part = {}
     for i in sorted(range(len(items)), key=lambda j: -cost(items[j])):
         side = 0 if loads[0] <= loads[1] else 1
@@ -72,7 +93,8 @@ def _quiet_imports() -> None:
             t.join()
 
 
-def run_split(items: Sequence[T], run: Callable[[Sequence[T]], object], *, cost: Callable[[T], float]) -> bool:
+def run_split(items: Sequence[T], run: Callable[[Sequence[T]], object], *, cost: Callable[[T], float],
+              alongside: Callable[[], object] | None = None, alongside_cost: float = 0.0) -> bool:
     """``run(part)`` for two parts of ``items`` at once, one in a forked child; returns whether it forked.
 
     ``run`` must leave its results outside the process (files). Everything
@@ -80,11 +102,22 @@ def run_split(items: Sequence[T], run: Callable[[Sequence[T]], object], *, cost:
     nothing new in the common case. When the child does not exit with 0
     (an exception, a signal, or still running :data:`CHILD_TIMEOUT` seconds
     after this process' part), its part is run here.
+
+    ``alongside`` is work of this process that needs none of ``run``'s
+    results (``Analysis.save`` writes its tables and EXR files there): it is
+    called once, after the fork and before this process' part, and the items
+    are split so that it and this process' part cost about what the child's
+    part costs (``alongside_cost``, in the unit of ``cost``). A thread it
+    starts is not in the child (it starts after the fork). Without a fork it
+    is called before ``run(items)``.
     """
-    if len(items) < 2 or not can_fork():
+    forks = can_fork() and (len(items) >= 2 or (len(items) == 1 and alongside is not None))
+    if not forks:
+        if alongside is not None:
+            alongside()
         run(items)
         return False
-    theirs, mine = split_by_cost(items, cost)
+    theirs, mine = split_by_cost(items, cost, start=(0.0, alongside_cost if alongside is not None else 0.0))
     _quiet_imports()
     pid = os.fork()
     if pid == 0:  # the child: its part, then leave without running the parent's exit handlers
@@ -99,6 +132,8 @@ def run_split(items: Sequence[T], run: Callable[[Sequence[T]], object], *, cost:
     done = False
     try:
         t0 = time.monotonic()
+        if alongside is not None:
+            alongside()
         run(mine)
         status = _wait(pid, max(CHILD_TIMEOUT, 10 * (time.monotonic() - t0)))
         done = True

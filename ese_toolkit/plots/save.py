@@ -196,6 +196,8 @@ def save_analysis_plots(
     dpi: float = DEFAULT_DPI,
     kinds: Sequence[str] = ANALYSIS_PLOTS,
     workers: int | None = None,
+    alongside: Callable[[], object] | None = None,
+    alongside_cost: float = 0.0,
 ) -> list[Path]:
     """Write the standard figures of one analysis; returns the paths written.
 
@@ -220,13 +222,19 @@ def save_analysis_plots(
         ``os.fork`` exists and two cores are usable, else as ``1``);
         ``1``: all in this process. Default: ``2``. The files are the same
         either way.
+    alongside, alongside_cost
+        Work of this process that needs no figure (:meth:`Analysis.save
+        <ese_toolkit.analysis.Analysis.save>` writes the tables and EXR
+        files there) and its estimated CPU seconds: called once, while the
+        child draws (after the fork, before this process' part; figures are
+        split so that both sides take about as long), else before drawing.
 
     Returns
     -------
     list of pathlib.Path
         In the order of ``kinds``, then ``formats``.
     """
-    from .fork import KIND_COST, run_split
+    from .fork import kind_cost, run_split
 
     (a,) = as_list(analysis)[:1]
     fmts = [check_choice("format", f.lower().lstrip("."), FIGURE_FORMATS) for f in formats]
@@ -244,11 +252,14 @@ def save_analysis_plots(
             for f in fmts:
                 save_figure(fig, out / f"{k}.{f}", dpi=dpi)
 
+    mp = getattr(a, "width", 0) * getattr(a, "height", 0) / 1e6  # image panels cost more per megapixel
     with _older_objects_frozen():
-        if n >= 2 and len(todo) >= 2:
+        if n >= 2 and (len(todo) >= 2 or (todo and alongside is not None)):
             _preload()
-            run_split(todo, draw, cost=lambda k: KIND_COST.get(k, 0.1))
+            run_split(todo, draw, cost=lambda k: kind_cost(k, mp) * len(fmts), alongside=alongside, alongside_cost=alongside_cost)
         else:
+            if alongside is not None:
+                alongside()
             draw(todo)
     return [out / f"{k}.{f}" for k in todo for f in fmts]
 
