@@ -84,7 +84,8 @@ def check_cli(
 
     renders = renders_argument(renders)
     _check_policy(inconclusive)
-    check_output_folder(out, inputs=(renders, reference_runs))  # before any work
+    for folder, what in ((out, "output folder"), *((f.parent, f"folder of {f}") for f in (json_path, junit) if f is not None)):
+        check_output_folder(folder, inputs=(renders, reference_runs), what=what)  # before any work
     _start(workers, dask)
     plan = None
     if sequential:  # one look of a sequence: the level is this look's share of alpha (ese_toolkit.gates.sequential)

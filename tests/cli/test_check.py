@@ -257,3 +257,10 @@ def test_the_output_folder_is_checked_before_any_work(render_folder, tmp_path):
         lines = [ln for ln in r.output.splitlines() if ln.strip()]
         assert len(lines) == 1 and says in lines[0], r.output
     assert not (render_folder / "renders" / "o").exists()
+
+
+def test_json_and_junit_files_are_never_written_into_the_input(render_folder, tmp_path):
+    for opt in ("--json", "--junit"):
+        r = _run("check", render_folder, "--out", tmp_path / "o", opt, render_folder / "renders" / "v.txt")
+        assert r.exit_code == 2 and "is inside the input folder" in r.output, r.output
+        assert not (render_folder / "renders" / "v.txt").exists() and not (tmp_path / "o").exists()
