@@ -189,7 +189,8 @@ class GateAccumulator:
         """One render in the colour mode (``H x W x c`` float64); raises ``Skip`` when it is not used.
 
         ``planes``: the decoded planes, or an ``H x W x c`` float64 scalar
-        image (used as is). Skipped: the reference's pixels (``digest``),
+        image (used as is, and kept as the chunk's first or last image: do
+        not modify it afterwards). Skipped: the reference's pixels (``digest``),
         luminance of 2 planes, a channel count other than ``n_channels``.
         """
         from ..analysis.read import Skip, reference_skip
