@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
-import functools
 import math
 import shutil
 import tempfile
@@ -417,18 +416,34 @@ def _result(res: ChunkResult, pixels: Moments, skipped, shape, scale: float, opt
 
 
 def _examples(result: Analysis, items: Sequence[Item], idx: list[int], spec: ErrorPass, scale: float) -> dict[str, np.ndarray]:
-    """Error images of the lowest-, median- and highest-MSE renders (read again)."""
+    """Error images of the lowest-, median- and highest-MSE renders (read again: by the pool's workers, idle after the pass, if any)."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    from ..parallel import submit
     from ..prefetch import Failed, prefetch
 
     order = np.argsort(result.mse, kind="stable")
     picks = {"lowest": order[0], "median": order[len(order) // 2], "highest": order[-1]}
-    out = {}
-    load = functools.partial(load_item, layer=spec.layer, channels=spec.channels, transfer=spec.transfer)
-    # the next pick is decoded in a thread while this one's error image is made
-    for key, got in prefetch(lambda kk: load(items[idx[picks[kk]]]), list(picks)):
-        if isinstance(got, Failed):
-            if isinstance(got.error, Skip):
-                continue
+    opts = {"layer": spec.layer, "channels": spec.channels, "transfer": spec.transfer, "reference": spec.ref_scalar, "color": spec.color,
+            "relative": spec.relative, "scale": scale}
+    pending = {k: submit(_example_error, items[idx[i]], **opts) for k, i in picks.items()}
+    out: dict[str, Any] = {}
+    for key, fut in pending.items():
+        try:
+            out[key] = fut.result() if fut is not None else None
+        except Skip:
+            out[key] = Skip
+        except BrokenProcessPool:  # a worker died: this pick is read here
+            out[key] = None
+    # the rest here, the next decoded in a thread while this one's error image is made
+    for key, got in prefetch(lambda kk: _example_error(items[idx[picks[kk]]], **opts), [k for k, v in out.items() if v is None]):
+        if isinstance(got, Failed) and not isinstance(got.error, Skip):
             raise got.error
-        out[key] = error_image(got[0], spec.ref_scalar, color=spec.color, relative=spec.relative, scale=scale)
-    return out
+        out[key] = Skip if isinstance(got, Failed) else got
+    return {k: v for k, v in out.items() if v is not Skip}
+
+
+def _example_error(item: Item, *, layer, channels, transfer, reference: np.ndarray, color: str, relative, scale: float) -> np.ndarray:
+    """One example's error image (:func:`~ese_toolkit.color.error_image` of the decoded render); ``Skip`` as :func:`.read.load_item`."""
+    px = load_item(item, layer=layer, channels=channels, transfer=transfer)[0]
+    return error_image(px, reference, color=color, relative=relative, scale=scale)

@@ -113,7 +113,8 @@ def analyze_cli(
                          crop=crop, input_transfer=input_transfer)
     if dask is None:
         start(workers)  # fork the workers first, then import what the outputs need while they run
-    import_in_background(*(("matplotlib.figure", "matplotlib.backends.backend_agg", "ese_toolkit.plots") if plots else ()), "ese_toolkit.report")
+    import_in_background(*(("matplotlib.figure", "matplotlib.backends.backend_agg", "ese_toolkit.plots") if plots else ()), "ese_toolkit.report",
+                         "scipy.special")  # summary.json's bias2 interval (Analysis.bias_variance)
 
     new_out = not out.exists()
     with warnings.catch_warnings(record=True) as caught, _drop_new_cache_on_error(out, new_out, EseError):
