@@ -126,7 +126,7 @@ def _start(workers: Optional[int], dask: Optional[str]) -> None:
 
     if dask is None:
         start(workers)
-    import_in_background("scipy.special", "scipy.ndimage", "ese_toolkit.independence", "ese_toolkit.rates", "matplotlib.figure",
+    import_in_background("scipy.special", "ese_toolkit.independence", "ese_toolkit.rates", "matplotlib.figure",
                          "matplotlib.backends.backend_agg", "ese_toolkit.plots.layout", "ese_toolkit.plots.fork")
 
 

@@ -64,6 +64,7 @@ __all__ = [
     "PixelCumulants",
     "pooled_skewness",
     "neighbourhood_tail",
+    "window_max",
     "normal_skewness_max",
     "shrink",
     "skew_testable",
@@ -304,17 +305,47 @@ def neighbourhood_tail(variance: np.ndarray, skewness: np.ndarray, *, n: int, k:
     >>> round(float(t[3, 3, 0]), 2), float(t[0, 0, 0])
     (3.66, 0.0)
     """
-    from scipy import ndimage
-
     if abs_skewness is None:  # |G1| of the varying elements, 0 elsewhere (a caller that has it passes it)
         var = np.asarray(variance, dtype=np.float64)
         abs_skewness = np.where(var > 0, np.abs(np.nan_to_num(np.asarray(skewness, dtype=np.float64))), 0.0)
-    g = abs_skewness
     r = pool // (2 * max(int(k), 1))
     w = 2 * r + 1
-    size = (w, w) + (1,) * (g.ndim - 2)
-    local = ndimage.maximum_filter(g, size=size, mode="constant", cval=0.0)
+    local = window_max(window_max(abs_skewness, r, axis=0), r, axis=1)
     return np.maximum(local - normal_skewness_max(n, w * w), 0.0)
+
+
+def window_max(a: np.ndarray, r: int, *, axis: int) -> np.ndarray:
+    """The largest value within ``r`` elements along ``axis`` (the window clipped at the edges) of non-negative ``a``.
+
+    The same values as ``scipy.ndimage.maximum_filter1d(a, 2 r + 1, axis, mode="constant", cval=0)``
+    for ``a >= 0`` (a maximum has no rounding): by doubling, the maxima of
+    runs of ``1, 2, 4, ...`` elements, then two runs that cover the window.
+    In numpy's loops, which release the GIL, so the levels' row ranges run
+    on threads (:mod:`.threads`).
+
+    Examples
+    --------
+    >>> window_max(np.array([0.0, 3.0, 0.0, 0.0, 1.0, 0.0]), 1, axis=0).tolist()
+    [3.0, 3.0, 3.0, 1.0, 1.0, 1.0]
+    """
+    a = np.asarray(a)
+    h = a.shape[axis]
+    if r <= 0 or h == 0:
+        return a
+
+    def cut(i: int, j: int) -> tuple[slice, ...]:
+        return (slice(None),) * axis + (slice(i, j),)
+
+    shape = list(a.shape)
+    shape[axis] = h + 2 * r
+    run = np.zeros(shape, dtype=a.dtype)  # 0 <= every value: the clipped window
+    run[cut(r, r + h)] = a
+    w, s = 2 * r + 1, 1  # run[i] = max(padded[i : i + s])
+    while 2 * s <= w:
+        n = run.shape[axis] - s
+        nxt = np.maximum(run[cut(0, n)], run[cut(s, s + n)])
+        run, s = nxt, 2 * s
+    return np.maximum(run[cut(0, h)], run[cut(w - s, w - s + h)])  # [i, i + s) and [i + w - s, i + w) cover [i, i + w)
 
 
 def normal_skewness_max(n: int, m: int, *, q: float | None = None) -> float:

@@ -163,3 +163,21 @@ def test_the_outputs_are_the_same_files_with_or_without_the_forked_figure(tmp_pa
     assert set(forked) == {"p_map", "p_adjusted", "t_map", "plot", "verdict"}
     for k in forked:
         assert forked[k].read_bytes() == here[k].read_bytes(), k
+
+
+def test_window_max_is_scipys_maximum_filter():
+    from scipy import ndimage
+
+    from ese_toolkit.gates.screen import neighbourhood_tail, normal_skewness_max, window_max
+
+    rng = np.random.default_rng(9)
+    for _ in range(60):
+        h, w = rng.integers(1, 30, 2)
+        a = np.abs(rng.normal(size=(h, w, 1))) * (rng.random((h, w, 1)) < 0.3)
+        r = int(rng.integers(0, 10))
+        want = ndimage.maximum_filter(a, size=(2 * r + 1, 2 * r + 1, 1), mode="constant", cval=0.0)
+        assert window_max(window_max(a, r, axis=0), r, axis=1).tobytes() == want.tobytes()
+    v, g = _moments(10)
+    t = neighbourhood_tail(v, g, n=24, k=1)
+    want = ndimage.maximum_filter(np.where(v > 0, np.abs(g), 0.0), size=(17, 17, 1), mode="constant", cval=0.0)
+    assert t.tobytes() == np.maximum(want - normal_skewness_max(24, 17 * 17), 0.0).tobytes() and (t > 0).any()
