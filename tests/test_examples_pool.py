@@ -46,7 +46,7 @@ def test_pool_examples_are_the_bits_of_one_process_and_the_numpy_errors(folder, 
     real, in_pool = parallel.submit, []
     monkeypatch.setattr(parallel, "submit", lambda *a, **k: in_pool.append(real(*a, **k)) or in_pool[-1])
     two = ese.analyze(folder / "renders", folder / "reference.exr", workers=2)
-    assert len(in_pool) == 3 and all(f is not None for f in in_pool)  # the three picks went to the workers
+    assert len(in_pool) == 2 and all(f is not None for f in in_pool)  # two picks went to the workers, one was read here
     assert list(one.examples) == list(two.examples) == ["lowest", "median", "highest"]
     want = _numpy_examples(one, folder)
     for k in one.examples:

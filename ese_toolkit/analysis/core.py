@@ -416,7 +416,7 @@ def _result(res: ChunkResult, pixels: Moments, skipped, shape, scale: float, opt
 
 
 def _examples(result: Analysis, items: Sequence[Item], idx: list[int], spec: ErrorPass, scale: float) -> dict[str, np.ndarray]:
-    """Error images of the lowest-, median- and highest-MSE renders (read again: by the pool's workers, idle after the pass, if any)."""
+    """Error images of the lowest-, median- and highest-MSE renders (read again: two by the idle pool workers, if any, one here)."""
     from concurrent.futures.process import BrokenProcessPool
 
     from ..parallel import submit
@@ -426,20 +426,24 @@ def _examples(result: Analysis, items: Sequence[Item], idx: list[int], spec: Err
     picks = {"lowest": order[0], "median": order[len(order) // 2], "highest": order[-1]}
     opts = {"layer": spec.layer, "channels": spec.channels, "transfer": spec.transfer, "reference": spec.ref_scalar, "color": spec.color,
             "relative": spec.relative, "scale": scale}
-    pending = {k: submit(_example_error, items[idx[i]], **opts) for k, i in picks.items()}
-    out: dict[str, Any] = {}
+    pending = {k: submit(_example_error, items[idx[i]], **opts) if k != "highest" else None for k, i in picks.items()}  # one of three here
+    out: dict[str, Any] = dict.fromkeys(picks)
+
+    def here(keys: list[str]) -> None:  # the next decoded in a thread while this one's error image is made
+        for key, got in prefetch(lambda kk: _example_error(items[idx[picks[kk]]], **opts), keys):
+            if isinstance(got, Failed) and not isinstance(got.error, Skip):
+                raise got.error
+            out[key] = Skip if isinstance(got, Failed) else got
+
+    here([k for k, f in pending.items() if f is None])  # while the workers read theirs
     for key, fut in pending.items():
         try:
-            out[key] = fut.result() if fut is not None else None
+            out[key] = fut.result() if fut is not None else out[key]
         except Skip:
             out[key] = Skip
         except BrokenProcessPool:  # a worker died: this pick is read here
-            out[key] = None
-    # the rest here, the next decoded in a thread while this one's error image is made
-    for key, got in prefetch(lambda kk: _example_error(items[idx[picks[kk]]], **opts), [k for k, v in out.items() if v is None]):
-        if isinstance(got, Failed) and not isinstance(got.error, Skip):
-            raise got.error
-        out[key] = Skip if isinstance(got, Failed) else got
+            pass
+    here([k for k, v in out.items() if v is None])
     return {k: v for k, v in out.items() if v is not Skip}
 
 

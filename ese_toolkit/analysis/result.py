@@ -330,7 +330,8 @@ class Analysis(Result):
             if plots:
                 from ..plots import save_analysis_plots
 
-                save_analysis_plots(self, out, alongside=alongside, alongside_cost=_WRITE_S + _write_seconds(images))
+                # the EXR thread runs beside this process' drawing, on either core: half of it counts on this side
+                save_analysis_plots(self, out, alongside=alongside, alongside_cost=_WRITE_S + 0.5 * _write_seconds(images))
             else:
                 alongside()
             if report:
