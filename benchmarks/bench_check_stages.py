@@ -11,6 +11,8 @@ the tile levels, the whole image, the verdict) and the outputs
 figure in a forked child) are timed ``--repeat`` times for each thread
 count; the table prints the minimum wall and this process' CPU seconds
 (``time.process_time``: every thread of this process, not the child).
+matplotlib is imported before, as ``ese check`` imports it while its
+workers read.
 The results of every thread count are compared bit for bit.
 """
 
@@ -54,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     inputs = gather_check(a.folder, a.reference)
     read = (time.perf_counter() - w, time.process_time() - c)
     run_check(inputs)  # warm: scipy, the first calls
+    import matplotlib.backends.backend_agg  # noqa: F401  (ese check imports it while the workers read)
+    import matplotlib.figure  # noqa: F401
     print(f"ese check stages after the read pass: {a.folder}, {inputs.renders.n} renders of {inputs.renders.shape[1]}x{inputs.renders.shape[0]}")
     print(f"{'stage':38s} {'threads':>7s} {'wall s':>8s} {'CPU s':>8s}")
     print(f"{'read pass (gather_check, once)':38s} {'-':>7s} {read[0]:8.3f} {read[1]:8.3f}")
