@@ -198,9 +198,8 @@ def pooled_skewness(
     """Per element of a ``k x k`` tile level, the skewness pooled over its enclosing ``pool x pool``-pixel neighbourhood.
 
     The neighbourhood is the block of ``max(1, pool // k)`` elements square
-    that holds the element (so at least the tile itself).
-
-    The largest in magnitude (signed) of three pooled estimates:
+    that holds the element (so at least the tile itself). The largest in
+    magnitude (signed) of three pooled estimates:
 
     - from the pixels' cumulants (when ``pixel_variance``/``pixel_skewness``
       are given): for independent pixels the third cumulant and the variance
@@ -214,9 +213,7 @@ def pooled_skewness(
 
     each shrunk towards 0 by twice its standard error for normal data
     (``sqrt(6 / n)`` per element, averaged over the block). Zero-variance elements do not enter;
-    a block without any variance gives NaN.
-
-    With ``rule`` ``"pooled+tail"`` (``None``: :data:`DEFAULT_RULE`), where :func:`neighbourhood_tail` is larger than that
+    a block without any variance gives NaN. With ``rule`` ``"pooled+tail"`` (``None``: :data:`DEFAULT_RULE`), where :func:`neighbourhood_tail` is larger than that
     magnitude, it replaces it (positive: a missed bright tail); ``"pooled"``
     is the block estimate alone.
 
