@@ -4,6 +4,7 @@ tables written while the figures' child draws, and an error in the EXR thread re
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 import OpenEXR
@@ -11,7 +12,7 @@ import pytest
 
 from ese_toolkit import load
 from ese_toolkit.analysis import analyze
-from ese_toolkit.analysis import result as result_mod
+from ese_toolkit.analysis import writes
 from ese_toolkit.analysis.result import SAVED_COMPRESSION
 from ese_toolkit.io import write_exr
 from ese_toolkit.io.exr import WRITE_COMPRESSIONS
@@ -152,5 +153,83 @@ def test_alongside_counts_in_the_split(tmp_path):
 def test_the_cost_model_grows_with_the_image_only_for_image_figures():
     assert fork.kind_cost("thumbnails", 2.07) > 2 * fork.kind_cost("thumbnails", 0.0)
     assert fork.kind_cost("ese", 2.07) == fork.kind_cost("ese", 0.26) == fork.KIND_COST["ese"]
-    assert result_mod._write_seconds({"mean": np.zeros((1080, 1920, 3)), "spectrum": np.zeros((1080, 1920))}) == pytest.approx(
+    assert writes.write_seconds({"mean": np.zeros((1080, 1920, 3)), "spectrum": np.zeros((1080, 1920))}) == pytest.approx(
         24.8832 * 0.0035 + 8.2944 * 0.0015)
+
+
+# load(): the tables without pandas, the images on first use -----------------------------------------------------------
+
+def test_load_reads_the_images_on_first_use_with_the_bits_saved(folder_analysis, tmp_path, monkeypatch):
+    import ese_toolkit.io as io_mod
+    from ese_toolkit.io import read_image
+
+    a = folder_analysis["rgb"]
+    a.save(tmp_path, plots=False)
+    reads = []
+    real = io_mod.read_image
+    monkeypatch.setattr(io_mod, "read_image", lambda p, **kw: reads.append(Path(p).name) or real(p, **kw))
+    b = load(tmp_path)
+    assert reads == []  # nothing decoded yet: compare and convergence need no image
+    np.testing.assert_array_equal(b.mse, a.mse)
+    np.testing.assert_array_equal(b.radial, a.radial)
+    assert b.expected_mse == a.expected_mse and b.files == a.files
+    for name in ("mean", "std", "sdpp", "mean_error"):
+        want = read_image(tmp_path / f"{name}.exr").pixels.astype(np.float64)
+        np.testing.assert_array_equal(getattr(b, f"{name}_image"), want)
+        np.testing.assert_array_equal(want, np.asarray(getattr(a, f"{name}_image"), dtype=np.float32))
+    assert reads == ["mean.exr", "std.exr", "sdpp.exr", "mean_error.exr"]
+    _ = b.mean_image, b.sdpp_image
+    assert len(reads) == 4  # read once
+    np.testing.assert_array_equal(b.power_image, convention_of(a.options["convention"]).stored(
+        read_image(tmp_path / "spectrum.exr").pixels.astype(np.float64)[:, :, 0]))
+    assert list(b.examples) == ["lowest", "median", "highest"]
+    for k in b.examples:
+        np.testing.assert_array_equal(b.examples[k], np.asarray(a.examples[k], dtype=np.float32).astype(np.float64))
+    # the ensemble table as pandas read it before
+    import pandas as pd
+
+    df = pd.read_csv(tmp_path / "ese.csv")
+    assert list(b.ese.columns) == list(df.columns)
+    for c in df.columns:
+        np.testing.assert_array_equal(b.ese[c].to_numpy(), df[c].to_numpy())
+        assert b.ese[c].dtype == df[c].dtype
+
+
+def test_the_csv_reader_gives_pandas_values(tmp_path, rng):
+    import pandas as pd
+
+    from ese_toolkit.analysis.saved import _read_columns
+    from ese_toolkit.tables import write_csv
+
+    x = np.concatenate([rng.random(2000), rng.normal(0, 1, 2000) * 10.0 ** rng.integers(-300, 300, 2000)])
+    x[::17] = np.nan
+    write_csv(tmp_path / "t.csv", {"file": [f"r,{i}.exr" for i in range(x.size)], "mse": x, "n": np.arange(x.size)})
+    got, want = _read_columns(tmp_path / "t.csv"), pd.read_csv(tmp_path / "t.csv")
+    np.testing.assert_array_equal(got["mse"], want["mse"].to_numpy())
+    np.testing.assert_array_equal(got["mse"][~np.isnan(x)], x[~np.isnan(x)])  # the written values, exactly
+    assert got["n"].dtype == np.int64 and got["file"].tolist() == want["file"].tolist()
+
+
+def test_a_damaged_saved_image_is_one_readable_error(folder_analysis, tmp_path):
+    from ese_toolkit.errors import InputError
+
+    folder_analysis["luminance"].save(tmp_path, plots=False)
+    (tmp_path / "std.exr").write_bytes(b"broken")
+    b = load(tmp_path)
+    np.testing.assert_array_equal(b.mean_image, load(tmp_path).mean_image)
+    with pytest.raises(InputError, match="holds a damaged analysis: std.exr"):
+        _ = b.std_image
+    (tmp_path / "sdpp.exr").unlink()
+    with pytest.raises(InputError, match="holds a damaged analysis: no sdpp.exr"):
+        load(tmp_path)
+
+
+def test_load_imports_no_pandas(folder_analysis, tmp_path):
+    import subprocess
+    import sys
+
+    folder_analysis["luminance"].save(tmp_path, plots=False)
+    code = f"import sys, ese_toolkit as e; a = e.load({str(tmp_path)!r}); a.mean_image; print('pandas' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"

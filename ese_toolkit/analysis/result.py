@@ -9,8 +9,8 @@ References
 from __future__ import annotations
 
 import functools
-import threading
 from dataclasses import dataclass, field, replace
+from collections.abc import Callable
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -25,8 +25,9 @@ from ..stats import INTERVAL_METHODS, Interval
 from .bias import BIAS2_METHOD, VARIANCE_METHOD
 from .efficiency import EFFICIENCY_UNIT, MSE_TIME_UNIT, efficiency, mse_x_mean_time
 from .read import refuse_input_folder
+from .writes import SAVED_COMPRESSION, TABLES_S, ExrWrites, write_seconds
 
-__all__ = ["Analysis", "SAVED_COMPRESSION"]
+__all__ = ["Analysis", "Deferred", "SAVED_COMPRESSION"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -320,10 +321,10 @@ class Analysis(Result):
         out.mkdir(parents=True, exist_ok=True)
         _ = self.bias_variance  # once, before the fork: summary.json and the bias figure both need it
         images = self._images()
-        writing: list[_Writes] = []
+        writing: list[ExrWrites] = []
 
         def alongside() -> None:  # needs no figure: runs while the figures' child draws
-            writing.append(_Writes.start(out, images))
+            writing.append(ExrWrites.start(out, images))
             self._write_tables(out)
 
         try:
@@ -331,7 +332,7 @@ class Analysis(Result):
                 from ..plots import save_analysis_plots
 
                 # the EXR thread runs beside this process' drawing, on either core: half of it counts on this side
-                save_analysis_plots(self, out, alongside=alongside, alongside_cost=_WRITE_S + 0.5 * _write_seconds(images))
+                save_analysis_plots(self, out, alongside=alongside, alongside_cost=TABLES_S + 0.5 * write_seconds(images))
             else:
                 alongside()
             if report:
@@ -408,61 +409,44 @@ Analysis.ese = property(_ese_table, _set_ese, doc="The ensemble table (``band, l
 Analysis.ese_columns = property(_ese_columns, doc="The ensemble table's columns as numpy arrays (no pandas needed).")
 
 
+class Deferred:
+    """A field value made on first use: :func:`~ese_toolkit.analysis.load` gives the images of a saved analysis so.
+
+    ``read()`` returns the value; the field then holds it. Only the fields
+    of :data:`_DEFERRABLE` accept one.
+    """
+
+    __slots__ = ("read",)
+
+    def __init__(self, read: Callable[[], Any]) -> None:
+        self.read = read
+
+
+#: Fields an :class:`Analysis` may be given as a :class:`Deferred` (what ``load`` reads on first use).
+_DEFERRABLE = ("mean_image", "std_image", "sdpp_image", "power_image", "mean_error_image", "examples")
+
+
+def _deferrable(name: str) -> property:
+    """A data descriptor over field ``name`` (its value stays in ``__dict__``, as ``ese``'s) that resolves a :class:`Deferred` once."""
+
+    def get(self: Analysis) -> Any:
+        v = self.__dict__[name]
+        if isinstance(v, Deferred):
+            v = self.__dict__[name] = v.read()
+        return v
+
+    def put(self: Analysis, value: Any) -> None:
+        self.__dict__[name] = value
+
+    return property(get, put, doc=f"``{name}`` (read on first use when the analysis was loaded).")
+
+
+for _name in _DEFERRABLE:
+    setattr(Analysis, _name, _deferrable(_name))
+
+
 def _report(analysis: Analysis, out: Path, *, figures_saved: bool) -> None:
     """``OUT/report.html``, embedding the saved figures; the tables only when no figures were saved."""
     from ..report import write_report
 
     write_report([analysis], out / "report.html", assets=out if figures_saved else None, figures=figures_saved)
-
-
-#: Lossless compression of each EXR file :meth:`Analysis.save` writes, by stem (measured on render statistics,
-#: ``benchmarks/bench_outputs.py``, ``docs/benchmarks.md`` "Writing the outputs"): ZIP gains 0-6 % over
-#: no compression on float32 noise-like pixels and most of its gain on renders comes from constant regions
-#: (a black background: zero mean, spread and error), which RLE takes at about a third of ZIP's CPU; the
-#: spectrum has no constant region, so it is stored as it is. The pixels read back are the ones written.
-SAVED_COMPRESSION: dict[str, str] = {"mean": "RLE", "std": "RLE", "sdpp": "RLE", "mean_error": "RLE", "error_lowest": "RLE",
-                                     "error_median": "RLE", "error_highest": "RLE", "spectrum": "NO"}
-
-#: CPU seconds of the tables (JSON, CSV, npz), and per MB of float32 pixels by compression (to split the figures evenly).
-_WRITE_S = 0.05
-_S_PER_MB = {"NO": 0.0015, "RLE": 0.0035, "ZIPS": 0.009, "ZIP": 0.009, "PIZ": 0.035}
-
-
-def _compression(name: str) -> str:
-    return SAVED_COMPRESSION.get(name, "RLE")
-
-
-def _write_seconds(images: dict[str, np.ndarray]) -> float:
-    """Estimated CPU seconds of writing ``images`` (float32)."""
-    return sum(np.size(img) * 4e-6 * _S_PER_MB[_compression(k)] for k, img in images.items())
-
-
-@dataclass
-class _Writes:
-    """The EXR outputs being written by one thread of this process (OpenEXR compresses without the interpreter lock)."""
-
-    thread: threading.Thread
-    errors: list[BaseException]
-
-    @classmethod
-    def start(cls, out: Path, images: dict[str, np.ndarray]) -> _Writes:
-        from ..io import write_exr
-
-        errors: list[BaseException] = []
-
-        def run() -> None:
-            try:
-                for name, img in images.items():
-                    write_exr(out / f"{name}.exr", img, compression=_compression(name))
-            except BaseException as exc:  # raised again by wait(), in the caller's thread
-                errors.append(exc)
-
-        t = threading.Thread(target=run, name="ese-exr-writes")
-        t.start()
-        return cls(t, errors)
-
-    def wait(self) -> None:
-        """Wait for the files; an error writing one is raised here."""
-        self.thread.join()
-        if self.errors:
-            raise self.errors[0]

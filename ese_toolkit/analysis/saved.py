@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import functools
 import json
 import math
 from os import PathLike
@@ -13,7 +15,7 @@ import numpy as np
 from ..errors import EseError, InputError
 from ..spectra import convention_of
 from ..stats import Interval
-from .result import Analysis
+from .result import Analysis, Deferred
 
 __all__ = ["load"]
 
@@ -21,43 +23,43 @@ __all__ = ["load"]
 def load(path: str | PathLike) -> Analysis:
     """Read an analysis saved by :meth:`Analysis.save` (or ``ese analyze``).
 
+    The numbers and tables are read at once (without pandas: ``Analysis.ese``
+    becomes a DataFrame on first use); the images (``mean_image``,
+    ``std_image``, ``sdpp_image``, ``power_image``, ``mean_error_image``,
+    ``examples``) on first use, so that ``ese compare SAVED FOLDER`` and
+    ``ese convergence``, which need none of them, decode no image.
+
     Raises
     ------
     InputError
-        When ``path`` is not a saved analysis folder.
+        When ``path`` is not a saved analysis folder, or it is damaged (an
+        image file found damaged on first use raises it then).
     """
-    import pandas as pd
-
-    from ..io import read_image
-
     d = Path(path)
     if not (d / "summary.json").is_file() or not (d / "radial.npz").is_file():
         raise InputError(f"{d} is not a saved analysis (no summary.json and radial.npz)")
     try:
         s = json.loads((d / "summary.json").read_text())
         options = json.loads((d / "options.json").read_text()) if (d / "options.json").is_file() else {}
-        table = pd.read_csv(d / "renders.csv")
-        npz = np.load(d / "radial.npz")
-        ese_df = pd.read_csv(d / "ese.csv")
-        imgs = {k: read_image(d / f"{k}.exr").pixels.astype(np.float64) for k in ("mean", "std", "sdpp", "spectrum")}
+        table = _read_columns(d / "renders.csv")
+        with np.load(d / "radial.npz") as npz:
+            frequency, radial = npz["frequency"], npz["radial"]
+        ese_columns = _read_columns(d / "ese.csv")
+        missing = [f"{k}.exr" for k in ("mean", "std", "sdpp", "spectrum") if not (d / f"{k}.exr").is_file()]
+        if missing:
+            raise OSError(f"no {', '.join(missing)}")
     except (OSError, ValueError, KeyError, EseError) as exc:
         raise InputError(f"{d} holds a damaged analysis: {exc}") from None
     em = Interval(**{k: (v if v is not None else float("nan")) for k, v in s["expected_mse"].items()})
-    mse, rmse, rmse_sd = table["mse"].to_numpy(dtype=float), float(s["rmse"]), float(s["rmse_sd"])
+    mse, rmse, rmse_sd = np.asarray(table["mse"], dtype=float), float(s["rmse"]), float(s["rmse_sd"])
     old = _old_time_scale(s, options, d)
     if old != 1.0:  # saved before the headline was raw: undo the time normalisation of the MSE numbers
         mse, em, rmse, rmse_sd = mse / old, em.scaled(1.0 / old), rmse / math.sqrt(old), rmse_sd / math.sqrt(old)
     options = {**options, "raw_mse": True}
-    spec = convention_of(s.get("convention")).stored(imgs["spectrum"][:, :, 0])
-    ex = {}
-    for k in ("lowest", "median", "highest"):
-        f = d / f"error_{k}.exr"
-        if f.is_file():
-            ex[k] = read_image(f).pixels.astype(np.float64)
-    me = read_image(d / "mean_error.exr").pixels.astype(np.float64) if (d / "mean_error.exr").is_file() else np.zeros((0, 0))
     n = int(s["n_renders"])
     ind = _load_independence(d)
     nan = np.full(n, np.nan)
+    image = functools.partial(_read_saved, d)
     return Analysis(
         n=n,
         width=int(s["width"]),
@@ -68,21 +70,70 @@ def load(path: str | PathLike) -> Analysis:
         expected_mse=em,
         rmse=rmse,
         rmse_sd=rmse_sd,
-        frequencies=npz["frequency"],
-        radial=npz["radial"],
-        ese=ese_df,
-        mean_image=imgs["mean"],
-        std_image=imgs["std"],
-        sdpp_image=imgs["sdpp"],
-        power_image=spec,
-        time_s=table["time_s"].to_numpy(dtype=float) if "time_s" in table else nan,
-        spp=table["spp"].to_numpy(dtype=float) if "spp" in table else nan.copy(),
+        frequencies=frequency,
+        radial=radial,
+        ese=ese_columns,
+        mean_image=Deferred(functools.partial(image, "mean")),
+        std_image=Deferred(functools.partial(image, "std")),
+        sdpp_image=Deferred(functools.partial(image, "sdpp")),
+        power_image=Deferred(functools.partial(_read_spectrum, d, s.get("convention"))),
+        time_s=np.asarray(table["time_s"], dtype=float) if "time_s" in table else nan,
+        spp=np.asarray(table["spp"], dtype=float) if "spp" in table else nan.copy(),
         options={**options, "loaded_from": str(d)},
-        examples=ex,
+        examples=Deferred(functools.partial(_read_examples, d)),
         error_bias_noise_sum=float(_or_nan((s.get("bias2") or {}).get("bias_noise_sum"))),
-        mean_error_image=me,
+        mean_error_image=Deferred(functools.partial(image, "mean_error", missing=np.zeros((0, 0)))),
         **ind,
     )
+
+
+def _read_saved(folder: Path, name: str, *, missing: np.ndarray | None = None) -> np.ndarray:
+    """``folder/<name>.exr`` as float64 (``missing`` when there is no such file and it is optional)."""
+    from ..io import read_image
+
+    f = folder / f"{name}.exr"
+    if missing is not None and not f.is_file():
+        return missing
+    try:
+        return read_image(f).pixels.astype(np.float64)
+    except (OSError, ValueError, EseError) as exc:
+        raise InputError(f"{folder} holds a damaged analysis: {f.name}: {exc}") from None
+
+
+def _read_spectrum(folder: Path, convention: str | None) -> np.ndarray:
+    """The mean power spectrum in its stored layout (``spectrum.exr`` holds the display layout, DC centred)."""
+    return convention_of(convention).stored(_read_saved(folder, "spectrum")[:, :, 0])
+
+
+def _read_examples(folder: Path) -> dict[str, np.ndarray]:
+    """The example error images that were saved (``error_lowest|median|highest.exr``)."""
+    return {k: _read_saved(folder, f"error_{k}") for k in ("lowest", "median", "highest") if (folder / f"error_{k}.exr").is_file()}
+
+
+#: Columns of ``renders.csv`` and ``ese.csv`` that hold text, and integers; every other column is float64 (empty cells NaN).
+_TEXT_COLUMNS = frozenset({"file", "band"})
+_INT_COLUMNS = frozenset({"n"})
+
+
+def _read_columns(path: Path) -> dict[str, np.ndarray]:
+    """A CSV table that :func:`ese_toolkit.tables.write_csv` wrote, as numpy columns (the values pandas' ``read_csv`` gives)."""
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        raise ValueError(f"{path.name} is empty")
+    head, body = rows[0], rows[1:]
+    if any(len(r) != len(head) for r in body):
+        raise ValueError(f"{path.name}: rows of unequal length")
+    cols = list(zip(*body)) if body else [() for _ in head]
+    out = {}
+    for name, cells in zip(head, cols):
+        if name in _TEXT_COLUMNS:
+            out[name] = np.array(cells, dtype=str)
+        elif name in _INT_COLUMNS:
+            out[name] = np.array(cells, dtype=np.int64)
+        else:
+            out[name] = np.array([c if c else "nan" for c in cells], dtype=np.float64)
+    return out
 
 
 def _or_nan(x: Any) -> Any:
