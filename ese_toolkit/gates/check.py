@@ -180,6 +180,10 @@ def check_run_options(*, alpha: float, correction: str, screen: bool | str, imag
         check_choice("screen", screen, SKEW_RULES)
     if isinstance(inconclusive_reasons, str):
         raise InputError("inconclusive_reasons must be a sequence of reasons, not one string")
+    if not isinstance(image_test, (bool, np.bool_)):
+        raise InputError(f"image_test must be True or False; got {image_test!r}")
+    if save_dir is not None and not isinstance(save_dir, (str, PathLike)):
+        raise InputError(f"save_dir must be a folder path or None; got {type(save_dir).__name__}")
     return alpha
 
 
