@@ -20,11 +20,10 @@ LUMINANCE = np.array([0.212671, 0.715160, 0.072169])
 
 
 def _luminance(x: np.ndarray) -> np.ndarray:
-    if x.shape[-1] == 1:
-        return x
-    if x.shape[-1] < 3:
-        raise ValueError(f"luminance needs 1 or >= 3 channels; got {x.shape[-1]}")
-    return (x[..., :3] @ LUMINANCE)[..., None]
+    # the one scalar kernel, so the reference, the mean image and the renders take the same operations (issue 18)
+    from .analysis.kernel import scalar_image
+
+    return scalar_image(x, "luminance")
 
 
 def _rgb(x: np.ndarray) -> np.ndarray:

@@ -30,7 +30,8 @@ def test_a_mode_is_its_kernel(name):
     assert isinstance(mode, ColorMode) and mode.name == name
     x = np.random.default_rng(0).random((3, 4, 3))
     got = mode(x)
-    want = x @ LUMINANCE if name == "luminance" else x
+    w = LUMINANCE
+    want = (w[0] * x[..., 0] + w[1] * x[..., 1]) + w[2] * x[..., 2] if name == "luminance" else x  # the one kernel's order
     assert np.array_equal(got.reshape(3, 4, -1), want.reshape(3, 4, -1)) and np.array_equal(to_scalar(x, name), got)
     assert mode.out_channels(None) == (3 if mode.per_channel else 1) and mode.out_channels(4) == (4 if mode.per_channel else 1)
     assert (mode.weights is None) == mode.per_channel
@@ -51,3 +52,17 @@ def test_a_new_weighted_mode_is_one_entry(monkeypatch):
     assert np.allclose(a.mse, truth, rtol=1e-13, atol=0)
     assert not np.allclose(analyze(renders, ref, workers=1, examples=False).mse, truth)  # luminance weighs the noisy channels
     assert "(green)" in a.summary()["estimators"]["mse"]
+
+
+def test_reference_and_renders_take_the_one_luminance_bit_for_bit():
+    """``to_scalar`` (the reference, the mean image) and the renders' plane kernel give the same bits (issue 18: one luminance)."""
+    from ese_toolkit.analysis.kernel import luminance_error, scalar_planes
+    from ese_toolkit.color import LUMINANCE, to_scalar
+
+    rng = np.random.default_rng(18)
+    px = rng.gamma(0.7, 0.4, (37, 53, 3)).astype(np.float32)
+    planes = tuple(np.ascontiguousarray(px[..., c]) for c in range(3))
+    ref = to_scalar(px, "luminance")
+    np.testing.assert_array_equal(ref, scalar_planes(planes, "luminance"))
+    assert not np.array_equal(ref[..., 0], px.astype(np.float64) @ LUMINANCE)  # the old matrix product differs here: the test can see it
+    np.testing.assert_array_equal(luminance_error(px, ref), np.zeros((37, 53, 1)))  # a render equal to the reference: exactly no error
