@@ -6,6 +6,7 @@ import contextlib
 import shutil
 import sys
 import warnings
+from functools import partial
 from pathlib import Path
 from typing import Optional
 
@@ -52,6 +53,26 @@ def print_summary(result, out: Path | None = None) -> None:
         typer.echo(f"  wrote {out}/ (summary.json, renders.csv, ese.csv, radial.npz, mean/std/sdpp.exr, report.html)")
 
 
+def _with_check(read):
+    """``analyze`` that also returns the bias check of the same decode (:func:`ese_toolkit.gates.candidate.analyze_with_check`)."""
+    from ..gates.candidate import analyze_with_check
+
+    return partial(analyze_with_check, **read.options())
+
+
+def _report_check(checked, folder: Path, *, quiet: bool) -> None:
+    """Save the bias check beside the analysis, print its verdict line (and summary), exit with its code."""
+    paths = checked.save(folder)
+    head = checked.messages[0]
+    typer.echo(f"{checked.verdict.upper()}: {head.split(': ', 1)[1] if head.startswith(checked.verdict + ': ') else head}")
+    if not quiet:
+        typer.echo(f"  {checked.summary_line()}")
+        typer.echo(f"  wrote {folder}/ ({', '.join(p.name for p in paths.values())})")
+    code = checked.exit_code()
+    if code:
+        raise typer.Exit(code)
+
+
 @contextlib.contextmanager
 def _drop_new_cache_on_error(out: Path, new_out: bool, errors: type):
     """A run that fails on bad input leaves no folder it created (an interrupted one keeps its cache)."""
@@ -90,6 +111,7 @@ def analyze_cli(
     crop: Optional[str] = crop_option(),
     name: Optional[str] = typer.Option(None, help="Label in plots and tables. Default: the renderer and integrator from the metadata, else parent/child of the renders' folder."),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write PNG figures and embed them in report.html. --no-plots: no figures at all (report.html has the tables), the fastest run for CI."),
+    check: bool = typer.Option(False, "--check", help="Also run `ese check`'s bias gate (its defaults: alpha 0.01) on the same decode of the renders, at almost no extra cost: OUT/check/ gets verdict.json, the maps and the figure, and the command exits with check's code (0 unbiased, 1 biased, 3 inconclusive). Needs a reference."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar and no summary."),
 ) -> None:
     """Analyse many short independent renders of one algorithm against a reference.
@@ -120,10 +142,12 @@ def analyze_cli(
     with warnings.catch_warnings(record=True) as caught, _drop_new_cache_on_error(out, new_out, EseError):
         for category in (SkipWarning, LayoutWarning, IndependenceWarning):
             warnings.simplefilter("always", category)
-        result = analyze(renders, reference, read=read, convention=convention, relative=relative if relative is not None else False,
+        run = _with_check(read) if check else partial(analyze, read=read)
+        result = run(renders, reference, convention=convention, relative=relative if relative is not None else False,
                          time_normalize=time_normalize, borders=parse_borders(borders), confidence=confidence, interval=interval, workers=workers,
                          dask=dask, name=name, progress=not quiet and sys.stderr.isatty(), cache_dir=(out / ".ese-cache") if cache else None,
                          fresh=fresh)
+    result, checked = result if check else (result, None)
     for w in caught:
         if issubclass(w.category, (SkipWarning, LayoutWarning, IndependenceWarning)):
             echo_err(f"ese: warning: {w.message}")
@@ -133,3 +157,5 @@ def analyze_cli(
     result.save(out, plots=plots)
     if not quiet:
         print_summary(result, out)
+    if checked is not None:
+        _report_check(checked, out / "check", quiet=quiet)
