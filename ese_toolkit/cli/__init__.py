@@ -18,7 +18,17 @@ def __getattr__(name: str):
 
 
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point.
+
+    At exit, after every other exit handler (the worker pool's shutdown
+    included), the objects left are frozen out of the garbage collector:
+    the interpreter's last collections would otherwise walk all of them
+    (numpy, matplotlib, the results: about 0.15 s of every command).
+    """
+    import atexit
+    import gc
+
+    atexit.register(gc.freeze)  # registered first, so run last
     from .app import app
 
     app()
