@@ -8,22 +8,41 @@ References
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LUMINANCE", "ColorMode", "COLOR_MODES", "RELATIVE_FORMS", "to_scalar", "error_image"]
+__all__ = ["LUMINANCE", "ColorMode", "COLOR_MODES", "RELATIVE_FORMS", "weighted_sum", "to_scalar", "error_image"]
 
 #: Rec. 709 luminance weights, as in the paper's code.
 LUMINANCE = np.array([0.212671, 0.715160, 0.072169])
 
 
-def _luminance(x: np.ndarray) -> np.ndarray:
-    # the one scalar kernel, so the reference, the mean image and the renders take the same operations (issue 18)
-    from .analysis.kernel import scalar_image
+def weighted_sum(planes: Sequence[np.ndarray], weights: Sequence[float]) -> np.ndarray:
+    """``(w0 x0 + w1 x1) + w2 x2 ...`` in float64, in that order: the one luminance.
 
-    return scalar_image(x, "luminance")
+    The renders' C kernels (:func:`ese_toolkit.analysis.kernel.luminance`)
+    perform the same operations in the same order, so the reference, the
+    mean image and every render get the same bits.
+
+    Examples
+    --------
+    >>> weighted_sum((np.ones(2, np.float32), np.ones(2)), (0.25, 0.5)).tolist()
+    [0.75, 0.75]
+    """
+    y = np.multiply(planes[0], weights[0], dtype=np.float64)
+    for p, w in zip(planes[1:], weights[1:]):
+        y += np.multiply(p, w, dtype=np.float64)
+    return y
+
+
+def _luminance(x: np.ndarray) -> np.ndarray:
+    if x.shape[-1] == 1:
+        return np.asarray(x, dtype=np.float64)
+    if x.shape[-1] < 3:
+        raise ValueError(f"luminance needs 1 or >= 3 channels; got {x.shape[-1]}")
+    return weighted_sum(tuple(x[..., c] for c in range(3)), LUMINANCE)[..., None]
 
 
 def _rgb(x: np.ndarray) -> np.ndarray:

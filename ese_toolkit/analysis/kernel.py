@@ -41,7 +41,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..color import COLOR_MODES, LUMINANCE, RELATIVE_FORMS
+from ..color import COLOR_MODES, LUMINANCE, RELATIVE_FORMS, weighted_sum
 from ..independence import DIGEST_METHOD, pixel_digest  # one digest for the analysis and the gates
 from ..spectra import CONVENTIONS, half_annuli, streaming_terms
 from .moments_kernel import block_sums2, gates_level, merge_into, shifted_add, shifted_moments  # the moments algorithm, re-exported
@@ -257,10 +257,7 @@ def luminance(planes: tuple[np.ndarray, ...], *, weights: np.ndarray | None = No
         y = np.empty(planes[0].shape)
         _kernels.luma_planes(tuple(planes), size, y, *(float(v) for v in w))
         return y
-    y = np.multiply(planes[0], w[0], dtype=np.float64)
-    y += np.multiply(planes[1], w[1], dtype=np.float64)
-    y += np.multiply(planes[2], w[2], dtype=np.float64)
-    return y
+    return weighted_sum(planes[:3], w)
 
 
 def luminance_update(
