@@ -61,7 +61,7 @@ def test_a_failing_iterator_raises_in_the_caller():
 
 def test_pixel_moments_equal_without_prefetch(monkeypatch, tmp_path, rng):
     """The gates' read loop gives the same bits whether the next renders are decoded ahead or not."""
-    import ese_toolkit.gates.pixel as pixel
+    import ese_toolkit.gates.stream as gates_stream
     import ese_toolkit.prefetch as pf
     from ese_toolkit.io import write_exr
 
@@ -70,11 +70,11 @@ def test_pixel_moments_equal_without_prefetch(monkeypatch, tmp_path, rng):
         write_exr(tmp_path / f"r_{i}.exr", ref + rng.gamma(0.5, 0.2, ref.shape) - 0.1)
     (tmp_path / "r_9.exr").write_bytes(b"broken")
     y = np.asarray(ref @ np.array([0.2126, 0.7152, 0.0722]))[:, :, None]
-    a = pixel.pixel_moments(tmp_path, also_tiles=(2, 4), skewness=True, reference=y)
+    a = gates_stream.pixel_moments(tmp_path, also_tiles=(2, 4), skewness=True, reference=y)
     import ese_toolkit.analysis.decoded as stream  # the stream's decode stage (the gates' chunks read through it) decodes ahead
 
     monkeypatch.setattr(stream, "prefetch", lambda f, items: pf.prefetch(f, items, depth=0))
-    b = pixel.pixel_moments(tmp_path, also_tiles=(2, 4), skewness=True, reference=y)
+    b = gates_stream.pixel_moments(tmp_path, also_tiles=(2, 4), skewness=True, reference=y)
     assert a.n == b.n == 9 and a.skipped == b.skipped and len(a.skipped) == 1
     for x, z in ((a.mean, b.mean), (a.variance, b.variance), (a.skewness, b.skewness), (a.pair_sq_diff, b.pair_sq_diff)):
         assert np.array_equal(x, z)

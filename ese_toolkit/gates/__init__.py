@@ -24,7 +24,8 @@ from __future__ import annotations
 from .check import check
 from .compare import FREQUENCY_RANGES, INCONCLUSIVE_POLICIES, CompareResult, compare
 from .corrections import CORRECTIONS, correct
-from .pixel import TESTS, PixelMoments, pixel_moments, tile_means
+from .pixel import TESTS, PixelMoments, tile_means
+from .stream import pixel_moments
 from .ratio import COMPARE_VERDICTS, RatioTest, SideTail, mse_ratio_test, ratio_verdict, shape_test, side_tail
 from .result import VERDICTS, CheckResult, LevelResult
 from .sequential import SPENDING, SequentialState, load_state, spend

@@ -1,7 +1,7 @@
 """The read stage of :func:`~ese_toolkit.gates.check`: the renders and the reference at every tile level.
 
 One streaming pass over the renders accumulates per-pixel mean, variance and
-third central moment at every tile size (:func:`.pixel.pixel_moments`); the
+third central moment at every tile size (:func:`.stream.pixel_moments`); the
 reference is an exact image (optionally with its std image, for Welch) or
 the mean of independent reference runs (their moments too).
 """
@@ -17,7 +17,8 @@ import numpy as np
 from ..analysis.kernel import scalar_image
 from ..color import COLOR_MODES
 from ..errors import InputError
-from .pixel import PixelMoments, pixel_moments, tile_means, tile_variance_of_mean
+from .pixel import PixelMoments, tile_means, tile_variance_of_mean
+from .stream import pixel_moments
 from .result import input_label
 
 __all__ = ["GateRenders", "RenderPlan", "ReferenceSet", "read_renders", "plan_renders", "renders_of", "read_reference_set", "scalar_std"]

@@ -1,6 +1,6 @@
 """Per-element statistics of a render set: streaming moments, tiles and t-tests.
 
-One pass over the renders (:func:`pixel_moments`) accumulates per-pixel
+One pass over the renders (:func:`.stream.pixel_moments`) accumulates per-pixel
 mean, variance and (optionally) the third central moment with the mergeable
 :class:`~ese_toolkit.stats.Moments`, at several tile sizes at once (the
 per-render arithmetic is in :mod:`.accumulate`: the channel planes as
@@ -24,8 +24,6 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import check_choice, check_positive_int
-from ..color import COLOR_MODES
 from .accumulate import tile_sums
 from .precision import shrink_difference
 
@@ -33,7 +31,6 @@ __all__ = [
     "TESTS",
     "ZERO_TOLERANCE",
     "PixelMoments",
-    "pixel_moments",
     "tile_means",
     "tile_variance_of_mean",
     "equals_reference",
@@ -134,88 +131,6 @@ class PixelMoments:
         if k not in self.by_tile:
             raise ValueError(f"tile size {k} was not accumulated; have {sorted({self.tile, *self.by_tile})}")
         return self.by_tile[k]
-
-
-def pixel_moments(
-    renders: Any,
-    *,
-    shape: tuple[int, int] | None = None,
-    color: str = "luminance",
-    tile: int | None = None,
-    also_tiles: Sequence[int] = (),
-    skewness: bool = False,
-    layer: str | None = None,
-    channels: Sequence[str] | None = None,
-    progress: Any = False,
-    reference: np.ndarray | None = None,
-    transfer: str | None = None,
-    not_render: Any = None,
-    reference_digest: str | None = None,
-    workers: int | None = 1,
-    dask: Any = None,
-    cache_dir: Any = None,
-) -> PixelMoments:
-    """Stream a render set once into per-pixel moments (renders are never all in memory).
-
-    Files are read with the reader path of :func:`ese_toolkit.analysis.analyze`
-    (:func:`ese_toolkit.analysis.read.load_planes`: one plane per channel, as
-    decoded; the same skip reasons: unreadable, wrong size, NaN/Inf samples),
-    in chunks merged in order (:mod:`.stream`).
-
-    Parameters
-    ----------
-    renders
-        A folder, glob, list of paths, ``N x H x W (x C)`` array or list of arrays.
-    shape
-        Expected ``(H, W)``; default: the first readable render's.
-    color
-        ``"luminance"`` or ``"rgb"``.
-    tile
-        Average each ``tile x tile`` block of each render first (``None``: 1).
-    also_tiles
-        More tile sizes to accumulate in the same pass (see :meth:`PixelMoments.at_tile`).
-    skewness
-        Also accumulate the third central moment (for the sample skewness).
-    layer, channels
-        What to read from each file.
-    progress
-        Show a progress bar.
-    reference
-        The reference in the colour mode (``H x W x c``), when known: the
-        renders' self-convergence against it is measured in the same pass
-        (:class:`ese_toolkit.rates.SelfConvergenceAccumulator`).
-    transfer
-        How 8-bit/sRGB files are decoded (:mod:`ese_toolkit.io.transfer`); ``None``: they are skipped.
-    not_render, reference_digest
-        The reference's path and pixel digest: a render at that path or with
-        those pixels is the reference, and is skipped and named.
-    workers, dask, cache_dir
-        How the pass runs (:func:`ese_toolkit.analysis.stream.run_stream`):
-        local processes (default 1: this process), Dask, a chunk cache. The
-        numbers do not depend on them, bit for bit.
-
-    Raises
-    ------
-    InputError
-        Fewer than 2 usable renders.
-
-    Examples
-    --------
-    >>> pm = pixel_moments(np.ones((3, 4, 6)), tile=2)
-    >>> pm.n, pm.mean.shape, float(pm.variance.max())
-    (3, (2, 3, 1), 0.0)
-    """
-    from ..analysis.read import items_and_reference
-    from .stream import gate_moments
-
-    check_choice("color", color, COLOR_MODES)
-    k = 1 if tile is None else check_positive_int("tile", tile)
-    channels = tuple(channels) if channels is not None else None
-    items, found_ref, info = items_and_reference(renders, None, not_render=not_render)
-    also = [check_positive_int("tile", t) for t in also_tiles]
-    return gate_moments(items, info=info, found_reference=found_ref, shape=shape, color=color, tile=k, also_tiles=also, skewness=skewness,
-                        layer=layer, channels=channels, transfer=transfer, reference=reference, reference_digest=reference_digest,
-                        workers=workers, dask=dask, cache_dir=cache_dir, progress=progress)
 
 
 def t_test(mean, var, n, ref, ref_var=None, ref_n=None, tol=None, *, where=None):

@@ -30,13 +30,15 @@ from typing import Any
 import numpy as np
 
 from ..analysis.reduce import Chunk, render_rows
+from .._validate import check_choice, check_positive_int
 from ..analysis.stages import PassKind, register_pass
 from ..color import COLOR_MODES
 from ..stats import Moments
 from .accumulate import GateAccumulator, GateChunk, merge_gate, sq_diff
+from .pixel import PixelMoments
 
 __all__ = ["GateAccumulator", "GateChunk", "gate_chunk", "merge_gate", "gate_to_arrays", "gate_from_arrays", "gate_bytes", "sq_diff",
-           "gate_moments", "gate_state", "moments_of"]
+           "gate_moments", "gate_state", "moments_of", "pixel_moments"]
 
 
 def gate_chunk(chunk: Chunk, *, levels: Sequence[int], skewness: bool, color: str, layer, channels, shape: tuple[int, int],
@@ -207,7 +209,6 @@ def moments_of(total: GateChunk, *, n_items: int, shape: tuple[int, int], tile: 
 
 def _pixel_moments(total: GateChunk, *, shape, tile: int, color: str, skewness: bool, found_reference: Any, info: dict[str, Any], skipped) -> Any:
     from ..rates import MIN_RENDERS_SELF
-    from .pixel import PixelMoments
 
     pix = total.levels[tile]
     sc = total.selfconv
@@ -222,3 +223,84 @@ def _pixel_moments(total: GateChunk, *, shape, tile: int, color: str, skewness: 
 
 
 register_pass("gates", PassKind(gate_chunk, _empty, merge_gate, gate_to_arrays, gate_from_arrays, gate_bytes))
+
+
+def pixel_moments(
+    renders: Any,
+    *,
+    shape: tuple[int, int] | None = None,
+    color: str = "luminance",
+    tile: int | None = None,
+    also_tiles: Sequence[int] = (),
+    skewness: bool = False,
+    layer: str | None = None,
+    channels: Sequence[str] | None = None,
+    progress: Any = False,
+    reference: np.ndarray | None = None,
+    transfer: str | None = None,
+    not_render: Any = None,
+    reference_digest: str | None = None,
+    workers: int | None = 1,
+    dask: Any = None,
+    cache_dir: Any = None,
+) -> PixelMoments:
+    """Stream a render set once into per-pixel moments (renders are never all in memory).
+
+    Files are read with the reader path of :func:`ese_toolkit.analysis.analyze`
+    (:func:`ese_toolkit.analysis.read.load_planes`: one plane per channel, as
+    decoded; the same skip reasons: unreadable, wrong size, NaN/Inf samples),
+    in chunks merged in order (:mod:`.stream`).
+
+    Parameters
+    ----------
+    renders
+        A folder, glob, list of paths, ``N x H x W (x C)`` array or list of arrays.
+    shape
+        Expected ``(H, W)``; default: the first readable render's.
+    color
+        ``"luminance"`` or ``"rgb"``.
+    tile
+        Average each ``tile x tile`` block of each render first (``None``: 1).
+    also_tiles
+        More tile sizes to accumulate in the same pass (see :meth:`PixelMoments.at_tile`).
+    skewness
+        Also accumulate the third central moment (for the sample skewness).
+    layer, channels
+        What to read from each file.
+    progress
+        Show a progress bar.
+    reference
+        The reference in the colour mode (``H x W x c``), when known: the
+        renders' self-convergence against it is measured in the same pass
+        (:class:`ese_toolkit.rates.SelfConvergenceAccumulator`).
+    transfer
+        How 8-bit/sRGB files are decoded (:mod:`ese_toolkit.io.transfer`); ``None``: they are skipped.
+    not_render, reference_digest
+        The reference's path and pixel digest: a render at that path or with
+        those pixels is the reference, and is skipped and named.
+    workers, dask, cache_dir
+        How the pass runs (:func:`ese_toolkit.analysis.stream.run_stream`):
+        local processes (default 1: this process), Dask, a chunk cache. The
+        numbers do not depend on them, bit for bit.
+
+    Raises
+    ------
+    InputError
+        Fewer than 2 usable renders.
+
+    Examples
+    --------
+    >>> pm = pixel_moments(np.ones((3, 4, 6)), tile=2)
+    >>> pm.n, pm.mean.shape, float(pm.variance.max())
+    (3, (2, 3, 1), 0.0)
+    """
+    from ..analysis.read import items_and_reference
+
+    check_choice("color", color, COLOR_MODES)
+    k = 1 if tile is None else check_positive_int("tile", tile)
+    channels = tuple(channels) if channels is not None else None
+    items, found_ref, info = items_and_reference(renders, None, not_render=not_render)
+    also = [check_positive_int("tile", t) for t in also_tiles]
+    return gate_moments(items, info=info, found_reference=found_ref, shape=shape, color=color, tile=k, also_tiles=also, skewness=skewness,
+                        layer=layer, channels=channels, transfer=transfer, reference=reference, reference_digest=reference_digest,
+                        workers=workers, dask=dask, cache_dir=cache_dir, progress=progress)

@@ -19,7 +19,8 @@ from .api import convergence
 from .fit import RATE_INTERVALS, RateFit, fit_rate, resample_sets, wls_line
 from .proxy import ProxyRatio, proxy_check
 from .result import BandRate, Convergence, SetResult, load_convergence
-from .selfconv import MIN_RENDERS_SELF, SelfConvergence, SelfConvergenceAccumulator, bias_message, self_convergence
+from .selfconv import MIN_RENDERS_SELF, SelfConvergence, SelfConvergenceAccumulator, bias_message
+from .stream import self_convergence
 from .sets import FREQUENCY_BANDS, band_powers
 
 __all__ = [

@@ -14,7 +14,8 @@ from ..stats import Interval
 from .fit import BOOTSTRAP_REPLICATES, RATE_INTERVALS, fit_rate, resample_sets
 from .proxy import proxy_check
 from .result import BandRate, Convergence, SetResult
-from .selfconv import MIN_RENDERS_SELF, self_convergence
+from .selfconv import MIN_RENDERS_SELF
+from .stream import self_convergence
 from .sets import FREQUENCY_BANDS, BudgetSet, choose_budget, read_set
 
 __all__ = ["convergence"]

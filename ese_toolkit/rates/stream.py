@@ -4,7 +4,7 @@ The runner's ``"selfconv"`` stage (:mod:`ese_toolkit.analysis.stages`):
 :func:`selfconv_chunk` folds a chunk of renders into a
 :class:`~.selfconv.SelfConvergenceAccumulator`; accumulators merge by binary
 addition of their pending groups (:meth:`~.selfconv.SelfConvergenceAccumulator.merge`),
-in chunk order, so :func:`~.selfconv.self_convergence` gives the same bits on
+in chunk order, so :func:`self_convergence` gives the same bits on
 one or two workers, with the cache or without, and on Dask, and gets crash
 recovery (a file that kills a worker twice is skipped).
 
@@ -25,9 +25,9 @@ import numpy as np
 from ..analysis.reduce import Chunk
 from ..analysis.stages import PassKind, Rider, register_pass, register_rider
 from ..parallel import mark
-from .selfconv import SelfConvergenceAccumulator
+from .selfconv import SelfConvergence, SelfConvergenceAccumulator
 
-__all__ = ["selfconv_chunk", "merge_selfconv", "selfconv_pass", "SELFCONV_RIDER"]
+__all__ = ["selfconv_chunk", "merge_selfconv", "selfconv_pass", "self_convergence", "SELFCONV_RIDER"]
 
 
 def selfconv_chunk(chunk: Chunk, *, reference: np.ndarray, color: str, layer, channels, shape: tuple[int, int], n_channels: int | None,
@@ -104,3 +104,67 @@ register_rider("selfconv", SELFCONV_RIDER)
 
 register_pass("selfconv", PassKind(selfconv_chunk, lambda: SelfConvergenceAccumulator(np.zeros((0,))), merge_selfconv,
                                    lambda acc, chunk: acc.to_arrays(), _from_arrays, _nbytes))
+
+
+def self_convergence(
+    renders: Any,
+    reference: Any = None,
+    *,
+    color: str = "luminance",
+    layer: str | None = None,
+    channels: Any = None,
+    confidence: float = 0.95,
+    input_transfer: str | None = None,
+    workers: int | None = None,
+    dask: Any = None,
+    cache_dir: Any = None,
+    progress: Any = False,
+    crop: Any = None,
+) -> SelfConvergence:
+    """Self-convergence of one render folder (or list of paths or arrays) against a reference, in one pass of the stream.
+
+    Parameters
+    ----------
+    renders
+        What :func:`ese_toolkit.analyze` reads.
+    reference
+        A path or an array; ``None``: the reference found beside the renders.
+    color
+        ``"luminance"`` or ``"rgb"`` (see :func:`ese_toolkit.color.to_scalar`).
+    input_transfer
+        How 8-bit or sRGB files are decoded (:mod:`ese_toolkit.io.transfer`); ``None``: they are refused.
+    workers, dask, cache_dir, progress
+        How the pass runs (:func:`ese_toolkit.analysis.stream.run_stream`, the
+        ``"selfconv"`` stage of :mod:`.stream`): local processes (``None``: all
+        cores), Dask, a chunk cache, a progress bar; the result does not depend on them, bit for bit.
+    crop
+        ``(x, y, w, h)``: the region every render and the reference is read of (:mod:`ese_toolkit.analysis.crop`).
+
+    Raises
+    ------
+    InputError
+        No reference (it estimates nothing without one), or fewer than
+        :data:`MIN_RENDERS_SELF` usable renders.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> sc = self_convergence([rng.normal(1, 1, (16, 16)) for _ in range(32)], np.ones((16, 16)))
+    >>> sc.verdict, [int(k) for k in sc.ks]
+    ('consistent with 1/k', [1, 2, 4, 8])
+    """
+    from ..analysis.crop import check_crop, with_crop
+    from ..analysis.read import items_and_reference, read_reference
+    from ..color import COLOR_MODES, to_scalar
+    from ..errors import InputError
+
+    items, ref, info = items_and_reference(renders, reference)
+    crop = check_crop(crop)
+    items, cache_dir = with_crop(items, crop), (cache_dir if crop is None else None)
+    if ref is None:
+        raise InputError("self-convergence needs a reference (--reference, or reference.exr beside the renders): without one it estimates nothing")
+    ref_px, _ = read_reference(ref, layer=layer, channels=channels, transfer=input_transfer, crop=crop)
+    acc = selfconv_pass(items, to_scalar(ref_px, color), info=info, color=color, layer=layer, channels=channels, transfer=input_transfer,
+                        shape=ref_px.shape[:2], n_channels=ref_px.shape[2] if COLOR_MODES[color].per_channel else None, workers=workers, dask=dask,
+                        cache_dir=cache_dir, progress=progress)
+    return acc.result(confidence=confidence)

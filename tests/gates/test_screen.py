@@ -17,7 +17,7 @@ import pytest
 
 from ese_toolkit.errors import InputError
 from ese_toolkit.gates import check
-from ese_toolkit.gates.pixel import pixel_moments
+from ese_toolkit.gates import pixel_moments
 from ese_toolkit.gates.screen import (
     DEFAULT_RULE,
     SKEW_RULES,
