@@ -12,9 +12,9 @@ References
 
 from __future__ import annotations
 
-__version__ = "0.3.0"
+__version__ = "0.4.0"
 
-__all__ = ["__version__", "analyze", "load", "Analysis", "Interval", "check", "compare", "convergence", "Convergence"]
+__all__ = ["__version__", "analyze", "load", "Analysis", "Interval", "check", "compare", "convergence", "Convergence", "ReadSpec"]
 
 
 def __getattr__(name: str):
@@ -31,6 +31,10 @@ def __getattr__(name: str):
         from . import rates
 
         return getattr(rates, name)
+    if name == "ReadSpec":
+        from .spec import ReadSpec
+
+        return ReadSpec
     if name in ("check", "compare"):
         from . import gates
 
