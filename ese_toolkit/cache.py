@@ -1,7 +1,7 @@
 """Persisting a pass's state so an interrupted or extended analysis resumes.
 
 :func:`ese_toolkit.analysis.analyze` (and every pass of the stream) cuts the
-renders into content-defined chunks (:func:`ese_toolkit.parallel.chunk_bounds`);
+renders into content-defined chunks (:func:`ese_toolkit.chunks.chunk_bounds`);
 a chunk's result — its per-render rows and its mergeable float64
 accumulators — is keyed by the hash of the options that shape it (the
 pass's keyed :class:`~ese_toolkit.spec.PassSpec` fields: the reference's

@@ -33,16 +33,17 @@ from __future__ import annotations
 
 import atexit
 import contextlib
-import hashlib
 import os
 import shutil
 import signal
 import sys
 import tempfile
 import threading
+import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
+from .chunks import CHUNK, MAX_CHUNK, MIN_CHUNK, chunk_bounds, chunked
 from .errors import EseError
 
 __all__ = [
@@ -67,14 +68,6 @@ __all__ = [
     "shutdown",
 ]
 
-#: Mean renders per chunk (a unit of work, of merging and of caching). Small
-#: enough that the last chunk does not leave a core idle for long, large
-#: enough that merging (about 10 ms per chunk of 512 x 512 RGB) stays cheap.
-CHUNK = 8
-#: Smallest and largest chunk (name-defined boundaries are suppressed below
-#: ``MIN_CHUNK`` and forced at ``MAX_CHUNK``).
-MIN_CHUNK = 4
-MAX_CHUNK = 12
 #: Tasks in flight per worker.
 WINDOW = 2
 
@@ -115,53 +108,6 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not Linux
         return max(1, os.cpu_count() or 1)
-
-
-def chunked(n: int, size: int = CHUNK) -> list[range]:
-    """``range`` objects of ``size`` consecutive indices covering ``0..n-1`` in order.
-
-    Examples
-    --------
-    >>> chunked(5, 2)
-    [range(0, 2), range(2, 4), range(4, 5)]
-    """
-    return [range(i, min(n, i + size)) for i in range(0, n, size)]
-
-
-def _cut(name: str) -> bool:
-    h = hashlib.blake2b(name.encode("utf-8", "surrogateescape"), digest_size=8).digest()
-    return int.from_bytes(h, "little") % (CHUNK - MIN_CHUNK + 1) == 0
-
-
-def chunk_bounds(names: Sequence[str]) -> list[range]:
-    """Content-defined chunks of a list of names: ``range`` objects in order.
-
-    A chunk ends before a name whose hash says so (once the chunk holds
-    ``MIN_CHUNK`` items), or when it reaches ``MAX_CHUNK``. Boundaries depend
-    only on the names around them, so appending files leaves all earlier
-    chunks as they were but the last, and inserting or removing one file
-    changes only the chunk it falls in (rarely its neighbour): cached chunk
-    results stay valid (see :mod:`ese_toolkit.cache`).
-
-    Examples
-    --------
-    >>> names = [f"r_{i:03d}.exr" for i in range(100)]
-    >>> b = chunk_bounds(names)
-    >>> sum(len(r) for r in b), b == chunk_bounds(names)
-    (100, True)
-    >>> chunk_bounds(names + ["r_100.exr"])[: len(b) - 1] == b[:-1]
-    True
-    """
-    out: list[range] = []
-    start = 0
-    for i, nm in enumerate(names):
-        size = i - start
-        if size >= MAX_CHUNK or (size >= MIN_CHUNK and _cut(nm)):
-            out.append(range(start, i))
-            start = i
-    if start < len(names):
-        out.append(range(start, len(names)))
-    return out
 
 
 # --------------------------------------------------------------------- workers
@@ -346,13 +292,28 @@ def shutdown() -> None:
 atexit.register(shutdown)
 
 
+def _exit_code(p: Any, timeout: float = 5.0) -> int | None:
+    """``p``'s exit code, waiting up to ``timeout`` s; ``None`` while it runs.
+
+    The executor's manager thread joins the workers of a broken pool at the
+    same time: the join that loses the race for the child's status returns
+    before the winner has recorded it, so one ``join`` can see ``None`` for a
+    worker that died (and the crash would go unnamed). Poll until it is known.
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        p.join(timeout=0.05)
+        code = p.exitcode
+        if code is not None or time.monotonic() >= deadline:
+            return code
+
+
 def _crashes() -> list[tuple[int | None, int]]:
     """``(token, signal)`` of each worker of the broken pool that died by itself."""
     procs = _POOL.get("procs", {})
     out = []
     for pid, p in procs.items():
-        p.join(timeout=5)
-        code = p.exitcode
+        code = _exit_code(p)
         # The executor terminates the survivors of a break with SIGTERM.
         if code is None or code == 0 or code == -signal.SIGTERM:
             continue

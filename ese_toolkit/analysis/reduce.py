@@ -1,6 +1,6 @@
 """The chunk reduction: accumulators, chunk results, their merge and their cache form.
 
-A chunk (consecutive renders, see :func:`ese_toolkit.parallel.chunk_bounds`)
+A chunk (consecutive renders, see :func:`ese_toolkit.chunks.chunk_bounds`)
 is reduced sequentially by :func:`mean_chunk` (pass 1 without a reference)
 or :func:`error_chunk` (the error pass) into a :class:`ChunkResult`: per-render
 rows plus mergeable float64 accumulators. Results merge by :func:`merge` in

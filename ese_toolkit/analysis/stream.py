@@ -21,8 +21,8 @@ __all__ = ["chunks_of", "check_workers", "run_stream"]
 
 
 def chunks_of(items: Sequence[Item]) -> list[Chunk]:
-    """Chunks fixed by the file names (or by position, for arrays): :func:`ese_toolkit.parallel.chunk_bounds`."""
-    from ..parallel import CHUNK, chunk_bounds, chunked
+    """Chunks fixed by the file names (or by position, for arrays): :func:`ese_toolkit.chunks.chunk_bounds`."""
+    from ..chunks import CHUNK, chunk_bounds, chunked
 
     if not items:
         return []
