@@ -86,7 +86,7 @@ def analyze(
     reference_layer: str | None = None, reference_channels: Sequence[str] | None = None,
     name: str | None = None, examples: bool = True, progress: Any = False, warn: bool = True,
     workers: int | None = None, dask: Any = None, cache_dir: str | PathLike | None = None, fresh: bool = False,
-    input_transfer: str | None = None, spill_dir: str | PathLike | None = None, crop: Sequence[int] | None = None, riders: Any = None,
+    input_transfer: str | None = None, crop: Sequence[int] | None = None, riders: Any = None,
 ) -> Analysis:
     """Analyse a set of short independent renders against a reference (the estimators are in the module's docstring).
 
@@ -116,9 +116,8 @@ def analyze(
     cache_dir, fresh
         Keep the passes' state there (:mod:`ese_toolkit.cache`, written at checkpoints): a rerun computes only what is
         missing, with the same numbers (``options["cache"]``); ``fresh`` ignores what it holds. Ignored for arrays.
-    spill_dir, riders
-        Decoded planes a ``check(spill_dir=)`` pass left (read, not decoded; same bits); a :class:`~.stages.Riders`
-        (accumulators fed from the error pass's decode; merged results in ``riders.results``).
+    riders
+        A :class:`~.stages.Riders` (accumulators fed from the error pass's decode; merged results in ``riders.results``).
 
     Raises
     ------
@@ -143,7 +142,7 @@ def analyze(
     layout = resolve_layout(items, reference, read=spec, warn=warn)
     cache = open_cache(cache_dir, fresh, items, info)
     runner = {"workers": workers, "dask": dask, "cache": cache, "idents": identities(items, cache), "progress": progress, "ledger": CrashLedger()}
-    ref, res, err = _passes(reference, items, _chunks(items), layout, runner, rel=rel, convention=convention, spill_dir=spill_dir, riders=riders)
+    ref, res, err = _passes(reference, items, _chunks(items), layout, runner, rel=rel, convention=convention, riders=riders)
     if cache is not None:
         cache.prune()
     skipped = _skipped(ref, res, len(items), warn=warn)
@@ -183,11 +182,10 @@ def _options(info: dict[str, Any], ref: _Reference, layout, cache: Any, n_inputs
 
 
 def _passes(reference: Any, items: Sequence[Item], chunks: Sequence[Chunk], layout, runner: dict[str, Any], *, rel: str | None,
-            convention: str, spill_dir: Any = None, riders: Any = None) -> tuple[_Reference, ChunkResult, ErrorPass]:
+            convention: str, riders: Any = None) -> tuple[_Reference, ChunkResult, ErrorPass]:
     """The reference stage (pass 1 without a reference) and the error pass: ``(reference, merged result, error pass)``."""
     color = layout.color
-    own = spill_dir is None or runner["dask"] is not None
-    spill = _spill_folder(items, reference, runner["dask"], color=color, n_channels=layout.n_channels) if own else str(spill_dir)
+    spill = _spill_folder(items, reference, runner["dask"], color=color, n_channels=layout.n_channels)
     try:
         ref = _reference(reference, items, chunks, runner=runner, layout=layout, spill=spill)
         spec = ErrorPass(**layout.render_args, shape=ref.shape, n_channels=ref.n_channels, ref_scalar=ref.scalar, color=color, relative=rel,
@@ -199,7 +197,7 @@ def _passes(reference: Any, items: Sequence[Item], chunks: Sequence[Chunk], layo
             spec = dataclasses.replace(spec, reference_digest=None)
             res, ref.cache_stats["error"] = run_pass("error", chunks, spec, description=description, **runner)
     finally:
-        if spill is not None and own:
+        if spill is not None:
             shutil.rmtree(spill, ignore_errors=True)
     if riders is not None:
         riders.take(res)
