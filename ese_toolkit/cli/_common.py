@@ -13,7 +13,7 @@ import typer
 __all__ = ["guarded", "fail", "echo_err", "parse_channels", "input_transfer_option", "INPUT_TRANSFER_HELP", "ci_outputs",
            "renders_argument", "set_argument", "RENDERS_HELP", "cli_wording", "crop_option", "CROP_HELP", "parse_crop", "workers_option", "dask_option", "WORKERS_HELP", "DASK_HELP",
            "COLOR_HELP", "LAYER_HELP", "CHANNELS_HELP", "REFERENCE_LAYER_HELP", "REFERENCE_CHANNELS_HELP", "color_option", "layer_option",
-           "channels_option", "reference_layer_option", "reference_channels_option", "cli_read_spec"]
+           "channels_option", "reference_layer_option", "reference_channels_option", "cli_read_spec", "start_early"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -263,3 +263,13 @@ def cli_read_spec(*, layer: str | None = None, channels: str | None = None, refe
 
     return ReadSpec(layer=layer, channels=parse_channels(channels), reference_layer=reference_layer,
                     reference_channels=parse_channels(reference_channels), color=color, crop=parse_crop(crop), input_transfer=input_transfer)
+
+
+def start_early(workers: int | None, dask: str | None, *modules: str) -> None:
+    """Fork the local workers first (not with ``dask``), then import ``modules`` while they run (:mod:`ese_toolkit.parallel`)."""
+    from ..parallel import import_in_background, start
+
+    if dask is None:
+        start(workers)
+    import_in_background(*modules)
+

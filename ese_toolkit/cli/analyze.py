@@ -13,7 +13,8 @@ from typing import Optional
 import typer
 
 from ._common import (RENDERS_HELP, channels_option, cli_read_spec, color_option, crop_option, dask_option, echo_err, guarded,
-                      input_transfer_option, layer_option, reference_channels_option, reference_layer_option, renders_argument, workers_option)
+                      input_transfer_option, layer_option, reference_channels_option, reference_layer_option, renders_argument, start_early,
+                      workers_option)
 from .app import app
 
 __all__ = ["analyze_cli", "parse_borders", "print_summary"]
@@ -128,15 +129,13 @@ def analyze_cli(
     from ..analysis.layout import LayoutWarning
     from ..independence import IndependenceWarning
     from ..errors import EseError
-    from ..parallel import import_in_background, start
 
     renders = renders_argument(renders)
     read = cli_read_spec(layer=layer, channels=channels, reference_layer=reference_layer, reference_channels=reference_channels, color=color,
                          crop=crop, input_transfer=input_transfer)
-    if dask is None:
-        start(workers)  # fork the workers first, then import what the outputs need while they run
-    import_in_background(*(("matplotlib.figure", "matplotlib.backends.backend_agg", "ese_toolkit.plots") if plots else ()), "ese_toolkit.report",
-                         "scipy.special")  # summary.json's bias2 interval (Analysis.bias_variance)
+    # fork the workers first, then import what the outputs need while they run
+    start_early(workers, dask, *(("matplotlib.figure", "matplotlib.backends.backend_agg", "ese_toolkit.plots") if plots else ()),
+                "ese_toolkit.report", "scipy.special")  # scipy.special: summary.json's bias2 interval (Analysis.bias_variance)
 
     new_out = not out.exists()
     with warnings.catch_warnings(record=True) as caught, _drop_new_cache_on_error(out, new_out, EseError):

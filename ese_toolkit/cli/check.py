@@ -10,7 +10,7 @@ import typer
 
 from ._common import (RENDERS_HELP, channels_option, ci_outputs, color_option, crop_option, layer_option, reference_channels_option,
                       reference_layer_option, dask_option, echo_err, guarded, input_transfer_option, parse_channels, parse_crop,
-                      renders_argument, workers_option)
+                      renders_argument, start_early, workers_option)
 from .app import app
 
 __all__ = ["check_cli"]
@@ -86,7 +86,9 @@ def check_cli(
     _check_policy(inconclusive)
     for folder, what in ((out, "output folder"), *((f.parent, f"folder of {f}") for f in (json_path, junit) if f is not None)):
         check_output_folder(folder, inputs=(renders, reference_runs), what=what)  # before any work
-    _start(workers, dask)
+    # fork the workers first, then import what the tests and the figure need while they read
+    start_early(workers, dask, "scipy.special", "ese_toolkit.independence", "ese_toolkit.rates", "matplotlib.figure",
+                "matplotlib.backends.backend_agg", "ese_toolkit.plots.layout", "ese_toolkit.plots.fork")
     plan = None
     if sequential:  # one look of a sequence: the level is this look's share of alpha (ese_toolkit.gates.sequential)
         from ..gates.sequential import begin_look
@@ -118,16 +120,6 @@ def _check_policy(inconclusive: str) -> None:
 
     if inconclusive not in ("pass", "fail"):
         raise InputError(f"--inconclusive must be 'pass' or 'fail'; got {inconclusive!r}")
-
-
-def _start(workers: Optional[int], dask: Optional[str]) -> None:
-    """Fork the workers first, then import what the tests and the figure need while they read (:mod:`ese_toolkit.parallel`)."""
-    from ..parallel import import_in_background, start
-
-    if dask is None:
-        start(workers)
-    import_in_background("scipy.special", "ese_toolkit.independence", "ese_toolkit.rates", "matplotlib.figure",
-                         "matplotlib.backends.backend_agg", "ese_toolkit.plots.layout", "ese_toolkit.plots.fork")
 
 
 def _report(result, paths, *, plan, out: Path, json_path: Optional[Path], junit: Optional[Path], quiet: bool, verbose: bool) -> None:
