@@ -9,25 +9,18 @@ the order of the calls.
 
 from __future__ import annotations
 
-import os
 import threading
 from collections.abc import Callable, Sequence
 from typing import TypeVar
+
+from ..parallel import default_workers
 
 __all__ = ["THREADS", "run_all"]
 
 T = TypeVar("T")
 
-
-def _usable_cpus() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
-
-
 #: Threads the test stage uses (the usable cores, at most 4).
-THREADS = max(1, min(4, _usable_cpus()))
+THREADS = max(1, min(4, default_workers()))
 
 _inside = threading.local()
 
