@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from os import PathLike
 from typing import Any
 
+from ..spec import PassSpec
 from .read import Item
 from .reduce import Chunk
 
@@ -44,7 +45,7 @@ def check_workers(workers: Any) -> int | None:
 def run_stream(
     stage: str,
     items: Sequence[Item],
-    state: dict[str, Any],
+    state: PassSpec | dict[str, Any],
     *,
     info: dict[str, Any],
     workers: int | None = None,
@@ -56,6 +57,8 @@ def run_stream(
 ) -> tuple[Any, dict[str, int]]:
     """Reduce ``items`` by stage ``stage`` (:func:`.stages.pass_kind`) with ``state``; ``(merged result, cache stats)``.
 
+    ``state``: the stage's :class:`~ese_toolkit.spec.PassSpec` (or a mapping
+    of its fields, :func:`~ese_toolkit.spec.pass_spec`);
     ``workers``: local processes (``None``: all cores; 1: this process);
     ``dask``: ``"local"``, an address or a Client; ``cache_dir``: keep each
     chunk's result there (``fresh``: ignore what it holds). The result does

@@ -72,10 +72,11 @@ def selfconv_pass(items: Any, reference: np.ndarray, *, info: dict[str, Any], co
                   workers: int | None = None, dask: Any = None, cache_dir: Any = None, progress: Any = False) -> SelfConvergenceAccumulator:
     """The merged accumulator of ``items`` from one ``"selfconv"`` pass (:func:`ese_toolkit.analysis.stream.run_stream`)."""
     from ..analysis.stream import run_stream
+    from ..spec import SelfConvPass
 
-    state = {"reference": reference, "color": color, "layer": layer, "channels": channels, "shape": tuple(shape), "n_channels": n_channels,
-             "transfer": transfer}
-    acc, _ = run_stream("selfconv", items, state, info=info, workers=workers, dask=dask, cache_dir=cache_dir, progress=progress,
+    spec = SelfConvPass(reference=reference, color=color, layer=layer, channels=channels, shape=tuple(shape), n_channels=n_channels,
+                        transfer=transfer)
+    acc, _ = run_stream("selfconv", items, spec, info=info, workers=workers, dask=dask, cache_dir=cache_dir, progress=progress,
                         description="self-convergence")
     return acc
 
