@@ -266,7 +266,7 @@ def mean_chunk(chunk: Chunk, *, layer, channels, shape, n_channels, transfer: st
         slots, first = pixels.slots(tuple(shape) + (len(planes),))
         pixels_update(planes, *slots, first=first)
         if spill is not None:
-            kept["y"].append(_scalar(planes, spill_color))
+            kept["y"].append(scalar_planes(planes, spill_color))  # H x W x c float64
             kept["digest"].append(pixel_digest(planes))
             kept["time_s"].append(np.nan if t is None else float(t))
             kept["spp"].append(np.nan if spp is None else float(spp))
@@ -282,11 +282,6 @@ def mean_chunk(chunk: Chunk, *, layer, channels, shape, n_channels, transfer: st
             "skipped_reason": np.asarray([w for _, _, w in res.skipped], dtype=str),
         })
     return res
-
-
-def _scalar(planes: tuple[np.ndarray, ...], color: str) -> np.ndarray:
-    """The scalar image of one render (``H x W x c`` float64): the one scalar kernel, :func:`.kernel.scalar_planes`."""
-    return scalar_planes(planes, color)
 
 
 def _spill_path(folder: str, chunk: Chunk) -> str:
