@@ -13,7 +13,7 @@ import typer
 __all__ = ["guarded", "fail", "echo_err", "parse_channels", "input_transfer_option", "INPUT_TRANSFER_HELP", "ci_outputs",
            "renders_argument", "set_argument", "RENDERS_HELP", "cli_wording", "crop_option", "CROP_HELP", "parse_crop", "workers_option", "dask_option", "WORKERS_HELP", "DASK_HELP",
            "COLOR_HELP", "LAYER_HELP", "CHANNELS_HELP", "REFERENCE_LAYER_HELP", "REFERENCE_CHANNELS_HELP", "color_option", "layer_option",
-           "channels_option", "reference_layer_option", "reference_channels_option", "cli_read_spec", "start_early"]
+           "channels_option", "reference_layer_option", "reference_channels_option", "cli_read_spec", "start_early", "verdict_line"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -273,3 +273,14 @@ def start_early(workers: int | None, dask: str | None, *modules: str) -> None:
         start(workers)
     import_in_background(*modules)
 
+
+def verdict_line(verdict: str, first: str, *, head: str | None = None) -> str:
+    """``HEAD: message``: the first message without its own ``verdict: `` prefix; ``head`` defaults to ``verdict.upper()``.
+
+    Examples
+    --------
+    >>> verdict_line("biased", "biased: 3 tiles")
+    'BIASED: 3 tiles'
+    """
+    rest = first[len(verdict) + 2:] if first.startswith(verdict + ": ") else first
+    return f"{verdict.upper() if head is None else head}: {rest}"

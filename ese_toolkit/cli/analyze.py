@@ -14,7 +14,7 @@ import typer
 
 from ._common import (RENDERS_HELP, channels_option, cli_read_spec, color_option, crop_option, dask_option, echo_err, guarded,
                       input_transfer_option, layer_option, reference_channels_option, reference_layer_option, renders_argument, start_early,
-                      workers_option)
+                      verdict_line, workers_option)
 from .app import app
 
 __all__ = ["analyze_cli", "parse_borders", "print_summary"]
@@ -64,8 +64,7 @@ def _with_check(read):
 def _report_check(checked, folder: Path, *, quiet: bool) -> None:
     """Save the bias check beside the analysis, print its verdict line (and summary), exit with its code."""
     paths = checked.save(folder)
-    head = checked.messages[0]
-    typer.echo(f"{checked.verdict.upper()}: {head.split(': ', 1)[1] if head.startswith(checked.verdict + ': ') else head}")
+    typer.echo(verdict_line(checked.verdict, checked.messages[0]))
     if not quiet:
         typer.echo(f"  {checked.summary_line()}")
         typer.echo(f"  wrote {folder}/ ({', '.join(p.name for p in paths.values())})")

@@ -10,7 +10,7 @@ import typer
 
 from ._common import (RENDERS_HELP, channels_option, ci_outputs, color_option, crop_option, layer_option, reference_channels_option,
                       reference_layer_option, dask_option, echo_err, guarded, input_transfer_option, parse_channels, parse_crop,
-                      renders_argument, start_early, workers_option)
+                      renders_argument, start_early, verdict_line, workers_option)
 from .app import app
 
 __all__ = ["check_cli"]
@@ -124,8 +124,7 @@ def _check_policy(inconclusive: str) -> None:
 
 def _report(result, paths, *, plan, out: Path, json_path: Optional[Path], junit: Optional[Path], quiet: bool, verbose: bool) -> None:
     """The verdict line; unless ``quiet``, the look, the summary, the notes (``verbose``: all) and what was written."""
-    head = result.messages[0]
-    typer.echo(f"{result.verdict.upper()}: {head.split(': ', 1)[1] if head.startswith(result.verdict + ': ') else head}")
+    typer.echo(verdict_line(result.verdict, result.messages[0]))
     look_line = None
     if plan is not None:
         from ..gates.sequential import finish_look

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from ._common import (channels_option, ci_outputs, color_option, crop_option, layer_option, reference_channels_option, reference_layer_option,
-                      guarded, input_transfer_option, parse_channels, parse_crop, set_argument, workers_option)
+                      guarded, input_transfer_option, parse_channels, parse_crop, set_argument, verdict_line, workers_option)
 from .app import app
 
 __all__ = ["compare_cli"]
@@ -120,8 +120,7 @@ def _head(result) -> str:
     head = result.verdict.upper() + (" + BIASED CANDIDATE" if result.biased else "")
     if result.is_inconclusive and result.verdict != "inconclusive":
         head += " + INCONCLUSIVE BIAS CHECK"
-    first = result.messages[0]
-    return f"{head}: {first[len(result.verdict) + 2:] if first.startswith(result.verdict + ': ') else first}"
+    return verdict_line(result.verdict, result.messages[0], head=head)
 
 
 def _details(result, files: list[str]) -> None:
