@@ -241,16 +241,15 @@ def read_reference_image(reference: Any, *, layer, channels, transfer: str | Non
             raise InputError(f"unusable reference {p}: {str(exc).replace(f'{p}: ', '')}") from None
         except Exception as exc:
             raise InputError(f"unusable reference {p}: {type(exc).__name__}: {exc}") from None
-        px, label = got.pixels.astype(np.float64), str(p)
+        label = str(p)
     else:
         try:
-            got = px = check_image("reference", reference)
+            got = check_image("reference", reference)
         except EseError as exc:
             raise InputError(f"unusable reference: {exc}") from None
         label = "array"
-    if crop is not None:
-        got = crop_decoded(got, crop, f"the reference {label}")
-        px = got.pixels.astype(np.float64) if not isinstance(got, np.ndarray) else got
+    got = crop_decoded(got, crop, f"the reference {label}")  # the whole image when crop is None
+    px = got if isinstance(got, np.ndarray) else got.pixels.astype(np.float64)
     if not np.all(np.isfinite(px)):
         raise InputError(f"unusable reference {label}: it holds NaN or Inf values")
     return ReferenceImage(px, label, pixel_digest(_planes_of(got)))
