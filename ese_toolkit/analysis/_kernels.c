@@ -279,7 +279,7 @@ static PyObject *py_render_update(PyObject *self, PyObject *args)
         return NULL;
     PyObject *result = NULL;
     Planes pl = {.n = 0};
-    int have_prev = 0, have_pk = 0;
+    int have_pk = 0;
     Py_ssize_t n = ob.len / (Py_ssize_t)sizeof(double);
     int C = PyTuple_Check(seq) ? (int)PyTuple_GET_SIZE(seq) : 0;
     if ((itemsize != 4 && itemsize != 8) || C < 1 || C == 2 || width < 1 || n % width || rb.len != ob.len || ekb.len != ob.len
@@ -287,25 +287,21 @@ static PyObject *py_render_update(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_ValueError, "render_update: buffer sizes do not match");
         goto done;
     }
-    if (prev_o != Py_None) {
-        if (PyObject_GetBuffer(prev_o, &prevb, PyBUF_C_CONTIGUOUS) < 0)
-            goto done;
-        have_prev = 1;
+    switch (optional_buffer(prev_o, &prevb, 0)) {
+    case -1:
+        goto done;
+    case 1:
         if (prevb.len != ob.len) {
             PyErr_SetString(PyExc_ValueError, "render_update: prev has the wrong size");
             goto done;
         }
     }
-    if (pk_o != Py_None) {
-        if (PyObject_GetBuffer(pk_o, &pkb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
+    if (pk_o != Py_None) {  /* pk given: ps and pq must be buffers too */
+        if (PyObject_GetBuffer(pk_o, &pkb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0
+            || PyObject_GetBuffer(ps_o, &psb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0
+            || PyObject_GetBuffer(pq_o, &pqb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
             goto done;
         have_pk = 1;
-        if (PyObject_GetBuffer(ps_o, &psb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
-            goto done;
-        have_pk = 2;
-        if (PyObject_GetBuffer(pq_o, &pqb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
-            goto done;
-        have_pk = 3;
         Py_ssize_t want = n * C * (Py_ssize_t)sizeof(double);
         if (pkb.len != want || psb.len != want || pqb.len != want) {
             PyErr_SetString(PyExc_ValueError, "render_update: pixel accumulators have the wrong size");
@@ -315,7 +311,7 @@ static PyObject *py_render_update(PyObject *self, PyObject *args)
     if (planes_get(seq, itemsize, n, &pl) < 0)
         goto done;
     {
-        const double *ref = (const double *)rb.buf, *prev = have_prev ? (const double *)prevb.buf : NULL;
+        const double *ref = (const double *)rb.buf, *prev = prevb.obj ? (const double *)prevb.buf : NULL;
         double *out = (double *)ob.buf, *ek = (double *)ekb.buf, *es = (double *)esb.buf, *eq = (double *)eqb.buf;
         double *pk = have_pk ? (double *)pkb.buf : NULL, *ps = have_pk ? (double *)psb.buf : NULL;
         double *pq = have_pk ? (double *)pqb.buf : NULL;
@@ -329,15 +325,11 @@ static PyObject *py_render_update(PyObject *self, PyObject *args)
         result = Py_BuildValue("dd", sum_e2, sum_d2);
     }
 done:
-    planes_release(&pl);
-    if (have_prev)
-        PyBuffer_Release(&prevb);
-    if (have_pk >= 1)
-        PyBuffer_Release(&pkb);
-    if (have_pk >= 2)
-        PyBuffer_Release(&psb);
-    if (have_pk >= 3)
-        PyBuffer_Release(&pqb);
+    planes_release(&pl);  /* the optional buffers are empty (obj NULL) when not taken */
+    PyBuffer_Release(&prevb);
+    PyBuffer_Release(&pkb);
+    PyBuffer_Release(&psb);
+    PyBuffer_Release(&pqb);
     PyBuffer_Release(&rb);
     PyBuffer_Release(&ob);
     PyBuffer_Release(&ekb);

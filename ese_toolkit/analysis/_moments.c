@@ -31,17 +31,14 @@ PyObject *moments_shifted_add(PyObject *self, PyObject *args)
 {
     Py_buffer xb, kb, sb, qb, cb = {0};
     PyObject *c_o = Py_None;
-    int itemsize, third = 0;
+    int itemsize, third;
     (void)self;
     if (!PyArg_ParseTuple(args, "y*y*w*w*i|O", &xb, &kb, &sb, &qb, &itemsize, &c_o))
         return NULL;
     PyObject *result = NULL;
     Py_ssize_t n = kb.len / (Py_ssize_t)sizeof(double);
-    if (c_o != Py_None) {
-        if (PyObject_GetBuffer(c_o, &cb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
-            goto done;
-        third = 1;
-    }
+    if ((third = optional_buffer(c_o, &cb, 1)) < 0)
+        goto done;
     if ((itemsize != 4 && itemsize != 8) || sb.len != kb.len || qb.len != kb.len || xb.len != n * itemsize || (third && cb.len != kb.len)) {
         PyErr_SetString(PyExc_ValueError, "shifted_add: buffer sizes do not match");
         goto done;
@@ -63,8 +60,7 @@ PyObject *moments_shifted_add(PyObject *self, PyObject *args)
     Py_INCREF(Py_None);
     result = Py_None;
 done:
-    if (third)
-        PyBuffer_Release(&cb);
+    PyBuffer_Release(&cb);
     PyBuffer_Release(&xb);
     PyBuffer_Release(&kb);
     PyBuffer_Release(&sb);
@@ -94,14 +90,8 @@ PyObject *moments_merge(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_ValueError, "merge_moments: give both third moments or neither");
         goto done;
     }
-    if (m3a_o != Py_None) {
-        if (PyObject_GetBuffer(m3a_o, &m3ab, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
-            goto done;
-        third = 1;
-        if (PyObject_GetBuffer(m3b_o, &m3bb, PyBUF_C_CONTIGUOUS) < 0)
-            goto done;
-        third = 2;
-    }
+    if ((third = optional_buffer(m3a_o, &m3ab, 1)) < 0 || optional_buffer(m3b_o, &m3bb, 0) < 0)
+        goto done;
     if (m2ab.len != mab.len || mbb.len != mab.len || m2bb.len != mab.len || (third && (m3ab.len != mab.len || m3bb.len != mab.len))
         || (third && !(na > 0.0 && nb > 0.0))) {
         PyErr_SetString(PyExc_ValueError, "merge_moments: buffer sizes do not match (or na, nb not positive)");
@@ -139,10 +129,8 @@ PyObject *moments_merge(PyObject *self, PyObject *args)
     Py_INCREF(Py_None);
     result = Py_None;
 done:
-    if (third >= 1)
-        PyBuffer_Release(&m3ab);
-    if (third >= 2)
-        PyBuffer_Release(&m3bb);
+    PyBuffer_Release(&m3ab);
+    PyBuffer_Release(&m3bb);
     PyBuffer_Release(&mab);
     PyBuffer_Release(&m2ab);
     PyBuffer_Release(&mbb);
@@ -170,14 +158,8 @@ PyObject *moments_finish(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_ValueError, "shifted_moments: give both c and m3 or neither");
         goto done;
     }
-    if (c_o != Py_None) {
-        if (PyObject_GetBuffer(c_o, &cb, PyBUF_C_CONTIGUOUS) < 0)
-            goto done;
-        third = 1;
-        if (PyObject_GetBuffer(m3_o, &m3b, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
-            goto done;
-        third = 2;
-    }
+    if ((third = optional_buffer(c_o, &cb, 0)) < 0 || optional_buffer(m3_o, &m3b, 1) < 0)
+        goto done;
     if (sb.len != kb.len || qb.len != kb.len || mb.len != kb.len || m2b.len != kb.len || (third && (cb.len != kb.len || m3b.len != kb.len))) {
         PyErr_SetString(PyExc_ValueError, "shifted_moments: buffer sizes do not match");
         goto done;
@@ -205,10 +187,8 @@ PyObject *moments_finish(PyObject *self, PyObject *args)
     Py_INCREF(Py_None);
     result = Py_None;
 done:
-    if (third >= 1)
-        PyBuffer_Release(&cb);
-    if (third >= 2)
-        PyBuffer_Release(&m3b);
+    PyBuffer_Release(&cb);
+    PyBuffer_Release(&m3b);
     PyBuffer_Release(&kb);
     PyBuffer_Release(&sb);
     PyBuffer_Release(&qb);

@@ -49,6 +49,22 @@ static inline void chan_merge2(double delta, double *ma, double *m2a, double m2b
     *ma += delta * c2;
 }
 
+/* An optional C-contiguous buffer argument (writable when asked): None leaves
+ * b empty (b->obj NULL, which PyBuffer_Release ignores, so a caller releases
+ * every buffer unconditionally). Returns 1 when a buffer was taken, 0 for
+ * None, -1 with the Python error set. */
+static inline int optional_buffer(PyObject *o, Py_buffer *b, int writable)
+{
+    b->obj = NULL;
+    if (o == Py_None)
+        return 0;
+    if (PyObject_GetBuffer(o, b, PyBUF_C_CONTIGUOUS | (writable ? PyBUF_WRITABLE : 0)) < 0) {
+        b->obj = NULL;
+        return -1;
+    }
+    return 1;
+}
+
 /* The Python entry points of _moments.c (listed in _kernels.c's method table). */
 PyObject *moments_shifted_add(PyObject *self, PyObject *args);
 PyObject *moments_merge(PyObject *self, PyObject *args);
