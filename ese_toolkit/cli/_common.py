@@ -124,10 +124,12 @@ def input_transfer_option() -> Any:
     return typer.Option(None, "--input-transfer", help=INPUT_TRANSFER_HELP)
 
 
-def ci_outputs(result: Any, *, junit: Any = None, inconclusive: str = "fail") -> None:
-    """Write ``--junit FILE`` and append the job summary when ``$GITHUB_STEP_SUMMARY`` is set (:mod:`ese_toolkit.ci`)."""
+def ci_outputs(result: Any, *, json_path: Any = None, junit: Any = None, inconclusive: str = "fail") -> None:
+    """Write ``--json FILE`` and ``--junit FILE``, and append the job summary when ``$GITHUB_STEP_SUMMARY`` is set (:mod:`ese_toolkit.ci`)."""
     from ..ci import append_step_summary, write_junit
 
+    if json_path is not None:
+        result.write_json(json_path)  # makes its folder
     if junit is not None:
         write_junit(result, junit, inconclusive=inconclusive)
     append_step_summary(result, inconclusive=inconclusive)

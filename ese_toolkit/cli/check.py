@@ -105,10 +105,7 @@ def check_cli(
                    color=color, reference_precision=reference_precision, reference_spp=reference_spp, progress=not quiet and sys.stderr.isatty(),
                    input_transfer=input_transfer, crop=parse_crop(crop), workers=workers, dask=dask)
     paths = result.save(out)
-    if json_path is not None:
-        json_path.parent.mkdir(parents=True, exist_ok=True)
-        result.write_json(json_path)
-    ci_outputs(result, junit=junit, inconclusive=inconclusive)
+    ci_outputs(result, json_path=json_path, junit=junit, inconclusive=inconclusive)
     _report(result, paths, plan=plan, out=out, json_path=json_path, junit=junit, quiet=quiet, verbose=verbose)
     code = result.exit_code(inconclusive=inconclusive)
     if code:

@@ -85,10 +85,7 @@ def compare_cli(
                      confidence=confidence, seed=seed, color=color, layer=layer, channels=parse_channels(channels), reference_layer=reference_layer,
                      reference_channels=parse_channels(reference_channels), workers=workers, inconclusive=inconclusive,
                      allow_different_references=allow_different_references, save_dir=save_dir, input_transfer=input_transfer, crop=parse_crop(crop))
-    if json_path is not None:
-        json_path.parent.mkdir(parents=True, exist_ok=True)
-        result.write_json(json_path)
-    ci_outputs(result, junit=junit, inconclusive=inconclusive)
+    ci_outputs(result, json_path=json_path, junit=junit, inconclusive=inconclusive)
     written = _write_out(result, out) if out is not None else []
     typer.echo(_head(result))
     if seq is not None:
