@@ -376,8 +376,9 @@ def compare(
     """
     alpha, confidence = _checked(alpha, confidence, color, inconclusive, equal_time, seed, allow_different_references)
     messages: list[str] = []
-    opts, check_opts = _read_options(**read_options(read, color=color, layer=layer, channels=channels, reference_layer=reference_layer,
-                                                    reference_channels=reference_channels, input_transfer=input_transfer, crop=crop), alpha=alpha)
+    opts = read_options(read, color=color, layer=layer, channels=channels, reference_layer=reference_layer,
+                        reference_channels=reference_channels, input_transfer=input_transfer, crop=crop)  # what both sides' analyses read
+    check_opts = {"alpha": alpha / 2, **opts}  # the bias check's options
     early = CandidateBias.plan(candidate, reference, check_opts)  # the candidate's bias check rides on its analysis: one decode
     import_in_background("pandas", "scipy.special", "scipy.ndimage")  # the band table's and the bias test's, while the sides are analysed
     an_b, an_c, cand_renders, scales, ref_record, ref_warnings = _sides(baseline, candidate, reference, {**opts, "workers": workers,
@@ -390,16 +391,6 @@ def compare(
     if save_dir is not None and result.failed:
         save_failure(result, save_dir, f"compare-{input_label(candidate) if not hasattr(candidate, 'name') else input_label(candidate.name)}")
     return result
-
-
-def _read_options(color, layer, channels, reference_layer, reference_channels, input_transfer, crop, *, alpha: float) -> tuple[dict, dict]:
-    """``(what both sides' analyses read, the bias check's options at alpha / 2)``."""
-    from ..analysis.crop import check_crop
-
-    read = {"color": color, "layer": layer, "channels": tuple(channels) if channels is not None else None, "reference_layer": reference_layer,
-            "reference_channels": tuple(reference_channels) if reference_channels is not None else None, "input_transfer": input_transfer,
-            "crop": check_crop(crop)}
-    return read, {"alpha": alpha / 2, **read}
 
 
 def _sides(baseline: Any, candidate: Any, reference: Any, opts: dict[str, Any], allow_different: bool, *, early: Any = None) -> tuple:
