@@ -44,7 +44,7 @@ import numpy as np
 from ..color import COLOR_MODES, LUMINANCE, RELATIVE_FORMS, weighted_sum
 from ..independence import DIGEST_METHOD, pixel_digest  # one digest for the analysis and the gates
 from ..spectra import CONVENTIONS, half_annuli, streaming_terms
-from .moments_kernel import block_sums2, gates_level, merge_into, shifted_add, shifted_moments  # the moments algorithm, re-exported
+from .moments_kernel import block_sums2, gates_level, merge_into, shifted_add, shifted_moments, shifted_step  # the moments algorithm, re-exported
 
 __all__ = [
     "scalar_planes",
@@ -222,17 +222,7 @@ def pixels_update(planes: tuple[np.ndarray, ...], k: np.ndarray, s: np.ndarray, 
     if _use_c(fused) and size is not None:
         _kernels.pixels_update(tuple(planes), size, k, s, q, bool(first))
         return
-    _shifted_update(np.stack([np.asarray(p, dtype=np.float64) for p in planes], axis=-1), k, s, q, first)
-
-
-def _shifted_update(x: np.ndarray, k: np.ndarray, s: np.ndarray, q: np.ndarray, first: bool) -> None:
-    """The numpy fallbacks' shifted-data step: the first sample sets ``k`` (and zero sums), later ones add."""
-    if first:
-        k[...] = x
-        s[...] = 0.0
-        q[...] = 0.0
-    else:
-        shifted_add(x, k, s, q, np.empty_like(k), fused=False)
+    shifted_step(np.stack([np.asarray(p, dtype=np.float64) for p in planes], axis=-1), k, s, q, first)
 
 
 def luminance(planes: tuple[np.ndarray, ...], *, weights: np.ndarray | None = None, fused: bool | None = None) -> np.ndarray:
@@ -301,7 +291,7 @@ def luminance_update(
     np.subtract(luminance(planes, weights=w)[:, :, None], ref_scalar, out=out)
     sum_e2 = float(np.square(out).sum(axis=1).sum())
     sum_d2 = 0.0 if prev is None else float(np.square(prev - out).sum(axis=1).sum())
-    _shifted_update(out, *error, error_first)
+    shifted_step(out, *error, error_first)
     if pixels is not None:
         pixels_update(planes, *pixels, first=pixels_first, fused=False)
     return sum_e2, sum_d2

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["shifted_add", "shifted_moments", "merge_into", "block_sums2", "gates_level", "FUSED"]
+__all__ = ["shifted_add", "shifted_step", "shifted_moments", "merge_into", "block_sums2", "gates_level", "FUSED"]
 
 try:
     from . import _kernels
@@ -66,6 +66,29 @@ def shifted_add(x: np.ndarray, k: np.ndarray, s: np.ndarray, q: np.ndarray, tmp:
     q += d2
     np.multiply(d2, tmp, out=d2)
     c += d2
+
+
+def shifted_step(x: np.ndarray, k: np.ndarray, s: np.ndarray, q: np.ndarray, first: bool, *, c: np.ndarray | None = None) -> None:
+    """One sample into the shifted sums in numpy: ``first`` sets ``k = x`` and zero sums, later samples :func:`shifted_add`.
+
+    The numpy fallbacks' step (the C kernels' ``shift_first`` and
+    ``shift_add2``/``shift_add3``, the same operations); ``c``: the
+    third-moment sum.
+
+    Examples
+    --------
+    >>> k, s, q = np.empty(2), np.empty(2), np.empty(2)
+    >>> shifted_step(np.array([1.0, 2.0]), k, s, q, True); shifted_step(np.array([3.0, 2.0]), k, s, q, False); q.tolist()
+    [4.0, 0.0]
+    """
+    if first:
+        k[...] = x
+        s[...] = 0.0
+        q[...] = 0.0
+        if c is not None:
+            c[...] = 0.0
+    else:
+        shifted_add(x, k, s, q, np.empty_like(k), c=c, fused=False)
 
 
 def merge_into(mean_a: np.ndarray, m2_a: np.ndarray, mean_b: np.ndarray, m2_b: np.ndarray, c1: float, c2: float, *,
@@ -208,11 +231,7 @@ def gates_level(y: np.ndarray, slots: tuple[np.ndarray, np.ndarray, np.ndarray, 
     if _fused(fused) and all(a.dtype == np.float64 and a.flags.c_contiguous for a in arrays):
         lo, hi = _kernels.gates_level(y, h, w, nc, k, s, q, c, bool(first), sums2, counts2, mean2)
         return lo, hi, sums2, mean2
-    if first:
-        k[...] = y
-        s[...] = q[...] = c[...] = 0.0
-    else:
-        shifted_add(y, k, s, q, np.empty_like(k), c=c, fused=False)
+    shifted_step(y, k, s, q, first, c=c)
     sums2[...] = block_sums2(y)
     np.divide(sums2, counts2.reshape(counts2.shape + (1,) * (y.ndim - 2)), out=mean2)
     return float(y.min()), float(y.max()), sums2, mean2
