@@ -272,10 +272,6 @@ class ChunkCache:
             if got is not None:
                 yield got
 
-    def load_prefix(self, stage: str) -> tuple[list[str], dict[str, np.ndarray]] | None:
-        """The latest stored prefix of ``stage``: the keys of the chunks it merges, and its arrays."""
-        return None if self.fresh else self._read_prefix(self._prefix_path(stage))
-
     def save_prefix(self, stage: str, keys: Sequence[str], arrays: Mapping[str, np.ndarray]) -> None:
         """Store the merged result of the chunks ``keys`` (in order), then drop their chunk files.
 
