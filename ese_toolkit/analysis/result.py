@@ -134,13 +134,13 @@ class Analysis(Result):
 
     @property
     def mean_time_s(self) -> float | None:
-        t = self.time_s[np.isfinite(self.time_s)] if self.time_s.size else self.time_s
-        return float(t.mean()) if t.size == self.n and self.n else None
+        """Mean render time (s); ``None`` unless every render's time is known."""
+        return _mean_if_known(self.time_s, self.n)
 
     @property
     def mean_spp(self) -> float | None:
-        s = self.spp[np.isfinite(self.spp)] if self.spp.size else self.spp
-        return float(s.mean()) if s.size == self.n and self.n else None
+        """Mean samples per pixel; ``None`` unless every render's spp is known."""
+        return _mean_if_known(self.spp, self.n)
 
     @property
     def spectrum_scale(self) -> float:
@@ -379,6 +379,12 @@ class Analysis(Result):
             error_variance_sum=np.float64(self.error_variance_sum),
         )
         self.write_json(out / "options.json", self.options)
+
+
+def _mean_if_known(values: np.ndarray, n: int) -> float | None:
+    """The mean of ``values`` when all ``n`` are finite, else ``None`` (:attr:`Analysis.mean_time_s`, :attr:`Analysis.mean_spp`)."""
+    v = values[np.isfinite(values)] if values.size else values
+    return float(v.mean()) if v.size == n and n else None
 
 
 def _ese_table(self: Analysis) -> Any:
