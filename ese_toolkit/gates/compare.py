@@ -380,7 +380,7 @@ def compare(
                         reference_channels=reference_channels, input_transfer=input_transfer, crop=crop)  # what both sides' analyses read
     check_opts = {"alpha": alpha / 2, **opts}  # the bias check's options
     early = CandidateBias.plan(candidate, reference, check_opts)  # the candidate's bias check rides on its analysis: one decode
-    import_in_background("pandas", "scipy.special", "scipy.ndimage")  # the band table's and the bias test's, while the sides are analysed
+    import_in_background("pandas", "scipy.special")  # the band table's and the bias test's, while the sides are analysed
     an_b, an_c, cand_renders, scales, ref_record, ref_warnings = _sides(baseline, candidate, reference, {**opts, "workers": workers,
                                                                         "messages": messages}, allow_different_references, early=early)
     source = _bias_source(candidate, an_c, cand_renders, reference, messages)
