@@ -119,9 +119,13 @@ def scalar_image(px: np.ndarray, color: str) -> np.ndarray:
     array([[1., 1.],
            [1., 1.]])
     """
+    return scalar_planes(_planes_of(px), color)
+
+
+def _planes_of(px: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The channel planes of interleaved pixels (``H x W x C``; ``H x W``: one plane), as views."""
     x = np.asarray(px)
-    planes = (x,) if x.ndim == 2 else tuple(x[..., c] for c in range(x.shape[-1]))
-    return scalar_planes(planes, color)
+    return (x,) if x.ndim == 2 else tuple(x[..., c] for c in range(x.shape[-1]))
 
 
 def luminance_error(px: np.ndarray, ref_scalar: np.ndarray, *, weights: np.ndarray | None = None, fused: bool | None = None) -> np.ndarray:
@@ -135,12 +139,10 @@ def luminance_error(px: np.ndarray, ref_scalar: np.ndarray, *, weights: np.ndarr
     >>> bool(np.array_equal(luminance_error(px, ref, fused=False), luminance_error(px, ref)))
     True
     """
-    use_c = FUSED if fused is None else fused and FUSED
     ok = px.ndim == 3 and px.shape[-1] >= 3 and px.dtype in (np.float32, np.float64) and ref_scalar.dtype == np.float64
     w = LUMINANCE if weights is None else weights
-    if not (use_c and ok):
-        x = np.asarray(px)
-        planes = (x,) if x.ndim == 2 else tuple(x[..., c] for c in range(x.shape[-1]))
+    if not (_use_c(fused) and ok):
+        planes = _planes_of(px)
         if len(planes) == 2:
             raise ValueError("luminance needs 1 or >= 3 channels; got 2")
         y = luminance(planes[:3], weights=w)[..., None]
