@@ -13,7 +13,7 @@ from ..errors import InputError
 from ..stats import Interval
 from .fit import BOOTSTRAP_REPLICATES, RATE_INTERVALS, fit_rate, resample_sets
 from .proxy import proxy_check
-from .result import BandRate, Convergence, SetResult
+from .result import BandRate, Convergence, SetResult, common_label
 from .selfconv import MIN_RENDERS_SELF
 from .stream import self_convergence
 from .sets import FREQUENCY_BANDS, BudgetSet, choose_budget, read_set
@@ -166,7 +166,7 @@ def _result(data: Sequence[BudgetSet], b: np.ndarray, axis: str, sc: Any, *, con
         log_c=rate.log_c,
         beta_se=rate.se,
         self_convergence=sc,
-        label=label or _common_label([d.label for d in data]),
+        label=label or common_label([d.label for d in data]),
         estimators=_estimators(mname, mse_method),
     )
 
@@ -192,13 +192,6 @@ def _set_rows(data: Sequence[BudgetSet], b: np.ndarray, ratios: Sequence[Any], *
         rows.append(SetResult(d.path, d.label, float(bb), d.n, iv.value, iv.low, iv.high, spp=d.spp, time_s=d.time_s, **extra))
         method = iv.method
     return rows, method
-
-
-def _common_label(labels: Sequence[str]) -> str:
-    """The sets' common name (:func:`~.result.common_label`: no unclosed bracket, no trailing budget tag)."""
-    from .result import common_label
-
-    return common_label(labels)
 
 
 def _estimators(rate_method: str, mse_method: str) -> dict[str, str]:
