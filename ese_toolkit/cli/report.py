@@ -33,8 +33,9 @@ def report_cli(
     from ..report import write_report
     from .plot import is_convergence_folder
 
-    conv = [load_convergence(f) for f in folders if is_convergence_folder(f)]
-    analyses = [load(f) for f in folders if not is_convergence_folder(f)]
+    kinds = [is_convergence_folder(f) for f in folders]
+    conv = [load_convergence(f) for f, c in zip(folders, kinds) if c]
+    analyses = [load(f) for f, c in zip(folders, kinds) if not c]
     assets = folders[0] if len(analyses) == 1 and len(folders) == 1 and not svg else None
     p = write_report(analyses, out, convergence=conv, assets=assets, title=title, figure_format="svg" if svg else "png", dpi=dpi)
     typer.echo(f"wrote {p}")
