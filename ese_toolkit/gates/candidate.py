@@ -147,10 +147,10 @@ def analyze_with_check(renders: Any, reference: Any = None, *, alpha: float = 0.
     """
     from ..analysis import analyze
     from ..errors import InputError
+    from ..spec import read_options
 
-    read = {"color": color, "layer": layer, "channels": tuple(channels) if channels is not None else None, "reference_layer": reference_layer,
-            "reference_channels": tuple(reference_channels) if reference_channels is not None else None, "input_transfer": input_transfer,
-            "crop": crop}
+    read = read_options(None, color=color, layer=layer, channels=channels, reference_layer=reference_layer,
+                        reference_channels=reference_channels, input_transfer=input_transfer, crop=crop)
     bias = CandidateBias.plan(renders, reference, {"alpha": alpha, **read})
     if bias is None:
         raise InputError("the bias check needs a reference: give one, or put reference.exr beside the renders")
