@@ -47,7 +47,6 @@ from typing import Any
 import numpy as np
 
 from .._validate import check_probability
-from ..color import COLOR_MODES
 from ..errors import InputError
 from ..stats import Interval
 
