@@ -78,8 +78,6 @@ def gate_bytes(r: GateChunk) -> int:
 
 def gate_to_arrays(r: GateChunk, chunk: Chunk) -> dict[str, np.ndarray]:
     """A chunk result as plain arrays for the cache (positions relative to the chunk)."""
-    from ..rates.selfconv import accumulator_to_arrays
-
     first = chunk.items[0].index
     d: dict[str, np.ndarray] = {
         **render_rows(r, first),
@@ -100,7 +98,7 @@ def gate_to_arrays(r: GateChunk, chunk: Chunk) -> dict[str, np.ndarray]:
             if m.third:
                 d[f"m{k}_m3"] = m.m3
     if r.selfconv is not None:
-        d.update(accumulator_to_arrays(r.selfconv, prefix="sc_"))
+        d.update(r.selfconv.to_arrays("sc_"))
     return d
 
 

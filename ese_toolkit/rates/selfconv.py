@@ -56,7 +56,6 @@ __all__ = [
     "fit_floor",
     "MIN_RENDERS_SELF",
     "bias_message",
-    "accumulator_to_arrays",
     "accumulator_from_arrays",
 ]
 
@@ -196,13 +195,8 @@ class SelfConvergenceAccumulator:
         return fit_floor(self, confidence=confidence)
 
 
-def accumulator_to_arrays(acc: SelfConvergenceAccumulator, *, prefix: str = "") -> dict[str, np.ndarray]:
-    """:meth:`SelfConvergenceAccumulator.to_arrays` (for the chunk caches of the passes that carry one)."""
-    return acc.to_arrays(prefix)
-
-
 def accumulator_from_arrays(d: Any, *, prefix: str = "") -> SelfConvergenceAccumulator | None:
-    """The accumulator :func:`accumulator_to_arrays` wrote under ``prefix``, or ``None`` when there is none."""
+    """The accumulator :meth:`SelfConvergenceAccumulator.to_arrays` wrote under ``prefix``, or ``None`` when there is none."""
     return SelfConvergenceAccumulator.from_arrays(d, prefix) if f"{prefix}n" in d else None
 
 
