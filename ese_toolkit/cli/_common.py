@@ -13,7 +13,7 @@ import typer
 __all__ = ["guarded", "fail", "echo_err", "parse_channels", "input_transfer_option", "INPUT_TRANSFER_HELP", "ci_outputs",
            "renders_argument", "set_argument", "RENDERS_HELP", "cli_wording", "crop_option", "CROP_HELP", "parse_crop", "workers_option", "dask_option", "WORKERS_HELP", "DASK_HELP",
            "COLOR_HELP", "LAYER_HELP", "CHANNELS_HELP", "REFERENCE_LAYER_HELP", "REFERENCE_CHANNELS_HELP", "color_option", "layer_option",
-           "channels_option", "reference_layer_option", "reference_channels_option", "cli_read_spec", "start_early", "verdict_line"]
+           "channels_option", "reference_layer_option", "reference_channels_option", "cli_read_spec", "start_early", "verdict_line", "refuse_out_inside"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -286,3 +286,12 @@ def verdict_line(verdict: str, first: str, *, head: str | None = None) -> str:
     """
     rest = first[len(verdict) + 2:] if first.startswith(verdict + ": ") else first
     return f"{verdict.upper() if head is None else head}: {rest}"
+
+
+def refuse_out_inside(out: Path, *inputs: str | Path) -> None:
+    """Refuse an ``--out`` inside any of the ``inputs`` that is a folder, named as given (inputs are never written to)."""
+    from ..analysis.read import refuse_input_folder
+
+    for side in inputs:
+        if Path(side).is_dir():
+            refuse_input_folder(out, {"input_dir": str(side)})

@@ -8,7 +8,8 @@ from typing import Optional
 import typer
 
 from ._common import (channels_option, ci_outputs, color_option, crop_option, layer_option, reference_channels_option, reference_layer_option,
-                      guarded, input_transfer_option, parse_channels, parse_crop, set_argument, verdict_line, workers_option)
+                      guarded, input_transfer_option, parse_channels, parse_crop, refuse_out_inside, set_argument, verdict_line,
+                      workers_option)
 from .app import app
 
 __all__ = ["compare_cli"]
@@ -76,7 +77,7 @@ def compare_cli(
 
     baseline, candidate = set_argument(baseline, what="BASELINE"), set_argument(candidate, what="CANDIDATE")
     if out is not None:
-        _refuse_inside(out, baseline, candidate)
+        refuse_out_inside(out, *(Path(side).resolve() for side in (baseline, candidate)))
     settings = {"equal_time": equal_time, "confidence": confidence, "seed": seed, "color": color, "layer": layer, "channels": channels,
                 "reference_layer": reference_layer, "reference_channels": reference_channels, "input_transfer": input_transfer}
     seq = _begin_sequence(out if out is not None else save_dir, baseline, candidate, reference, alpha=alpha, spending=spending,
@@ -129,15 +130,6 @@ def _details(result, files: list[str]) -> None:
     typer.echo("  mean power ratio by frequency: " + ", ".join(f"{r.range} {r.ratio:.3g} [{r.low:.3g}, {r.high:.3g}]" for r in mean.itertuples()))
     if files:
         typer.echo(f"  wrote {', '.join(files)}")
-
-
-def _refuse_inside(out: Path, *sides: str) -> None:
-    """Refuse an ``--out`` inside either side's folder (inputs are never written to)."""
-    from ..analysis.read import refuse_input_folder
-
-    for side in sides:
-        if Path(side).is_dir():
-            refuse_input_folder(out, {"input_dir": str(Path(side).resolve())})
 
 
 def _write_out(result, out: Path) -> list[Path]:

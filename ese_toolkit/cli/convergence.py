@@ -8,7 +8,8 @@ from typing import Optional
 import typer
 
 from ._common import (channels_option, color_option, crop_option, layer_option,
-                      dask_option, guarded, input_transfer_option, parse_channels, parse_crop, set_argument, workers_option)
+                      dask_option, guarded, input_transfer_option, parse_channels, parse_crop, refuse_out_inside, set_argument,
+                      workers_option)
 from .app import app
 
 __all__ = ["convergence_cli"]
@@ -68,14 +69,11 @@ def convergence_cli(
     others: Optional[list[Path]] = typer.Option(None, "--with", help="A folder written by an earlier `ese convergence --out` (another algorithm) to draw in the same figure; repeatable."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the rate line."),
 ) -> None:
-    from ..analysis.read import refuse_input_folder
     from ..rates import convergence, load_convergence
 
     sets = [set_argument(s, what="each SET") for s in sets]
     earlier = [load_convergence(p) for p in others or ()]
-    for s in sets:  # before the work: inputs are never written to
-        if Path(s).is_dir():
-            refuse_input_folder(out, {"input_dir": s})
+    refuse_out_inside(out, *sets)  # before the work
     result = convergence(
         sets,
         reference=reference,
