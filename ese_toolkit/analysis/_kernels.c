@@ -166,17 +166,18 @@ static PyObject *py_all_finite(PyObject *self, PyObject *args)
 }
 
 /* The shifted-data update of interleaved accumulators (n pixels x C channels)
- * from planar values: d = x - k; s += d; q += d * d (first: k = x, s = q = 0). */
+ * from planar values: d = x - k; s += d; q += d * d (first: k = x, s = q = 0);
+ * PIXEL_STEP: pixel i's C channels (also in RENDER_LOOP). */
+#define PIXEL_STEP(T, i, first)                                                \
+    for (int c = 0; c < C; c++) {                                              \
+        Py_ssize_t j = (i) * C + c;                                            \
+        shift_step2((double)PLANE(T, &pl, c, (i)), (first), &pk[j], &ps[j], &pq[j]); \
+    }
+
 #define PIXELS_LOOP(T)                                                         \
     do {                                                                       \
-        for (Py_ssize_t i = 0; i < n; i++) {                                   \
-            for (int c = 0; c < C; c++) {                                      \
-                double x = (double)PLANE(T, &pl, c, i);                        \
-                Py_ssize_t j = i * C + c;                                      \
-                if (first) shift_first(x, &pk[j], &ps[j], &pq[j]);             \
-                else shift_add2(x, pk[j], &ps[j], &pq[j]);                     \
-            }                                                                  \
-        }                                                                      \
+        for (Py_ssize_t i = 0; i < n; i++)                                     \
+            PIXEL_STEP(T, i, first)                                            \
     } while (0)
 
 PyDoc_STRVAR(pixels_update_doc,
@@ -242,16 +243,9 @@ done:
                 out[i] = e;                                                    \
                 row_e2 += e * e;                                               \
                 if (prev) { double d = prev[i] - e; row_d2 += d * d; }         \
-                if (efirst) shift_first(e, &ek[i], &es[i], &eq[i]);            \
-                else shift_add2(e, ek[i], &es[i], &eq[i]);                     \
-                if (pk) {                                                      \
-                    for (int c = 0; c < C; c++) {                              \
-                        double x = (double)PLANE(T, &pl, c, i);                \
-                        Py_ssize_t j = i * C + c;                              \
-                        if (pfirst) shift_first(x, &pk[j], &ps[j], &pq[j]);    \
-                        else shift_add2(x, pk[j], &ps[j], &pq[j]);             \
-                    }                                                          \
-                }                                                              \
+                shift_step2(e, efirst, &ek[i], &es[i], &eq[i]);                \
+                if (pk)                                                        \
+                    PIXEL_STEP(T, i, pfirst)                                   \
             }                                                                  \
             sum_e2 += row_e2;                                                  \
             sum_d2 += row_d2;                                                  \

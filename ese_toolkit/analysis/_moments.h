@@ -39,6 +39,15 @@ static inline void shift_add3(double x, double k, double *s, double *q, double *
     *c += d2 * d;
 }
 
+/* One sample into the sums: the first starts them (shift_first), later ones add. */
+static inline void shift_step2(double x, int first, double *k, double *s, double *q)
+{
+    if (first)
+        shift_first(x, k, s, q);
+    else
+        shift_add2(x, *k, s, q);
+}
+
 /* Chan et al.'s merge of mean and M2 for one value, delta = mb - ma. */
 static inline void chan_merge2(double delta, double *ma, double *m2a, double m2b, double c1, double c2)
 {
