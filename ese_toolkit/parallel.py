@@ -414,30 +414,31 @@ def _map_pool(func, chunks, *, state, n_workers, progress, sizes, window, on_cra
 
     from .prefetch import RETRY, TaskWindow
 
-    live = {"pool": _pool(n_workers), "blind": 0}
+    pool, blind = _pool(n_workers), 0  # the pool in use; restarts in a row with no crash named
 
     def submit(task: Any) -> Any:
         try:
-            return _submit(live["pool"], func, task, state)
+            return _submit(pool, func, task, state)
         except BrokenProcessPool:  # broke since the last result: handled with the next one
             return None
 
     def wait(task: Any, fut: Any) -> Any:
+        nonlocal pool, blind
         try:
             if fut is None:
                 raise BrokenProcessPool("the pool broke while this task was submitted")
             return fut.result()
         except BrokenProcessPool:
             crashes = _crashes()
-            live["blind"] = 0 if any(t is not None for t, _ in crashes) else live["blind"] + 1
-            if live["blind"] > _BLIND_RESTARTS:
-                raise WorkerCrash(f"worker processes died {live['blind']} times in a row (signals {sorted({s for _, s in crashes})}); giving up") from None
+            blind = 0 if any(t is not None for t, _ in crashes) else blind + 1
+            if blind > _BLIND_RESTARTS:
+                raise WorkerCrash(f"worker processes died {blind} times in a row (signals {sorted({s for _, s in crashes})}); giving up") from None
             tasks = [t for t, _ in win.pending]
             if on_crash is not None:
                 tasks = list(on_crash(tasks, crashes))
             n_pool = _POOL.get("n", n_workers)
             shutdown()
-            live["pool"] = _pool(n_pool)
+            pool = _pool(n_pool)
             win.resubmit(tasks)
             return RETRY
 
