@@ -154,8 +154,8 @@ def check(
     run = {"alpha": alpha, "correction": correction, "screen": screen, "image_test": image_test, "max_value": max_value,
            "inconclusive_reasons": tuple(inconclusive_reasons), "reference_precision": reference_precision, "save_dir": save_dir}
     run["alpha"] = check_run_options(**run)
-    renders, reference, bare = _unwrap_analysis(renders, reference, alpha=run["alpha"], correction=correction,
-                                                test=lambda: check_read_options(tile, test, reference, reference_std, reference_n, reference_runs)[1])
+    chosen = check_read_options(tile, test, reference, reference_std, reference_n, reference_runs)[1]
+    renders, reference, bare = _unwrap_analysis(renders, reference, alpha=run["alpha"], correction=correction, test=chosen)
     if bare is not None:
         return bare
     if save_dir is not None:
@@ -280,16 +280,15 @@ def _rule(screen: bool | str) -> str | None:
     return (DEFAULT_RULE if screen is True else screen) if screen else None
 
 
-def _unwrap_analysis(renders: Any, reference: Any, *, alpha: float, correction: str, test: Any) -> tuple[Any, Any, CheckResult | None]:
-    """An :class:`~ese_toolkit.analysis.Analysis` as its renders and reference on disk, or (not at hand) the inconclusive result."""
+def _unwrap_analysis(renders: Any, reference: Any, *, alpha: float, correction: str, test: str) -> tuple[Any, Any, CheckResult | None]:
+    """An :class:`~ese_toolkit.analysis.Analysis` as its renders and reference on disk, or (not at hand) the inconclusive result of ``test``."""
     from ..analysis import Analysis
 
     if not isinstance(renders, Analysis):
         return renders, reference, None
-    chosen = test()
     src = _analysis_source(renders, reference)
     if src is None:
-        return renders, reference, _bare_analysis(renders, alpha=alpha, correction=correction, test=chosen)
+        return renders, reference, _bare_analysis(renders, alpha=alpha, correction=correction, test=test)
     return (*src, None)
 
 
