@@ -164,12 +164,12 @@ def _diagnostics(s: GateRenders, r: ReferenceSet, ref_spp: float | None) -> tupl
 
     pm = s.moments
     ind = independence(pm.digests, pm.pair_index, pm.pair_sq_diff, float(np.sum(pm.variance)), files=pm.names)
-    noise, how = _reference_noise(s, r, ref_spp)
+    v, rv = float(np.mean(pm.at_tile(1)[1])), r.at(1)[1]  # the renders' mean pixel variance; the reference's own (Welch), or None
+    noise, how = _reference_noise(s, r, ref_spp, v, rv)
     if pm.self_convergence is not None:
         margin = 2.0 * np.sqrt(2.0 / max(pm.mean.size, 1))  # two sd of the realized mean square over the pixels
         s.messages.append(bias_message(pm.self_convergence, reference_noise=noise, reference_noise_how=how, reference_noise_margin=margin))
-    v = float(np.mean(pm.at_tile(1)[1]))
-    if noise is not None and r.at(1)[1] is None and v > 0 and noise > 0.1 * v / pm.n:
+    if noise is not None and rv is None and v > 0 and noise > 0.1 * v / pm.n:
         s.messages.append(
             f"the reference's own noise ({how}) is {noise / (v / pm.n):.2g}x the variance of the renders' mean, but the one-sample "
             "t-test takes the reference as exact: give its variance (reference_std with reference_n, or reference_runs) for Welch's test"
@@ -177,16 +177,15 @@ def _diagnostics(s: GateRenders, r: ReferenceSet, ref_spp: float | None) -> tupl
     return ([] if ind.independent else [ind.message]), all_identical(pm.digests)
 
 
-def _reference_noise(s: GateRenders, r: ReferenceSet, ref_spp: float | None) -> tuple[float | None, str]:
-    """The reference's pixel-mean variance: from its own variance when given, else ``v x spp_render / spp_reference``."""
-    rv = r.at(1)[1]
+def _reference_noise(s: GateRenders, r: ReferenceSet, ref_spp: float | None, v: float, rv: np.ndarray | None) -> tuple[float | None, str]:
+    """The reference's pixel-mean variance: from its own variance ``rv`` when given, else ``v x spp_render / spp_reference``
+    (``v``: the renders' mean pixel variance)."""
     if rv is not None and r.n:
         return float(np.mean(rv)) / r.n, f"its variance over {r.n} samples or runs"
     spp = s.moments.spp
     spp = spp[np.isfinite(spp)]
     if ref_spp is None or not spp.size:
         return None, ""
-    v = float(np.mean(s.moments.at_tile(1)[1]))
     sr = float(np.median(spp))
     return v * sr / ref_spp, f"a render's variance x {sr:g}/{ref_spp:g} spp"
 
