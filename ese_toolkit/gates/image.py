@@ -69,11 +69,8 @@ def image_mean_skewness(image_means: np.ndarray, variance: np.ndarray, skewness:
     with np.errstate(divide="ignore", invalid="ignore"):
         own = np.where(m2 > 0, m3 / m2**1.5 * np.sqrt(n * (n - 1)) / max(n - 2, 1), 0.0)
         own = shrink(own, 2.0 * math.sqrt(6.0 * n * (n - 1) / ((n - 2) * (n + 1) * (n + 3)))) if n > 2 else own * 0.0
-        if pixels is not None:
-            v, k3 = pixels.variance, pixels.k3
-        else:
-            v = np.where(np.asarray(variance) > 0, variance, 0.0)
-            k3 = np.nan_to_num(np.asarray(skewness)) * v**1.5
+        pixels = pixels if pixels is not None else PixelCumulants(variance, skewness)
+        v, k3 = pixels.variance, pixels.k3
         pooled = k3.sum(axis=(0, 1)) / v.sum(axis=(0, 1)) ** 1.5
         npix = np.maximum((v > 0).sum(axis=(0, 1)), 1)
     pooled = shrink(np.nan_to_num(pooled), 2.0 * np.sqrt(6.0 / (n * npix)))
