@@ -273,7 +273,6 @@ static PyObject *py_render_update(PyObject *self, PyObject *args)
         return NULL;
     PyObject *result = NULL;
     Planes pl = {.n = 0};
-    int have_pk = 0;
     Py_ssize_t n = ob.len / (Py_ssize_t)sizeof(double);
     int C = PyTuple_Check(seq) ? (int)PyTuple_GET_SIZE(seq) : 0;
     if ((itemsize != 4 && itemsize != 8) || C < 1 || C == 2 || width < 1 || n % width || rb.len != ob.len || ekb.len != ob.len
@@ -295,7 +294,6 @@ static PyObject *py_render_update(PyObject *self, PyObject *args)
             || PyObject_GetBuffer(ps_o, &psb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0
             || PyObject_GetBuffer(pq_o, &pqb, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0)
             goto done;
-        have_pk = 1;
         Py_ssize_t want = n * C * (Py_ssize_t)sizeof(double);
         if (pkb.len != want || psb.len != want || pqb.len != want) {
             PyErr_SetString(PyExc_ValueError, "render_update: pixel accumulators have the wrong size");
@@ -305,10 +303,10 @@ static PyObject *py_render_update(PyObject *self, PyObject *args)
     if (planes_get(seq, itemsize, n, &pl) < 0)
         goto done;
     {
-        const double *ref = (const double *)rb.buf, *prev = prevb.obj ? (const double *)prevb.buf : NULL;
+        /* prev and pk, ps, pq: NULL when not given (their buffers left empty) */
+        const double *ref = (const double *)rb.buf, *prev = (const double *)prevb.buf;
         double *out = (double *)ob.buf, *ek = (double *)ekb.buf, *es = (double *)esb.buf, *eq = (double *)eqb.buf;
-        double *pk = have_pk ? (double *)pkb.buf : NULL, *ps = have_pk ? (double *)psb.buf : NULL;
-        double *pq = have_pk ? (double *)pqb.buf : NULL;
+        double *pk = (double *)pkb.buf, *ps = (double *)psb.buf, *pq = (double *)pqb.buf;
         double sum_e2 = 0.0, sum_d2 = 0.0;
         Py_BEGIN_ALLOW_THREADS
         if (itemsize == 4)

@@ -45,7 +45,7 @@ PyObject *moments_shifted_add(PyObject *self, PyObject *args)
     }
     {
         const double *k = (const double *)kb.buf;
-        double *s = (double *)sb.buf, *q = (double *)qb.buf, *c = third ? (double *)cb.buf : NULL;
+        double *s = (double *)sb.buf, *q = (double *)qb.buf, *c = (double *)cb.buf;
         Py_BEGIN_ALLOW_THREADS
         if (third && itemsize == 4)
             SHIFT3_LOOP(float);
@@ -101,8 +101,8 @@ PyObject *moments_merge(PyObject *self, PyObject *args)
         Py_ssize_t n = mab.len / (Py_ssize_t)sizeof(double);
         double *ma = (double *)mab.buf, *m2a = (double *)m2ab.buf;
         const double *mb = (const double *)mbb.buf, *m2b = (const double *)m2bb.buf;
-        double *m3a = third ? (double *)m3ab.buf : NULL;
-        const double *m3b = third ? (const double *)m3bb.buf : NULL;
+        double *m3a = (double *)m3ab.buf;  /* NULL without the third moment */
+        const double *m3b = (const double *)m3bb.buf;
         const double nn = na + nb, c3 = (na * nb * (na - nb)) / (nn * nn);
         Py_BEGIN_ALLOW_THREADS
         if (third) {
@@ -167,8 +167,8 @@ PyObject *moments_finish(PyObject *self, PyObject *args)
     {
         Py_ssize_t m = kb.len / (Py_ssize_t)sizeof(double);
         const double *k = (const double *)kb.buf, *sv = (const double *)sb.buf, *q = (const double *)qb.buf;
-        const double *c = third ? (const double *)cb.buf : NULL;
-        double *mean = (double *)mb.buf, *m2 = (double *)m2b.buf, *m3 = third ? (double *)m3b.buf : NULL;
+        const double *c = (const double *)cb.buf;  /* c, m3: NULL when not given */
+        double *mean = (double *)mb.buf, *m2 = (double *)m2b.buf, *m3 = (double *)m3b.buf;
         Py_BEGIN_ALLOW_THREADS
         for (Py_ssize_t i = 0; i < m; i++) {
             double si = sv[i];

@@ -59,12 +59,13 @@ static inline void chan_merge2(double delta, double *ma, double *m2a, double m2b
 }
 
 /* An optional C-contiguous buffer argument (writable when asked): None leaves
- * b empty (b->obj NULL, which PyBuffer_Release ignores, so a caller releases
+ * b empty (b->obj and b->buf NULL; PyBuffer_Release ignores it, so a caller releases
  * every buffer unconditionally). Returns 1 when a buffer was taken, 0 for
  * None, -1 with the Python error set. */
 static inline int optional_buffer(PyObject *o, Py_buffer *b, int writable)
 {
     b->obj = NULL;
+    b->buf = NULL;
     if (o == Py_None)
         return 0;
     if (PyObject_GetBuffer(o, b, PyBUF_C_CONTIGUOUS | (writable ? PyBUF_WRITABLE : 0)) < 0) {
