@@ -37,10 +37,11 @@ __all__ = ["scalar_planes", "tile_sums", "tile_counts", "tile_pyramid", "sq_diff
 
 
 def tile_sums(a: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sums over ``k x k`` tiles of ``H x W x c`` and the pixel count of each tile (edges hold fewer; :func:`tile_counts`)."""
+    """Sums over ``k x k`` tiles of ``H x W x c`` and the pixel count of each tile (edges hold fewer)."""
     h, w = a.shape[:2]
-    s = np.add.reduceat(np.add.reduceat(a, np.arange(0, h, k), axis=0), np.arange(0, w, k), axis=1)
-    return s, tile_counts((h, w), k)
+    rows, cols = np.arange(0, h, k), np.arange(0, w, k)
+    s = np.add.reduceat(np.add.reduceat(a, rows, axis=0), cols, axis=1)
+    return s, np.minimum(k, h - rows)[:, None] * np.minimum(k, w - cols)[None, :]
 
 
 def tile_counts(shape: tuple[int, int], k: int) -> np.ndarray:
